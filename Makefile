@@ -1,0 +1,59 @@
+# The README's two commands: `make book` (the main job) and `make test` (the suite).
+SHELL := /bin/bash
+PY := .venv/bin/python
+NOTEBOOKS := $(wildcard notebooks/[0-9]*.py)
+EXECUTED := $(patsubst notebooks/%.py,book/_executed/%.ipynb,$(NOTEBOOKS))
+JOBS ?= 2
+SEEDS ?= 3
+export SDL_VIDEODRIVER := dummy
+export MPLBACKEND := Agg
+export PYTHONHASHSEED := 0
+
+.PHONY: venv book results test lint format lock benchmark clean-book
+
+venv: .venv/.installed
+
+# A fresh venv from the lock, then the package itself (no dependency resolution).
+.venv/.installed: environment.lock pyproject.toml
+	python3 -m venv .venv
+	.venv/bin/pip install --quiet --require-hashes -r environment.lock
+	.venv/bin/pip install --quiet --no-deps --no-build-isolation -e .
+	touch $@
+
+# Train what the default profile is missing from the results store (finished runs are
+# skipped, so this is a no-op on a fresh clone with the committed results).
+results: venv
+	$(PY) -m rse run reacher_fixed --profile default --seeds $(SEEDS) --jobs $(JOBS)
+
+# Execute every notebook at the default profile, then build the HTML book offline.
+book: results
+	@mkdir -p book/_executed
+	@for nb in $(NOTEBOOKS); do \
+	  name=$$(basename $$nb .py); \
+	  .venv/bin/jupytext --quiet --to ipynb --output book/_executed/$$name.src.ipynb $$nb && \
+	  $(PY) -m papermill -k python3 --cwd . book/_executed/$$name.src.ipynb book/_executed/$$name.ipynb \
+	    -p profile default -p seeds $(SEEDS) -p figures_dir book/figures/$$name || exit 1; \
+	  rm book/_executed/$$name.src.ipynb; \
+	done
+	.venv/bin/jupyter-book build book -W --keep-going
+	@echo "book: book/_build/html/index.html"
+
+test: venv
+	.venv/bin/ruff check .
+	$(PY) -m pytest
+
+lint: venv
+	.venv/bin/ruff check . && .venv/bin/ruff format --check rse tests benchmarks
+
+format: venv
+	.venv/bin/ruff format rse tests benchmarks notebooks && .venv/bin/ruff check --fix .
+
+# Re-pin every dependency (needs pip-tools outside the venv).
+lock:
+	pip-compile --generate-hashes --allow-unsafe --strip-extras -o environment.lock requirements.in
+
+benchmark: venv
+	$(PY) benchmarks/throughput.py
+
+clean-book:
+	rm -rf book/_build book/_executed book/figures

@@ -1,0 +1,252 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # Reacher to a fixed point (§4.1.1, Fig. 2a, 3, 8)
+#
+# A two-link arm must bring its end effector to the fixed target (0.1, 0.1). An expert
+# (DDPG on the dense reward) provides **state-only** demonstrations; a generative model
+# (an autoencoder of expert states) is fit to them, and new DDPG agents learn from
+# `−tanh(β‖s_{t+1} − g(s_{t+1})‖)` alone. This page trains every curve of Fig. 2a,
+# draws the reward maps of Fig. 3 and the demonstrations of Fig. 8, and checks the
+# paper's claims against the numbers.
+#
+# Run it from the repository root:
+#
+# ```
+# python -m rse run reacher_fixed --profile default --seeds 3 --jobs 2   # train (resumable)
+# jupytext --to ipynb notebooks/01_reacher_fixed.py
+# papermill -k python3 notebooks/01_reacher_fixed.ipynb out.ipynb -p profile default
+# ```
+
+# %% tags=["parameters"]
+profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
+seeds = 3  # agent seeds 0 … seeds-1
+results_dir = None  # the results store; None: data/results
+figures_dir = "figures/reacher_fixed"  # figures and headline.json go here
+jobs = 1  # agent runs trained in parallel processes
+
+# %%
+import json
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+from IPython.display import Markdown, display
+
+from rse import EstimatedReward
+from rse import experiments as ex
+from rse.envs.reacher import FIXED_TARGET, LINK_LENGTHS, states_at_end_effector
+from rse.plots import plot_curves, provenance_caption, reward_map, show_reward_maps
+from rse.store import _git_commit
+
+config = ex.make_config("reacher_fixed", profile)
+store = ex.store_for(config, profile, results_dir or ex.DEFAULT_RESULTS)
+figures = Path(figures_dir)
+figures.mkdir(parents=True, exist_ok=True)
+seed_list = list(range(seeds))
+commit = _git_commit()
+print(f"profile {profile}, {seeds} seeds, store {store.dir}, commit {commit[:12]}")
+
+# %% [markdown]
+# The config of this profile. Every field names the part of the paper it comes from in
+# `rse/experiments.py`; fields marked "not in the paper" are our choices.
+
+# %%
+display(Markdown(ex.config_table(config)))
+
+# %% [markdown]
+# ## The expert and its demonstrations
+#
+# The paper's expert is a DDPG agent trained with the dense reward for 1000 episodes;
+# τ^2k holds the states of 2000 of its episodes and τ^1k 1000 of those at random. Our
+# expert trains for `expert_episodes` episodes (see the config). The normalized score of
+# Fig. 2a maps the mean end-effector distance of a uniformly random policy to 0 and the
+# expert's to 1, both measured on the same evaluation episodes.
+
+# %%
+expert, expert_result = ex.ensure_expert(config, store)
+demos = ex.ensure_demos(config, store, expert)
+demos_1k = ex.demo_subset(config, demos)
+print(demos)
+print(
+    f"expert: mean distance {expert_result['expert_distance']:.4f}, "
+    f"random policy: {expert_result['random_distance']:.4f}"
+)
+
+# %% [markdown]
+# **Fig. 8**: end-effector positions of every demonstrated state (blue, α = 0.01) and the
+# target (red). Most states sit at the target: the expert gets there in a few dozen
+# steps and stays for the rest of the 500.
+
+
+# %%
+def end_effector(d):
+    s = d.all_states()
+    return s[:, 7:9] + s[:, 5:7]
+
+
+fig, axes = plt.subplots(1, 2, figsize=(7, 3.6))
+for ax, (title, d) in zip(axes, [("τ^2k", demos), ("τ^1k", demos_1k)]):
+    p = end_effector(d)
+    ax.scatter(p[:, 0], p[:, 1], s=1, alpha=0.01, color="tab:blue", rasterized=True)
+    ax.plot(*FIXED_TARGET, "o", color="red", ms=5)
+    reach = sum(LINK_LENGTHS)
+    ax.set(
+        xlim=(-reach, reach),
+        ylim=(-reach, reach),
+        aspect="equal",
+        title=f"{title} ({d.n_episodes} episodes)",
+    )
+provenance_caption(fig, profile, 1, commit)
+fig.savefig(figures / "fig8_demonstrations.png", dpi=120, bbox_inches="tight")
+plt.show()
+
+# %% [markdown]
+# ## The reward models
+#
+# Three autoencoders 400-300-400 (eq. 2), each fit by mean squared error: on τ^2k (for
+# eq. 8 and 9), on τ^1k (eq. 10), and on `[s_{t+1}, a_t]` of τ^2k (eq. 11).
+
+# %%
+models = {
+    spec.name: ex.ensure_state_model(config, store, spec, demos) for spec in config.state_models
+}
+fig, ax = plt.subplots(figsize=(5, 3))
+for name in models:
+    ax.plot(store.result(f"models/{name}")["losses"], label=name)
+ax.set(xlabel="epoch", ylabel="training loss (MSE)", yscale="log")
+ax.legend()
+plt.show()
+
+# %% [markdown]
+# **Fig. 3**: reward per end-effector position, averaged over states with the end
+# effector there (both elbow solutions, joint velocities uniform in [-0.05, 0.05]), as
+# the paper averages over 1000 states. Panels (b)-(d) share one colour scale.
+
+# %%
+grid = np.linspace(-0.22, 0.22, config.map_grid)
+reach = sum(LINK_LENGTHS)
+
+
+def make_states(points, rng):
+    return states_at_end_effector(points, config.map_states, rng)
+
+
+def distance_of(states):
+    return np.linalg.norm(states[:, 7:9], axis=1)
+
+
+def gm_reward(model):
+    reward = EstimatedReward(model, psi="tanh", scale=config.beta)
+    return lambda s: reward(s[:, None], None, s)
+
+
+maps = {
+    "(a) dense (6)": reward_map(lambda s: -distance_of(s), make_states, grid, reach),
+    "(b) sparse (7)": reward_map(
+        lambda s: -np.tanh(config.alpha * distance_of(s)), make_states, grid, reach
+    ),
+    "(c) GM τ^2k": reward_map(gm_reward(models["gm_2k"]), make_states, grid, reach),
+    "(d) GM τ^1k": reward_map(gm_reward(models["gm_1k"]), make_states, grid, reach),
+}
+fig = show_reward_maps(maps, grid, FIXED_TARGET, shared=list(maps)[1:])
+provenance_caption(fig, profile, 1, commit)
+fig.savefig(figures / "fig3_reward_maps.png", dpi=120, bbox_inches="tight")
+plt.show()
+peak = {
+    k: grid[np.array(np.unravel_index(np.nanargmax(m), m.shape))[::-1]] for k, m in maps.items()
+}
+for k, p in peak.items():
+    off = np.linalg.norm(p - FIXED_TARGET)
+    print(f"{k}: highest reward at {np.round(p, 3)}, {off:.3f} from the target")
+
+# %% [markdown]
+# ## The agents
+#
+# One DDPG agent per reward and seed (§6.1: 400-300 actor and critic, tanh output,
+# last layers from U(-0.003, 0.003), OU noise θ = 0.15, σ = 0.01). Each is evaluated
+# every `eval_every_episodes` training episodes on the same `eval_episodes` start states
+# by its mean end-effector distance, whatever reward it learns from. Finished runs are
+# read from the store; missing ones are trained here.
+
+# %%
+ex.run_experiment(
+    config, profile, seed_list, results_dir or ex.DEFAULT_RESULTS, jobs=jobs, progress=False
+)
+curves = ex.load_curves(config, store, seed_list)
+labels = {v.name: v.label for v in config.variants}
+hand = {"dense", "sparse", "bc"}
+
+# %% [markdown]
+# **Fig. 2a**: normalized score against training episodes; mean and 95% interval over
+# seeds (the paper shows one run per curve). Dashed: hand-designed rewards and BC.
+
+# %%
+fig, ax = plt.subplots(figsize=(7, 4.2))
+plot_curves(
+    ax,
+    {labels[k]: v for k, v in curves.items()},
+    styles={labels[k]: "--" for k in hand},
+)
+ax.set(
+    xlabel="training episode", ylabel="normalized score", title="Reacher to a fixed point (Fig. 2a)"
+)
+ax.legend(fontsize=8, loc="lower right")
+provenance_caption(fig, profile, seeds, commit)
+fig.savefig(figures / "fig2a_scores.png", dpi=120, bbox_inches="tight")
+plt.show()
+
+# %% [markdown]
+# Final normalized score (mean of the last `final_evaluations` evaluations of each
+# seed), mean ± 95% interval over seeds, and the final mean end-effector distance.
+
+# %%
+final = ex.final_scores(curves, config.final_evaluations)
+distance_curves = ex.load_curves(config, store, seed_list, key="distance")
+final_distance = ex.final_scores(distance_curves, config.final_evaluations)
+display(Markdown(ex.score_table(final, final_distance, labels)))
+
+# %% [markdown]
+# The paper's claims (§4.1.1), tested on the final scores: "A above B" holds when the
+# 95% interval of the paired difference over seeds lies above zero; "A near B" when the
+# difference is within 0.1.
+
+# %%
+claims = ex.check_claims(final)
+display(Markdown(ex.claims_table(claims)))
+
+# %%
+headline = {
+    "experiment": config.experiment,
+    "profile": profile,
+    "seeds": seeds,
+    "commit": commit,
+    "config_hash": config.hash(),
+    "expert_distance": expert_result["expert_distance"],
+    "random_distance": expert_result["random_distance"],
+    "final_score": {k: {"mean": float(v.mean()), "per_seed": v.tolist()} for k, v in final.items()},
+    "final_distance": {k: float(v.mean()) for k, v in final_distance.items()},
+    "claims": claims,
+}
+(figures / "headline.json").write_text(json.dumps(headline, indent=1))
+print(json.dumps({k: headline[k] for k in ("profile", "seeds", "config_hash")}))
+
+# %% [markdown]
+# ## What reproduced and what did not
+#
+# The verdicts above are computed from the runs on this page. What the `default`
+# profile, the one the book shows, found is written up on the book's page for this
+# experiment ({doc}`reacher_fixed_findings`), with the deviations from the paper.

@@ -1,0 +1,5 @@
+import sys
+
+from rse.cli import main
+
+sys.exit(main())

@@ -1,0 +1,124 @@
+"""``python -m rse``: run an experiment, fit a state model, record demonstrations, status.
+
+Bad input prints one line, ``error: …``, and exits with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from rse.errors import RseInputError
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m rse", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="train every run of an experiment's figure")
+    run.add_argument("experiment")
+    run.add_argument("--profile", default="default")
+    run.add_argument("--seeds", type=int, default=3, help="number of seeds: 0 … N-1")
+    run.add_argument("--results", type=Path, default=None, help="results store root")
+    run.add_argument("--jobs", type=int, default=1, help="agent runs in parallel processes")
+
+    fit = sub.add_parser("fit", help="fit a state model to a demonstrations file")
+    fit.add_argument("kind")
+    fit.add_argument("--demos", type=Path, required=True)
+    fit.add_argument("--out", type=Path, required=True, help="model file to write (.pt)")
+    fit.add_argument("--state-size", type=int, default=None, help="the env's state size")
+    fit.add_argument("--use-action", action="store_true", help="GM on [state, action] (eq. 11)")
+    fit.add_argument("--epochs", type=int, default=None)
+    fit.add_argument("--batch-size", type=int, default=None)
+    fit.add_argument("--seed", type=int, default=0)
+
+    demos = sub.add_parser("demos", help="record an experiment's expert demonstrations")
+    demos.add_argument("experiment")
+    demos.add_argument("--profile", default="default")
+    demos.add_argument("--results", type=Path, default=None)
+    demos.add_argument("--out", type=Path, default=None, help="also copy the .npz here")
+
+    status = sub.add_parser("status", help="which runs are done, running, interrupted, pending")
+    status.add_argument("experiment", nargs="?", default=None)
+    status.add_argument("--profile", default="default")
+    status.add_argument("--seeds", type=int, default=3)
+    status.add_argument("--results", type=Path, default=None)
+    return p
+
+
+def _cmd_run(args: argparse.Namespace) -> None:
+    from rse import experiments as ex
+
+    config = ex.make_config(args.experiment, args.profile)
+    if args.seeds < 1 or args.jobs < 1:
+        raise RseInputError("--seeds and --jobs must be at least 1")
+    ex.run_experiment(
+        config, args.profile, range(args.seeds), args.results or ex.DEFAULT_RESULTS, jobs=args.jobs
+    )
+
+
+def _cmd_fit(args: argparse.Namespace) -> None:
+    from rse.demos import Demos
+    from rse.models import fit_state_model
+
+    shape = None if args.state_size is None else (args.state_size,)
+    demos = Demos.load(args.demos, state_shape=shape)
+    hyper = {"use_action": True} if args.use_action else {}
+    if args.epochs is not None:
+        hyper["epochs"] = args.epochs
+    if args.batch_size is not None:
+        hyper["batch_size"] = args.batch_size
+    model = fit_state_model(args.kind, demos, seed=args.seed, **hyper)
+    model.save(args.out)
+    print(f"wrote {args.out} (final loss {model.hyper['losses'][-1]:.4g})")
+
+
+def _cmd_demos(args: argparse.Namespace) -> None:
+    import shutil
+
+    from rse import experiments as ex
+
+    config = ex.make_config(args.experiment, args.profile)
+    store = ex.store_for(config, args.profile, args.results or ex.DEFAULT_RESULTS)
+    expert, _ = ex.ensure_expert(config, store)
+    demos = ex.ensure_demos(config, store, expert)
+    print(f"{demos!r} in {store.path('demos') / 'demos.npz'}")
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(store.path("demos") / "demos.npz", args.out)
+
+
+def _cmd_status(args: argparse.Namespace) -> None:
+    from rse import experiments as ex
+
+    names = [args.experiment] if args.experiment else list(ex.CONFIGS)
+    for name in names:
+        config = ex.make_config(name, args.profile)
+        store = ex.store_for(config, args.profile, args.results or ex.DEFAULT_RESULTS)
+        steps = ["expert", "demos", *(f"models/{m.name}" for m in config.state_models)]
+        rows = store.status(steps + ex.run_names(config, range(args.seeds)))
+        print(f"{store.dir}")
+        for r in rows:
+            t = f"  {r.wall_time_s:8.1f} s" if r.wall_time_s is not None else ""
+            print(f"  {r.state:12s} {r.name}{t}")
+        done = sum(r.state == "done" for r in rows)
+        print(f"  {done}/{len(rows)} done")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        {"run": _cmd_run, "fit": _cmd_fit, "demos": _cmd_demos, "status": _cmd_status}[
+            args.command
+        ](args)
+    except RseInputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(
+            "interrupted: finished runs are kept, the current one is redone next time",
+            file=sys.stderr,
+        )
+        return 130
+    return 0

@@ -1,0 +1,233 @@
+"""State-only expert demonstrations (the τ of paper §3.2)."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+import zipfile
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rse.errors import RseInputError
+
+
+def _check_episodes(
+    arrays: Sequence[np.ndarray], what: str, source: str
+) -> tuple[tuple[int, ...], list[np.ndarray]]:
+    out = []
+    shape: tuple[int, ...] | None = None
+    for i, a in enumerate(arrays):
+        a = np.asarray(a)
+        if a.ndim < 2:
+            raise RseInputError(
+                f"{source}: {what} of episode {i} has shape {a.shape}; expected (T, *shape)"
+            )
+        if not np.issubdtype(a.dtype, np.number):
+            raise RseInputError(f"{source}: {what} of episode {i} has non-numeric dtype {a.dtype}")
+        if shape is None:
+            shape = a.shape[1:]
+        elif a.shape[1:] != shape:
+            raise RseInputError(
+                f"{source}: {what} of episode {i} have shape {a.shape[1:]}, episode 0 has {shape}"
+            )
+        if not np.all(np.isfinite(a)):
+            raise RseInputError(f"{source}: {what} of episode {i} contain NaN or inf")
+        out.append(a.astype(np.float32, copy=False))
+    assert shape is not None
+    return shape, out
+
+
+@dataclass(frozen=True, eq=False)
+class Demos:
+    """State-only trajectories, with the actions that produced them when known.
+
+    Attributes:
+        states: ``n_episodes`` arrays, episode ``i`` shaped ``(T_i + 1, *state_shape)``:
+            ``s_0 … s_{T_i}``, float32.
+        actions: ``None``, or ``n_episodes`` arrays shaped ``(T_i, *action_shape)`` where
+            ``actions[i][t]`` led from ``states[i][t]`` to ``states[i][t + 1]``. The paper's
+            methods never read them; behaviour cloning and "GM with action" (eq. 11) do.
+        source: where the demonstrations came from, for error messages.
+
+    Built through :meth:`from_trajectories` or :meth:`load`, both of which validate: at
+    least one episode, every episode at least two states, one state shape, finite values.
+    """
+
+    states: tuple[np.ndarray, ...]
+    actions: tuple[np.ndarray, ...] | None = None
+    source: str = "demos"
+
+    def __post_init__(self) -> None:
+        if len(self.states) == 0:
+            raise RseInputError(f"{self.source}: no episodes")
+        shape, states = _check_episodes(self.states, "states", self.source)
+        for i, s in enumerate(states):
+            if len(s) < 2:
+                raise RseInputError(
+                    f"{self.source}: episode {i} has {len(s)} state(s); at least 2 are needed"
+                )
+        object.__setattr__(self, "states", tuple(states))
+        if self.actions is not None:
+            if len(self.actions) != len(states):
+                raise RseInputError(
+                    f"{self.source}: {len(self.actions)} action episodes for {len(states)} "
+                    "state episodes"
+                )
+            _, actions = _check_episodes(self.actions, "actions", self.source)
+            for i, (s, a) in enumerate(zip(states, actions)):
+                if len(a) != len(s) - 1:
+                    raise RseInputError(
+                        f"{self.source}: episode {i} has {len(s)} states but {len(a)} actions; "
+                        "expected one action fewer than states"
+                    )
+            object.__setattr__(self, "actions", tuple(actions))
+
+    # -- construction -------------------------------------------------------------
+    @classmethod
+    def from_trajectories(
+        cls,
+        states: Sequence[np.ndarray],
+        actions: Sequence[np.ndarray] | None = None,
+        source: str = "demos",
+    ) -> Demos:
+        """Validated demonstrations from per-episode arrays (see the class docstring)."""
+        return cls(tuple(states), None if actions is None else tuple(actions), source)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, state_shape: tuple[int, ...] | None = None) -> Demos:
+        """Load a ``.npz`` written by :meth:`save` (no pickles are read).
+
+        Args:
+            path: the file.
+            state_shape: if given, the state shape the caller's environment produces;
+                a mismatch is an error that names the file.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise RseInputError(f"{path}: demonstrations file not found")
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                if "states" not in f or "lengths" not in f:
+                    raise RseInputError(f"{path}: not a demonstrations file (no states/lengths)")
+                flat, lengths = f["states"], f["lengths"]
+                flat_actions = f["actions"] if "actions" in f else None
+        except RseInputError:
+            raise
+        except (zipfile.BadZipFile, EOFError, OSError, ValueError) as e:
+            raise RseInputError(f"{path}: unreadable or truncated demonstrations file ({e})") from e
+        if lengths.ndim != 1 or len(lengths) == 0:
+            raise RseInputError(f"{path}: no episodes")
+        if np.any(lengths < 2) or int(lengths.sum()) != len(flat):
+            raise RseInputError(f"{path}: episode lengths do not match the stored states")
+        bounds = np.cumsum(lengths)[:-1]
+        states = np.split(flat, bounds)
+        actions = None
+        if flat_actions is not None:
+            if len(flat_actions) != int((lengths - 1).sum()):
+                raise RseInputError(f"{path}: number of actions does not match the states")
+            actions = np.split(flat_actions, np.cumsum(lengths - 1)[:-1])
+        demos = cls.from_trajectories(states, actions, source=str(path))
+        if state_shape is not None and demos.state_shape != tuple(state_shape):
+            raise RseInputError(
+                f"{path}: states have shape {demos.state_shape}, the environment's are "
+                f"{tuple(state_shape)}"
+            )
+        return demos
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write an ``.npz`` atomically (a temporary file renamed into place)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        arrays = {
+            "states": np.concatenate(self.states),
+            "lengths": np.array([len(s) for s in self.states], dtype=np.int64),
+        }
+        if self.actions is not None:
+            arrays["actions"] = np.concatenate(self.actions)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, **arrays)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
+    # -- views --------------------------------------------------------------------
+    @property
+    def n_episodes(self) -> int:
+        return len(self.states)
+
+    @property
+    def n_transitions(self) -> int:
+        return sum(len(s) - 1 for s in self.states)
+
+    @property
+    def state_shape(self) -> tuple[int, ...]:
+        return tuple(self.states[0].shape[1:])
+
+    @property
+    def action_shape(self) -> tuple[int, ...] | None:
+        return None if self.actions is None else tuple(self.actions[0].shape[1:])
+
+    def subset(self, n_episodes: int, seed: int) -> Demos:
+        """``n_episodes`` episodes drawn without replacement (τ^1k from τ^2k in §4.1.1)."""
+        if not 1 <= n_episodes <= self.n_episodes:
+            raise RseInputError(
+                f"{self.source}: cannot take {n_episodes} of {self.n_episodes} episodes"
+            )
+        idx = np.sort(
+            np.random.default_rng(seed).choice(self.n_episodes, n_episodes, replace=False)
+        )
+        actions = None if self.actions is None else [self.actions[i] for i in idx]
+        return Demos.from_trajectories(
+            [self.states[i] for i in idx], actions, source=f"{self.source}[{n_episodes} episodes]"
+        )
+
+    def all_states(self) -> np.ndarray:
+        """Every state of every episode, ``(sum_i (T_i + 1), *state_shape)``."""
+        return np.concatenate(self.states)
+
+    def transitions(self, history: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Windows of history for sequence models.
+
+        Args:
+            history: ``n``, the number of states the model sees, ``s_{t-n+1} … s_t``. At
+                the start of an episode the window is padded by repeating ``s_0``, as the
+                reward wrappers do online.
+
+        Returns:
+            ``(windows, next_states, actions)`` shaped ``(N, n, *state_shape)``,
+            ``(N, *state_shape)`` and ``(N, *action_shape)`` (or ``None``), with
+            ``N = n_transitions``; ``actions[k]`` led from ``windows[k, -1]`` to
+            ``next_states[k]``.
+        """
+        if history < 1:
+            raise RseInputError(f"history must be at least 1, got {history}")
+        windows, nexts = [], []
+        for s in self.states:
+            padded = np.concatenate([np.repeat(s[:1], history - 1, axis=0), s[:-1]])
+            idx = np.arange(len(s) - 1)[:, None] + np.arange(history)[None, :]
+            windows.append(padded[idx])
+            nexts.append(s[1:])
+        actions = None if self.actions is None else np.concatenate(self.actions)
+        return np.concatenate(windows), np.concatenate(nexts), actions
+
+    def checksum(self) -> str:
+        """sha256 of the states and actions, to check a regeneration."""
+        h = hashlib.sha256()
+        for s in self.states:
+            h.update(np.ascontiguousarray(s).tobytes())
+        for a in self.actions or ():
+            h.update(np.ascontiguousarray(a).tobytes())
+        return h.hexdigest()
+
+    def __repr__(self) -> str:
+        return (
+            f"Demos({self.n_episodes} episodes, {self.n_transitions} transitions, "
+            f"state_shape={self.state_shape}, actions={self.actions is not None})"
+        )

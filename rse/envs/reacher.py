@@ -1,0 +1,236 @@
+"""The 2-DoF reacher of paper §4.1, simulated in pybullet."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pybullet
+import pybullet_data
+from gymnasium import spaces
+
+from rse.rewards import action_cost, dense_reward, sparse_reward
+
+#: Lengths of the two links (paper §4.1; pybullet's ``mjcf/reacher.xml``).
+LINK_LENGTHS = (0.1, 0.11)
+#: Joint-angle change per unit action, dθ = 0.05·a (paper §4.1).
+ACTION_GAIN = 0.05
+#: Elbow limit of the roboschool/pybullet model (the paper writes [-π, π]).
+ELBOW_LIMIT = 3.0
+#: α of the sparse reward, eq. 7.
+SPARSE_ALPHA = 100.0
+#: Weight of the action cost r_env = −w‖a‖. The paper writes −‖a_t‖; with a ∈ [-1, 1]² that
+#: cost equals what a step gains in distance over a 100-step horizon, and DDPG does not
+#: learn (see the book's deviations). 0.05 makes it the cost of the commanded angle change,
+#: −‖dθ‖ in radians.
+ACTION_COST_WEIGHT = 0.05
+#: Fixed target of §4.1.1.
+FIXED_TARGET = (0.1, 0.1)
+#: Largest end-effector distance to the fixed target: the arm's reach plus |p_tgt|.
+MAX_DISTANCE = sum(LINK_LENGTHS) + float(np.hypot(*FIXED_TARGET))
+
+_ARM_JOINTS = (0, 2)  # joint0 (shoulder) and joint1 (elbow) of the arm body
+_FINGERTIP_LINK = 4
+
+
+def forward_kinematics(theta1: np.ndarray, theta2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Elbow and end-effector positions.
+
+    Args:
+        theta1, theta2: joint angles, any matching shapes ``(...)``.
+
+    Returns:
+        ``(p2, p_ee)``, each of shape ``(..., 2)``.
+    """
+    l1, l2 = LINK_LENGTHS
+    p2 = np.stack([l1 * np.cos(theta1), l1 * np.sin(theta1)], axis=-1)
+    p_ee = p2 + np.stack([l2 * np.cos(theta1 + theta2), l2 * np.sin(theta1 + theta2)], axis=-1)
+    return p2, p_ee
+
+
+class ReacherFixedEnv(gym.Env):
+    """Reach a fixed point with a two-link planar arm (paper §4.1.1).
+
+    ## Description
+    The roboschool reacher (links 0.1 and 0.11, pybullet's ``mjcf/reacher.xml``) with
+    joint-angle control: each step commands θ ← θ + 0.05·a and pybullet's position
+    controller tracks it within the step. The end effector must reach the target
+    ``(0.1, 0.1)``.
+
+    ## Action space
+    ``Box(-1, 1, (2,), float32)``: the change of (shoulder, elbow) angle in units of
+    0.05 rad; values outside [-1, 1] are clipped. The elbow stops at ±3.0 rad.
+
+    ## Observation space
+    ``Box((9,), float32)``, exactly the state of §4.1.1:
+    ``[p2 (2), θ2, θ̇1, θ̇2, p_tgt (2), p_ee − p_tgt (2)]`` where ``p2`` is the elbow
+    position and θ̇ = θ_t − θ_{t−1} (the paper's definition of the joint velocity).
+
+    ## Rewards
+    ``reward="dense"`` (eq. 6): ``−‖p_ee − p_tgt‖ + r_env``; ``reward="sparse"`` (eq. 7):
+    ``−tanh(α‖p_ee − p_tgt‖) + r_env`` with α = 100. In both ``r_env = −w‖a‖``, the
+    action cost of §4.1.1, with ``w = action_cost_weight`` (the paper: 1; default 0.05,
+    i.e. the norm of the commanded angle change dθ). ``info`` has ``distance``,
+    ``action_cost`` (r_env) and ``p_ee``.
+
+    ## Starting state
+    Shoulder angle uniform in [-π, π], elbow uniform in [-3, 3], velocities zero.
+
+    ## Episode end
+    Never terminates; truncated after 500 steps by the registration's ``max_episode_steps``.
+
+    ## Arguments
+    ``reward``: ``"dense"`` or ``"sparse"``. ``action_cost_weight``: ``w`` above.
+    ``render_mode``: ``None`` or ``"rgb_array"``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(
+        self,
+        reward: str = "dense",
+        action_cost_weight: float = ACTION_COST_WEIGHT,
+        render_mode: str | None = None,
+    ) -> None:
+        if reward not in ("dense", "sparse"):
+            raise ValueError(f"reward must be 'dense' or 'sparse', got {reward!r}")
+        if not action_cost_weight >= 0:
+            raise ValueError(f"action_cost_weight must be >= 0, got {action_cost_weight!r}")
+        self.action_cost_weight = float(action_cost_weight)
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.reward_kind = reward
+        self.render_mode = render_mode
+        self.target = np.asarray(FIXED_TARGET, dtype=np.float64)
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        # bounds are loose but finite: positions lie within 1 of the origin, angles and
+        # per-step angle changes within π
+        high = np.array([1, 1, np.pi, np.pi, np.pi, 1, 1, 1, 1], dtype=np.float32)
+        self.observation_space = spaces.Box(-high, high, dtype=np.float32)
+        self._client = pybullet.connect(pybullet.DIRECT)
+        bodies = pybullet.loadMJCF(
+            pybullet_data.getDataPath() + "/mjcf/reacher.xml", physicsClientId=self._client
+        )
+        self._arm = next(
+            b for b in bodies if pybullet.getNumJoints(b, physicsClientId=self._client) == 5
+        )
+        for j in _ARM_JOINTS:  # free the joints of the default velocity motors
+            pybullet.setJointMotorControl2(
+                self._arm, j, pybullet.VELOCITY_CONTROL, force=0, physicsClientId=self._client
+            )
+        self._theta = np.zeros(2)
+        self._theta_dot = np.zeros(2)
+
+    state_dim = 9
+
+    # -- simulation -------------------------------------------------------------
+    def _set_joints(self, theta: np.ndarray) -> None:
+        for j, angle in zip(_ARM_JOINTS, theta):
+            pybullet.resetJointState(self._arm, j, float(angle), 0.0, physicsClientId=self._client)
+
+    def _read_joints(self) -> np.ndarray:
+        states = pybullet.getJointStates(self._arm, _ARM_JOINTS, physicsClientId=self._client)
+        return np.array([s[0] for s in states])
+
+    def _end_effector(self) -> np.ndarray:
+        link = pybullet.getLinkState(
+            self._arm, _FINGERTIP_LINK, computeForwardKinematics=True, physicsClientId=self._client
+        )
+        return np.asarray(link[0][:2])
+
+    def _state(self) -> np.ndarray:
+        p2, _ = forward_kinematics(self._theta[0], self._theta[1])
+        p_ee = self._end_effector()
+        return np.concatenate(
+            [p2, self._theta[1:], self._theta_dot, self.target, p_ee - self.target]
+        ).astype(np.float32)
+
+    def _info(self, r_env: float) -> dict[str, Any]:
+        p_ee = self._end_effector()
+        return {
+            "distance": float(np.linalg.norm(p_ee - self.target)),
+            "action_cost": r_env,
+            "p_ee": p_ee,
+        }
+
+    # -- gymnasium API ----------------------------------------------------------
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        self._theta = np.array(
+            [
+                self.np_random.uniform(-np.pi, np.pi),
+                self.np_random.uniform(-ELBOW_LIMIT, ELBOW_LIMIT),
+            ]
+        )
+        self._theta_dot = np.zeros(2)
+        self._set_joints(self._theta)
+        return self._state(), self._info(0.0)
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(2), -1.0, 1.0)
+        command = self._theta + ACTION_GAIN * a
+        command[1] = np.clip(command[1], -ELBOW_LIMIT, ELBOW_LIMIT)
+        pybullet.setJointMotorControlArray(
+            self._arm,
+            _ARM_JOINTS,
+            pybullet.POSITION_CONTROL,
+            targetPositions=command.tolist(),
+            positionGains=[1.0, 1.0],
+            physicsClientId=self._client,
+        )
+        pybullet.stepSimulation(physicsClientId=self._client)
+        theta = self._read_joints()
+        self._theta_dot = theta - self._theta
+        self._theta = theta
+        info = self._info(float(action_cost(a, self.action_cost_weight)))
+        if self.reward_kind == "dense":
+            reward = dense_reward(info["distance"], a, self.action_cost_weight)
+        else:
+            reward = sparse_reward(info["distance"], a, self.action_cost_weight, SPARSE_ALPHA)
+        return self._state(), float(reward), False, False, info
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array":
+            return None
+        from rse.plots import draw_reacher  # matplotlib only when asked to draw
+
+        return draw_reacher(self._theta, self.target)
+
+    def close(self) -> None:
+        if getattr(self, "_client", None) is not None and pybullet.isConnected(self._client):
+            pybullet.disconnect(self._client)
+        self._client = None
+
+
+def states_at_end_effector(
+    points: np.ndarray, k: int, rng: np.random.Generator, target: tuple[float, float] = FIXED_TARGET
+) -> np.ndarray:
+    """States of the fixed-target reacher whose end effector is at each point (Fig. 3).
+
+    For each point, ``k`` states: either inverse-kinematics solution (elbow up or down)
+    and joint velocities uniform in [-0.05, 0.05] (one full action's angle change).
+
+    Args:
+        points: ``(G, 2)`` end-effector positions within reach.
+        k: states per point.
+        rng: the random generator.
+
+    Returns:
+        ``(G, k, 9)`` float32 states laid out as the observation.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    l1, l2 = LINK_LENGTHS
+    r2 = np.clip((points**2).sum(1), (l2 - l1) ** 2, (l1 + l2) ** 2)
+    c2 = np.clip((r2 - l1**2 - l2**2) / (2 * l1 * l2), np.cos(ELBOW_LIMIT), 1.0)
+    sign = rng.choice([-1.0, 1.0], size=(len(points), k))
+    theta2 = sign * np.arccos(c2)[:, None]
+    theta1 = np.arctan2(points[:, 1], points[:, 0])[:, None] - np.arctan2(
+        l2 * np.sin(theta2), l1 + l2 * np.cos(theta2)
+    )
+    p2, p_ee = forward_kinematics(theta1, theta2)
+    vel = rng.uniform(-ACTION_GAIN, ACTION_GAIN, size=(len(points), k, 2))
+    tgt = np.broadcast_to(np.asarray(target), p2.shape)
+    return np.concatenate([p2, theta2[..., None], vel, tgt, p_ee - tgt], -1).astype(np.float32)

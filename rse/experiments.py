@@ -1,0 +1,626 @@
+"""Experiment configs, their profiles, and the steps of Algorithm 1 that make a figure:
+expert → demonstrations → state models → agents on each reward → results store."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3.common.env_util import make_vec_env
+
+from rse.demos import Demos
+from rse.errors import RseInputError
+from rse.models import StateModel, fit_state_model, load_state_model
+from rse.rewards import EstimatedReward, VecEstimatedReward, normalized_score
+from rse.store import ResultsStore, config_hash
+from rse.training import (
+    DDPGSettings,
+    EvalCurveCallback,
+    evaluate,
+    fit_bc,
+    make_ddpg,
+    sb3_policy,
+)
+
+DEFAULT_RESULTS = Path(__file__).resolve().parent.parent / "data" / "results"
+
+
+@dataclass(frozen=True)
+class RewardVariant:
+    """One curve of a figure: which reward trains the agent.
+
+    Attributes:
+        name: the run's folder name. label: the legend entry (the paper's, with its eq.).
+        env_reward: the env's own reward when no model replaces it (``"dense"``,
+            ``"sparse"``).
+        model: the state model's artifact name, or ``None`` for a hand-designed reward.
+        env_term: whether r_env (the action cost) is added to the estimated reward.
+        behaviour_cloning: the BC baseline (no RL).
+    """
+
+    name: str
+    label: str
+    env_reward: str = "dense"
+    model: str | None = None
+    env_term: bool = False
+    behaviour_cloning: bool = False
+
+
+@dataclass(frozen=True)
+class StateModelSpec:
+    """A state model to fit: its kind, which demonstrations, and kind-specific options."""
+
+    name: str
+    kind: str
+    demos: str  # "all" (τ^2k) or "subset" (τ^1k)
+    use_action: bool = False
+
+
+def param(default: Any, source: str, affects_runs: bool = True) -> Any:
+    """A config field that says where its value comes from (shown in the book).
+
+    ``affects_runs=False`` marks fields that only change how results are drawn: they are
+    left out of the config hash, so changing them reuses the stored runs.
+    """
+    meta = {"source": source, "affects_runs": affects_runs}
+    if isinstance(default, DDPGSettings):
+        return field(default_factory=lambda: default, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class ReacherFixedConfig:
+    """Reacher to a fixed point, paper §4.1.1, Fig. 2a, 3 and 8."""
+
+    env_id: str = param("rse/ReacherFixed-v0", "§4.1.1")
+    episode_steps: int = param(500, "§4.1.1: 500 steps per episode")
+    action_cost_weight: float = param(
+        0.05, "§4.1.1 writes r_env = −‖a‖ (w = 1); with it DDPG learns nothing (deviation 1)"
+    )
+    expert_episodes: int = param(
+        1000, "§4.1.1: expert trained with the dense reward for 1k episodes"
+    )
+    expert_seed: int = param(0, "not in the paper")
+    demo_episodes: int = param(2000, "§4.1.1: τ^2k, states of 2000 expert episodes")
+    demo_subset_episodes: int = param(1000, "§4.1.1: τ^1k, 1000 episodes of τ^2k at random")
+    demo_seed: int = param(1_000_000, "not in the paper: reset seeds of the demo episodes")
+    gm_hidden: tuple[int, ...] = param((400, 300, 400), "§4.1.1: 400-300-400, ReLU")
+    gm_batch_size: int = param(16, "§4.1.1")
+    gm_epochs: int = param(50, "§4.1.1")
+    gm_learning_rate: float = param(1e-3, "not in the paper: Adam's default")
+    alpha: float = param(100.0, "§4.1.1: α of the sparse reward, eq. 7")
+    beta: float = param(100.0, "§4.1.1: β of the GM rewards, eq. 8-11")
+    ddpg: DDPGSettings = param(DDPGSettings(), "§6.1 (see DDPGSettings)")
+    agent_episodes: int = param(1000, "not in the paper: training episodes per curve")
+    eval_every_episodes: int = param(10, "not in the paper")
+    eval_episodes: int = param(10, "not in the paper: start states of each evaluation")
+    eval_seed: int = param(10_000, "not in the paper")
+    final_evaluations: int = param(
+        3, "not in the paper: evaluations averaged for the final score", affects_runs=False
+    )
+    bc_epochs: int = param(10, "not in the paper")
+    bc_batch_size: int = param(256, "not in the paper")
+    bc_learning_rate: float = param(1e-3, "not in the paper")
+    map_grid: int = param(45, "Fig. 3: grid points per axis", affects_runs=False)
+    map_states: int = param(
+        1000, "Fig. 3: states averaged per end-effector position", affects_runs=False
+    )
+
+    experiment = "reacher_fixed"
+    variants = (
+        RewardVariant("dense", "Dense (6)", env_reward="dense"),
+        RewardVariant("sparse", "Sparse (7)", env_reward="sparse"),
+        RewardVariant("gm", "GM (8)", model="gm_2k"),
+        RewardVariant("gm_env", "GM with $r^{env}$ (9)", model="gm_2k", env_term=True),
+        RewardVariant("gm_1k", "GM 1000 episodes (10)", model="gm_1k", env_term=True),
+        RewardVariant("gm_action", "GM [state, action] (11)", model="gm_2k_action", env_term=True),
+        RewardVariant("bc", "Behaviour cloning", behaviour_cloning=True),
+    )
+    state_models = (
+        StateModelSpec("gm_2k", "gm", "all"),
+        StateModelSpec("gm_1k", "gm", "subset"),
+        StateModelSpec("gm_2k_action", "gm", "all", use_action=True),
+    )
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def hash(self) -> str:
+        """Hash of the fields that determine the runs (the store folder's suffix)."""
+        d = self.to_dict()
+        for f in dataclasses.fields(self):
+            if not f.metadata.get("affects_runs", True):
+                d.pop(f.name)
+        return config_hash(d)
+
+    @property
+    def eval_seeds(self) -> list[int]:
+        return list(range(self.eval_seed, self.eval_seed + self.eval_episodes))
+
+
+PROFILES: dict[str, dict[str, dict[str, Any]]] = {
+    "reacher_fixed": {
+        # the whole notebook in well under 3 minutes on 2 cores: checks the plumbing only
+        "smoke": {
+            "episode_steps": 100,
+            "expert_episodes": 10,
+            "demo_episodes": 20,
+            "demo_subset_episodes": 10,
+            "gm_batch_size": 256,
+            "gm_epochs": 3,
+            "agent_episodes": 4,
+            "eval_every_episodes": 2,
+            "eval_episodes": 2,
+            "bc_epochs": 2,
+            "final_evaluations": 1,
+            "map_grid": 15,
+            "map_states": 20,
+            "ddpg": {"buffer_size": 20_000, "learning_starts": 100},
+        },
+        # what the book shows: sized for ~1 h of 2 cores (see the reproducibility page)
+        "default": {
+            "expert_episodes": 80,
+            "gm_batch_size": 256,
+            "gm_epochs": 5,
+            "agent_episodes": 50,
+            "eval_every_episodes": 2,
+            "eval_episodes": 5,
+            "bc_epochs": 3,
+            "ddpg": {"buffer_size": 200_000},
+        },
+        # the paper's scale where it states one (§4.1.1, §6.1)
+        "paper": {},
+    }
+}
+
+CONFIGS: dict[str, type] = {"reacher_fixed": ReacherFixedConfig}
+
+
+def make_config(experiment: str, profile: str, **overrides: Any) -> ReacherFixedConfig:
+    """The frozen config of ``experiment`` at ``profile``, with single fields overridden
+    (``ddpg`` accepts a dict of :class:`DDPGSettings` fields)."""
+    if experiment not in CONFIGS:
+        raise RseInputError(f"unknown experiment {experiment!r}; known: {', '.join(CONFIGS)}")
+    if profile not in PROFILES[experiment]:
+        raise RseInputError(
+            f"unknown profile {profile!r}; known: {', '.join(PROFILES[experiment])}"
+        )
+    cls = CONFIGS[experiment]
+    fields = {f.name for f in dataclasses.fields(cls)}
+    values = {**PROFILES[experiment][profile]}
+    for k, v in overrides.items():
+        if k not in fields:
+            raise RseInputError(f"unknown config field {k!r} for {experiment}")
+        if k == "ddpg" and isinstance(v, dict):
+            v = {**values.get("ddpg", {}), **v}
+        values[k] = v
+    if "ddpg" in values and isinstance(values["ddpg"], dict):
+        try:
+            values["ddpg"] = DDPGSettings(**values["ddpg"])
+        except TypeError as e:
+            raise RseInputError(f"bad ddpg settings: {e}") from e
+    for k in ("gm_hidden",):
+        if k in values:
+            values[k] = tuple(values[k])
+    return cls(**values)
+
+
+def store_for(config: ReacherFixedConfig, profile: str, results: str | os.PathLike) -> ResultsStore:
+    return ResultsStore(results, config.experiment, profile, config.hash())
+
+
+def run_names(config: ReacherFixedConfig, seeds: Sequence[int]) -> list[str]:
+    return [f"{v.name}/seed-{s}" for v in config.variants for s in seeds]
+
+
+def make_env(config: ReacherFixedConfig, reward: str = "dense") -> gym.Env:
+    return gym.make(
+        config.env_id,
+        reward=reward,
+        action_cost_weight=config.action_cost_weight,
+        max_episode_steps=config.episode_steps,
+    )
+
+
+# -- expert ---------------------------------------------------------------------------
+
+
+def _load_actor(config: ReacherFixedConfig, path: Path) -> Callable[[np.ndarray], np.ndarray]:
+    """The expert's deterministic actor from its saved weights (``weights_only``)."""
+    env = make_vec_env(lambda: make_env(config), n_envs=1)
+    model = make_ddpg(env, dataclasses.replace(config.ddpg, buffer_size=1), seed=0)
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    model.policy.actor.load_state_dict(state)
+    actor = model.policy.actor.eval()
+
+    @torch.no_grad()
+    def act(obs: np.ndarray) -> np.ndarray:
+        batch = np.asarray(obs, dtype=np.float32)
+        out = actor(torch.as_tensor(batch.reshape(-1, batch.shape[-1]))).numpy()
+        return out.reshape(*batch.shape[:-1], out.shape[-1])
+
+    return act
+
+
+def ensure_expert(config: ReacherFixedConfig, store: ResultsStore, progress: bool = True):
+    """Train the expert (DDPG on the dense reward) unless the store has it.
+
+    Also measures the references of the normalized score on the evaluation seeds: the
+    mean end-effector distance of a uniformly random policy (score 0) and of the expert
+    (score 1).
+
+    Returns:
+        ``(actor, result)``: the expert's deterministic policy ``(…, 9) → (…, 2)`` and its
+        stored result (curve, references).
+    """
+    name = "expert"
+    if not store.is_done(name):
+        torch.set_num_threads(1)
+        with store.writing(name) as tmp:
+            env = make_vec_env(lambda: make_env(config, "dense"), n_envs=1, seed=config.expert_seed)
+            model = make_ddpg(env, config.ddpg, seed=config.expert_seed)
+            eval_env = make_env(config)
+            cb = EvalCurveCallback(
+                lambda pol: evaluate(eval_env, pol, config.eval_seeds).mean(),
+                config.eval_every_episodes,
+                progress,
+            )
+            model.learn(config.expert_episodes * config.episode_steps, callback=cb)
+            torch.save(model.policy.actor.state_dict(), tmp / "actor.pt")
+            rng = np.random.default_rng(config.eval_seed)
+            random_distance = evaluate(
+                eval_env, lambda _: rng.uniform(-1, 1, 2).astype(np.float32), config.eval_seeds
+            ).mean()
+            expert_distance = evaluate(eval_env, sb3_policy(model), config.eval_seeds).mean()
+            store.finish(
+                tmp,
+                {
+                    "curve": {
+                        "episode": [r[0] for r in cb.rows],
+                        "timesteps": [r[1] for r in cb.rows],
+                        "distance": [r[2] for r in cb.rows],
+                    },
+                    "random_distance": float(random_distance),
+                    "expert_distance": float(expert_distance),
+                },
+            )
+    return _load_actor(config, store.path(name) / "actor.pt"), store.result(name)
+
+
+# -- demonstrations -------------------------------------------------------------------
+
+
+def rollout(
+    config: ReacherFixedConfig,
+    policy: Callable[[np.ndarray], np.ndarray],
+    seeds: Sequence[int],
+    batch: int = 50,
+    progress: bool = True,
+) -> Demos:
+    """Record one episode per reset seed, stepping ``batch`` envs together so the policy
+    is called once per step for all of them. States and actions are kept."""
+    from tqdm.auto import tqdm
+
+    states, actions = [], []
+    seeds = list(seeds)
+    envs = [make_env(config) for _ in range(min(batch, len(seeds)))]
+    for start in tqdm(range(0, len(seeds), batch), desc="demos", disable=not progress, leave=False):
+        chunk = seeds[start : start + batch]
+        obs = np.stack([env.reset(seed=int(s))[0] for env, s in zip(envs, chunk)])
+        ep_s, ep_a = [[o] for o in obs], [[] for _ in chunk]
+        for _ in range(config.episode_steps):
+            act = policy(obs)
+            for i, env in enumerate(envs[: len(chunk)]):
+                o, _, terminated, truncated, _ = env.step(act[i])
+                ep_s[i].append(o)
+                ep_a[i].append(np.clip(act[i], -1, 1))
+                obs[i] = o
+        states += [np.stack(s) for s in ep_s]
+        actions += [np.stack(a) for a in ep_a]
+    for env in envs:
+        env.close()
+    return Demos.from_trajectories(states, actions, source="expert rollouts")
+
+
+def ensure_demos(
+    config: ReacherFixedConfig, store: ResultsStore, expert, progress: bool = True
+) -> Demos:
+    """τ^2k: the expert's ``demo_episodes`` episodes. The ``.npz`` is not committed (it is
+    regenerated from the committed expert); its checksum is, and a regeneration that does
+    not match it is an error."""
+    name = "demos"
+    seeds = range(config.demo_seed, config.demo_seed + config.demo_episodes)
+    if store.is_done(name):
+        recorded = store.result(name)["checksum"]
+        path = store.path(name) / "demos.npz"
+        if path.is_file():
+            demos = Demos.load(path)
+        else:
+            demos = rollout(config, expert, seeds, progress=progress)
+            if demos.checksum() != recorded:
+                raise RuntimeError(
+                    f"regenerated demonstrations differ from the recorded ones ({recorded[:12]}…)"
+                    f" in {store.path(name)}: the expert or the simulator changed"
+                )
+            demos.save(path)
+        return Demos.load(path, state_shape=(9,))
+    with store.writing(name) as tmp:
+        demos = rollout(config, expert, seeds, progress=progress)
+        demos.save(tmp / "demos.npz")
+        store.finish(
+            tmp,
+            {
+                "checksum": demos.checksum(),
+                "n_episodes": demos.n_episodes,
+                "n_transitions": demos.n_transitions,
+            },
+        )
+    return Demos.load(store.path(name) / "demos.npz", state_shape=(9,))
+
+
+def demo_subset(config: ReacherFixedConfig, demos: Demos) -> Demos:
+    """τ^1k: ``demo_subset_episodes`` of τ^2k at random (seeded)."""
+    return demos.subset(config.demo_subset_episodes, seed=config.demo_seed)
+
+
+# -- state models ---------------------------------------------------------------------
+
+
+def ensure_state_model(
+    config: ReacherFixedConfig,
+    store: ResultsStore,
+    spec: StateModelSpec,
+    demos: Demos,
+    progress: bool = True,
+) -> StateModel:
+    """Fit (or load) one of ``config.state_models``."""
+    name = f"models/{spec.name}"
+    if not store.is_done(name):
+        torch.set_num_threads(1)
+        data = demos if spec.demos == "all" else demo_subset(config, demos)
+        with store.writing(name) as tmp:
+            model = fit_state_model(
+                spec.kind,
+                data,
+                seed=0,
+                progress=progress,
+                hidden=list(config.gm_hidden),
+                batch_size=config.gm_batch_size,
+                epochs=config.gm_epochs,
+                learning_rate=config.gm_learning_rate,
+                use_action=spec.use_action,
+            )
+            model.save(tmp / "model.pt")
+            store.finish(tmp, {"losses": model.hyper["losses"], "n_episodes": data.n_episodes})
+    return load_state_model(store.path(name) / "model.pt")
+
+
+# -- agents ---------------------------------------------------------------------------
+
+
+def score_of(config: ReacherFixedConfig, expert_result: dict, distance: np.ndarray) -> np.ndarray:
+    return normalized_score(
+        distance, expert_result["random_distance"], expert_result["expert_distance"]
+    )
+
+
+def train_variant(
+    config: ReacherFixedConfig,
+    store: ResultsStore,
+    variant: RewardVariant,
+    seed: int,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Train (or load) one curve of the figure. The agent learns from the variant's
+    reward; it is always evaluated on the mean end-effector distance over
+    ``config.eval_seeds`` (the task's own measure), stored with its normalized score."""
+    name = f"{variant.name}/seed-{seed}"
+    if store.is_done(name):
+        return store.result(name)
+    torch.set_num_threads(1)
+    expert_result = store.result("expert")
+    eval_env = make_env(config)
+    with store.writing(name) as tmp:
+        if variant.behaviour_cloning:
+            demos = Demos.load(store.path("demos") / "demos.npz", state_shape=(9,))
+            states = np.concatenate([s[:-1] for s in demos.states])
+            actor = fit_bc(
+                states,
+                np.concatenate(demos.actions),
+                config.ddpg.net_arch,
+                config.bc_epochs,
+                config.bc_batch_size,
+                config.bc_learning_rate,
+                seed=seed,
+                progress=progress,
+            )
+            d = float(evaluate(eval_env, actor.act, config.eval_seeds).mean())
+            rows = [
+                (0, 0, d),
+                (config.agent_episodes, config.agent_episodes * config.episode_steps, d),
+            ]
+        else:
+            venv = make_vec_env(lambda: make_env(config, variant.env_reward), n_envs=1, seed=seed)
+            if variant.model is not None:
+                model = load_state_model(store.path(f"models/{variant.model}") / "model.pt")
+                reward = EstimatedReward(model, psi="tanh", scale=config.beta)
+                venv = VecEstimatedReward(venv, reward, "action_cost" if variant.env_term else None)
+            agent = make_ddpg(venv, config.ddpg, seed=seed)
+            cb = EvalCurveCallback(
+                lambda pol: evaluate(eval_env, pol, config.eval_seeds).mean(),
+                config.eval_every_episodes,
+                progress,
+            )
+            agent.learn(config.agent_episodes * config.episode_steps, callback=cb)
+            rows = cb.rows
+        distance = np.array([r[2] for r in rows])
+        store.finish(
+            tmp,
+            {
+                "variant": variant.name,
+                "seed": seed,
+                "episode": [r[0] for r in rows],
+                "timesteps": [r[1] for r in rows],
+                "distance": distance.tolist(),
+                "score": score_of(config, expert_result, distance).tolist(),
+            },
+        )
+    return store.result(name)
+
+
+def _train_variant_job(args: tuple) -> str:
+    config, root, profile, variant, seed = args
+    train_variant(config, store_for(config, profile, root), variant, seed, progress=False)
+    return f"{variant.name}/seed-{seed}"
+
+
+def run_experiment(
+    config: ReacherFixedConfig,
+    profile: str,
+    seeds: Sequence[int],
+    results: str | os.PathLike = DEFAULT_RESULTS,
+    jobs: int = 1,
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+) -> ResultsStore:
+    """Every step of the figure; finished steps are skipped, interrupted ones redone.
+
+    Args:
+        jobs: agent runs trained in parallel processes (one torch thread each).
+    """
+    store = store_for(config, profile, results)
+    expert, _ = ensure_expert(config, store, progress)
+    demos = ensure_demos(config, store, expert, progress)
+    for spec in config.state_models:
+        ensure_state_model(config, store, spec, demos, progress)
+    todo = [
+        (v, s) for v in config.variants for s in seeds if not store.is_done(f"{v.name}/seed-{s}")
+    ]
+    log(f"{store.dir}: {len(todo)} of {len(config.variants) * len(seeds)} runs to train")
+    if jobs <= 1:
+        for v, s in todo:
+            train_variant(config, store, v, s, progress)
+            log(f"done {v.name}/seed-{s}")
+    else:
+        with ProcessPoolExecutor(jobs, mp_context=get_context("spawn")) as pool:
+            args = [(config, str(results), profile, v, s) for v, s in todo]
+            for name in pool.map(_train_variant_job, args):
+                log(f"done {name}")
+    return store
+
+
+# -- reading the store back -----------------------------------------------------------
+
+#: Two normalized scores within this of each other count as "near" in the claim checks.
+NEAR = 0.1
+
+
+def load_curves(
+    config: ReacherFixedConfig, store: ResultsStore, seeds: Sequence[int], key: str = "score"
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """variant name → ``(episodes (n_points,), values (n_seeds, n_points))`` of every
+    variant whose runs are all done."""
+    out = {}
+    for v in config.variants:
+        names = [f"{v.name}/seed-{s}" for s in seeds]
+        if not all(store.is_done(n) for n in names):
+            continue
+        results = [store.result(n) for n in names]
+        out[v.name] = (np.array(results[0]["episode"]), np.array([r[key] for r in results]))
+    return out
+
+
+def final_scores(
+    curves: dict[str, tuple[np.ndarray, np.ndarray]], last: int
+) -> dict[str, np.ndarray]:
+    """variant → ``(n_seeds,)`` mean of the last ``last`` evaluations of each seed."""
+    return {k: y[:, -last:].mean(1) for k, (_, y) in curves.items()}
+
+
+def difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Mean of ``a − b`` over seeds (paired by seed) and its 95% t-interval half-width."""
+    from rse.plots import mean_interval
+
+    mean, half = mean_interval((np.asarray(a) - np.asarray(b))[:, None])
+    return float(mean[0]), float(half[0])
+
+
+def check_claims(final: dict[str, np.ndarray]) -> list[dict[str, Any]]:
+    """§4.1.1's findings, each tested on the final normalized scores.
+
+    "A above B": the 95% interval of the paired difference lies above 0. "A near B": its
+    mean is within :data:`NEAR`.
+    """
+
+    def above(a, b):
+        m, h = difference(final[a], final[b])
+        return m, h, m - h > 0
+
+    def near(a, b):
+        m, h = difference(final[a], final[b])
+        return m, h, abs(m) <= NEAR
+
+    claims = [
+        ("GM with r_env (9) reaches a score near the dense reward (6)", "gm_env", "dense", near),
+        ("GM with r_env (9) is far above the sparse reward (7)", "gm_env", "sparse", above),
+        ("GM on τ^2k (9) is above GM on τ^1k (10)", "gm_env", "gm_1k", above),
+        ("GM with r_env (9) is above GM [state, action] (11)", "gm_env", "gm_action", above),
+        ("Behaviour cloning is near the dense reward", "bc", "dense", near),
+    ]
+    out = []
+    for text, a, b, test in claims:
+        if a in final and b in final:
+            m, h, ok = test(a, b)
+            out.append(
+                {"claim": text, "a": a, "b": b, "difference": m, "interval": h, "holds": bool(ok)}
+            )
+    return out
+
+
+# -- tables for the book ----------------------------------------------------------------
+
+
+def config_table(config: ReacherFixedConfig) -> str:
+    """A markdown table of every field, its value and its source."""
+    rows = ["| field | value | source |", "|---|---|---|"]
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if isinstance(value, DDPGSettings):
+            value = ", ".join(f"{k}={v}" for k, v in dataclasses.asdict(value).items())
+        rows.append(f"| `{f.name}` | {value} | {f.metadata.get('source', '')} |")
+    return "\n".join(rows)
+
+
+def score_table(
+    final: dict[str, np.ndarray], distance: dict[str, np.ndarray], labels: dict[str, str]
+) -> str:
+    """Markdown: variant, final score mean ± 95% interval, final distance, per-seed scores."""
+    from rse.plots import mean_interval
+
+    rows = ["| reward | final score | final distance | per seed |", "|---|---|---|---|"]
+    for k, v in final.items():
+        m, h = mean_interval(v[:, None])
+        seeds = ", ".join(f"{x:.2f}" for x in v)
+        rows.append(
+            f"| {labels[k]} | {m[0]:.3f} ± {h[0]:.3f} | {distance[k].mean():.4f} | {seeds} |"
+        )
+    return "\n".join(rows)
+
+
+def claims_table(claims: list[dict[str, Any]]) -> str:
+    rows = ["| claim (§4.1.1) | A − B (final score) | holds here |", "|---|---|---|"]
+    for c in claims:
+        rows.append(
+            f"| {c['claim']} | {c['difference']:+.3f} ± {c['interval']:.3f} | "
+            f"{'yes' if c['holds'] else '**no**'} |"
+        )
+    return "\n".join(rows)

@@ -1,0 +1,98 @@
+"""State models: ``fit_state_model(kind, demos, **hyper)`` and ``load_state_model(path)``."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+import torch
+
+from rse.demos import Demos
+from rse.errors import RseInputError
+from rse.models.base import StateModel, load_payload
+from rse.models.generative import GenerativeModel
+
+#: kind → (class, default hyperparameters with the paper section they come from)
+STATE_MODELS: dict[str, tuple[type[StateModel], dict[str, Any]]] = {
+    "gm": (
+        GenerativeModel,
+        {
+            "hidden": [400, 300, 400],  # §4.1.1
+            "batch_size": 16,  # §4.1.1
+            "epochs": 50,  # §4.1.1
+            "learning_rate": 1e-3,  # not in the paper (Adam's default)
+            "use_action": False,  # True: eq. 11, GM on [s, a]
+        },
+    ),
+}
+
+
+def _build(kind: str, state_dim: int, hyper: dict[str, Any]) -> StateModel:
+    cls, _ = STATE_MODELS[kind]
+    return cls(state_dim, hyper)
+
+
+def fit_state_model(
+    kind: str, demos: Demos, *, seed: int = 0, progress: bool = True, **hyper: Any
+) -> StateModel:
+    """Fit a state model of ``kind`` to expert demonstrations.
+
+    Args:
+        kind: one of :data:`STATE_MODELS` (``"gm"``).
+        demos: the expert's state trajectories (and actions, for ``use_action``).
+        seed: seeds initialization and minibatch order.
+        progress: show a progress bar.
+        **hyper: overrides of the kind's defaults (see :data:`STATE_MODELS`).
+
+    Returns:
+        The fitted model, in eval mode; ``model.hyper["losses"]`` holds the loss per epoch.
+    """
+    if kind not in STATE_MODELS:
+        raise RseInputError(f"unknown state model {kind!r}; known: {', '.join(STATE_MODELS)}")
+    _, defaults = STATE_MODELS[kind]
+    unknown = set(hyper) - set(defaults)
+    if unknown:
+        raise RseInputError(f"unknown hyperparameter(s) for {kind!r}: {', '.join(sorted(unknown))}")
+    h = {**defaults, **hyper}
+    if len(demos.state_shape) != 1:
+        raise RseInputError(
+            f"{demos.source}: {kind!r} needs vector states, got {demos.state_shape}"
+        )
+    if h.get("use_action"):
+        if demos.actions is None:
+            raise RseInputError(f"{demos.source}: {kind!r} with use_action needs demo actions")
+        h["action_dim"] = int(np.prod(demos.action_shape))
+    torch.manual_seed(seed)  # the initial weights too
+    model = _build(kind, demos.state_shape[0], h)
+    history, next_state, action = demos.transitions(history=max(model.history_length, 1))
+    if model.history_length == 0 and not model.uses_action:
+        # a GM of states reconstructs every demonstrated state, s_0 included
+        x = y = demos.all_states()
+    else:
+        x, y = model.inputs_and_targets(history, action, next_state)
+    losses = model.fit_arrays(
+        x, y, h["epochs"], h["batch_size"], h["learning_rate"], seed=seed, progress=progress
+    )
+    model.hyper["losses"] = losses
+    model.hyper["seed"] = seed
+    model.hyper["demos"] = demos.source
+    return model
+
+
+def load_state_model(path: str | os.PathLike) -> StateModel:
+    """Load a model written by ``StateModel.save`` (``weights_only=True``)."""
+    payload = load_payload(path)
+    kind = payload["kind"]
+    if kind not in STATE_MODELS:
+        raise RseInputError(f"{path}: unknown state model kind {kind!r}")
+    try:
+        model = _build(kind, int(payload["state_dim"]), payload["hyper"])
+        model.load_state_dict(payload["state_dict"])
+    except (KeyError, RuntimeError) as e:
+        raise RseInputError(f"{path}: model file does not match its kind {kind!r} ({e})") from e
+    model.eval()
+    return model
+
+
+__all__ = ["STATE_MODELS", "GenerativeModel", "StateModel", "fit_state_model", "load_state_model"]

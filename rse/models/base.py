@@ -1,0 +1,168 @@
+"""The contract every state model keeps: fit, predict, save, load."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm.auto import tqdm
+
+from rse.errors import RseInputError
+
+
+class StateModel(nn.Module):
+    """A model of expert states whose error on an agent's transition gives the reward.
+
+    Subclasses set :attr:`kind` and :attr:`history_length` and implement :meth:`network`
+    (on normalized inputs) and :meth:`inputs_and_targets`. Inputs and outputs are in the
+    environment's units; the normalization of the demonstrations lives in buffers and is
+    saved with the weights.
+
+    Attributes:
+        kind: the name used by :func:`rse.fit_state_model`.
+        history_length: how many past states the model reads (0: none, as the GM).
+        uses_action: whether the action ``a_t`` is part of the input.
+    """
+
+    kind: ClassVar[str]
+    history_length: int = 0
+    uses_action: bool = False
+
+    def __init__(self, state_dim: int, in_dim: int, out_dim: int, hyper: dict[str, Any]) -> None:
+        super().__init__()
+        self.state_dim, self.in_dim, self.out_dim = state_dim, in_dim, out_dim
+        self.hyper = dict(hyper)
+        self.register_buffer("in_mean", torch.zeros(in_dim))
+        self.register_buffer("in_std", torch.ones(in_dim))
+        self.register_buffer("out_mean", torch.zeros(out_dim))
+        self.register_buffer("out_std", torch.ones(out_dim))
+
+    # -- what subclasses define ---------------------------------------------------
+    def network(self, z: torch.Tensor) -> torch.Tensor:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def inputs_and_targets(
+        self, history: np.ndarray, action: np.ndarray | None, next_state: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - abstract
+        """Model inputs ``(B, *in_shape)`` and the values they predict ``(B, out_dim)``
+        for a batch of transitions: ``history`` ``(B, n, *state_shape)`` (``n`` ≥
+        :attr:`history_length`), ``action`` ``(B, act_dim)``, ``next_state``
+        ``(B, *state_shape)``."""
+        raise NotImplementedError
+
+    # -- shared -------------------------------------------------------------------
+    @property
+    def input_shape(self) -> tuple[int, ...]:
+        return (self.in_dim,)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Prediction in environment units from raw inputs ``(B, *input_shape)``; keeps
+        gradients."""
+        z = (x - self.in_mean) / self.in_std
+        return self.out_mean + self.out_std * self.network(z)
+
+    @torch.no_grad()
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        """Eval-mode, no-grad prediction: ``(B, *input_shape)`` → ``(B, out_dim)``."""
+        x = np.asarray(x, dtype=np.float32)
+        if x.shape[1:] != self.input_shape:
+            raise ValueError(
+                f"{self.kind} model expects inputs of shape (B, {self.input_shape}), got {x.shape}"
+            )
+        was_training = self.training
+        self.eval()
+        out = self(torch.from_numpy(x)).numpy()
+        self.train(was_training)
+        return out
+
+    def prediction_error(
+        self, history: np.ndarray, action: np.ndarray | None, next_state: np.ndarray
+    ) -> np.ndarray:
+        """``‖target − prediction‖₂`` per transition, ``(B,)`` (the norm of eq. 3/5)."""
+        x, y = self.inputs_and_targets(history, action, next_state)
+        return np.linalg.norm(y - self.predict(x), axis=-1)
+
+    def fit_arrays(
+        self,
+        x: np.ndarray,
+        y: np.ndarray,
+        epochs: int,
+        batch_size: int,
+        learning_rate: float,
+        seed: int,
+        progress: bool = True,
+    ) -> list[float]:
+        """Minimize the mean squared error in environment units (eq. 2 / eq. 4 with a
+        Gaussian likelihood) with Adam. Sets the normalization from ``x`` and ``y``.
+
+        Returns:
+            The mean training loss of every epoch.
+        """
+        torch.manual_seed(seed)
+        gen = torch.Generator().manual_seed(seed)
+        xt = torch.as_tensor(x, dtype=torch.float32)
+        yt = torch.as_tensor(y, dtype=torch.float32)
+        flat = xt.reshape(-1, self.in_dim)
+        self.in_mean.copy_(flat.mean(0))
+        self.in_std.copy_(flat.std(0).clamp_min(1e-6))
+        self.out_mean.copy_(yt.mean(0))
+        self.out_std.copy_(yt.std(0).clamp_min(1e-6))
+        opt = torch.optim.Adam(self.parameters(), lr=learning_rate)
+        losses = []
+        self.train()
+        bar = tqdm(range(epochs), desc=f"fit {self.kind}", disable=not progress, leave=False)
+        for _ in bar:
+            perm = torch.randperm(len(xt), generator=gen)
+            total = 0.0
+            for i in range(0, len(xt), batch_size):
+                idx = perm[i : i + batch_size]
+                loss = ((self(xt[idx]) - yt[idx]) ** 2).sum(-1).mean()
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                total += float(loss.detach()) * len(idx)
+            losses.append(total / len(xt))
+            bar.set_postfix(loss=f"{losses[-1]:.3g}")
+        self.eval()
+        return losses
+
+    def save(self, path: str | os.PathLike) -> None:
+        """One file: the kind, the hyperparameters and the tensors (no pickled objects)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp")
+        payload = {
+            "kind": self.kind,
+            "state_dim": self.state_dim,
+            "hyper": self.hyper,
+            "state_dict": self.state_dict(),
+        }
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+
+
+def load_payload(path: str | os.PathLike) -> dict[str, Any]:
+    """Read a saved model with ``weights_only=True`` (tensors and plain data only)."""
+    path = Path(path)
+    if not path.is_file():
+        raise RseInputError(f"{path}: model file not found")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # torch raises several types for corrupt files
+        raise RseInputError(f"{path}: unreadable model file ({type(e).__name__})") from e
+    if not isinstance(payload, dict) or "kind" not in payload:
+        raise RseInputError(f"{path}: not an rse state-model file")
+    return payload
+
+
+def mlp(sizes: list[int]) -> nn.Sequential:
+    """Fully connected layers with ReLU between them and a linear output."""
+    layers: list[nn.Module] = []
+    for a, b in zip(sizes[:-2], sizes[1:-1]):
+        layers += [nn.Linear(a, b), nn.ReLU()]
+    layers.append(nn.Linear(sizes[-2], sizes[-1]))
+    return nn.Sequential(*layers)

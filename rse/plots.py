@@ -1,0 +1,128 @@
+"""Figures: learning curves with intervals over seeds, reward maps, demonstration scatter."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from scipy import stats  # noqa: E402
+
+
+def mean_interval(values: np.ndarray, confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+    """Mean over seeds and the half-width of its Student-t interval.
+
+    Args:
+        values: ``(n_seeds, n_points)``.
+
+    Returns:
+        ``(mean, half_width)``, each ``(n_points,)``; the half-width is 0 for one seed.
+    """
+    values = np.asarray(values, dtype=np.float64)
+    mean = values.mean(0)
+    n = values.shape[0]
+    if n < 2:
+        return mean, np.zeros_like(mean)
+    sem = values.std(0, ddof=1) / np.sqrt(n)
+    return mean, sem * stats.t.ppf(0.5 + confidence / 2, n - 1)
+
+
+def plot_curves(
+    ax: plt.Axes,
+    curves: dict[str, tuple[np.ndarray, np.ndarray]],
+    styles: dict[str, str] | None = None,
+) -> None:
+    """Mean and 95% interval of each labelled curve.
+
+    Args:
+        curves: label → ``(x (n_points,), y (n_seeds, n_points))``.
+        styles: label → matplotlib line style (the paper dashes hand-designed rewards).
+    """
+    for label, (x, y) in curves.items():
+        mean, half = mean_interval(y)
+        (line,) = ax.plot(x, mean, (styles or {}).get(label, "-"), label=label)
+        ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.2, lw=0)
+
+
+def provenance_caption(fig: plt.Figure, profile: str, n_seeds: int, commit: str) -> None:
+    """Every figure says which profile, how many seeds and which commit produced it."""
+    fig.text(
+        0.01,
+        0.005,
+        f"profile {profile} · {n_seeds} seed(s) · commit {commit[:12]}",
+        fontsize=7,
+        color="0.4",
+        ha="left",
+        va="bottom",
+    )
+
+
+def reward_map(
+    reward_of_states: Callable[[np.ndarray], np.ndarray],
+    make_states: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    grid: np.ndarray,
+    reach: float,
+) -> np.ndarray:
+    """Average reward per end-effector position (Fig. 3).
+
+    Args:
+        reward_of_states: ``(N, state_dim)`` → ``(N,)``.
+        make_states: ``(ee positions (G, 2), rng)`` → ``(G, K, state_dim)`` states whose
+            end effector is at each position.
+        grid: ``(n,)`` coordinates of the square grid.
+        reach: positions farther than this from the origin are left NaN.
+
+    Returns:
+        ``(n, n)`` map indexed ``[y, x]``.
+    """
+    xx, yy = np.meshgrid(grid, grid)
+    pts = np.stack([xx.ravel(), yy.ravel()], -1)
+    inside = np.linalg.norm(pts, axis=1) <= reach
+    out = np.full(len(pts), np.nan)
+    states = make_states(pts[inside], np.random.default_rng(0))
+    g, k, d = states.shape
+    out[inside] = reward_of_states(states.reshape(g * k, d)).reshape(g, k).mean(1)
+    return out.reshape(len(grid), len(grid))
+
+
+def show_reward_maps(
+    maps: dict[str, np.ndarray], grid: np.ndarray, target: Sequence[float], shared: Sequence[str]
+) -> plt.Figure:
+    """Panels of Fig. 3; the maps named in ``shared`` share one colour scale."""
+    fig, axes = plt.subplots(1, len(maps), figsize=(3.2 * len(maps), 3.2), squeeze=False)
+    ext = (grid[0], grid[-1], grid[0], grid[-1])
+    lo = min(np.nanmin(maps[k]) for k in shared) if shared else None
+    hi = max(np.nanmax(maps[k]) for k in shared) if shared else None
+    for ax, (title, m) in zip(axes[0], maps.items()):
+        kw = {"vmin": lo, "vmax": hi} if title in shared else {}
+        im = ax.imshow(m, origin="lower", extent=ext, cmap="Blues", **kw)
+        ax.plot(*target, "o", color="red", ms=5)
+        ax.set_title(title, fontsize=9)
+        ax.set_xticks([-0.2, 0, 0.2])
+        ax.set_yticks([-0.2, 0, 0.2])
+        fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
+    return fig
+
+
+def draw_reacher(theta: np.ndarray, target: Sequence[float], size: int = 240) -> np.ndarray:
+    """An ``(size, size, 3)`` uint8 picture of the arm (blue), end effector (green) and
+    target (red), as the paper's Fig. 1."""
+    from rse.envs.reacher import forward_kinematics
+
+    p2, p_ee = forward_kinematics(theta[0], theta[1])
+    fig = plt.figure(figsize=(size / 80, size / 80), dpi=80)
+    ax = fig.add_axes([0, 0, 1, 1])
+    ax.plot([0, p2[0], p_ee[0]], [0, p2[1], p_ee[1]], "-", color="tab:blue", lw=4)
+    ax.plot(*p_ee, "o", color="tab:green", ms=7)
+    ax.plot(*target, "o", color="red", ms=6)
+    ax.set_xlim(-0.3, 0.3)
+    ax.set_ylim(-0.3, 0.3)
+    ax.set_aspect("equal")
+    ax.axis("off")
+    fig.canvas.draw()
+    img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    plt.close(fig)
+    return img

@@ -1,0 +1,177 @@
+"""Every reward of the paper in one place, and the wrappers that put a learned one in
+place of the environment's."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+
+from rse.models.base import StateModel
+
+# -- hand-designed rewards (§4.1.1) ---------------------------------------------------
+
+
+def action_cost(action: np.ndarray, weight: float) -> np.ndarray:
+    """``r_env = −w‖a‖₂`` (§4.1.1 with w = 1; see ``rse.envs.reacher.ACTION_COST_WEIGHT``),
+    ``(..., act_dim)`` → ``(...)``."""
+    return -weight * np.linalg.norm(np.asarray(action, dtype=np.float64), axis=-1)
+
+
+def dense_reward(distance: np.ndarray, action: np.ndarray, weight: float) -> np.ndarray:
+    """Eq. 6: ``−‖p_ee − p_tgt‖ + r_env``."""
+    return -np.asarray(distance) + action_cost(action, weight)
+
+
+def sparse_reward(
+    distance: np.ndarray, action: np.ndarray, weight: float, alpha: float = 100.0
+) -> np.ndarray:
+    """Eq. 7: ``−tanh(α‖p_ee − p_tgt‖) + r_env`` (α = 100)."""
+    return -np.tanh(alpha * np.asarray(distance)) + action_cost(action, weight)
+
+
+def normalized_score(value: np.ndarray, worst: float, best: float) -> np.ndarray:
+    """Fig. 2's normalization: ``worst`` ↦ 0, ``best`` ↦ 1 (linear, not clipped)."""
+    return (np.asarray(value, dtype=np.float64) - worst) / (best - worst)
+
+
+# -- estimated rewards (eq. 3, 5, 8-11) -------------------------------------------------
+
+#: ψ of eq. 3/5, applied to ``x = −scale·‖s_{t+1} − prediction‖``.
+PSI: dict[str, Callable[[np.ndarray], np.ndarray]] = {
+    "tanh": np.tanh,  # eq. 8-17: tanh(−β‖·‖) = −tanh(β‖·‖)
+    "gaussian": np.exp,  # eq. 19, 20, 22: exp(−‖·‖ / 2σ²), i.e. scale = 1 / (2σ²)
+    "linear": lambda x: x,
+}
+
+
+class EstimatedReward:
+    """``r_t = ψ(−scale · ‖target − prediction‖₂)`` for a fitted :class:`StateModel`.
+
+    For a GM the target is ``s_{t+1}`` (or ``[s_{t+1}, a_t]``) and the prediction its
+    reconstruction (eq. 3, 8-11); for a predictor the target is ``s_{t+1}`` and the
+    prediction ``h(s_t)`` (eq. 5).
+
+    Args:
+        model: the state model.
+        psi: a key of :data:`PSI`.
+        scale: β (or γ, or 1/(2σ²)) of the paper's equation.
+    """
+
+    def __init__(self, model: StateModel, psi: str = "tanh", scale: float = 1.0) -> None:
+        if psi not in PSI:
+            raise ValueError(f"unknown psi {psi!r}; known: {', '.join(PSI)}")
+        self.model, self.psi, self.scale = model, psi, float(scale)
+
+    @property
+    def history_length(self) -> int:
+        return self.model.history_length
+
+    def __call__(
+        self, history: np.ndarray, action: np.ndarray | None, next_state: np.ndarray
+    ) -> np.ndarray:
+        """Batched reward.
+
+        Args:
+            history: ``(B, n, *state_shape)`` states up to ``s_t`` (``n`` ≥ the model's
+                :attr:`history_length`; ignored by a GM).
+            action: ``(B, act_dim)``, ``a_t``.
+            next_state: ``(B, *state_shape)``, ``s_{t+1}``.
+
+        Returns:
+            ``(B,)`` float64 rewards.
+        """
+        error = self.model.prediction_error(history, action, next_state)
+        return PSI[self.psi](-self.scale * error.astype(np.float64))
+
+
+# -- wrappers -------------------------------------------------------------------------
+
+
+class _History:
+    """Per-env windows of the last ``n`` states, padded at episode start with ``s_0``."""
+
+    def __init__(self, n: int) -> None:
+        self.n = max(n, 1)
+        self.buf: np.ndarray | None = None
+
+    def reset(self, obs: np.ndarray, which: np.ndarray | None = None) -> None:
+        obs = np.asarray(obs, dtype=np.float32)
+        if self.buf is None or which is None:
+            self.buf = np.repeat(obs[:, None], self.n, axis=1)
+        else:
+            self.buf[which] = np.repeat(obs[which][:, None], self.n, axis=1)
+
+    def push(self, obs: np.ndarray) -> None:
+        self.buf = np.concatenate([self.buf[:, 1:], np.asarray(obs, np.float32)[:, None]], 1)
+
+
+class EstimatedRewardWrapper(gym.Wrapper):
+    """Replace a gymnasium env's reward with an :class:`EstimatedReward`.
+
+    The env's own reward moves to ``info["env_reward"]`` and the estimated one to
+    ``info["estimated_reward"]``. If ``env_term`` names an ``info`` key (``"action_cost"``
+    for the r_env of eq. 9-11), that value is added to the estimated reward.
+    """
+
+    def __init__(self, env: gym.Env, reward: EstimatedReward, env_term: str | None = None):
+        super().__init__(env)
+        self.reward_fn, self.env_term = reward, env_term
+        self._history = _History(reward.history_length)
+
+    def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        self._history.reset(obs[None])
+        return obs, info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        obs, env_reward, terminated, truncated, info = self.env.step(action)
+        estimated = float(
+            self.reward_fn(self._history.buf, np.asarray(action)[None], np.asarray(obs)[None])[0]
+        )
+        info = {**info, "env_reward": env_reward, "estimated_reward": estimated}
+        reward = estimated + (float(info[self.env_term]) if self.env_term else 0.0)
+        self._history.push(obs[None])
+        return obs, reward, terminated, truncated, info
+
+
+class VecEstimatedReward(VecEnvWrapper):
+    """The VecEnv form of :class:`EstimatedRewardWrapper`: one batched model call per
+    step for all envs. Uses ``infos[i]["terminal_observation"]`` as ``s_{t+1}`` of an
+    episode's last step, and restarts that env's history at the reset observation."""
+
+    def __init__(self, venv: VecEnv, reward: EstimatedReward, env_term: str | None = None):
+        super().__init__(venv)
+        self.reward_fn, self.env_term = reward, env_term
+        self._history = _History(reward.history_length)
+        self._actions: np.ndarray | None = None
+
+    def reset(self) -> np.ndarray:
+        obs = self.venv.reset()
+        self._history.reset(obs)
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+        self.venv.step_async(actions)
+
+    def step_wait(self):
+        obs, env_rewards, dones, infos = self.venv.step_wait()
+        next_state = np.array(obs, dtype=np.float32, copy=True)
+        for i, done in enumerate(dones):
+            if done:
+                next_state[i] = infos[i]["terminal_observation"]
+        estimated = self.reward_fn(self._history.buf, self._actions, next_state)
+        rewards = estimated.copy()
+        for i, info in enumerate(infos):
+            info["env_reward"] = float(env_rewards[i])
+            info["estimated_reward"] = float(estimated[i])
+            if self.env_term:
+                rewards[i] += float(info[self.env_term])
+        self._history.push(next_state)
+        if np.any(dones):
+            self._history.reset(obs, which=np.asarray(dones, dtype=bool))
+        return obs, rewards.astype(np.float32), dones, infos

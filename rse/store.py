@@ -1,0 +1,175 @@
+"""The results store: one folder per finished run, written atomically.
+
+Layout::
+
+    <root>/<experiment>/<profile>-<config hash>/<name>/
+
+where ``name`` is a run (``<reward variant>/seed-<k>``) or a shared artifact
+(``expert``, ``models/gm_2k``, ...). A folder is built under a hidden temporary name and
+renamed into place only when complete, so a killed run leaves nothing that looks
+finished; the next invocation removes the leftover and redoes the run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import platform
+import shutil
+import subprocess
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+RESULT_FILE = "result.json"
+PROVENANCE_FILE = "provenance.json"
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+def _git_commit() -> str:
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", "rse"],
+            cwd=REPO_ROOT,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+        return commit + ("-dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def _lock_hash() -> str:
+    lock = REPO_ROOT / "environment.lock"
+    if not lock.is_file():
+        return "unknown"
+    return hashlib.sha256(lock.read_bytes()).hexdigest()[:16]
+
+
+def provenance(wall_time_s: float) -> dict[str, Any]:
+    """Commit, lock hash, versions and wall time of a run."""
+    import gymnasium
+    import numpy
+    import stable_baselines3
+    import torch
+
+    return {
+        "git_commit": _git_commit(),
+        "environment_lock_sha256": _lock_hash(),
+        "python": platform.python_version(),
+        "versions": {
+            "torch": torch.__version__,
+            "numpy": numpy.__version__,
+            "gymnasium": gymnasium.__version__,
+            "stable_baselines3": stable_baselines3.__version__,
+        },
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores",
+        "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "wall_time_s": round(wall_time_s, 2),
+    }
+
+
+def write_json(path: Path, obj: Any) -> None:
+    """Write JSON atomically (temporary file, then rename)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(obj, indent=1, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def _pid_alive(tmp: Path) -> bool:
+    """Whether the process that owns a temporary run folder (``...-<pid>``) still lives."""
+    try:
+        pid = int(tmp.name.rsplit("-", 1)[1])
+        os.kill(pid, 0)
+    except (ValueError, IndexError, ProcessLookupError):
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+@dataclass(frozen=True)
+class RunStatus:
+    name: str
+    state: str  # "done", "running", "interrupted" (redone on the next run) or "pending"
+    wall_time_s: float | None = None
+
+
+class ResultsStore:
+    """One experiment's folder of one profile and config (see the module docstring)."""
+
+    def __init__(self, root: str | os.PathLike, experiment: str, profile: str, config_hash: str):
+        self.root = Path(root)
+        self.dir = self.root / experiment / f"{profile}-{config_hash}"
+
+    def path(self, name: str) -> Path:
+        return self.dir / name
+
+    def is_done(self, name: str) -> bool:
+        return (self.path(name) / RESULT_FILE).is_file()
+
+    def result(self, name: str) -> dict[str, Any]:
+        return json.loads((self.path(name) / RESULT_FILE).read_text())
+
+    def _tmp_prefix(self, name: str) -> str:
+        return f".tmp-{Path(name).name}-"
+
+    @contextlib.contextmanager
+    def writing(self, name: str) -> Iterator[Path]:
+        """Yield an empty temporary folder; on success it becomes ``path(name)``.
+
+        The body must write ``result.json`` (via :meth:`finish`); on any exception or
+        signal the temporary folder is removed, and after a ``kill -9`` it is left with a
+        ``.tmp-`` name that :meth:`is_done` ignores and the next call removes.
+        """
+        final = self.path(name)
+        final.parent.mkdir(parents=True, exist_ok=True)
+        for stale in final.parent.glob(self._tmp_prefix(name) + "*"):
+            if not _pid_alive(stale):
+                shutil.rmtree(stale, ignore_errors=True)
+        tmp = final.parent / f"{self._tmp_prefix(name)}{os.getpid()}"
+        tmp.mkdir()
+        start = time.time()
+        try:
+            yield tmp
+            if not (tmp / RESULT_FILE).is_file():
+                raise RuntimeError(f"run {name} finished without writing {RESULT_FILE}")
+            write_json(tmp / PROVENANCE_FILE, provenance(time.time() - start))
+            if final.exists():
+                shutil.rmtree(final)
+            os.rename(tmp, final)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+
+    @staticmethod
+    def finish(tmp: Path, result: dict[str, Any]) -> None:
+        write_json(tmp / RESULT_FILE, result)
+
+    def status(self, names: list[str]) -> list[RunStatus]:
+        out = []
+        for name in names:
+            p = self.path(name)
+            if self.is_done(name):
+                prov = json.loads((p / PROVENANCE_FILE).read_text())
+                out.append(RunStatus(name, "done", prov.get("wall_time_s")))
+            elif tmps := list(p.parent.glob(self._tmp_prefix(name) + "*")):
+                running = any(_pid_alive(t) for t in tmps)
+                out.append(RunStatus(name, "running" if running else "interrupted"))
+            else:
+                out.append(RunStatus(name, "pending"))
+        return out
+
+
+def config_hash(config: dict[str, Any]) -> str:
+    """Eight hex digits of the sha256 of a config's canonical JSON."""
+    blob = json.dumps(config, sort_keys=True, default=str).encode()
+    return hashlib.sha256(blob).hexdigest()[:8]

@@ -1,0 +1,218 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from rse import EstimatedReward, EstimatedRewardWrapper, VecEstimatedReward
+from rse.errors import RseInputError
+from rse.models import fit_state_model, load_state_model
+from rse.rewards import dense_reward, normalized_score, sparse_reward
+
+GM_FAST = {"epochs": 15, "batch_size": 64}
+EP5 = {"max_episode_steps": 5}  # short episodes, so that tests cross episode boundaries
+
+
+@pytest.fixture(scope="module")
+def gm(expert_demos):
+    return fit_state_model("gm", expert_demos, seed=0, progress=False, **GM_FAST)
+
+
+@pytest.fixture(scope="module")
+def gm_action(expert_demos):
+    return fit_state_model("gm", expert_demos, seed=0, progress=False, use_action=True, **GM_FAST)
+
+
+def trajectory_rewards(reward: EstimatedReward, demos) -> np.ndarray:
+    """Mean estimated reward of each trajectory."""
+    out = []
+    for s, a in zip(demos.states, demos.actions):
+        out.append(reward(s[:-1, None], a, s[1:]).mean())
+    return np.array(out)
+
+
+def permutation_p_value(a: np.ndarray, b: np.ndarray, n: int = 5000, seed: int = 0) -> float:
+    """One-sided p of mean(a) − mean(b) under random relabelling."""
+    rng = np.random.default_rng(seed)
+    observed = a.mean() - b.mean()
+    pooled = np.concatenate([a, b])
+    count = 0
+    for _ in range(n):
+        rng.shuffle(pooled)
+        count += pooled[: len(a)].mean() - pooled[len(a) :].mean() >= observed
+    return (count + 1) / (n + 1)
+
+
+@pytest.mark.parametrize("which", ["gm", "gm_action"])
+def test_gm_ranks_expert_above_random(which, request, heldout_expert_demos, random_demos):
+    model = request.getfixturevalue(which)
+    reward = EstimatedReward(model, psi="tanh", scale=100.0)
+    expert = trajectory_rewards(reward, heldout_expert_demos)
+    rand = trajectory_rewards(reward, random_demos)
+    assert permutation_p_value(expert, rand) < 0.01
+
+
+def test_gm_loss_falls(gm):
+    losses = gm.hyper["losses"]
+    assert losses[-1] < 0.5 * losses[0]
+
+
+def test_fit_is_seeded(expert_demos):
+    a = fit_state_model("gm", expert_demos, seed=3, progress=False, epochs=1, batch_size=256)
+    b = fit_state_model("gm", expert_demos, seed=3, progress=False, epochs=1, batch_size=256)
+    x = expert_demos.all_states()[:50]
+    np.testing.assert_array_equal(a.predict(x), b.predict(x))
+
+
+def test_save_load_round_trip(gm_action, tmp_path, expert_demos):
+    gm_action.save(tmp_path / "m.pt")
+    back = load_state_model(tmp_path / "m.pt")
+    w, n, a = expert_demos.transitions()
+    np.testing.assert_array_equal(
+        gm_action.prediction_error(w[:64], a[:64], n[:64]),
+        back.prediction_error(w[:64], a[:64], n[:64]),
+    )
+    assert back.uses_action and back.hyper["hidden"] == [400, 300, 400]
+
+
+def test_load_rejects_bad_files(tmp_path):
+    with pytest.raises(RseInputError, match="not found"):
+        load_state_model(tmp_path / "none.pt")
+    (tmp_path / "junk.pt").write_bytes(b"not a model")
+    with pytest.raises(RseInputError, match="junk.pt: unreadable"):
+        load_state_model(tmp_path / "junk.pt")
+
+
+class Arbitrary:
+    """Any class: weights_only loading must refuse to unpickle it."""
+
+
+def test_load_refuses_pickled_objects(tmp_path):
+    torch.save({"kind": "gm", "obj": Arbitrary()}, tmp_path / "evil.pt")
+    with pytest.raises(RseInputError, match="evil.pt: unreadable"):
+        load_state_model(tmp_path / "evil.pt")
+
+
+def test_predict_checks_shape(gm):
+    with pytest.raises(ValueError, match="expects inputs of shape"):
+        gm.predict(np.zeros((3, 5)))
+
+
+def test_forward_keeps_gradients(gm):
+    x = torch.zeros(2, 9, requires_grad=True)
+    gm(x).sum().backward()
+    assert x.grad is not None and torch.any(x.grad != 0)
+
+
+def test_unknown_kind_and_hyper(expert_demos):
+    with pytest.raises(RseInputError, match="unknown state model 'vae'"):
+        fit_state_model("vae", expert_demos)
+    with pytest.raises(RseInputError, match="unknown hyperparameter"):
+        fit_state_model("gm", expert_demos, widht=3)
+
+
+def test_gm_action_needs_actions(expert_demos):
+    from rse.demos import Demos
+
+    no_actions = Demos.from_trajectories(list(expert_demos.states))
+    with pytest.raises(RseInputError, match="needs demo actions"):
+        fit_state_model("gm", no_actions, use_action=True)
+
+
+@pytest.mark.parametrize("psi, expected", [("tanh", np.tanh), ("gaussian", np.exp)])
+def test_psi(gm, psi, expected, expert_demos):
+    w, n, a = expert_demos.transitions()
+    r = EstimatedReward(gm, psi=psi, scale=7.0)(w[:20], a[:20], n[:20])
+    err = gm.prediction_error(w[:20], a[:20], n[:20])
+    np.testing.assert_allclose(r, expected(-7.0 * err), rtol=1e-6)
+
+
+def test_hand_designed_rewards():
+    a = np.array([[0.6, 0.8]])
+    assert dense_reward(np.array([0.2]), a, weight=1.0)[0] == pytest.approx(-1.2)
+    assert dense_reward(np.array([0.2]), a, weight=0.05)[0] == pytest.approx(-0.25)
+    assert sparse_reward(np.array([0.2]), a, weight=1.0)[0] == pytest.approx(-np.tanh(20) - 1.0)
+    assert normalized_score(0.1, worst=0.2, best=0.0) == pytest.approx(0.5)
+
+
+def _run(env, actions, seed=0):
+    """Step through ``actions``, resetting (unseeded, as a VecEnv does) at episode ends."""
+    obs, _ = env.reset(seed=seed)
+    out = []
+    for act in actions:
+        obs, r, term, trunc, info = env.step(act)
+        out.append((obs, r, info))
+        if term or trunc:
+            env.reset()
+    return out
+
+
+def test_wrapper_replaces_reward_and_keeps_original(gm):
+    acts = np.random.default_rng(0).uniform(-1, 1, (30, 2)).astype(np.float32)
+    plain = _run(gym.make("rse/ReacherFixed-v0"), acts)
+    reward = EstimatedReward(gm, psi="tanh", scale=100.0)
+    for env_term in (None, "action_cost"):
+        wrapped = _run(
+            EstimatedRewardWrapper(gym.make("rse/ReacherFixed-v0"), reward, env_term), acts
+        )
+        for (o1, r1, _), (o2, r2, info), a in zip(plain, wrapped, acts):
+            np.testing.assert_array_equal(o1, o2)
+            assert info["env_reward"] == r1  # the original is kept
+            expected = float(reward(o2[None, None], a[None], o2[None])[0])
+            assert info["estimated_reward"] == pytest.approx(expected)
+            extra = -0.05 * np.linalg.norm(np.clip(a, -1, 1)) if env_term else 0.0
+            assert r2 == pytest.approx(expected + extra, abs=1e-6)  # and really replaced
+            assert r2 != pytest.approx(r1)
+
+
+def test_vec_wrapper_matches_single_env_wrapper(gm):
+    """Two envs in one VecEnv across an episode boundary give the same rewards as the
+    gymnasium wrapper, with one model call per step."""
+    reward = EstimatedReward(gm, psi="tanh", scale=100.0)
+    calls = []
+    original = gm.prediction_error
+
+    def counting(*args):
+        calls.append(len(args[2]))
+        return original(*args)
+
+    steps = 12
+    venv = VecEstimatedReward(
+        make_vec_env("rse/ReacherFixed-v0", n_envs=2, seed=7, env_kwargs=EP5), reward, "action_cost"
+    )
+    rng = np.random.default_rng(1)
+    acts = rng.uniform(-1, 1, (steps, 2, 2)).astype(np.float32)
+    gm.prediction_error = counting
+    try:
+        venv.reset()
+        vec_rewards = []
+        for t in range(steps):
+            _, r, _, infos = venv.step(acts[t])
+            vec_rewards.append(r)
+    finally:
+        gm.prediction_error = original
+    assert calls == [2] * steps
+    for i in range(2):
+        env = EstimatedRewardWrapper(gym.make("rse/ReacherFixed-v0", **EP5), reward, "action_cost")
+        single = _run(env, acts[:, i], seed=7 + i)
+        np.testing.assert_allclose(
+            [v[i] for v in vec_rewards], [r for _, r, _ in single], rtol=1e-5, atol=1e-6
+        )
+
+
+def test_vec_wrapper_uses_terminal_observation(gm):
+    reward = EstimatedReward(gm, psi="tanh", scale=100.0)
+    env = gym.make("rse/ReacherFixed-v0", max_episode_steps=3)
+    venv = VecEstimatedReward(DummyVecEnv([lambda: env]), reward)
+    venv.seed(0)
+    venv.reset()
+    a = np.zeros((1, 2), dtype=np.float32)
+    for _ in range(2):
+        venv.step(a)
+    obs, r, done, infos = venv.step(a)
+    assert done[0]
+    term = infos[0]["terminal_observation"]
+    assert not np.array_equal(term, obs[0])  # obs is already the next episode's reset
+    expected = reward(term[None, None], a, term[None])[0]
+    assert r[0] == pytest.approx(expected, abs=1e-6)

@@ -1,0 +1,102 @@
+"""Each notebook end to end at the smoke profile through papermill, then an nbval-lax
+pass over the same (already populated) results store."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import jupytext
+import numpy as np
+import papermill
+import pytest
+
+from rse.experiments import CONFIGS
+
+ROOT = Path(__file__).resolve().parent.parent
+NOTEBOOKS = {"01_reacher_fixed": "reacher_fixed"}
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def test_every_notebook_is_listed_and_paired():
+    sources = sorted(p.stem for p in (ROOT / "notebooks").glob("[0-9]*.py"))
+    assert sources == sorted(NOTEBOOKS)
+    for name in sources:
+        py = jupytext.read(ROOT / "notebooks" / f"{name}.py")
+        ipynb = jupytext.read(ROOT / "notebooks" / f"{name}.ipynb")
+        assert [c.source for c in py.cells] == [c.source for c in ipynb.cells], (
+            f"notebooks/{name}.ipynb is out of sync: run jupytext --sync notebooks/{name}.py"
+        )
+
+
+@pytest.fixture(scope="module", params=sorted(NOTEBOOKS))
+def executed(request, tmp_path_factory):
+    name = request.param
+    tmp = tmp_path_factory.mktemp(name)
+    src = tmp / f"{name}.ipynb"
+    jupytext.write(jupytext.read(ROOT / "notebooks" / f"{name}.py"), src)
+    params = {
+        "profile": "smoke",
+        "seeds": 2,
+        "results_dir": str(tmp / "results"),
+        "figures_dir": str(tmp / "figures"),
+    }
+    papermill.execute_notebook(
+        str(src),
+        str(tmp / "out.ipynb"),
+        parameters=params,
+        kernel_name="python3",
+        cwd=str(ROOT),
+        progress_bar=False,
+    )
+    return name, tmp, params, src
+
+
+@pytest.mark.notebook
+def test_notebook_writes_headline_and_figures(executed):
+    name, tmp, params, _ = executed
+    headline = json.loads((tmp / "figures" / "headline.json").read_text())
+    config = CONFIGS[NOTEBOOKS[name]]
+    assert headline["profile"] == "smoke" and headline["seeds"] == 2
+    assert set(headline["final_score"]) == {v.name for v in config.variants}
+    for v in headline["final_score"].values():
+        assert len(v["per_seed"]) == 2 and np.all(np.isfinite(v["per_seed"]))
+    assert len(headline["claims"]) == 5
+    assert all(isinstance(c["holds"], bool) for c in headline["claims"])
+    for fig in ("fig2a_scores.png", "fig3_reward_maps.png", "fig8_demonstrations.png"):
+        blob = (tmp / "figures" / fig).read_bytes()
+        assert blob.startswith(PNG) and len(blob) > 10_000, fig
+    # the store holds every run, finished
+    runs = list((tmp / "results").glob("*/*/*/seed-*/result.json"))
+    assert len(runs) == 2 * len(config.variants)
+
+
+@pytest.mark.notebook
+def test_notebook_nbval_lax(executed):
+    """nbval-lax on the notebook with the smoke parameters; the runs are in the store."""
+    name, tmp, params, src = executed
+    prepared = tmp / f"{name}.nbval.ipynb"
+    papermill.execute_notebook(
+        str(src), str(prepared), parameters=params, prepare_only=True, kernel_name="python3"
+    )
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "--nbval-lax",
+            "-q",
+            "-p",
+            "no:cacheprovider",
+            "--rootdir",
+            str(tmp),
+            str(prepared),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]

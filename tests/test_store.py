@@ -1,0 +1,79 @@
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from rse.store import ResultsStore, config_hash
+
+
+def _store(root):
+    return ResultsStore(root, "exp", "smoke", "abcd1234")
+
+
+def test_finished_run_is_stored_with_provenance(tmp_path):
+    store = _store(tmp_path)
+    with store.writing("dense/seed-0") as tmp:
+        store.finish(tmp, {"score": [0.1, 0.5]})
+    assert store.is_done("dense/seed-0")
+    assert store.result("dense/seed-0") == {"score": [0.1, 0.5]}
+    prov = (store.path("dense/seed-0") / "provenance.json").read_text()
+    for key in ("git_commit", "environment_lock_sha256", "versions", "wall_time_s"):
+        assert key in prov
+    assert [s.state for s in store.status(["dense/seed-0", "dense/seed-1"])] == ["done", "pending"]
+
+
+def test_exception_leaves_nothing(tmp_path):
+    store = _store(tmp_path)
+    with pytest.raises(KeyboardInterrupt):
+        with store.writing("dense/seed-0") as tmp:
+            (tmp / "half.json").write_text("{")
+            raise KeyboardInterrupt
+    assert not store.is_done("dense/seed-0")
+    assert list(store.path("dense").iterdir()) == []
+
+
+def test_body_must_write_a_result(tmp_path):
+    store = _store(tmp_path)
+    with pytest.raises(RuntimeError, match="without writing result.json"):
+        with store.writing("x"):
+            pass
+    assert not store.is_done("x")
+
+
+def test_killed_run_is_redone(tmp_path):
+    """kill -9 in the middle of a run: nothing looks finished, status says interrupted,
+    and the next invocation redoes the run and removes the leftover."""
+    code = textwrap.dedent(
+        f"""
+        import time
+        from rse.store import ResultsStore
+        store = ResultsStore({str(tmp_path)!r}, "exp", "smoke", "abcd1234")
+        with store.writing("dense/seed-0") as tmp:
+            (tmp / "curve.partial").write_text("1,2,3")
+            print("writing", flush=True)
+            time.sleep(60)
+            store.finish(tmp, {{"score": [1.0]}})
+        """
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "writing"
+    store = _store(tmp_path)
+    assert store.status(["dense/seed-0"])[0].state == "running"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    time.sleep(0.1)
+    assert not store.is_done("dense/seed-0")
+    assert store.status(["dense/seed-0"])[0].state == "interrupted"
+    with store.writing("dense/seed-0") as tmp:
+        store.finish(tmp, {"score": [2.0]})
+    assert store.result("dense/seed-0") == {"score": [2.0]}
+    assert sorted(p.name for p in store.path("dense").iterdir()) == ["seed-0"]
+
+
+def test_config_hash_is_stable_and_sensitive():
+    assert config_hash({"a": 1, "b": 2}) == config_hash({"b": 2, "a": 1})
+    assert config_hash({"a": 1}) != config_hash({"a": 2})
