@@ -23,13 +23,56 @@
 # draws the reward maps of Fig. 3 and the demonstrations of Fig. 8, and checks the
 # paper's claims against the numbers.
 #
-# Run it from the repository root:
+# **The exact commands** behind this page (from the repository root; `make book` runs
+# both for every notebook):
 #
 # ```
-# python -m rse run reacher_fixed --profile default --seeds 3 --jobs 2   # train (resumable)
-# jupytext --to ipynb notebooks/01_reacher_fixed.py
-# papermill -k python3 notebooks/01_reacher_fixed.ipynb out.ipynb -p profile default
+# python -m rse run reacher_fixed --profile default --seeds 3 --jobs 2
+# jupytext --to ipynb --output /tmp/01.ipynb notebooks/01_reacher_fixed.py
+# papermill -k python3 --cwd . /tmp/01.ipynb book/_executed/01_reacher_fixed.ipynb \
+#     -p profile default -p seeds 3 -p figures_dir book/figures/01_reacher_fixed
 # ```
+#
+# The first trains whatever the results store lacks (it is resumable); the second only
+# reads the store and draws, unless runs are missing.
+#
+# ## Deviations from the paper
+#
+# 1. **Action cost.** The paper's r_env is `−‖a_t‖` with `a ∈ [-1, 1]²`. With it, moving
+#    at full speed costs about what it gains in distance over DDPG's 100-step horizon
+#    (γ = 0.99), and DDPG on the dense reward did not learn: mean end-effector distance
+#    0.168 after 60 episodes against 0.188 before training (seed 0; a run with γ = 0.999
+#    reached 0.163 after 40). We use `r_env = −0.05‖a‖ = −‖dθ‖`, the norm of the
+#    commanded angle change in radians; dense then reaches 0.030 after 40 episodes.
+#    (`action_cost_weight`; the env accepts `action_cost_weight=1.0` for the literal
+#    form.)
+# 2. **Scale of the `default` profile.** Expert: 80 episodes of DDPG instead of 1000.
+#    Agents: 50 episodes per curve (the paper does not give its axis). GM: 5 epochs at
+#    batch 256 instead of 50 at batch 16. Replay buffer 200k instead of 1M (never
+#    filled in 25k steps, so this changes nothing). The `paper` profile restores every
+#    value the paper gives; nobody has run it here (≈ 1 h per run on one core).
+# 3. **Normalized score.** The paper normalizes "to a minimum (0) and a maximum (1)".
+#    We map the mean end-effector distance of a uniformly random policy to 0 and that of
+#    our expert to 1, both over the same fixed evaluation episodes; above 1 is better
+#    than the expert. The raw mean distances are reported too.
+# 4. **Seeds.** Each curve is the mean of several seeds with a 95% Student-t interval;
+#    the paper shows one run per curve.
+# 5. **Simulator.** pybullet's `mjcf/reacher.xml` (the roboschool model) instead of
+#    roboschool, whose pybullet port no longer imports. Position control (gain 1) puts
+#    each joint at θ + 0.05·a within one 0.01 s physics step. The elbow stops at
+#    ±3.0 rad (the model's limit; the paper writes [-π, π]).
+# 6. **DDPG details the paper leaves open** take stable-baselines3's defaults: learning
+#    rate 1e-3 for actor and critic, τ = 0.005, γ = 0.99; batch 64; the first 1000 steps
+#    act uniformly at random (SB3's `learning_starts`); SB3's OU process has dt = 0.01.
+# 7. **GM training.** Inputs are standardized with the demonstrations' statistics
+#    (saved with the model); the loss is the squared error in the environment's units
+#    (eq. 2), and the reward's norm is taken in those units too. Adam, learning rate 1e-3.
+# 8. **Behaviour cloning.** The DDPG actor's shape (400-300, tanh) regressed by mean
+#    squared error on τ^2k's (state, action) pairs for 3 epochs; evaluated once, so its
+#    curve is flat, as in the paper.
+# 9. **Fig. 3.** The paper averages over "1000 different states" per end-effector
+#    position without saying how they are drawn; we take both elbow solutions and joint
+#    velocities uniform in [-0.05, 0.05].
 
 # %% tags=["parameters"]
 profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
@@ -50,14 +93,14 @@ from rse import EstimatedReward
 from rse import experiments as ex
 from rse.envs.reacher import FIXED_TARGET, LINK_LENGTHS, states_at_end_effector
 from rse.plots import plot_curves, provenance_caption, reward_map, show_reward_maps
-from rse.store import _git_commit
+from rse.store import git_commit
 
 config = ex.make_config("reacher_fixed", profile)
 store = ex.store_for(config, profile, results_dir or ex.DEFAULT_RESULTS)
 figures = Path(figures_dir)
 figures.mkdir(parents=True, exist_ok=True)
 seed_list = list(range(seeds))
-commit = _git_commit()
+commit = git_commit()
 print(f"profile {profile}, {seeds} seeds, store {store.dir}, commit {commit[:12]}")
 
 # %% [markdown]
@@ -110,7 +153,7 @@ for ax, (title, d) in zip(axes, [("τ^2k", demos), ("τ^1k", demos_1k)]):
         aspect="equal",
         title=f"{title} ({d.n_episodes} episodes)",
     )
-provenance_caption(fig, profile, 1, commit)
+provenance_caption(fig, profile, 1, store.commits(["expert", "demos"]), commit)
 fig.savefig(figures / "fig8_demonstrations.png", dpi=120, bbox_inches="tight")
 plt.show()
 
@@ -163,7 +206,8 @@ maps = {
     "(d) GM τ^1k": reward_map(gm_reward(models["gm_1k"]), make_states, grid, reach),
 }
 fig = show_reward_maps(maps, grid, FIXED_TARGET, shared=list(maps)[1:])
-provenance_caption(fig, profile, 1, commit)
+model_names = [f"models/{m.name}" for m in config.state_models]
+provenance_caption(fig, profile, 1, store.commits(model_names), commit)
 fig.savefig(figures / "fig3_reward_maps.png", dpi=120, bbox_inches="tight")
 plt.show()
 peak = {
@@ -205,7 +249,7 @@ ax.set(
     xlabel="training episode", ylabel="normalized score", title="Reacher to a fixed point (Fig. 2a)"
 )
 ax.legend(fontsize=8, loc="lower right")
-provenance_caption(fig, profile, seeds, commit)
+provenance_caption(fig, profile, seeds, store.commits(ex.run_names(config, seed_list)), commit)
 fig.savefig(figures / "fig2a_scores.png", dpi=120, bbox_inches="tight")
 plt.show()
 

@@ -45,6 +45,8 @@ class RewardVariant:
         model: the state model's artifact name, or ``None`` for a hand-designed reward.
         env_term: whether r_env (the action cost) is added to the estimated reward.
         behaviour_cloning: the BC baseline (no RL).
+        action_cost_weight: overrides the config's r_env weight for this variant.
+        ablation: not a curve of the paper's figure (drawn apart).
     """
 
     name: str
@@ -53,6 +55,8 @@ class RewardVariant:
     model: str | None = None
     env_term: bool = False
     behaviour_cloning: bool = False
+    action_cost_weight: float | None = None
+    ablation: bool = False
 
 
 @dataclass(frozen=True)
@@ -124,6 +128,12 @@ class ReacherFixedConfig:
         RewardVariant("gm_1k", "GM 1000 episodes (10)", model="gm_1k", env_term=True),
         RewardVariant("gm_action", "GM [state, action] (11)", model="gm_2k_action", env_term=True),
         RewardVariant("bc", "Behaviour cloning", behaviour_cloning=True),
+        RewardVariant(
+            "dense_paper_cost",
+            "Dense (6), r_env = −‖a‖ as written",
+            action_cost_weight=1.0,
+            ablation=True,
+        ),
     )
     state_models = (
         StateModelSpec("gm_2k", "gm", "all"),
@@ -222,11 +232,14 @@ def run_names(config: ReacherFixedConfig, seeds: Sequence[int]) -> list[str]:
     return [f"{v.name}/seed-{s}" for v in config.variants for s in seeds]
 
 
-def make_env(config: ReacherFixedConfig, reward: str = "dense") -> gym.Env:
+def make_env(
+    config: ReacherFixedConfig, reward: str = "dense", action_cost_weight: float | None = None
+) -> gym.Env:
+    weight = config.action_cost_weight if action_cost_weight is None else action_cost_weight
     return gym.make(
         config.env_id,
         reward=reward,
-        action_cost_weight=config.action_cost_weight,
+        action_cost_weight=weight,
         max_episode_steps=config.episode_steps,
     )
 
@@ -449,7 +462,11 @@ def train_variant(
                 (config.agent_episodes, config.agent_episodes * config.episode_steps, d),
             ]
         else:
-            venv = make_vec_env(lambda: make_env(config, variant.env_reward), n_envs=1, seed=seed)
+            venv = make_vec_env(
+                lambda: make_env(config, variant.env_reward, variant.action_cost_weight),
+                n_envs=1,
+                seed=seed,
+            )
             if variant.model is not None:
                 model = load_state_model(store.path(f"models/{variant.model}") / "model.pt")
                 reward = EstimatedReward(model, psi="tanh", scale=config.beta)

@@ -47,16 +47,20 @@ def plot_curves(
         ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.2, lw=0)
 
 
-def provenance_caption(fig: plt.Figure, profile: str, n_seeds: int, commit: str) -> None:
-    """Every figure says which profile, how many seeds and which commit produced it."""
+def provenance_caption(
+    fig: plt.Figure, profile: str, n_seeds: int, run_commits: Sequence[str], drawn_at: str
+) -> None:
+    """Every figure says which profile, how many seeds and which commit(s) produced its
+    runs (from their provenance), and the commit that drew it."""
+    runs = ", ".join(c[:12] for c in run_commits) or "none"
     fig.text(
         0.01,
-        0.005,
-        f"profile {profile} · {n_seeds} seed(s) · commit {commit[:12]}",
+        -0.01,
+        f"profile {profile} · {n_seeds} seed(s) · runs at commit {runs} · drawn at {drawn_at[:12]}",
         fontsize=7,
         color="0.4",
         ha="left",
-        va="bottom",
+        va="top",
     )
 
 
@@ -92,7 +96,9 @@ def show_reward_maps(
     maps: dict[str, np.ndarray], grid: np.ndarray, target: Sequence[float], shared: Sequence[str]
 ) -> plt.Figure:
     """Panels of Fig. 3; the maps named in ``shared`` share one colour scale."""
-    fig, axes = plt.subplots(1, len(maps), figsize=(3.2 * len(maps), 3.2), squeeze=False)
+    fig, axes = plt.subplots(
+        1, len(maps), figsize=(3.3 * len(maps), 3.3), squeeze=False, layout="constrained"
+    )
     ext = (grid[0], grid[-1], grid[0], grid[-1])
     lo = min(np.nanmin(maps[k]) for k in shared) if shared else None
     hi = max(np.nanmax(maps[k]) for k in shared) if shared else None
@@ -103,7 +109,7 @@ def show_reward_maps(
         ax.set_title(title, fontsize=9)
         ax.set_xticks([-0.2, 0, 0.2])
         ax.set_yticks([-0.2, 0, 0.2])
-        fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
+        fig.colorbar(im, ax=ax, shrink=0.8)
     return fig
 
 

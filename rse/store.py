@@ -30,7 +30,7 @@ PROVENANCE_FILE = "provenance.json"
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
-def _git_commit() -> str:
+def git_commit() -> str:
     try:
         commit = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True, check=True
@@ -45,6 +45,11 @@ def _git_commit() -> str:
         return commit + ("-dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
+
+
+#: The commit of the code this process imported (provenance records the code that ran,
+#: not the working tree at the end of the run).
+COMMIT_AT_IMPORT = git_commit()
 
 
 def _lock_hash() -> str:
@@ -62,7 +67,7 @@ def provenance(wall_time_s: float) -> dict[str, Any]:
     import torch
 
     return {
-        "git_commit": _git_commit(),
+        "git_commit": COMMIT_AT_IMPORT,
         "environment_lock_sha256": _lock_hash(),
         "python": platform.python_version(),
         "versions": {
@@ -149,6 +154,15 @@ class ResultsStore:
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
+
+    def commits(self, names: list[str]) -> list[str]:
+        """The git commits that produced the finished ``names`` (from their provenance)."""
+        found = {
+            json.loads((self.path(n) / PROVENANCE_FILE).read_text())["git_commit"]
+            for n in names
+            if self.is_done(n)
+        }
+        return sorted(found)
 
     @staticmethod
     def finish(tmp: Path, result: dict[str, Any]) -> None:

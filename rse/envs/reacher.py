@@ -6,8 +6,6 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import pybullet
-import pybullet_data
 from gymnasium import spaces
 
 from rse.rewards import action_cost, dense_reward, sparse_reward
@@ -32,6 +30,26 @@ MAX_DISTANCE = sum(LINK_LENGTHS) + float(np.hypot(*FIXED_TARGET))
 
 _ARM_JOINTS = (0, 2)  # joint0 (shoulder) and joint1 (elbow) of the arm body
 _FINGERTIP_LINK = 4
+
+
+def _import_pybullet():
+    """pybullet, imported on first use with its C-level banner on stderr silenced (so a CLI
+    error stays one line)."""
+    import os
+    import sys
+
+    if "pybullet" in sys.modules:
+        return sys.modules["pybullet"]
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 2)
+            import pybullet
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+    return pybullet
 
 
 def forward_kinematics(theta1: np.ndarray, theta2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -108,6 +126,9 @@ class ReacherFixedEnv(gym.Env):
         # per-step angle changes within π
         high = np.array([1, 1, np.pi, np.pi, np.pi, 1, 1, 1, 1], dtype=np.float32)
         self.observation_space = spaces.Box(-high, high, dtype=np.float32)
+        import pybullet_data
+
+        self._pb = pybullet = _import_pybullet()
         self._client = pybullet.connect(pybullet.DIRECT)
         bodies = pybullet.loadMJCF(
             pybullet_data.getDataPath() + "/mjcf/reacher.xml", physicsClientId=self._client
@@ -127,14 +148,14 @@ class ReacherFixedEnv(gym.Env):
     # -- simulation -------------------------------------------------------------
     def _set_joints(self, theta: np.ndarray) -> None:
         for j, angle in zip(_ARM_JOINTS, theta):
-            pybullet.resetJointState(self._arm, j, float(angle), 0.0, physicsClientId=self._client)
+            self._pb.resetJointState(self._arm, j, float(angle), 0.0, physicsClientId=self._client)
 
     def _read_joints(self) -> np.ndarray:
-        states = pybullet.getJointStates(self._arm, _ARM_JOINTS, physicsClientId=self._client)
+        states = self._pb.getJointStates(self._arm, _ARM_JOINTS, physicsClientId=self._client)
         return np.array([s[0] for s in states])
 
     def _end_effector(self) -> np.ndarray:
-        link = pybullet.getLinkState(
+        link = self._pb.getLinkState(
             self._arm, _FINGERTIP_LINK, computeForwardKinematics=True, physicsClientId=self._client
         )
         return np.asarray(link[0][:2])
@@ -173,15 +194,15 @@ class ReacherFixedEnv(gym.Env):
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(2), -1.0, 1.0)
         command = self._theta + ACTION_GAIN * a
         command[1] = np.clip(command[1], -ELBOW_LIMIT, ELBOW_LIMIT)
-        pybullet.setJointMotorControlArray(
+        self._pb.setJointMotorControlArray(
             self._arm,
             _ARM_JOINTS,
-            pybullet.POSITION_CONTROL,
+            self._pb.POSITION_CONTROL,
             targetPositions=command.tolist(),
             positionGains=[1.0, 1.0],
             physicsClientId=self._client,
         )
-        pybullet.stepSimulation(physicsClientId=self._client)
+        self._pb.stepSimulation(physicsClientId=self._client)
         theta = self._read_joints()
         self._theta_dot = theta - self._theta
         self._theta = theta
@@ -200,8 +221,8 @@ class ReacherFixedEnv(gym.Env):
         return draw_reacher(self._theta, self.target)
 
     def close(self) -> None:
-        if getattr(self, "_client", None) is not None and pybullet.isConnected(self._client):
-            pybullet.disconnect(self._client)
+        if getattr(self, "_client", None) is not None and self._pb.isConnected(self._client):
+            self._pb.disconnect(self._client)
         self._client = None
 
 

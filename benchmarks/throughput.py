@@ -1,0 +1,99 @@
+"""Throughput figures: env steps/s raw and with the estimated reward, DDPG training
+steps/s. Prints a markdown table and writes it to benchmarks/results.md (shown on the
+book's reproducibility page). Run on an otherwise idle machine: `make benchmark`."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3.common.env_util import make_vec_env
+
+import rse
+from rse import EstimatedReward, EstimatedRewardWrapper, VecEstimatedReward
+from rse.training import DDPGSettings, make_ddpg
+
+torch.set_num_threads(1)
+ENV = "rse/ReacherFixed-v0"
+
+
+def gm_model():
+    rng = np.random.default_rng(0)
+    states = [rng.normal(size=(101, 9)).astype(np.float32) for _ in range(4)]
+    return rse.fit_state_model(
+        "gm", rse.Demos.from_trajectories(states), epochs=1, batch_size=256, progress=False
+    )
+
+
+def env_steps_per_s(env: gym.Env, steps: int) -> float:
+    env.reset(seed=0)
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps, 2)).astype(np.float32)
+    start = time.perf_counter()
+    for a in actions:
+        _, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            env.reset()
+    return steps / (time.perf_counter() - start)
+
+
+def vec_steps_per_s(venv, steps: int) -> float:
+    venv.reset()
+    n = venv.num_envs
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps // n, n, 2)).astype(np.float32)
+    start = time.perf_counter()
+    for a in actions:
+        venv.step(a)
+    return (steps // n) * n / (time.perf_counter() - start)
+
+
+def ddpg_steps_per_s(steps: int) -> float:
+    venv = make_vec_env(ENV, n_envs=1, seed=0)
+    agent = make_ddpg(venv, DDPGSettings(buffer_size=steps + 10, learning_starts=100), seed=0)
+    agent.learn(200)  # warm up
+    start = time.perf_counter()
+    agent.learn(steps, reset_num_timesteps=False)
+    return steps / (time.perf_counter() - start)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--steps", type=int, default=20_000)
+    p.add_argument("--ddpg-steps", type=int, default=2_000)
+    p.add_argument("--out", type=Path, default=Path(__file__).with_name("results.md"))
+    args = p.parse_args()
+    reward = EstimatedReward(gm_model(), psi="tanh", scale=100.0)
+    rows = [
+        ("env, raw (1 env)", env_steps_per_s(gym.make(ENV), args.steps)),
+        (
+            "env + EstimatedRewardWrapper (GM, 1 env)",
+            env_steps_per_s(EstimatedRewardWrapper(gym.make(ENV), reward), args.steps),
+        ),
+        ("DummyVecEnv, raw (8 envs)", vec_steps_per_s(make_vec_env(ENV, n_envs=8), args.steps)),
+        (
+            "DummyVecEnv + VecEstimatedReward (GM, 8 envs, one model call per step)",
+            vec_steps_per_s(VecEstimatedReward(make_vec_env(ENV, n_envs=8), reward), args.steps),
+        ),
+        ("DDPG 400-300, batch 64, 1 gradient step per env step", ddpg_steps_per_s(args.ddpg_steps)),
+    ]
+    load = os.getloadavg()[0]
+    lines = [
+        f"Measured {time.strftime('%Y-%m-%d')} on {platform.machine()}, {os.cpu_count()} cores, "
+        f"one torch thread, load average {load:.2f} at the end; torch {torch.__version__}.",
+        "",
+        "| what | env steps/s |",
+        "|---|---|",
+        *(f"| {name} | {value:,.0f} |" for name, value in rows),
+    ]
+    text = "\n".join(lines) + "\n"
+    print(text)
+    args.out.write_text(text)
+
+
+if __name__ == "__main__":
+    main()

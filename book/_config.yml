@@ -1,0 +1,26 @@
+title: "Reward Estimation via State Prediction: a replication"
+author: the rse developers
+copyright: "2026"
+logo: ""
+only_build_toc_files: true
+exclude_patterns: [_build, "**.ipynb_checkpoints", "figures/**"]
+execute:
+  # the notebooks are executed by `make book` (papermill) before the build
+  execute_notebooks: "off"
+html:
+  use_issues_button: false
+  use_repository_button: false
+  home_page_in_navbar: true
+launch_buttons:
+  notebook_interface: ""
+  binderhub_url: ""
+  colab_url: ""
+  thebe: false
+sphinx:
+  config:
+    html_show_copyright: true
+    nb_merge_streams: true
+    myst_heading_anchors: 3
+    html_theme_options:
+      use_download_button: false
+      search_bar_text: "Search…"

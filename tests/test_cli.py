@@ -1,0 +1,118 @@
+"""The CLI: bad input gets one line naming the file or value, exit 2, nothing written."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from rse.cli import main
+from rse.demos import Demos
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "rse", *args], capture_output=True, text=True, timeout=300
+    )
+
+
+def _one_error_line(proc: subprocess.CompletedProcess) -> str:
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), proc.stderr
+    assert "Traceback" not in proc.stderr
+    return lines[0]
+
+
+def _bad_demos(tmp_path, kind: str):
+    path = tmp_path / f"{kind}.npz"
+    good = Demos.from_trajectories([np.zeros((5, 9)), np.ones((4, 9))])
+    if kind == "truncated":
+        good.save(tmp_path / "good.npz")
+        blob = (tmp_path / "good.npz").read_bytes()
+        path.write_bytes(blob[:100])
+    elif kind == "empty":
+        path.write_bytes(b"")
+    elif kind == "nan":
+        states = np.zeros((9, 9))
+        states[2, 3] = np.nan
+        np.savez(path, states=states, lengths=np.array([5, 4]))
+    elif kind == "inf":
+        states = np.zeros((9, 9))
+        states[2, 3] = np.inf
+        np.savez(path, states=states, lengths=np.array([5, 4]))
+    elif kind == "wrong_size":
+        Demos.from_trajectories([np.zeros((5, 4))]).save(path)
+    return path
+
+
+@pytest.mark.parametrize(
+    "kind, message",
+    [
+        ("missing", "not found"),
+        ("truncated", "unreadable or truncated"),
+        ("empty", "unreadable or truncated"),
+        ("nan", "NaN or inf"),
+        ("inf", "NaN or inf"),
+        ("wrong_size", r"states have shape (4,), the environment's are (9,)"),
+    ],
+)
+def test_fit_rejects_bad_demos(tmp_path, kind, message, capsys):
+    path = tmp_path / "missing.npz" if kind == "missing" else _bad_demos(tmp_path, kind)
+    out = tmp_path / "model.pt"
+    code = main(["fit", "gm", "--demos", str(path), "--out", str(out), "--state-size", "9"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert err.startswith("error: ") and len(err.splitlines()) == 1
+    assert str(path) in err and message in err
+    assert not out.exists()
+
+
+def test_fit_writes_a_loadable_model(tmp_path, expert_demos):
+    expert_demos.save(tmp_path / "d.npz")
+    out = tmp_path / "gm.pt"
+    code = main(
+        ["fit", "gm", "--demos", str(tmp_path / "d.npz"), "--out", str(out), "--epochs", "1"]
+    )
+    assert code == 0
+    from rse.models import load_state_model
+
+    assert load_state_model(out).kind == "gm"
+
+
+@pytest.mark.parametrize(
+    "args, named",
+    [
+        (["run", "reacher_moon", "--profile", "smoke"], "reacher_moon"),
+        (["run", "reacher_fixed", "--profile", "huge"], "huge"),
+        (["run", "reacher_fixed", "--profile", "smoke", "--seeds", "0"], "--seeds"),
+        (["fit", "vae", "--demos", "x.npz", "--out", "y.pt"], "x.npz"),
+        (["status", "reacher_moon"], "reacher_moon"),
+    ],
+)
+def test_bad_names_exit_2_and_write_nothing(tmp_path, args, named):
+    results = tmp_path / "results"
+    extra = ["--results", str(results)] if args[0] in ("run", "status") else []
+    line = _one_error_line(run_cli(*args, *extra))
+    assert named in line
+    assert not results.exists()
+
+
+def test_unknown_kind_named(tmp_path, expert_demos):
+    expert_demos.save(tmp_path / "d.npz")
+    line = _one_error_line(
+        run_cli("fit", "vae", "--demos", str(tmp_path / "d.npz"), "--out", str(tmp_path / "m.pt"))
+    )
+    assert "'vae'" in line
+    assert not (tmp_path / "m.pt").exists()
+
+
+def test_status_lists_pending_runs(tmp_path):
+    proc = run_cli(
+        "status", "reacher_fixed", "--profile", "smoke", "--seeds", "2", "--results", str(tmp_path)
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "pending      dense/seed-1" in proc.stdout
+    assert "0/" in proc.stdout
