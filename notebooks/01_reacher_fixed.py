@@ -239,10 +239,11 @@ hand = {"dense", "sparse", "bc"}
 # seeds (the paper shows one run per curve). Dashed: hand-designed rewards and BC.
 
 # %%
+ablations = {v.name for v in config.variants if v.ablation}
 fig, ax = plt.subplots(figsize=(7, 4.2))
 plot_curves(
     ax,
-    {labels[k]: v for k, v in curves.items()},
+    {labels[k]: v for k, v in curves.items() if k not in ablations},
     styles={labels[k]: "--" for k in hand},
 )
 ax.set(
@@ -254,12 +255,28 @@ fig.savefig(figures / "fig2a_scores.png", dpi=120, bbox_inches="tight")
 plt.show()
 
 # %% [markdown]
+# **Ablation (deviation 1)**: the dense reward with the action cost as the paper writes
+# it, `−‖a‖`, beside the dense reward with ours, `−0.05‖a‖`; y-axis: mean end-effector
+# distance over the evaluation episodes (lower is better).
+
+# %%
+distance_curves = ex.load_curves(config, store, seed_list, key="distance")
+fig, ax = plt.subplots(figsize=(6, 3.5))
+plot_curves(
+    ax, {labels[k]: distance_curves[k] for k in ["dense", *ablations] if k in distance_curves}
+)
+ax.set(xlabel="training episode", ylabel="mean distance to target")
+ax.legend(fontsize=8)
+provenance_caption(fig, profile, seeds, store.commits(ex.run_names(config, seed_list)), commit)
+fig.savefig(figures / "ablation_action_cost.png", dpi=120, bbox_inches="tight")
+plt.show()
+
+# %% [markdown]
 # Final normalized score (mean of the last `final_evaluations` evaluations of each
 # seed), mean ± 95% interval over seeds, and the final mean end-effector distance.
 
 # %%
 final = ex.final_scores(curves, config.final_evaluations)
-distance_curves = ex.load_curves(config, store, seed_list, key="distance")
 final_distance = ex.final_scores(distance_curves, config.final_evaluations)
 display(Markdown(ex.score_table(final, final_distance, labels)))
 
@@ -271,6 +288,12 @@ display(Markdown(ex.score_table(final, final_distance, labels)))
 # %%
 claims = ex.check_claims(final)
 display(Markdown(ex.claims_table(claims)))
+
+# %% [markdown]
+# Wall time of every step, from the provenance of the stored runs.
+
+# %%
+display(Markdown(ex.wall_time_table(config, store, seed_list)))
 
 # %%
 headline = {

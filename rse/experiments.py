@@ -641,3 +641,23 @@ def claims_table(claims: list[dict[str, Any]]) -> str:
             f"{'yes' if c['holds'] else '**no**'} |"
         )
     return "\n".join(rows)
+
+
+def wall_time_table(config: ReacherFixedConfig, store: ResultsStore, seeds: Sequence[int]) -> str:
+    """Markdown: wall time of each step of the pipeline, read from the runs' provenance."""
+    groups = {
+        "expert": ["expert"],
+        "demonstrations": ["demos"],
+        "state models": [f"models/{m.name}" for m in config.state_models],
+        **{f"agents: {v.name}": [f"{v.name}/seed-{s}" for s in seeds] for v in config.variants},
+    }
+    rows = ["| step | runs done | wall time (s, one core each) |", "|---|---|---|"]
+    total = 0.0
+    for title, names in groups.items():
+        status = store.status(names)
+        t = sum(r.wall_time_s or 0.0 for r in status)
+        total += t
+        done = sum(r.state == "done" for r in status)
+        rows.append(f"| {title} | {done}/{len(names)} | {t:,.0f} |")
+    rows.append(f"| **total** | | **{total:,.0f}** |")
+    return "\n".join(rows)
