@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -360,10 +361,17 @@ def ensure_demos(
         else:
             demos = rollout(config, expert, seeds, progress=progress)
             if demos.checksum() != recorded:
-                raise RuntimeError(
-                    f"regenerated demonstrations differ from the recorded ones ({recorded[:12]}…)"
-                    f" in {store.path(name)}: the expert or the simulator changed"
+                message = (
+                    f"{store.path(name)}: regenerated demonstrations differ from the recorded "
+                    f"ones (sha256 {recorded[:12]}…, now {demos.checksum()[:12]}…): the expert, "
+                    "the simulator or the floating-point hardware differs"
                 )
+                if os.environ.get("RSE_ACCEPT_DEMOS") != "1":
+                    raise RuntimeError(
+                        message + "; set RSE_ACCEPT_DEMOS=1 to use them anyway (the stored "
+                        "models and runs were trained on the recorded ones)"
+                    )
+                warnings.warn(message + "; using them (RSE_ACCEPT_DEMOS=1)", stacklevel=2)
             demos.save(path)
         return Demos.load(path, state_shape=(9,))
     with store.writing(name) as tmp:

@@ -5,6 +5,7 @@ import sys
 import textwrap
 import time
 
+import numpy as np
 import pytest
 
 from rse.store import ResultsStore, config_hash
@@ -77,3 +78,26 @@ def test_killed_run_is_redone(tmp_path):
 def test_config_hash_is_stable_and_sensitive():
     assert config_hash({"a": 1, "b": 2}) == config_hash({"b": 2, "a": 1})
     assert config_hash({"a": 1}) != config_hash({"a": 2})
+
+
+def test_demos_are_regenerated_and_checked(tmp_path, monkeypatch):
+    """The demonstrations file is not committed: a missing one is rolled out again from
+    the expert and must match the recorded checksum."""
+    from rse import experiments as ex
+
+    config = ex.make_config("reacher_fixed", "smoke", demo_episodes=3, demo_subset_episodes=2)
+    store = ex.store_for(config, "smoke", tmp_path)
+
+    def policy(obs):
+        return np.tanh(obs[..., 7:9] * -10.0)
+
+    first = ex.ensure_demos(config, store, policy, progress=False)
+    (store.path("demos") / "demos.npz").unlink()
+    again = ex.ensure_demos(config, store, policy, progress=False)
+    assert again.checksum() == first.checksum()
+    (store.path("demos") / "demos.npz").unlink()
+    with pytest.raises(RuntimeError, match="differ from the recorded"):
+        ex.ensure_demos(config, store, lambda obs: policy(obs) * 0.5, progress=False)
+    monkeypatch.setenv("RSE_ACCEPT_DEMOS", "1")
+    with pytest.warns(UserWarning, match="using them"):
+        ex.ensure_demos(config, store, lambda obs: policy(obs) * 0.5, progress=False)
