@@ -108,3 +108,20 @@ def test_states_at_end_effector_put_the_end_effector_there():
     np.testing.assert_allclose(s[..., 7:9] + s[..., 5:7], np.repeat(pts[:, None], 50, 1), atol=1e-6)
     np.testing.assert_allclose(np.linalg.norm(s[..., 0:2], axis=-1), 0.1, atol=1e-6)  # |p2| = l1
     assert (s[..., 2] > 0).any() and (s[..., 2] < 0).any()  # both elbow solutions
+
+
+def test_random_target_reacher_draws_targets_and_drops_relative_position():
+    env = gym.make("rse/ReacherRandom-v0")
+    targets = []
+    for seed in range(200):
+        obs, info = env.reset(seed=seed)
+        assert obs.shape == (7,)
+        np.testing.assert_allclose(obs[5:7], env.unwrapped.target, atol=1e-7)
+        targets.append(obs[5:7])
+    targets = np.array(targets)
+    assert np.abs(targets).max() <= 0.27 and np.abs(targets).max() > 0.25
+    assert (np.linalg.norm(targets, axis=1) > 0.21).any()  # some are out of reach
+    _, _, _, _, info = env.step(np.zeros(2, dtype=np.float32))
+    assert info["distance"] == pytest.approx(
+        np.linalg.norm(info["p_ee"] - env.unwrapped.target), abs=1e-9
+    )

@@ -14,21 +14,42 @@ GM_FAST = {"epochs": 15, "batch_size": 64}
 EP5 = {"max_episode_steps": 5}  # short episodes, so that tests cross episode boundaries
 
 
-@pytest.fixture(scope="module")
-def gm(expert_demos):
-    return fit_state_model("gm", expert_demos, seed=0, progress=False, **GM_FAST)
+#: kind → (fit_state_model kind, hyperparameters) of every model under test
+KINDS = {
+    "gm": ("gm", {}),
+    "gm_action": ("gm", {"use_action": True}),
+    "ns": ("ns", {}),
+    "fm": ("fm", {}),
+    "lstm": ("lstm", {"history": 4, "units": 32}),
+}
 
 
 @pytest.fixture(scope="module")
-def gm_action(expert_demos):
-    return fit_state_model("gm", expert_demos, seed=0, progress=False, use_action=True, **GM_FAST)
+def fitted(expert_demos):
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            kind, hyper = KINDS[name]
+            cache[name] = fit_state_model(
+                kind, expert_demos, seed=0, progress=False, **GM_FAST, **hyper
+            )
+        return cache[name]
+
+    return get
 
 
-def trajectory_rewards(reward: EstimatedReward, demos) -> np.ndarray:
+@pytest.fixture(scope="module")
+def gm(fitted):
+    return fitted("gm")
+
+
+def trajectory_rewards(reward: EstimatedReward, demos, history: int) -> np.ndarray:
     """Mean estimated reward of each trajectory."""
     out = []
     for s, a in zip(demos.states, demos.actions):
-        out.append(reward(s[:-1, None], a, s[1:]).mean())
+        windows, nexts, _ = type(demos).from_trajectories([s]).transitions(history)
+        out.append(reward(windows, a, nexts).mean())
     return np.array(out)
 
 
@@ -44,13 +65,36 @@ def permutation_p_value(a: np.ndarray, b: np.ndarray, n: int = 5000, seed: int =
     return (count + 1) / (n + 1)
 
 
-@pytest.mark.parametrize("which", ["gm", "gm_action"])
-def test_gm_ranks_expert_above_random(which, request, heldout_expert_demos, random_demos):
-    model = request.getfixturevalue(which)
-    reward = EstimatedReward(model, psi="tanh", scale=100.0)
-    expert = trajectory_rewards(reward, heldout_expert_demos)
-    rand = trajectory_rewards(reward, random_demos)
+@pytest.mark.parametrize("name", list(KINDS))
+def test_model_ranks_expert_above_random(name, fitted, heldout_expert_demos, random_demos):
+    model = fitted(name)
+    reward = EstimatedReward(model, psi="tanh", scale=10.0)
+    h = max(model.history_length, 1)
+    expert = trajectory_rewards(reward, heldout_expert_demos, h)
+    rand = trajectory_rewards(reward, random_demos, h)
     assert permutation_p_value(expert, rand) < 0.01
+
+
+@pytest.mark.parametrize("name", list(KINDS))
+def test_save_load_round_trip_every_kind(name, fitted, tmp_path, expert_demos):
+    model = fitted(name)
+    model.save(tmp_path / "m.pt")
+    back = load_state_model(tmp_path / "m.pt")
+    w, n, a = expert_demos.transitions(history=max(model.history_length, 1))
+    np.testing.assert_array_equal(
+        model.prediction_error(w[:64], a[:64], n[:64]),
+        back.prediction_error(w[:64], a[:64], n[:64]),
+    )
+    assert back.kind == model.kind and back.history_length == model.history_length
+
+
+@pytest.mark.parametrize("name", ["ns", "fm", "lstm"])
+def test_sequence_models_reject_short_history(name, fitted, expert_demos):
+    model = fitted(name)
+    w, n, a = expert_demos.transitions(history=1)
+    short = w[:8, :0] if model.history_length == 1 else w[:8]
+    with pytest.raises(ValueError, match=f"needs a history of {model.history_length} state"):
+        model.prediction_error(short, a[:8], n[:8])
 
 
 def test_gm_loss_falls(gm):
@@ -63,17 +107,6 @@ def test_fit_is_seeded(expert_demos):
     b = fit_state_model("gm", expert_demos, seed=3, progress=False, epochs=1, batch_size=256)
     x = expert_demos.all_states()[:50]
     np.testing.assert_array_equal(a.predict(x), b.predict(x))
-
-
-def test_save_load_round_trip(gm_action, tmp_path, expert_demos):
-    gm_action.save(tmp_path / "m.pt")
-    back = load_state_model(tmp_path / "m.pt")
-    w, n, a = expert_demos.transitions()
-    np.testing.assert_array_equal(
-        gm_action.prediction_error(w[:64], a[:64], n[:64]),
-        back.prediction_error(w[:64], a[:64], n[:64]),
-    )
-    assert back.uses_action and back.hyper["hidden"] == [400, 300, 400]
 
 
 def test_load_rejects_bad_files(tmp_path):

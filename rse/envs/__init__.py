@@ -2,20 +2,22 @@
 
 from gymnasium.envs.registration import register, registry
 
-from rse.envs.reacher import ReacherFixedEnv
+from rse.envs.reacher import ReacherFixedEnv, ReacherRandomEnv
 
-#: Registered id → episode length used by the paper.
-ENV_IDS = {"rse/ReacherFixed-v0": 500}
+#: Registered id → (entry point, episode length used by the paper).
+ENVS = {
+    "rse/ReacherFixed-v0": ("rse.envs.reacher:ReacherFixedEnv", 500),  # §4.1.1
+    "rse/ReacherRandom-v0": ("rse.envs.reacher:ReacherRandomEnv", 400),  # §4.1.2
+}
+#: Registered id → episode length.
+ENV_IDS = {env_id: steps for env_id, (_, steps) in ENVS.items()}
 
 
 def register_envs() -> None:
     """Register every environment id (idempotent)."""
-    if "rse/ReacherFixed-v0" not in registry:
-        register(
-            id="rse/ReacherFixed-v0",
-            entry_point="rse.envs.reacher:ReacherFixedEnv",
-            max_episode_steps=ENV_IDS["rse/ReacherFixed-v0"],
-        )
+    for env_id, (entry_point, steps) in ENVS.items():
+        if env_id not in registry:
+            register(id=env_id, entry_point=entry_point, max_episode_steps=steps)
 
 
-__all__ = ["ENV_IDS", "ReacherFixedEnv", "register_envs"]
+__all__ = ["ENVS", "ENV_IDS", "ReacherFixedEnv", "ReacherRandomEnv", "register_envs"]

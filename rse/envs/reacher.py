@@ -255,3 +255,52 @@ def states_at_end_effector(
     vel = rng.uniform(-ACTION_GAIN, ACTION_GAIN, size=(len(points), k, 2))
     tgt = np.broadcast_to(np.asarray(target), p2.shape)
     return np.concatenate([p2, theta2[..., None], vel, tgt, p_ee - tgt], -1).astype(np.float32)
+
+
+#: Side of the square the random target is drawn from (§4.1.2), reachable or not.
+RANDOM_TARGET_RANGE = 0.27
+
+
+class ReacherRandomEnv(ReacherFixedEnv):
+    """Reach a random point with the same arm (paper §4.1.2).
+
+    ## Description
+    As :class:`ReacherFixedEnv`, but the target is drawn uniformly from
+    [-0.27, 0.27]² at every reset (points out of the arm's reach of 0.21 included), and
+    the state no longer holds the end effector's position relative to the target.
+
+    ## Action space
+    ``Box(-1, 1, (2,), float32)``, as the fixed reacher.
+
+    ## Observation space
+    ``Box((7,), float32)``: ``[p2 (2), θ2, θ̇1, θ̇2, p_tgt (2)]`` (§4.1.2).
+
+    ## Rewards
+    As the fixed reacher: dense (eq. 12) or sparse (eq. 13) with r_env = −w‖a‖.
+
+    ## Starting state
+    Joints as the fixed reacher; target uniform in [-0.27, 0.27]².
+
+    ## Episode end
+    Never terminates; truncated after 400 steps by the registration.
+
+    ## Arguments
+    As :class:`ReacherFixedEnv`.
+    """
+
+    state_dim = 7
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        high = np.array([1, 1, np.pi, np.pi, np.pi, 1, 1], dtype=np.float32)
+        self.observation_space = spaces.Box(-high, high, dtype=np.float32)
+
+    def _state(self) -> np.ndarray:
+        return super()._state()[:7]
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        gym.Env.reset(self, seed=seed)
+        self.target = self.np_random.uniform(-RANDOM_TARGET_RANGE, RANDOM_TARGET_RANGE, 2)
+        return super().reset(seed=None, options=options)

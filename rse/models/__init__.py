@@ -12,6 +12,7 @@ from rse.demos import Demos
 from rse.errors import RseInputError
 from rse.models.base import StateModel, load_payload
 from rse.models.generative import GenerativeModel
+from rse.models.predictive import ForwardModel, LSTMModel, NextStateModel
 
 #: kind → (class, default hyperparameters with the paper section they come from)
 STATE_MODELS: dict[str, tuple[type[StateModel], dict[str, Any]]] = {
@@ -23,6 +24,37 @@ STATE_MODELS: dict[str, tuple[type[StateModel], dict[str, Any]]] = {
             "epochs": 50,  # §4.1.1
             "learning_rate": 1e-3,  # not in the paper (Adam's default)
             "use_action": False,  # True: eq. 11, GM on [s, a]
+        },
+    ),
+    "ns": (
+        NextStateModel,
+        {
+            "hidden": [400, 300, 400],  # §4.1.2, footnote 4: as the GM
+            "batch_size": 16,  # not in the paper: as the GM
+            "epochs": 50,  # not in the paper: as the GM
+            "learning_rate": 1e-3,  # not in the paper
+        },
+    ),
+    "fm": (
+        ForwardModel,
+        {
+            "hidden": [400, 300, 400],  # §4.1.2, footnote 6: as the GM
+            "batch_size": 16,
+            "epochs": 50,
+            "learning_rate": 1e-3,
+        },
+    ),
+    "lstm": (
+        LSTMModel,
+        {
+            "history": 10,  # n of s_{t-n..t}: not in the paper
+            "units": 128,  # §4.1.2, footnote 5 (§4.2: 256)
+            "layers": 2,  # §4.1.2 footnote 5, §4.2
+            "dropout": 0.3,  # §4.1.2, footnote 5
+            "dense": 40,  # §4.1.2: a 40-unit ReLU layer (0: none)
+            "batch_size": 16,
+            "epochs": 50,
+            "learning_rate": 1e-3,
         },
     ),
 }
@@ -39,7 +71,7 @@ def fit_state_model(
     """Fit a state model of ``kind`` to expert demonstrations.
 
     Args:
-        kind: one of :data:`STATE_MODELS` (``"gm"``).
+        kind: one of :data:`STATE_MODELS` (``"gm"``, ``"ns"``, ``"fm"``, ``"lstm"``).
         demos: the expert's state trajectories (and actions, for ``use_action``).
         seed: seeds initialization and minibatch order.
         progress: show a progress bar.
@@ -59,9 +91,10 @@ def fit_state_model(
         raise RseInputError(
             f"{demos.source}: {kind!r} needs vector states, got {demos.state_shape}"
         )
-    if h.get("use_action"):
+    cls, _ = STATE_MODELS[kind]
+    if h.get("use_action") or cls.uses_action:
         if demos.actions is None:
-            raise RseInputError(f"{demos.source}: {kind!r} with use_action needs demo actions")
+            raise RseInputError(f"{demos.source}: {kind!r} with actions needs demo actions")
         h["action_dim"] = int(np.prod(demos.action_shape))
     torch.manual_seed(seed)  # the initial weights too
     model = _build(kind, demos.state_shape[0], h)
@@ -95,4 +128,13 @@ def load_state_model(path: str | os.PathLike) -> StateModel:
     return model
 
 
-__all__ = ["STATE_MODELS", "GenerativeModel", "StateModel", "fit_state_model", "load_state_model"]
+__all__ = [
+    "STATE_MODELS",
+    "ForwardModel",
+    "GenerativeModel",
+    "LSTMModel",
+    "NextStateModel",
+    "StateModel",
+    "fit_state_model",
+    "load_state_model",
+]

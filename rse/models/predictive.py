@@ -1,0 +1,101 @@
+"""Temporal sequence prediction models of paper §3.2.2: next state from the current state
+(NS), from a finite history (LSTM), or from the state and the action (FM)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from rse.models.base import StateModel, mlp
+
+
+def _last_states(history: np.ndarray, n: int, kind: str) -> np.ndarray:
+    history = np.asarray(history, dtype=np.float32)
+    if history.ndim < 3 or history.shape[1] < n:
+        got = history.shape[1] if history.ndim >= 3 else "no"
+        raise ValueError(
+            f"the {kind} model needs a history of {n} state(s) per transition, "
+            f"shaped (B, n, *state_shape); got {got} (shape {history.shape})"
+        )
+    return history[:, -n:]
+
+
+class NextStateModel(StateModel):
+    """NS: ``h(s_t) → s_{t+1}``, hidden layers as the GM (400-300-400, §4.1.2)."""
+
+    kind = "ns"
+    history_length = 1
+
+    def __init__(self, state_dim: int, hyper: dict[str, Any]) -> None:
+        super().__init__(state_dim, state_dim, state_dim, hyper)
+        self.net = mlp([state_dim, *hyper["hidden"], state_dim])
+
+    def network(self, z: torch.Tensor) -> torch.Tensor:
+        return self.net(z)
+
+    def inputs_and_targets(self, history, action, next_state):
+        x = _last_states(history, 1, self.kind)[:, 0]
+        return x, np.asarray(next_state, dtype=np.float32)
+
+
+class ForwardModel(StateModel):
+    """FM: ``f(s_t, a_t) → s_{t+1}``, hidden layers as the GM (§4.1.2, eq. 17)."""
+
+    kind = "fm"
+    history_length = 1
+    uses_action = True
+
+    def __init__(self, state_dim: int, hyper: dict[str, Any]) -> None:
+        dim = state_dim + int(hyper["action_dim"])
+        super().__init__(state_dim, dim, state_dim, hyper)
+        self.net = mlp([dim, *hyper["hidden"], state_dim])
+
+    def network(self, z: torch.Tensor) -> torch.Tensor:
+        return self.net(z)
+
+    def inputs_and_targets(self, history, action, next_state):
+        if action is None:
+            raise ValueError("the forward model (eq. 17) needs the action a_t")
+        s = _last_states(history, 1, self.kind)[:, 0]
+        x = np.concatenate([s, np.asarray(action, dtype=np.float32).reshape(len(s), -1)], 1)
+        return x, np.asarray(next_state, dtype=np.float32)
+
+
+class LSTMModel(StateModel):
+    """LSTM: ``h(s_{t-n+1..t}) → s_{t+1}``.
+
+    §4.1.2: two LSTM layers of 128 units with 30% dropout and tanh, then a 40-unit ReLU
+    layer. §4.2 uses two layers of 256 units; ``hidden``/``dense`` set the sizes and
+    ``dense=0`` drops the extra layer. The LSTM's cell nonlinearity is tanh (PyTorch's).
+    """
+
+    kind = "lstm"
+
+    def __init__(self, state_dim: int, hyper: dict[str, Any]) -> None:
+        super().__init__(state_dim, state_dim, state_dim, hyper)
+        self.history_length = int(hyper["history"])
+        units, layers = int(hyper["units"]), int(hyper["layers"])
+        self.lstm = nn.LSTM(
+            state_dim, units, num_layers=layers, dropout=float(hyper["dropout"]), batch_first=True
+        )
+        dense = int(hyper["dense"])
+        head: list[nn.Module] = []
+        if dense:
+            head += [nn.Linear(units, dense), nn.ReLU()]
+        head.append(nn.Linear(dense or units, state_dim))
+        self.head = nn.Sequential(*head)
+
+    @property
+    def input_shape(self) -> tuple[int, ...]:
+        return (self.history_length, self.state_dim)
+
+    def network(self, z: torch.Tensor) -> torch.Tensor:
+        out, _ = self.lstm(z)
+        return self.head(out[:, -1])
+
+    def inputs_and_targets(self, history, action, next_state):
+        x = _last_states(history, self.history_length, self.kind)
+        return x, np.asarray(next_state, dtype=np.float32)
