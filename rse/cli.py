@@ -27,6 +27,7 @@ def _parser() -> argparse.ArgumentParser:
     fit.add_argument("kind")
     fit.add_argument("--demos", type=Path, required=True)
     fit.add_argument("--out", type=Path, required=True, help="model file to write (.pt)")
+    fit.add_argument("--env", default=None, help="check the states against this env id's")
     fit.add_argument("--state-size", type=int, default=None, help="the env's state size")
     fit.add_argument("--use-action", action="store_true", help="GM on [state, action] (eq. 11)")
     fit.add_argument("--epochs", type=int, default=None)
@@ -63,6 +64,14 @@ def _cmd_fit(args: argparse.Namespace) -> None:
     from rse.models import fit_state_model
 
     shape = None if args.state_size is None else (args.state_size,)
+    if args.env is not None:
+        import gymnasium as gym
+
+        import rse  # noqa: F401  (registers the ids)
+
+        if args.env not in gym.registry:
+            raise RseInputError(f"unknown environment id {args.env!r}")
+        shape = gym.spec(args.env).make().observation_space.shape
     demos = Demos.load(args.demos, state_shape=shape)
     hyper = {"use_action": True} if args.use_action else {}
     if args.epochs is not None:

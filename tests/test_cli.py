@@ -70,6 +70,37 @@ def test_fit_rejects_bad_demos(tmp_path, kind, message, capsys):
     assert not out.exists()
 
 
+def test_fit_checks_state_size_against_env(tmp_path):
+    path = _bad_demos(tmp_path, "wrong_size")
+    line = _one_error_line(
+        run_cli(
+            "fit",
+            "gm",
+            "--demos",
+            str(path),
+            "--out",
+            str(tmp_path / "m.pt"),
+            "--env",
+            "rse/ReacherFixed-v0",
+        )
+    )
+    assert str(path) in line and "(9,)" in line
+    assert not (tmp_path / "m.pt").exists()
+    line = _one_error_line(
+        run_cli(
+            "fit",
+            "gm",
+            "--demos",
+            str(path),
+            "--out",
+            str(tmp_path / "m.pt"),
+            "--env",
+            "rse/Nope-v0",
+        )
+    )
+    assert "rse/Nope-v0" in line
+
+
 def test_fit_writes_a_loadable_model(tmp_path, expert_demos):
     expert_demos.save(tmp_path / "d.npz")
     out = tmp_path / "gm.pt"
