@@ -167,11 +167,7 @@ plt.show()
 models = {
     spec.name: ex.ensure_state_model(config, store, spec, demos) for spec in config.state_models
 }
-fig, ax = plt.subplots(figsize=(5, 3))
-for name in models:
-    ax.plot(store.result(f"models/{name}")["losses"], label=name)
-ax.set(xlabel="epoch", ylabel="training loss (MSE)", yscale="log")
-ax.legend()
+ex.loss_figure(config, store)
 plt.show()
 
 # %% [markdown]
@@ -232,25 +228,15 @@ ex.run_experiment(
 )
 curves = ex.load_curves(config, store, seed_list)
 labels = {v.name: v.label for v in config.variants}
-hand = {"dense", "sparse", "bc"}
 
 # %% [markdown]
 # **Fig. 2a**: normalized score against training episodes; mean and 95% interval over
 # seeds (the paper shows one run per curve). Dashed: hand-designed rewards and BC.
 
 # %%
-ablations = {v.name for v in config.variants if v.ablation}
-fig, ax = plt.subplots(figsize=(7, 4.2))
-plot_curves(
-    ax,
-    {labels[k]: v for k, v in curves.items() if k not in ablations},
-    styles={labels[k]: "--" for k in hand},
+fig = ex.score_figure(
+    config, store, curves, profile, seed_list, commit, "Reacher to a fixed point (Fig. 2a)"
 )
-ax.set(
-    xlabel="training episode", ylabel="normalized score", title="Reacher to a fixed point (Fig. 2a)"
-)
-ax.legend(fontsize=8, loc="lower right")
-provenance_caption(fig, profile, seeds, store.commits(ex.run_names(config, seed_list)), commit)
 fig.savefig(figures / "fig2a_scores.png", dpi=120, bbox_inches="tight")
 plt.show()
 
@@ -261,10 +247,9 @@ plt.show()
 
 # %%
 distance_curves = ex.load_curves(config, store, seed_list, key="distance")
+ablation = ["dense", *(v.name for v in config.variants if v.ablation)]
 fig, ax = plt.subplots(figsize=(6, 3.5))
-plot_curves(
-    ax, {labels[k]: distance_curves[k] for k in ["dense", *ablations] if k in distance_curves}
-)
+plot_curves(ax, {labels[k]: distance_curves[k] for k in ablation if k in distance_curves})
 ax.set(xlabel="training episode", ylabel="mean distance to target")
 ax.legend(fontsize=8)
 provenance_caption(fig, profile, seeds, store.commits(ex.run_names(config, seed_list)), commit)
@@ -281,13 +266,14 @@ final_distance = ex.final_scores(distance_curves, config.final_evaluations)
 display(Markdown(ex.score_table(final, final_distance, labels)))
 
 # %% [markdown]
-# The paper's claims (§4.1.1), tested on the final scores: "A above B" holds when the
-# 95% interval of the paired difference over seeds lies above zero; "A near B" when the
-# difference is within 0.1.
+# The paper's claims (§4.1.1), each tested on the normalized scores of the seeds:
+# `final` is the final score above, `early` the mean over the first third of training.
+# "A above B" holds when the 95% interval of the paired difference A − B over seeds lies
+# above zero; "A near B" when the mean difference is within 0.1.
 
 # %%
-claims = ex.check_claims(final)
-display(Markdown(ex.claims_table(claims)))
+headline = ex.headline(config, store, profile, seed_list, commit, curves)
+display(Markdown(ex.claims_table(headline["claims"])))
 
 # %% [markdown]
 # Wall time of every step, from the provenance of the stored runs.
@@ -296,18 +282,6 @@ display(Markdown(ex.claims_table(claims)))
 display(Markdown(ex.wall_time_table(config, store, seed_list)))
 
 # %%
-headline = {
-    "experiment": config.experiment,
-    "profile": profile,
-    "seeds": seeds,
-    "commit": commit,
-    "config_hash": config.hash(),
-    "expert_distance": expert_result["expert_distance"],
-    "random_distance": expert_result["random_distance"],
-    "final_score": {k: {"mean": float(v.mean()), "per_seed": v.tolist()} for k, v in final.items()},
-    "final_distance": {k: float(v.mean()) for k, v in final_distance.items()},
-    "claims": claims,
-}
 (figures / "headline.json").write_text(json.dumps(headline, indent=1))
 print(json.dumps({k: headline[k] for k in ("profile", "seeds", "config_hash")}))
 

@@ -11,7 +11,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -48,6 +48,8 @@ class RewardVariant:
         behaviour_cloning: the BC baseline (no RL).
         action_cost_weight: overrides the config's r_env weight for this variant.
         ablation: not a curve of the paper's figure (drawn apart).
+        psi: ψ of the estimated reward (a key of ``rse.rewards.PSI``).
+        scale: the config field holding the reward's scale (β, γ, 1/(2σ²)).
     """
 
     name: str
@@ -58,6 +60,8 @@ class RewardVariant:
     behaviour_cloning: bool = False
     action_cost_weight: float | None = None
     ablation: bool = False
+    psi: str = "tanh"
+    scale: str = "beta"
 
 
 @dataclass(frozen=True)
@@ -66,7 +70,7 @@ class StateModelSpec:
 
     name: str
     kind: str
-    demos: str  # "all" (τ^2k) or "subset" (τ^1k)
+    demos: str = "all"  # "all" (τ^2k) or "subset" (τ^1k)
     use_action: bool = False
 
 
@@ -83,8 +87,11 @@ def param(default: Any, source: str, affects_runs: bool = True) -> Any:
 
 
 @dataclass(frozen=True)
-class ReacherFixedConfig:
-    """Reacher to a fixed point, paper §4.1.1, Fig. 2a, 3 and 8."""
+class ExperimentConfig:
+    """What every reacher-like experiment shares: a DDPG expert on the dense reward, its
+    state-only demonstrations, state models fit to them, DDPG agents on each reward.
+    Subclasses add their fields and set ``experiment``, ``variants``, ``state_models`` and
+    ``claims``."""
 
     env_id: str = param("rse/ReacherFixed-v0", "§4.1.1")
     episode_steps: int = param(500, "§4.1.1: 500 steps per episode")
@@ -115,6 +122,48 @@ class ReacherFixedConfig:
     bc_epochs: int = param(10, "not in the paper")
     bc_batch_size: int = param(256, "not in the paper")
     bc_learning_rate: float = param(1e-3, "not in the paper")
+
+    experiment: ClassVar[str]
+    variants: ClassVar[tuple[RewardVariant, ...]]
+    state_models: ClassVar[tuple[StateModelSpec, ...]]
+    #: (claim, variant A, variant B, "above" or "near", "final" or "early"), tested by
+    #: :func:`check_claims`
+    claims: ClassVar[tuple[tuple[str, str, str, str, str], ...]]
+
+    def model_hyper(self, spec: StateModelSpec) -> dict[str, Any]:
+        """Hyperparameters of ``rse.fit_state_model`` for one of :attr:`state_models`:
+        every model's hidden layers are the GM's (§4.1.2, footnotes 4 and 6)."""
+        hyper = {
+            "batch_size": self.gm_batch_size,
+            "epochs": self.gm_epochs,
+            "learning_rate": self.gm_learning_rate,
+        }
+        if spec.kind != "lstm":
+            hyper["hidden"] = list(self.gm_hidden)
+        if spec.kind == "gm":
+            hyper["use_action"] = spec.use_action
+        return hyper
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def hash(self) -> str:
+        """Hash of the fields that determine the runs (the store folder's suffix)."""
+        d = self.to_dict()
+        for f in dataclasses.fields(self):
+            if not f.metadata.get("affects_runs", True):
+                d.pop(f.name)
+        return config_hash(d)
+
+    @property
+    def eval_seeds(self) -> list[int]:
+        return list(range(self.eval_seed, self.eval_seed + self.eval_episodes))
+
+
+@dataclass(frozen=True)
+class ReacherFixedConfig(ExperimentConfig):
+    """Reacher to a fixed point, paper §4.1.1, Fig. 2a, 3 and 8."""
+
     map_grid: int = param(45, "Fig. 3: grid points per axis", affects_runs=False)
     map_states: int = param(
         1000, "Fig. 3: states averaged per end-effector position", affects_runs=False
@@ -141,21 +190,92 @@ class ReacherFixedConfig:
         StateModelSpec("gm_1k", "gm", "subset"),
         StateModelSpec("gm_2k_action", "gm", "all", use_action=True),
     )
+    claims = (
+        (
+            "GM with r_env (9) reaches a score near the dense reward (6)",
+            "gm_env",
+            "dense",
+            "near",
+            "final",
+        ),
+        (
+            "GM with r_env (9) is far above the sparse reward (7)",
+            "gm_env",
+            "sparse",
+            "above",
+            "final",
+        ),
+        ("GM on τ^2k (9) is above GM on τ^1k (10)", "gm_env", "gm_1k", "above", "final"),
+        (
+            "GM with r_env (9) is above GM [state, action] (11)",
+            "gm_env",
+            "gm_action",
+            "above",
+            "final",
+        ),
+        (
+            "GM with r_env (9) learns faster than GM without it (8)",
+            "gm_env",
+            "gm",
+            "above",
+            "early",
+        ),
+        ("Behaviour cloning is near the dense reward", "bc", "dense", "near", "final"),
+    )
 
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
 
-    def hash(self) -> str:
-        """Hash of the fields that determine the runs (the store folder's suffix)."""
-        d = self.to_dict()
-        for f in dataclasses.fields(self):
-            if not f.metadata.get("affects_runs", True):
-                d.pop(f.name)
-        return config_hash(d)
+@dataclass(frozen=True)
+class ReacherRandomConfig(ExperimentConfig):
+    """Reacher to a random point, paper §4.1.2, Fig. 2b."""
 
-    @property
-    def eval_seeds(self) -> list[int]:
-        return list(range(self.eval_seed, self.eval_seed + self.eval_episodes))
+    env_id: str = param("rse/ReacherRandom-v0", "§4.1.2")
+    episode_steps: int = param(400, "§4.1.2: 400 steps per episode")
+    expert_episodes: int = param(1000, "§4.1.2 as §4.1.1: DDPG on the dense reward")
+    demo_episodes: int = param(2000, "§4.1.2: states of 2000 expert episodes")
+    beta: float = param(1.0, "§4.1.2: β = 1 (eq. 14)")
+    gamma: float = param(10.0, "§4.1.2: γ = 10 (eq. 15-17)")
+    lstm_history: int = param(5, "not in the paper: n of the history s_{t-n..t}")
+    lstm_units: int = param(128, "§4.1.2, footnote 5: two LSTM layers of 128 units")
+    lstm_layers: int = param(2, "§4.1.2, footnote 5")
+    lstm_dropout: float = param(0.3, "§4.1.2, footnote 5: 30% dropout")
+    lstm_dense: int = param(40, "§4.1.2: then a 40-unit ReLU layer")
+
+    experiment = "reacher_random"
+    variants = (
+        RewardVariant("dense", "Dense (12)", env_reward="dense"),
+        RewardVariant("sparse", "Sparse (13)", env_reward="sparse"),
+        RewardVariant("gm", "GM (14)", model="gm", env_term=True, scale="beta"),
+        RewardVariant("ns", "NS (15)", model="ns", env_term=True, scale="gamma"),
+        RewardVariant("lstm", "LSTM (16)", model="lstm", env_term=True, scale="gamma"),
+        RewardVariant("fm", "FM (17)", model="fm", env_term=True, scale="gamma"),
+        RewardVariant("bc", "Behaviour cloning", behaviour_cloning=True),
+    )
+    state_models = (
+        StateModelSpec("gm", "gm"),
+        StateModelSpec("ns", "ns"),
+        StateModelSpec("lstm", "lstm"),
+        StateModelSpec("fm", "fm"),
+    )
+    claims = (
+        ("LSTM (16) reaches a score near the dense reward (12)", "lstm", "dense", "near", "final"),
+        ("LSTM (16) is above the sparse reward (13)", "lstm", "sparse", "above", "final"),
+        ("LSTM (16) is above GM (14), which fails", "lstm", "gm", "above", "final"),
+        ("NS (15) is comparable to LSTM (16) in the first episodes", "ns", "lstm", "near", "early"),
+        ("LSTM (16) is above FM (17), which performs poorly", "lstm", "fm", "above", "final"),
+        ("Behaviour cloning is near the dense reward", "bc", "dense", "near", "final"),
+    )
+
+    def model_hyper(self, spec: StateModelSpec) -> dict[str, Any]:
+        hyper = super().model_hyper(spec)
+        if spec.kind == "lstm":
+            hyper |= {
+                "history": self.lstm_history,
+                "units": self.lstm_units,
+                "layers": self.lstm_layers,
+                "dropout": self.lstm_dropout,
+                "dense": self.lstm_dense,
+            }
+        return hyper
 
 
 PROFILES: dict[str, dict[str, dict[str, Any]]] = {
@@ -190,13 +310,24 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
         },
         # the paper's scale where it states one (§4.1.1, §6.1)
         "paper": {},
-    }
+    },
+}
+# The random-target reacher is sized as the fixed one, episodes of 400 steps.
+PROFILES["reacher_random"] = {
+    "smoke": {
+        k: v for k, v in PROFILES["reacher_fixed"]["smoke"].items() if not k.startswith("map_")
+    },
+    "default": {**PROFILES["reacher_fixed"]["default"]},
+    "paper": {},
 }
 
-CONFIGS: dict[str, type] = {"reacher_fixed": ReacherFixedConfig}
+CONFIGS: dict[str, type[ExperimentConfig]] = {
+    "reacher_fixed": ReacherFixedConfig,
+    "reacher_random": ReacherRandomConfig,
+}
 
 
-def make_config(experiment: str, profile: str, **overrides: Any) -> ReacherFixedConfig:
+def make_config(experiment: str, profile: str, **overrides: Any) -> ExperimentConfig:
     """The frozen config of ``experiment`` at ``profile``, with single fields overridden
     (``ddpg`` accepts a dict of :class:`DDPGSettings` fields)."""
     if experiment not in CONFIGS:
@@ -225,16 +356,24 @@ def make_config(experiment: str, profile: str, **overrides: Any) -> ReacherFixed
     return cls(**values)
 
 
-def store_for(config: ReacherFixedConfig, profile: str, results: str | os.PathLike) -> ResultsStore:
+def store_for(config: ExperimentConfig, profile: str, results: str | os.PathLike) -> ResultsStore:
     return ResultsStore(results, config.experiment, profile, config.hash())
 
 
-def run_names(config: ReacherFixedConfig, seeds: Sequence[int]) -> list[str]:
+def run_names(config: ExperimentConfig, seeds: Sequence[int]) -> list[str]:
     return [f"{v.name}/seed-{s}" for v in config.variants for s in seeds]
 
 
+def state_shape(config: ExperimentConfig) -> tuple[int, ...]:
+    """The observation shape of the experiment's environment."""
+    env = make_env(config)
+    shape = env.observation_space.shape
+    env.close()
+    return shape
+
+
 def make_env(
-    config: ReacherFixedConfig, reward: str = "dense", action_cost_weight: float | None = None
+    config: ExperimentConfig, reward: str = "dense", action_cost_weight: float | None = None
 ) -> gym.Env:
     weight = config.action_cost_weight if action_cost_weight is None else action_cost_weight
     return gym.make(
@@ -248,7 +387,7 @@ def make_env(
 # -- expert ---------------------------------------------------------------------------
 
 
-def _load_actor(config: ReacherFixedConfig, path: Path) -> Callable[[np.ndarray], np.ndarray]:
+def _load_actor(config: ExperimentConfig, path: Path) -> Callable[[np.ndarray], np.ndarray]:
     """The expert's deterministic actor from its saved weights (``weights_only``)."""
     env = make_vec_env(lambda: make_env(config), n_envs=1)
     model = make_ddpg(env, dataclasses.replace(config.ddpg, buffer_size=1), seed=0)
@@ -265,7 +404,7 @@ def _load_actor(config: ReacherFixedConfig, path: Path) -> Callable[[np.ndarray]
     return act
 
 
-def ensure_expert(config: ReacherFixedConfig, store: ResultsStore, progress: bool = True):
+def ensure_expert(config: ExperimentConfig, store: ResultsStore, progress: bool = True):
     """Train the expert (DDPG on the dense reward) unless the store has it.
 
     Also measures the references of the normalized score on the evaluation seeds: the
@@ -314,7 +453,7 @@ def ensure_expert(config: ReacherFixedConfig, store: ResultsStore, progress: boo
 
 
 def rollout(
-    config: ReacherFixedConfig,
+    config: ExperimentConfig,
     policy: Callable[[np.ndarray], np.ndarray],
     seeds: Sequence[int],
     batch: int = 50,
@@ -346,7 +485,7 @@ def rollout(
 
 
 def ensure_demos(
-    config: ReacherFixedConfig, store: ResultsStore, expert, progress: bool = True
+    config: ExperimentConfig, store: ResultsStore, expert, progress: bool = True
 ) -> Demos:
     """τ^2k: the expert's ``demo_episodes`` episodes. The ``.npz`` is not committed (it is
     regenerated from the committed expert); its checksum is, and a regeneration that does
@@ -373,7 +512,7 @@ def ensure_demos(
                     )
                 warnings.warn(message + "; using them (RSE_ACCEPT_DEMOS=1)", stacklevel=2)
             demos.save(path)
-        return Demos.load(path, state_shape=(9,))
+        return Demos.load(path, state_shape=state_shape(config))
     with store.writing(name) as tmp:
         demos = rollout(config, expert, seeds, progress=progress)
         demos.save(tmp / "demos.npz")
@@ -385,10 +524,10 @@ def ensure_demos(
                 "n_transitions": demos.n_transitions,
             },
         )
-    return Demos.load(store.path(name) / "demos.npz", state_shape=(9,))
+    return Demos.load(store.path(name) / "demos.npz", state_shape=state_shape(config))
 
 
-def demo_subset(config: ReacherFixedConfig, demos: Demos) -> Demos:
+def demo_subset(config: ExperimentConfig, demos: Demos) -> Demos:
     """τ^1k: ``demo_subset_episodes`` of τ^2k at random (seeded)."""
     return demos.subset(config.demo_subset_episodes, seed=config.demo_seed)
 
@@ -397,7 +536,7 @@ def demo_subset(config: ReacherFixedConfig, demos: Demos) -> Demos:
 
 
 def ensure_state_model(
-    config: ReacherFixedConfig,
+    config: ExperimentConfig,
     store: ResultsStore,
     spec: StateModelSpec,
     demos: Demos,
@@ -410,15 +549,7 @@ def ensure_state_model(
         data = demos if spec.demos == "all" else demo_subset(config, demos)
         with store.writing(name) as tmp:
             model = fit_state_model(
-                spec.kind,
-                data,
-                seed=0,
-                progress=progress,
-                hidden=list(config.gm_hidden),
-                batch_size=config.gm_batch_size,
-                epochs=config.gm_epochs,
-                learning_rate=config.gm_learning_rate,
-                use_action=spec.use_action,
+                spec.kind, data, seed=0, progress=progress, **config.model_hyper(spec)
             )
             model.save(tmp / "model.pt")
             store.finish(tmp, {"losses": model.hyper["losses"], "n_episodes": data.n_episodes})
@@ -428,14 +559,14 @@ def ensure_state_model(
 # -- agents ---------------------------------------------------------------------------
 
 
-def score_of(config: ReacherFixedConfig, expert_result: dict, distance: np.ndarray) -> np.ndarray:
+def score_of(config: ExperimentConfig, expert_result: dict, distance: np.ndarray) -> np.ndarray:
     return normalized_score(
         distance, expert_result["random_distance"], expert_result["expert_distance"]
     )
 
 
 def train_variant(
-    config: ReacherFixedConfig,
+    config: ExperimentConfig,
     store: ResultsStore,
     variant: RewardVariant,
     seed: int,
@@ -452,7 +583,7 @@ def train_variant(
     eval_env = make_env(config)
     with store.writing(name) as tmp:
         if variant.behaviour_cloning:
-            demos = Demos.load(store.path("demos") / "demos.npz", state_shape=(9,))
+            demos = Demos.load(store.path("demos") / "demos.npz", state_shape=state_shape(config))
             states = np.concatenate([s[:-1] for s in demos.states])
             actor = fit_bc(
                 states,
@@ -477,7 +608,8 @@ def train_variant(
             )
             if variant.model is not None:
                 model = load_state_model(store.path(f"models/{variant.model}") / "model.pt")
-                reward = EstimatedReward(model, psi="tanh", scale=config.beta)
+                scale = getattr(config, variant.scale)
+                reward = EstimatedReward(model, psi=variant.psi, scale=scale)
                 venv = VecEstimatedReward(venv, reward, "action_cost" if variant.env_term else None)
             agent = make_ddpg(venv, config.ddpg, seed=seed)
             cb = EvalCurveCallback(
@@ -509,7 +641,7 @@ def _train_variant_job(args: tuple) -> str:
 
 
 def run_experiment(
-    config: ReacherFixedConfig,
+    config: ExperimentConfig,
     profile: str,
     seeds: Sequence[int],
     results: str | os.PathLike = DEFAULT_RESULTS,
@@ -550,7 +682,7 @@ NEAR = 0.1
 
 
 def load_curves(
-    config: ReacherFixedConfig, store: ResultsStore, seeds: Sequence[int], key: str = "score"
+    config: ExperimentConfig, store: ResultsStore, seeds: Sequence[int], key: str = "score"
 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """variant name → ``(episodes (n_points,), values (n_seeds, n_points))`` of every
     variant whose runs are all done."""
@@ -579,34 +711,34 @@ def difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     return float(mean[0]), float(half[0])
 
 
-def check_claims(final: dict[str, np.ndarray]) -> list[dict[str, Any]]:
-    """§4.1.1's findings, each tested on the final normalized scores.
+def check_claims(
+    config: ExperimentConfig, curves: dict[str, tuple[np.ndarray, np.ndarray]]
+) -> list[dict[str, Any]]:
+    """The paper's findings (``config.claims``), each tested on normalized scores.
 
-    "A above B": the 95% interval of the paired difference lies above 0. "A near B": its
-    mean is within :data:`NEAR`.
+    "final": the mean of each seed's last ``config.final_evaluations`` evaluations;
+    "early": the mean of each seed's evaluations over the first third of training.
+    "above": the 95% interval of the paired difference A − B lies above 0. "near": the
+    mean difference is within :data:`NEAR`.
     """
-
-    def above(a, b):
-        m, h = difference(final[a], final[b])
-        return m, h, m - h > 0
-
-    def near(a, b):
-        m, h = difference(final[a], final[b])
-        return m, h, abs(m) <= NEAR
-
-    claims = [
-        ("GM with r_env (9) reaches a score near the dense reward (6)", "gm_env", "dense", near),
-        ("GM with r_env (9) is far above the sparse reward (7)", "gm_env", "sparse", above),
-        ("GM on τ^2k (9) is above GM on τ^1k (10)", "gm_env", "gm_1k", above),
-        ("GM with r_env (9) is above GM [state, action] (11)", "gm_env", "gm_action", above),
-        ("Behaviour cloning is near the dense reward", "bc", "dense", near),
-    ]
+    final = final_scores(curves, config.final_evaluations)
+    early = {k: y[:, : max(1, y.shape[1] // 3)].mean(1) for k, (_, y) in curves.items()}
     out = []
-    for text, a, b, test in claims:
-        if a in final and b in final:
-            m, h, ok = test(a, b)
+    for text, a, b, test, window in config.claims:
+        values = final if window == "final" else early
+        if a in values and b in values:
+            m, h = difference(values[a], values[b])
+            holds = m - h > 0 if test == "above" else abs(m) <= NEAR
             out.append(
-                {"claim": text, "a": a, "b": b, "difference": m, "interval": h, "holds": bool(ok)}
+                {
+                    "claim": text,
+                    "a": a,
+                    "b": b,
+                    "window": window,
+                    "difference": m,
+                    "interval": h,
+                    "holds": bool(holds),
+                }
             )
     return out
 
@@ -614,7 +746,7 @@ def check_claims(final: dict[str, np.ndarray]) -> list[dict[str, Any]]:
 # -- tables for the book ----------------------------------------------------------------
 
 
-def config_table(config: ReacherFixedConfig) -> str:
+def config_table(config: ExperimentConfig) -> str:
     """A markdown table of every field, its value and its source."""
     rows = ["| field | value | source |", "|---|---|---|"]
     for f in dataclasses.fields(config):
@@ -642,16 +774,16 @@ def score_table(
 
 
 def claims_table(claims: list[dict[str, Any]]) -> str:
-    rows = ["| claim (§4.1.1) | A − B (final score) | holds here |", "|---|---|---|"]
+    rows = ["| claim of the paper | scores | A − B | holds here |", "|---|---|---|---|"]
     for c in claims:
         rows.append(
-            f"| {c['claim']} | {c['difference']:+.3f} ± {c['interval']:.3f} | "
+            f"| {c['claim']} | {c['window']} | {c['difference']:+.3f} ± {c['interval']:.3f} | "
             f"{'yes' if c['holds'] else '**no**'} |"
         )
     return "\n".join(rows)
 
 
-def wall_time_table(config: ReacherFixedConfig, store: ResultsStore, seeds: Sequence[int]) -> str:
+def wall_time_table(config: ExperimentConfig, store: ResultsStore, seeds: Sequence[int]) -> str:
     """Markdown: wall time of each step of the pipeline, read from the runs' provenance."""
     groups = {
         "expert": ["expert"],
@@ -669,3 +801,80 @@ def wall_time_table(config: ReacherFixedConfig, store: ResultsStore, seeds: Sequ
         rows.append(f"| {title} | {done}/{len(names)} | {t:,.0f} |")
     rows.append(f"| **total** | | **{total:,.0f}** |")
     return "\n".join(rows)
+
+
+# -- the parts of a page every experiment shares ----------------------------------------
+
+
+def loss_figure(config: ExperimentConfig, store: ResultsStore):
+    """Training loss per epoch of every state model."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3))
+    for spec in config.state_models:
+        ax.plot(store.result(f"models/{spec.name}")["losses"], label=spec.name)
+    ax.set(xlabel="epoch", ylabel="training loss (squared error)", yscale="log")
+    ax.legend(fontsize=8)
+    return fig
+
+
+def score_figure(
+    config: ExperimentConfig,
+    store: ResultsStore,
+    curves: dict[str, tuple[np.ndarray, np.ndarray]],
+    profile: str,
+    seeds: Sequence[int],
+    commit: str,
+    title: str,
+):
+    """The paper's score figure: normalized score against training episodes, mean and
+    95% interval over seeds; hand-designed rewards and BC dashed, ablations left out."""
+    import matplotlib.pyplot as plt
+
+    from rse.plots import plot_curves, provenance_caption
+
+    labels = {v.name: v.label for v in config.variants}
+    dashed = {labels[v.name] for v in config.variants if v.model is None}
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    plot_curves(
+        ax,
+        {labels[k]: v for k, v in curves.items() if not _variant(config, k).ablation},
+        styles={label: "--" for label in dashed},
+    )
+    ax.set(xlabel="training episode", ylabel="normalized score", title=title)
+    ax.legend(fontsize=8, loc="lower right")
+    provenance_caption(fig, profile, len(seeds), store.commits(run_names(config, seeds)), commit)
+    return fig
+
+
+def _variant(config: ExperimentConfig, name: str) -> RewardVariant:
+    return next(v for v in config.variants if v.name == name)
+
+
+def headline(
+    config: ExperimentConfig,
+    store: ResultsStore,
+    profile: str,
+    seeds: Sequence[int],
+    commit: str,
+    curves: dict[str, tuple[np.ndarray, np.ndarray]],
+) -> dict[str, Any]:
+    """The page's headline numbers, for the JSON that tests read."""
+    expert = store.result("expert")
+    final = final_scores(curves, config.final_evaluations)
+    distance = final_scores(load_curves(config, store, seeds, "distance"), config.final_evaluations)
+    return {
+        "experiment": config.experiment,
+        "profile": profile,
+        "seeds": len(seeds),
+        "commit": commit,
+        "run_commits": store.commits(run_names(config, seeds)),
+        "config_hash": config.hash(),
+        "expert_distance": expert["expert_distance"],
+        "random_distance": expert["random_distance"],
+        "final_score": {
+            k: {"mean": float(v.mean()), "per_seed": v.tolist()} for k, v in final.items()
+        },
+        "final_distance": {k: float(v.mean()) for k, v in distance.items()},
+        "claims": check_claims(config, curves),
+    }

@@ -16,8 +16,17 @@ import pytest
 from rse.experiments import CONFIGS
 
 ROOT = Path(__file__).resolve().parent.parent
-NOTEBOOKS = {"01_reacher_fixed": "reacher_fixed"}
+NOTEBOOKS = {"01_reacher_fixed": "reacher_fixed", "02_reacher_random": "reacher_random"}
 PNG = b"\x89PNG\r\n\x1a\n"
+FIGURES = {
+    "01_reacher_fixed": [
+        "fig2a_scores.png",
+        "fig3_reward_maps.png",
+        "fig8_demonstrations.png",
+        "ablation_action_cost.png",
+    ],
+    "02_reacher_random": ["fig2b_scores.png", "demonstrations.png"],
+}
 
 
 def test_every_notebook_is_listed_and_paired():
@@ -63,9 +72,9 @@ def test_notebook_writes_headline_and_figures(executed):
     assert set(headline["final_score"]) == {v.name for v in config.variants}
     for v in headline["final_score"].values():
         assert len(v["per_seed"]) == 2 and np.all(np.isfinite(v["per_seed"]))
-    assert len(headline["claims"]) == 5
+    assert len(headline["claims"]) == len(config.claims)
     assert all(isinstance(c["holds"], bool) for c in headline["claims"])
-    for fig in ("fig2a_scores.png", "fig3_reward_maps.png", "fig8_demonstrations.png"):
+    for fig in FIGURES[name]:
         blob = (tmp / "figures" / fig).read_bytes()
         assert blob.startswith(PNG) and len(blob) > 10_000, fig
     # the store holds every run, finished

@@ -2,12 +2,14 @@
 
 from gymnasium.envs.registration import register, registry
 
+from rse.envs.mover import MoverObstacleEnv
 from rse.envs.reacher import ReacherFixedEnv, ReacherRandomEnv
 
 #: Registered id → (entry point, episode length used by the paper).
 ENVS = {
     "rse/ReacherFixed-v0": ("rse.envs.reacher:ReacherFixedEnv", 500),  # §4.1.1
     "rse/ReacherRandom-v0": ("rse.envs.reacher:ReacherRandomEnv", 400),  # §4.1.2
+    "rse/MoverObstacle-v0": ("rse.envs.mover:MoverObstacleEnv", 500),  # §4.2
 }
 #: Registered id → episode length.
 ENV_IDS = {env_id: steps for env_id, (_, steps) in ENVS.items()}
@@ -20,4 +22,11 @@ def register_envs() -> None:
             register(id=env_id, entry_point=entry_point, max_episode_steps=steps)
 
 
-__all__ = ["ENVS", "ENV_IDS", "ReacherFixedEnv", "ReacherRandomEnv", "register_envs"]
+__all__ = [
+    "ENVS",
+    "ENV_IDS",
+    "MoverObstacleEnv",
+    "ReacherFixedEnv",
+    "ReacherRandomEnv",
+    "register_envs",
+]

@@ -1,0 +1,179 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # Reacher to a random point (§4.1.2, Fig. 2b)
+#
+# The arm of the fixed-target reacher, now with a target drawn anew in [-0.27, 0.27]²
+# every episode (some out of reach), and without the end effector's position relative to
+# the target in the state. A GM of states no longer describes the task, since where the
+# expert's states lie depends on the target; the paper turns to **temporal sequence
+# prediction**: predict the expert's next state from the current one (NS, eq. 15), from a
+# finite history (LSTM, eq. 16), or from the state and the action (FM, eq. 17), and
+# reward the agent by `tanh(−γ‖s_{t+1} − prediction‖) + r_env`.
+#
+# **The exact commands** behind this page (from the repository root):
+#
+# ```
+# python -m rse run reacher_random --profile default --seeds 3 --jobs 2
+# jupytext --to ipynb --output /tmp/02.ipynb notebooks/02_reacher_random.py
+# papermill -k python3 --cwd . /tmp/02.ipynb book/_executed/02_reacher_random.ipynb \
+#     -p profile default -p seeds 3 -p figures_dir book/figures/02_reacher_random
+# ```
+#
+# ## Deviations from the paper
+#
+# 1. **Action cost, simulator, DDPG details, normalized score, seeds, BC**: as on the
+#    fixed-target page (its deviations 1 and 3-8): r_env = −0.05‖a‖; pybullet's
+#    reacher; SB3's defaults where the paper is silent; 0 = random policy and 1 = our
+#    expert on the same evaluation episodes; mean and 95% interval over seeds.
+# 2. **Scale of the `default` profile**: expert 80 episodes (the paper: "an agent
+#    trained with the dense reward", 1000 episodes in §4.1.1), agents 50 episodes per
+#    curve, state models 5 epochs at batch 256 (the paper gives batch and epochs only
+#    for the GM: 16 and 50).
+# 3. **LSTM history.** The paper feeds "a finite state history" without its length; we
+#    use the last 5 states (`lstm_history`), padded with s_0 at the start of an episode.
+#    The LSTM's cells use tanh (PyTorch's); dropout 0.3 between the two layers.
+# 4. **All estimated rewards add r_env**, as eq. 14-17 write.
+
+# %% tags=["parameters"]
+profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
+seeds = 3  # agent seeds 0 … seeds-1
+results_dir = None  # the results store; None: data/results
+figures_dir = "figures/reacher_random"  # figures and headline.json go here
+jobs = 1  # agent runs trained in parallel processes
+
+# %%
+import json
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+from IPython.display import Markdown, display
+
+from rse import experiments as ex
+from rse.envs.reacher import LINK_LENGTHS, RANDOM_TARGET_RANGE, forward_kinematics
+from rse.plots import provenance_caption
+from rse.store import git_commit
+
+config = ex.make_config("reacher_random", profile)
+store = ex.store_for(config, profile, results_dir or ex.DEFAULT_RESULTS)
+figures = Path(figures_dir)
+figures.mkdir(parents=True, exist_ok=True)
+seed_list = list(range(seeds))
+commit = git_commit()
+print(f"profile {profile}, {seeds} seeds, store {store.dir}, commit {commit[:12]}")
+
+# %%
+display(Markdown(ex.config_table(config)))
+
+# %% [markdown]
+# ## The expert and its demonstrations
+
+# %%
+expert, expert_result = ex.ensure_expert(config, store)
+demos = ex.ensure_demos(config, store, expert)
+print(demos)
+print(
+    f"expert: mean distance {expert_result['expert_distance']:.4f}, "
+    f"random policy: {expert_result['random_distance']:.4f}"
+)
+
+# %% [markdown]
+# Where the expert's episodes end: the end effector after the last step (blue) against
+# each episode's target (grey lines join them). Targets beyond the arm's reach (circle)
+# cannot be reached; the expert should stop on the rim in their direction.
+
+# %%
+last = np.stack([s[-1] for s in demos.states])
+theta1 = np.arctan2(last[:, 1], last[:, 0])
+_, p_ee = forward_kinematics(theta1, last[:, 2])
+targets = last[:, 5:7]
+fig, ax = plt.subplots(figsize=(4.2, 4.2))
+shown = slice(0, 300)
+for t, e in zip(targets[shown], p_ee[shown]):
+    ax.plot([t[0], e[0]], [t[1], e[1]], color="0.8", lw=0.5)
+ax.scatter(*targets[shown].T, s=4, color="red", label="target")
+ax.scatter(*p_ee[shown].T, s=4, color="tab:blue", label="end effector, last step")
+ax.add_patch(plt.Circle((0, 0), sum(LINK_LENGTHS), fill=False, ls="--", color="0.5"))
+r = RANDOM_TARGET_RANGE
+ax.set(xlim=(-r, r), ylim=(-r, r), aspect="equal", title=f"first 300 of {demos.n_episodes}")
+ax.legend(fontsize=7, loc="upper right")
+provenance_caption(fig, profile, 1, store.commits(["expert", "demos"]), commit)
+fig.savefig(figures / "demonstrations.png", dpi=120, bbox_inches="tight")
+plt.show()
+
+# %% [markdown]
+# ## The reward models
+#
+# GM (400-300-400 autoencoder), NS (state → next state, 400-300-400), LSTM (history →
+# next state: two LSTM layers of 128 units, 30% dropout, a 40-unit ReLU layer) and FM
+# ((state, action) → next state, 400-300-400), all fit by squared error to τ.
+
+# %%
+models = {s.name: ex.ensure_state_model(config, store, s, demos) for s in config.state_models}
+ex.loss_figure(config, store)
+plt.show()
+
+# %% [markdown]
+# ## The agents
+#
+# DDPG as §6.1 on each reward, evaluated every `eval_every_episodes` episodes by the
+# mean end-effector distance over fixed evaluation episodes (their targets included).
+
+# %%
+ex.run_experiment(
+    config, profile, seed_list, results_dir or ex.DEFAULT_RESULTS, jobs=jobs, progress=False
+)
+curves = ex.load_curves(config, store, seed_list)
+labels = {v.name: v.label for v in config.variants}
+
+# %% [markdown]
+# **Fig. 2b**: normalized score against training episodes; mean and 95% interval over
+# seeds. Dashed: hand-designed rewards and BC.
+
+# %%
+fig = ex.score_figure(
+    config, store, curves, profile, seed_list, commit, "Reacher to a random point (Fig. 2b)"
+)
+fig.savefig(figures / "fig2b_scores.png", dpi=120, bbox_inches="tight")
+plt.show()
+
+# %% [markdown]
+# Final normalized score (mean of the last `final_evaluations` evaluations of each
+# seed), mean ± 95% interval over seeds, and the final mean end-effector distance.
+
+# %%
+final = ex.final_scores(curves, config.final_evaluations)
+distance_curves = ex.load_curves(config, store, seed_list, key="distance")
+final_distance = ex.final_scores(distance_curves, config.final_evaluations)
+display(Markdown(ex.score_table(final, final_distance, labels)))
+
+# %% [markdown]
+# The paper's claims (§4.1.2), tested on the normalized scores of the seeds: `final` is
+# the final score above, `early` the mean over the first third of training. "A above B"
+# holds when the 95% interval of the paired difference lies above zero; "A near B" when
+# the mean difference is within 0.1.
+
+# %%
+headline = ex.headline(config, store, profile, seed_list, commit, curves)
+display(Markdown(ex.claims_table(headline["claims"])))
+
+# %%
+display(Markdown(ex.wall_time_table(config, store, seed_list)))
+
+# %%
+(figures / "headline.json").write_text(json.dumps(headline, indent=1))
+print(json.dumps({k: headline[k] for k in ("profile", "seeds", "config_hash")}))

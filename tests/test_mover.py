@@ -1,0 +1,54 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import rse  # noqa: F401
+from rse.envs.mover import OBSTACLE_RADIUS, STEP_GAIN
+
+
+def test_state_layout_and_dense_reward():
+    env = gym.make("rse/MoverObstacle-v0")
+    obs, _ = env.reset(seed=0)
+    u = env.unwrapped
+    np.testing.assert_allclose(obs[0:2], u.p, atol=1e-6)
+    np.testing.assert_array_equal(obs[2:4], 0.0)
+    np.testing.assert_allclose(obs[4:6], u.target, atol=1e-6)
+    np.testing.assert_allclose(obs[6:8], u.obstacle, atol=1e-6)
+    np.testing.assert_allclose(obs[8:10], u.p - u.target, atol=1e-6)
+    np.testing.assert_allclose(obs[10:12], u.p - u.obstacle, atol=1e-6)
+    obs, r, _, _, info = env.step(np.array([0.5, -1.0], dtype=np.float32))
+    np.testing.assert_allclose(obs[2:4], [0.5 * STEP_GAIN, -STEP_GAIN], atol=1e-6)
+    assert r == pytest.approx(-info["distance"] + info["obstacle_distance"])  # eq. 18
+
+
+def test_point_cannot_enter_the_obstacle():
+    env = gym.make("rse/MoverObstacle-v0")
+    env.reset(seed=1)
+    u = env.unwrapped
+    u.p = u.obstacle + np.array([OBSTACLE_RADIUS + 0.05, 0.0])
+    hits = 0
+    for _ in range(20):  # push straight into it
+        _, _, _, _, info = env.step(np.array([-1.0, 0.0], dtype=np.float32))
+        assert info["obstacle_distance"] >= OBSTACLE_RADIUS - 1e-9
+        hits += info["collided"]
+    assert hits > 10
+
+
+def test_starts_are_random_and_separated():
+    env = gym.make("rse/MoverObstacle-v0")
+    starts = []
+    for seed in range(100):
+        obs, info = env.reset(seed=seed)
+        assert info["distance"] >= 0.8
+        assert info["obstacle_distance"] >= OBSTACLE_RADIUS + 0.1
+        starts.append(obs[:8])
+    assert np.unique(np.round(starts, 6), axis=0).shape[0] == 100
+
+
+def test_render_draws_the_three_discs():
+    env = gym.make("rse/MoverObstacle-v0", render_mode="rgb_array")
+    env.reset(seed=0)
+    img = env.render()
+    assert img.shape == (200, 200, 3)
+    for colour in ((255, 105, 180), (220, 30, 30), (30, 170, 60)):
+        assert np.all(img == colour, axis=-1).any()
