@@ -1,5 +1,6 @@
-"""Experiment configs, their profiles, and the steps of Algorithm 1 that make a figure:
-expert → demonstrations → state models → agents on each reward → results store."""
+"""The steps of Algorithm 1 that make a figure, for any experiment config:
+expert → demonstrations → state models → agents on each reward → results store; and
+the tables and figures every experiment page shares."""
 
 from __future__ import annotations
 
@@ -8,21 +9,30 @@ import os
 import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch
 from stable_baselines3.common.env_util import make_vec_env
 
+from rse.configs import (  # noqa: F401  (re-exported: notebooks use ``ex.make_config``)
+    CONFIGS,
+    PROFILES,
+    ExperimentConfig,
+    MoverConfig,
+    ReacherFixedConfig,
+    ReacherRandomConfig,
+    RewardVariant,
+    StateModelSpec,
+    make_config,
+)
 from rse.demos import Demos
-from rse.errors import RseInputError
 from rse.models import StateModel, fit_state_model, load_state_model
 from rse.rewards import EstimatedReward, VecEstimatedReward, normalized_score
-from rse.store import ResultsStore, config_hash
+from rse.store import ResultsStore
 from rse.training import (
     DDPGSettings,
     EvalCurveCallback,
@@ -33,327 +43,6 @@ from rse.training import (
 )
 
 DEFAULT_RESULTS = Path(__file__).resolve().parent.parent / "data" / "results"
-
-
-@dataclass(frozen=True)
-class RewardVariant:
-    """One curve of a figure: which reward trains the agent.
-
-    Attributes:
-        name: the run's folder name. label: the legend entry (the paper's, with its eq.).
-        env_reward: the env's own reward when no model replaces it (``"dense"``,
-            ``"sparse"``).
-        model: the state model's artifact name, or ``None`` for a hand-designed reward.
-        env_term: whether r_env (the action cost) is added to the estimated reward.
-        behaviour_cloning: the BC baseline (no RL).
-        action_cost_weight: overrides the config's r_env weight for this variant.
-        ablation: not a curve of the paper's figure (drawn apart).
-        psi: ψ of the estimated reward (a key of ``rse.rewards.PSI``).
-        scale: the config field holding the reward's scale (β, γ, 1/(2σ²)).
-    """
-
-    name: str
-    label: str
-    env_reward: str = "dense"
-    model: str | None = None
-    env_term: bool = False
-    behaviour_cloning: bool = False
-    action_cost_weight: float | None = None
-    ablation: bool = False
-    psi: str = "tanh"
-    scale: str = "beta"
-
-
-@dataclass(frozen=True)
-class StateModelSpec:
-    """A state model to fit: its kind, which demonstrations, and kind-specific options."""
-
-    name: str
-    kind: str
-    demos: str = "all"  # "all" (τ^2k) or "subset" (τ^1k)
-    use_action: bool = False
-
-
-def param(default: Any, source: str, affects_runs: bool = True) -> Any:
-    """A config field that says where its value comes from (shown in the book).
-
-    ``affects_runs=False`` marks fields that only change how results are drawn: they are
-    left out of the config hash, so changing them reuses the stored runs.
-    """
-    meta = {"source": source, "affects_runs": affects_runs}
-    if isinstance(default, DDPGSettings):
-        return field(default_factory=lambda: default, metadata=meta)
-    return field(default=default, metadata=meta)
-
-
-@dataclass(frozen=True)
-class ExperimentConfig:
-    """What every reacher-like experiment shares: a DDPG expert on the dense reward, its
-    state-only demonstrations, state models fit to them, DDPG agents on each reward.
-    Subclasses add their fields and set ``experiment``, ``variants``, ``state_models`` and
-    ``claims``."""
-
-    env_id: str = param("rse/ReacherFixed-v0", "§4.1.1")
-    episode_steps: int = param(500, "§4.1.1: 500 steps per episode")
-    action_cost_weight: float = param(
-        0.05, "§4.1.1 writes r_env = −‖a‖ (w = 1); with it DDPG learns nothing (deviation 1)"
-    )
-    expert_episodes: int = param(
-        1000, "§4.1.1: expert trained with the dense reward for 1k episodes"
-    )
-    expert_seed: int = param(0, "not in the paper")
-    demo_episodes: int = param(2000, "§4.1.1: τ^2k, states of 2000 expert episodes")
-    demo_subset_episodes: int = param(1000, "§4.1.1: τ^1k, 1000 episodes of τ^2k at random")
-    demo_seed: int = param(1_000_000, "not in the paper: reset seeds of the demo episodes")
-    gm_hidden: tuple[int, ...] = param((400, 300, 400), "§4.1.1: 400-300-400, ReLU")
-    gm_batch_size: int = param(16, "§4.1.1")
-    gm_epochs: int = param(50, "§4.1.1")
-    gm_learning_rate: float = param(1e-3, "not in the paper: Adam's default")
-    alpha: float = param(100.0, "§4.1.1: α of the sparse reward, eq. 7")
-    beta: float = param(100.0, "§4.1.1: β of the GM rewards, eq. 8-11")
-    ddpg: DDPGSettings = param(DDPGSettings(), "§6.1 (see DDPGSettings)")
-    agent_episodes: int = param(1000, "not in the paper: training episodes per curve")
-    eval_every_episodes: int = param(10, "not in the paper")
-    eval_episodes: int = param(10, "not in the paper: start states of each evaluation")
-    eval_seed: int = param(10_000, "not in the paper")
-    final_evaluations: int = param(
-        3, "not in the paper: evaluations averaged for the final score", affects_runs=False
-    )
-    bc_epochs: int = param(10, "not in the paper")
-    bc_batch_size: int = param(256, "not in the paper")
-    bc_learning_rate: float = param(1e-3, "not in the paper")
-
-    experiment: ClassVar[str]
-    variants: ClassVar[tuple[RewardVariant, ...]]
-    state_models: ClassVar[tuple[StateModelSpec, ...]]
-    #: (claim, variant A, variant B, "above" or "near", "final" or "early"), tested by
-    #: :func:`check_claims`
-    claims: ClassVar[tuple[tuple[str, str, str, str, str], ...]]
-
-    def model_hyper(self, spec: StateModelSpec) -> dict[str, Any]:
-        """Hyperparameters of ``rse.fit_state_model`` for one of :attr:`state_models`:
-        every model's hidden layers are the GM's (§4.1.2, footnotes 4 and 6)."""
-        hyper = {
-            "batch_size": self.gm_batch_size,
-            "epochs": self.gm_epochs,
-            "learning_rate": self.gm_learning_rate,
-        }
-        if spec.kind != "lstm":
-            hyper["hidden"] = list(self.gm_hidden)
-        if spec.kind == "gm":
-            hyper["use_action"] = spec.use_action
-        return hyper
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    def hash(self) -> str:
-        """Hash of the fields that determine the runs (the store folder's suffix)."""
-        d = self.to_dict()
-        for f in dataclasses.fields(self):
-            if not f.metadata.get("affects_runs", True):
-                d.pop(f.name)
-        return config_hash(d)
-
-    @property
-    def eval_seeds(self) -> list[int]:
-        return list(range(self.eval_seed, self.eval_seed + self.eval_episodes))
-
-
-@dataclass(frozen=True)
-class ReacherFixedConfig(ExperimentConfig):
-    """Reacher to a fixed point, paper §4.1.1, Fig. 2a, 3 and 8."""
-
-    map_grid: int = param(45, "Fig. 3: grid points per axis", affects_runs=False)
-    map_states: int = param(
-        1000, "Fig. 3: states averaged per end-effector position", affects_runs=False
-    )
-
-    experiment = "reacher_fixed"
-    variants = (
-        RewardVariant("dense", "Dense (6)", env_reward="dense"),
-        RewardVariant("sparse", "Sparse (7)", env_reward="sparse"),
-        RewardVariant("gm", "GM (8)", model="gm_2k"),
-        RewardVariant("gm_env", "GM with $r^{env}$ (9)", model="gm_2k", env_term=True),
-        RewardVariant("gm_1k", "GM 1000 episodes (10)", model="gm_1k", env_term=True),
-        RewardVariant("gm_action", "GM [state, action] (11)", model="gm_2k_action", env_term=True),
-        RewardVariant("bc", "Behaviour cloning", behaviour_cloning=True),
-        RewardVariant(
-            "dense_paper_cost",
-            "Dense (6), r_env = −‖a‖ as written",
-            action_cost_weight=1.0,
-            ablation=True,
-        ),
-    )
-    state_models = (
-        StateModelSpec("gm_2k", "gm", "all"),
-        StateModelSpec("gm_1k", "gm", "subset"),
-        StateModelSpec("gm_2k_action", "gm", "all", use_action=True),
-    )
-    claims = (
-        (
-            "GM with r_env (9) reaches a score near the dense reward (6)",
-            "gm_env",
-            "dense",
-            "near",
-            "final",
-        ),
-        (
-            "GM with r_env (9) is far above the sparse reward (7)",
-            "gm_env",
-            "sparse",
-            "above",
-            "final",
-        ),
-        ("GM on τ^2k (9) is above GM on τ^1k (10)", "gm_env", "gm_1k", "above", "final"),
-        (
-            "GM with r_env (9) is above GM [state, action] (11)",
-            "gm_env",
-            "gm_action",
-            "above",
-            "final",
-        ),
-        (
-            "GM with r_env (9) learns faster than GM without it (8)",
-            "gm_env",
-            "gm",
-            "above",
-            "early",
-        ),
-        ("Behaviour cloning is near the dense reward", "bc", "dense", "near", "final"),
-    )
-
-
-@dataclass(frozen=True)
-class ReacherRandomConfig(ExperimentConfig):
-    """Reacher to a random point, paper §4.1.2, Fig. 2b."""
-
-    env_id: str = param("rse/ReacherRandom-v0", "§4.1.2")
-    episode_steps: int = param(400, "§4.1.2: 400 steps per episode")
-    expert_episodes: int = param(1000, "§4.1.2 as §4.1.1: DDPG on the dense reward")
-    demo_episodes: int = param(2000, "§4.1.2: states of 2000 expert episodes")
-    beta: float = param(1.0, "§4.1.2: β = 1 (eq. 14)")
-    gamma: float = param(10.0, "§4.1.2: γ = 10 (eq. 15-17)")
-    lstm_history: int = param(5, "not in the paper: n of the history s_{t-n..t}")
-    lstm_units: int = param(128, "§4.1.2, footnote 5: two LSTM layers of 128 units")
-    lstm_layers: int = param(2, "§4.1.2, footnote 5")
-    lstm_dropout: float = param(0.3, "§4.1.2, footnote 5: 30% dropout")
-    lstm_dense: int = param(40, "§4.1.2: then a 40-unit ReLU layer")
-
-    experiment = "reacher_random"
-    variants = (
-        RewardVariant("dense", "Dense (12)", env_reward="dense"),
-        RewardVariant("sparse", "Sparse (13)", env_reward="sparse"),
-        RewardVariant("gm", "GM (14)", model="gm", env_term=True, scale="beta"),
-        RewardVariant("ns", "NS (15)", model="ns", env_term=True, scale="gamma"),
-        RewardVariant("lstm", "LSTM (16)", model="lstm", env_term=True, scale="gamma"),
-        RewardVariant("fm", "FM (17)", model="fm", env_term=True, scale="gamma"),
-        RewardVariant("bc", "Behaviour cloning", behaviour_cloning=True),
-    )
-    state_models = (
-        StateModelSpec("gm", "gm"),
-        StateModelSpec("ns", "ns"),
-        StateModelSpec("lstm", "lstm"),
-        StateModelSpec("fm", "fm"),
-    )
-    claims = (
-        ("LSTM (16) reaches a score near the dense reward (12)", "lstm", "dense", "near", "final"),
-        ("LSTM (16) is above the sparse reward (13)", "lstm", "sparse", "above", "final"),
-        ("LSTM (16) is above GM (14), which fails", "lstm", "gm", "above", "final"),
-        ("NS (15) is comparable to LSTM (16) in the first episodes", "ns", "lstm", "near", "early"),
-        ("LSTM (16) is above FM (17), which performs poorly", "lstm", "fm", "above", "final"),
-        ("Behaviour cloning is near the dense reward", "bc", "dense", "near", "final"),
-    )
-
-    def model_hyper(self, spec: StateModelSpec) -> dict[str, Any]:
-        hyper = super().model_hyper(spec)
-        if spec.kind == "lstm":
-            hyper |= {
-                "history": self.lstm_history,
-                "units": self.lstm_units,
-                "layers": self.lstm_layers,
-                "dropout": self.lstm_dropout,
-                "dense": self.lstm_dense,
-            }
-        return hyper
-
-
-PROFILES: dict[str, dict[str, dict[str, Any]]] = {
-    "reacher_fixed": {
-        # the whole notebook in well under 3 minutes on 2 cores: checks the plumbing only
-        "smoke": {
-            "episode_steps": 100,
-            "expert_episodes": 10,
-            "demo_episodes": 20,
-            "demo_subset_episodes": 10,
-            "gm_batch_size": 256,
-            "gm_epochs": 3,
-            "agent_episodes": 4,
-            "eval_every_episodes": 2,
-            "eval_episodes": 2,
-            "bc_epochs": 2,
-            "final_evaluations": 1,
-            "map_grid": 15,
-            "map_states": 20,
-            "ddpg": {"buffer_size": 20_000, "learning_starts": 100},
-        },
-        # what the book shows: sized for ~1 h of 2 cores (see the reproducibility page)
-        "default": {
-            "expert_episodes": 80,
-            "gm_batch_size": 256,
-            "gm_epochs": 5,
-            "agent_episodes": 50,
-            "eval_every_episodes": 2,
-            "eval_episodes": 5,
-            "bc_epochs": 3,
-            "ddpg": {"buffer_size": 200_000},
-        },
-        # the paper's scale where it states one (§4.1.1, §6.1)
-        "paper": {},
-    },
-}
-# The random-target reacher is sized as the fixed one, episodes of 400 steps.
-PROFILES["reacher_random"] = {
-    "smoke": {
-        k: v for k, v in PROFILES["reacher_fixed"]["smoke"].items() if not k.startswith("map_")
-    },
-    "default": {**PROFILES["reacher_fixed"]["default"]},
-    "paper": {},
-}
-
-CONFIGS: dict[str, type[ExperimentConfig]] = {
-    "reacher_fixed": ReacherFixedConfig,
-    "reacher_random": ReacherRandomConfig,
-}
-
-
-def make_config(experiment: str, profile: str, **overrides: Any) -> ExperimentConfig:
-    """The frozen config of ``experiment`` at ``profile``, with single fields overridden
-    (``ddpg`` accepts a dict of :class:`DDPGSettings` fields)."""
-    if experiment not in CONFIGS:
-        raise RseInputError(f"unknown experiment {experiment!r}; known: {', '.join(CONFIGS)}")
-    if profile not in PROFILES[experiment]:
-        raise RseInputError(
-            f"unknown profile {profile!r}; known: {', '.join(PROFILES[experiment])}"
-        )
-    cls = CONFIGS[experiment]
-    fields = {f.name for f in dataclasses.fields(cls)}
-    values = {**PROFILES[experiment][profile]}
-    for k, v in overrides.items():
-        if k not in fields:
-            raise RseInputError(f"unknown config field {k!r} for {experiment}")
-        if k == "ddpg" and isinstance(v, dict):
-            v = {**values.get("ddpg", {}), **v}
-        values[k] = v
-    if "ddpg" in values and isinstance(values["ddpg"], dict):
-        try:
-            values["ddpg"] = DDPGSettings(**values["ddpg"])
-        except TypeError as e:
-            raise RseInputError(f"bad ddpg settings: {e}") from e
-    for k in ("gm_hidden",):
-        if k in values:
-            values[k] = tuple(values[k])
-    return cls(**values)
 
 
 def store_for(config: ExperimentConfig, profile: str, results: str | os.PathLike) -> ResultsStore:
@@ -372,15 +61,10 @@ def state_shape(config: ExperimentConfig) -> tuple[int, ...]:
     return shape
 
 
-def make_env(
-    config: ExperimentConfig, reward: str = "dense", action_cost_weight: float | None = None
-) -> gym.Env:
-    weight = config.action_cost_weight if action_cost_weight is None else action_cost_weight
+def make_env(config: ExperimentConfig, variant: RewardVariant | None = None) -> gym.Env:
+    """The experiment's env as a variant trains on it (``None``: as it is evaluated)."""
     return gym.make(
-        config.env_id,
-        reward=reward,
-        action_cost_weight=weight,
-        max_episode_steps=config.episode_steps,
+        config.env_id, max_episode_steps=config.episode_steps, **config.env_kwargs(variant)
     )
 
 
@@ -416,10 +100,12 @@ def ensure_expert(config: ExperimentConfig, store: ResultsStore, progress: bool 
         stored result (curve, references).
     """
     name = "expert"
+    if config.expert_kind == "guide":
+        return _ensure_guide(config, store)
     if not store.is_done(name):
         torch.set_num_threads(1)
         with store.writing(name) as tmp:
-            env = make_vec_env(lambda: make_env(config, "dense"), n_envs=1, seed=config.expert_seed)
+            env = make_vec_env(lambda: make_env(config), n_envs=1, seed=config.expert_seed)
             model = make_ddpg(env, config.ddpg, seed=config.expert_seed)
             eval_env = make_env(config)
             cb = EvalCurveCallback(
@@ -429,24 +115,37 @@ def ensure_expert(config: ExperimentConfig, store: ResultsStore, progress: bool 
             )
             model.learn(config.expert_episodes * config.episode_steps, callback=cb)
             torch.save(model.policy.actor.state_dict(), tmp / "actor.pt")
-            rng = np.random.default_rng(config.eval_seed)
-            random_distance = evaluate(
-                eval_env, lambda _: rng.uniform(-1, 1, 2).astype(np.float32), config.eval_seeds
-            ).mean()
-            expert_distance = evaluate(eval_env, sb3_policy(model), config.eval_seeds).mean()
-            store.finish(
-                tmp,
-                {
-                    "curve": {
-                        "episode": [r[0] for r in cb.rows],
-                        "timesteps": [r[1] for r in cb.rows],
-                        "distance": [r[2] for r in cb.rows],
-                    },
-                    "random_distance": float(random_distance),
-                    "expert_distance": float(expert_distance),
-                },
-            )
+            curve = {
+                "episode": [r[0] for r in cb.rows],
+                "timesteps": [r[1] for r in cb.rows],
+                "distance": [r[2] for r in cb.rows],
+            }
+            refs = _score_references(config, eval_env, sb3_policy(model))
+            store.finish(tmp, {"curve": curve, **refs})
     return _load_actor(config, store.path(name) / "actor.pt"), store.result(name)
+
+
+def _score_references(config: ExperimentConfig, eval_env: gym.Env, expert) -> dict[str, float]:
+    """Mean distance of a uniformly random policy (score 0) and of the expert (score 1)
+    over the evaluation episodes."""
+    rng = np.random.default_rng(config.eval_seed)
+    shape = eval_env.action_space.shape
+    random_distance = evaluate(
+        eval_env, lambda _: rng.uniform(-1, 1, shape).astype(np.float32), config.eval_seeds
+    ).mean()
+    expert_distance = evaluate(eval_env, expert, config.eval_seeds).mean()
+    return {"random_distance": float(random_distance), "expert_distance": float(expert_distance)}
+
+
+def _ensure_guide(config: ExperimentConfig, store: ResultsStore):
+    """The scripted guide as the expert: nothing to train, only the score references."""
+    from rse.experts import MoverGuide
+
+    if not store.is_done("expert"):
+        with store.writing("expert") as tmp:
+            refs = _score_references(config, make_env(config), MoverGuide(seed=config.eval_seed))
+            store.finish(tmp, {"kind": "scripted guide (rse.experts.MoverGuide)", **refs})
+    return MoverGuide(seed=config.demo_seed), store.result("expert")
 
 
 # -- demonstrations -------------------------------------------------------------------
@@ -468,6 +167,8 @@ def rollout(
     envs = [make_env(config) for _ in range(min(batch, len(seeds)))]
     for start in tqdm(range(0, len(seeds), batch), desc="demos", disable=not progress, leave=False):
         chunk = seeds[start : start + batch]
+        if hasattr(policy, "reset"):  # a stateful scripted policy starts new episodes
+            policy.reset(len(chunk))
         obs = np.stack([env.reset(seed=int(s))[0] for env, s in zip(envs, chunk)])
         ep_s, ep_a = [[o] for o in obs], [[] for _ in chunk]
         for _ in range(config.episode_steps):
@@ -602,7 +303,7 @@ def train_variant(
             ]
         else:
             venv = make_vec_env(
-                lambda: make_env(config, variant.env_reward, variant.action_cost_weight),
+                lambda: make_env(config, variant),
                 n_envs=1,
                 seed=seed,
             )

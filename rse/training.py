@@ -96,6 +96,8 @@ def evaluate(
     out = np.empty(len(seeds))
     for k, seed in enumerate(seeds):
         obs, info = env.reset(seed=int(seed))
+        if hasattr(policy, "reset"):  # a stateful scripted policy starts a new episode
+            policy.reset(1)
         values, done = [], False
         while not done:
             obs, _, terminated, truncated, info = env.step(policy(obs))

@@ -21,6 +21,7 @@ KINDS = {
     "ns": ("ns", {}),
     "fm": ("fm", {}),
     "lstm": ("lstm", {"history": 4, "units": 32}),
+    "lstm_selected": ("lstm", {"history": 4, "units": 32, "dense": 0, "target": [3, 4]}),
 }
 
 
@@ -86,6 +87,14 @@ def test_save_load_round_trip_every_kind(name, fitted, tmp_path, expert_demos):
         back.prediction_error(w[:64], a[:64], n[:64]),
     )
     assert back.kind == model.kind and back.history_length == model.history_length
+
+
+def test_lstm_predicts_the_selected_part(fitted, expert_demos):
+    model = fitted("lstm_selected")
+    w, n, a = expert_demos.transitions(history=4)
+    assert model.predict(w[:5]).shape == (5, 2)
+    x, y = model.inputs_and_targets(w[:5], a[:5], n[:5])
+    np.testing.assert_array_equal(y, n[:5, 3:5])
 
 
 @pytest.mark.parametrize("name", ["ns", "fm", "lstm"])

@@ -52,3 +52,39 @@ def test_render_draws_the_three_discs():
     assert img.shape == (200, 200, 3)
     for colour in ((255, 105, 180), (220, 30, 30), (30, 170, 60)):
         assert np.all(img == colour, axis=-1).any()
+
+
+def test_guide_reaches_targets_around_the_obstacle_imperfectly():
+    from rse.experts import MoverGuide
+
+    env = gym.make("rse/MoverObstacle-v0")
+    guide = MoverGuide(seed=0)
+    reached, collisions, paths = 0, 0, []
+    for seed in range(20):
+        obs, info = env.reset(seed=seed)
+        guide.reset(1)
+        start_distance, length, done = info["distance"], 0.0, False
+        while not done:
+            obs, _, term, trunc, info = env.step(guide(obs))
+            length += np.linalg.norm(obs[2:4])
+            collisions += info["collided"]
+            done = term or trunc
+        reached += info["distance"] < 0.05
+        paths.append(length / start_distance)
+    assert reached >= 18  # it gets there
+    assert collisions <= 20  # and mostly around the obstacle
+    assert np.mean(paths) > 1.05  # not on the straight, optimal line
+
+
+def test_recorder_saves_state_only_episodes_headless(tmp_path, monkeypatch):
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    from rse.demos import Demos
+    from rse.recorders import action_towards, pixel_to_arena, record_mover
+
+    np.testing.assert_allclose(pixel_to_arena(250, 250), [0, 0])
+    np.testing.assert_allclose(pixel_to_arena(0, 0), [-1, 1])
+    np.testing.assert_allclose(action_towards([0, 0], [1, -0.001]), [1, -0.05], rtol=1e-6)
+    demos = record_mover(2, tmp_path / "d.npz", seed=3, max_steps=15, fps=1000)
+    back = Demos.load(tmp_path / "d.npz", state_shape=(12,))
+    assert back.n_episodes == 2 and [len(s) for s in back.states] == [16, 16]
+    assert back.checksum() == demos.checksum()

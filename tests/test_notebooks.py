@@ -16,7 +16,11 @@ import pytest
 from rse.experiments import CONFIGS
 
 ROOT = Path(__file__).resolve().parent.parent
-NOTEBOOKS = {"01_reacher_fixed": "reacher_fixed", "02_reacher_random": "reacher_random"}
+NOTEBOOKS = {
+    "01_reacher_fixed": "reacher_fixed",
+    "02_reacher_random": "reacher_random",
+    "03_obstacle": "mover",
+}
 PNG = b"\x89PNG\r\n\x1a\n"
 FIGURES = {
     "01_reacher_fixed": [
@@ -26,6 +30,7 @@ FIGURES = {
         "ablation_action_cost.png",
     ],
     "02_reacher_random": ["fig2b_scores.png", "demonstrations.png"],
+    "03_obstacle": ["fig4_environment.png", "fig5_scores.png", "demonstrations.png"],
 }
 
 

@@ -52,6 +52,7 @@ STATE_MODELS: dict[str, tuple[type[StateModel], dict[str, Any]]] = {
             "layers": 2,  # §4.1.2 footnote 5, §4.2
             "dropout": 0.3,  # §4.1.2, footnote 5
             "dense": 40,  # §4.1.2: a 40-unit ReLU layer (0: none)
+            "target": None,  # indices of the predicted part s' of the state (eq. 20); None: all
             "batch_size": 16,
             "epochs": 50,
             "learning_rate": 1e-3,

@@ -65,17 +65,23 @@ class ForwardModel(StateModel):
 
 
 class LSTMModel(StateModel):
-    """LSTM: ``h(s_{t-n+1..t}) → s_{t+1}``.
+    """LSTM: ``h(s_{t-n+1..t}) → s_{t+1}``, or ``h'`` → a selected part ``s'_{t+1}``.
 
     §4.1.2: two LSTM layers of 128 units with 30% dropout and tanh, then a 40-unit ReLU
-    layer. §4.2 uses two layers of 256 units; ``hidden``/``dense`` set the sizes and
+    layer. §4.2 uses two layers of 256 units; ``units``/``dense`` set the sizes and
     ``dense=0`` drops the extra layer. The LSTM's cell nonlinearity is tanh (PyTorch's).
+    ``target`` (a list of state indices, or ``None`` for all) selects the predicted part
+    of the next state (eq. 20, 22).
     """
 
     kind = "lstm"
 
     def __init__(self, state_dim: int, hyper: dict[str, Any]) -> None:
-        super().__init__(state_dim, state_dim, state_dim, hyper)
+        self.target = None if hyper.get("target") is None else [int(i) for i in hyper["target"]]
+        out_dim = state_dim if self.target is None else len(self.target)
+        if self.target is not None and not all(0 <= i < state_dim for i in self.target):
+            raise ValueError(f"target indices {self.target} out of range for {state_dim} dims")
+        super().__init__(state_dim, state_dim, out_dim, hyper)
         self.history_length = int(hyper["history"])
         units, layers = int(hyper["units"]), int(hyper["layers"])
         self.lstm = nn.LSTM(
@@ -85,7 +91,7 @@ class LSTMModel(StateModel):
         head: list[nn.Module] = []
         if dense:
             head += [nn.Linear(units, dense), nn.ReLU()]
-        head.append(nn.Linear(dense or units, state_dim))
+        head.append(nn.Linear(dense or units, out_dim))
         self.head = nn.Sequential(*head)
 
     @property
@@ -98,4 +104,5 @@ class LSTMModel(StateModel):
 
     def inputs_and_targets(self, history, action, next_state):
         x = _last_states(history, self.history_length, self.kind)
-        return x, np.asarray(next_state, dtype=np.float32)
+        y = np.asarray(next_state, dtype=np.float32)
+        return x, y if self.target is None else y[:, self.target]

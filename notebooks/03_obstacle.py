@@ -1,0 +1,196 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # A point mover avoiding an obstacle (§4.2, Fig. 4, 5)
+#
+# A point with position control must reach a target without running into an obstacle;
+# agent, target and obstacle start at random. The demonstrations are state-only
+# trajectories of a guide, and an LSTM predicts the next state from the last few; the
+# agent is rewarded by a Gaussian of the prediction error, on the whole state (eq. 19)
+# or on a selected part of it (eq. 20).
+#
+# **The exact commands** behind this page (from the repository root):
+#
+# ```
+# python -m rse run mover --profile default --seeds 3 --jobs 2
+# jupytext --to ipynb --output /tmp/03.ipynb notebooks/03_obstacle.py
+# papermill -k python3 --cwd . /tmp/03.ipynb book/_executed/03_obstacle.ipynb \
+#     -p profile default -p seeds 3 -p figures_dir book/figures/03_obstacle
+# ```
+#
+# ## Deviations from the paper
+#
+# 1. **Scripted, not human, demonstrations.** The paper used 800 "human-guided"
+#    episodes. The figures here use 800 episodes of a scripted guide
+#    (`rse.experts.MoverGuide`) that heads for the target, detours around the obstacle on
+#    whichever side it happens to be, and plays imperfectly: a wandering heading, a speed
+#    of its own each episode, pauses. `python -m rse.recorders mover` lets a person record
+#    their own (see the end of this page).
+# 2. **The environment's geometry is ours**: the paper gives none. Arena [-1, 1]², steps
+#    of 0.02·a, an obstacle disc of radius 0.15 the point cannot enter (it stops on the
+#    rim), starts at least 0.8 apart, the obstacle on the way half of the time.
+# 3. **s' of eq. 20 is the velocity ṗ** (state indices 2-3), the part of the state an
+#    action sets directly; the paper does not say which part it predicted.
+# 4. **LSTM**: two layers of 256 units as §4.2, but with PyTorch's tanh cells (the paper
+#    says ReLU), no dropout, a history of 5 states.
+# 5. **Scale of the `default` profile**: agents 50 episodes per curve; LSTMs 5 epochs at
+#    batch 256; replay 200k (never filled). DDPG as §6.3 otherwise (64-64, U(-0.003,
+#    0.003) last layers, OU θ = 0.15, σ = 0.01), SB3's defaults where the paper is silent.
+# 6. **Score**: mean distance to the target over fixed evaluation episodes, normalized so
+#    that a uniformly random policy scores 0 and the guide 1.
+
+# %% tags=["parameters"]
+profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
+seeds = 3  # agent seeds 0 … seeds-1
+results_dir = None  # the results store; None: data/results
+figures_dir = "figures/obstacle"  # figures and headline.json go here
+jobs = 1  # agent runs trained in parallel processes
+
+# %%
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import matplotlib.pyplot as plt
+from IPython.display import Markdown, display
+
+from rse import experiments as ex
+from rse.plots import provenance_caption
+from rse.store import git_commit
+
+config = ex.make_config("mover", profile)
+store = ex.store_for(config, profile, results_dir or ex.DEFAULT_RESULTS)
+figures = Path(figures_dir)
+figures.mkdir(parents=True, exist_ok=True)
+seed_list = list(range(seeds))
+commit = git_commit()
+print(f"profile {profile}, {seeds} seeds, store {store.dir}, commit {commit[:12]}")
+
+# %%
+display(Markdown(ex.config_table(config)))
+
+# %% [markdown]
+# **Fig. 4**: the environment. The agent (green) moves to the target (red) around the
+# obstacle (pink).
+
+# %%
+env = gym.make(config.env_id, render_mode="rgb_array")
+fig, axes = plt.subplots(1, 3, figsize=(9, 3))
+for ax, seed in zip(axes, range(3)):
+    env.reset(seed=seed)
+    ax.imshow(env.render())
+    ax.set(xticks=[], yticks=[], title=f"reset(seed={seed})")
+provenance_caption(fig, profile, 1, [], commit)
+fig.savefig(figures / "fig4_environment.png", dpi=120, bbox_inches="tight")
+plt.show()
+
+# %% [markdown]
+# ## The demonstrations
+
+# %%
+guide, expert_result = ex.ensure_expert(config, store)
+demos = ex.ensure_demos(config, store, guide)
+print(demos)
+print(
+    f"guide: mean distance {expert_result['expert_distance']:.4f}, "
+    f"random policy: {expert_result['random_distance']:.4f}"
+)
+
+# %% [markdown]
+# A few demonstrated paths (agent positions, green) with their targets (red) and
+# obstacles (pink circles).
+
+# %%
+fig, axes = plt.subplots(1, 4, figsize=(12, 3.2))
+for ax, s in zip(axes, demos.states):
+    ax.plot(s[:, 0], s[:, 1], color="tab:green", lw=1)
+    ax.plot(*s[0, 4:6], "o", color="red")
+    ax.add_patch(plt.Circle(s[0, 6:8], 0.15, color="hotpink", alpha=0.6))
+    ax.set(xlim=(-1, 1), ylim=(-1, 1), aspect="equal", xticks=[], yticks=[])
+provenance_caption(fig, profile, 1, store.commits(["demos"]), commit)
+fig.savefig(figures / "demonstrations.png", dpi=120, bbox_inches="tight")
+plt.show()
+
+# %% [markdown]
+# ## The reward models
+#
+# Two LSTMs on the guide's transitions: one predicts the whole next state (eq. 19), one
+# only its velocity ṗ (eq. 20).
+
+# %%
+models = {s.name: ex.ensure_state_model(config, store, s, demos) for s in config.state_models}
+ex.loss_figure(config, store)
+plt.show()
+
+# %% [markdown]
+# ## The agents
+
+# %%
+ex.run_experiment(
+    config, profile, seed_list, results_dir or ex.DEFAULT_RESULTS, jobs=jobs, progress=False
+)
+curves = ex.load_curves(config, store, seed_list)
+labels = {v.name: v.label for v in config.variants}
+
+# %% [markdown]
+# **Fig. 5**: normalized score against training episodes; mean and 95% interval over
+# seeds.
+
+# %%
+fig = ex.score_figure(
+    config, store, curves, profile, seed_list, commit, "Mover with an obstacle (Fig. 5)"
+)
+fig.savefig(figures / "fig5_scores.png", dpi=120, bbox_inches="tight")
+plt.show()
+
+# %%
+final = ex.final_scores(curves, config.final_evaluations)
+distance_curves = ex.load_curves(config, store, seed_list, key="distance")
+final_distance = ex.final_scores(distance_curves, config.final_evaluations)
+display(Markdown(ex.score_table(final, final_distance, labels)))
+
+# %% [markdown]
+# The paper's claims (§4.2), tested as on the other pages (`early`: the first third of
+# training; `final`: the last evaluations).
+
+# %%
+headline = ex.headline(config, store, profile, seed_list, commit, curves)
+display(Markdown(ex.claims_table(headline["claims"])))
+
+# %%
+display(Markdown(ex.wall_time_table(config, store, seed_list)))
+
+# %%
+(figures / "headline.json").write_text(json.dumps(headline, indent=1))
+print(json.dumps({k: headline[k] for k in ("profile", "seeds", "config_hash")}))
+
+# %% [markdown]
+# ## Recording your own demonstrations
+#
+# ```
+# python -m rse.recorders mover --episodes 20 --out my_demos.npz
+# ```
+#
+# opens a window with the environment; steer the green point with the mouse (it follows
+# the pointer at the env's speed) or the arrow keys, `space` ends an episode early, `q`
+# stops. The file holds state-only episodes as `rse.Demos`. To learn from them:
+#
+# ```
+# python -m rse fit lstm --demos my_demos.npz --out my_lstm.pt --env rse/MoverObstacle-v0
+# ```
+#
+# and wrap the env with `rse.EstimatedRewardWrapper(env, rse.EstimatedReward(model,
+# psi="gaussian", scale=1 / (2 * 0.005**2)))`.

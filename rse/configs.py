@@ -1,0 +1,451 @@
+"""One frozen config per experiment, a field per hyperparameter with the paper section it
+comes from, and its profiles (``smoke``, ``default``, ``paper``) as named presets."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+from rse.errors import RseInputError
+from rse.store import config_hash
+from rse.training import DDPGSettings
+
+
+@dataclass(frozen=True)
+class RewardVariant:
+    """One curve of a figure: which reward trains the agent.
+
+    Attributes:
+        name: the run's folder name. label: the legend entry (the paper's, with its eq.).
+        env_reward: the env's own reward when no model replaces it (``"dense"``,
+            ``"sparse"``).
+        model: the state model's name in ``state_models``, or ``None`` for a
+            hand-designed reward.
+        env_term: whether r_env (the action cost) is added to the estimated reward.
+        behaviour_cloning: the BC baseline (no RL).
+        action_cost_weight: overrides the config's r_env weight for this variant.
+        ablation: not a curve of the paper's figure (drawn apart).
+        psi: ψ of the estimated reward (a key of ``rse.rewards.PSI``).
+        scale: the config field or property holding the reward's scale (β, γ, 1/(2σ²)).
+    """
+
+    name: str
+    label: str
+    env_reward: str = "dense"
+    model: str | None = None
+    env_term: bool = False
+    behaviour_cloning: bool = False
+    action_cost_weight: float | None = None
+    ablation: bool = False
+    psi: str = "tanh"
+    scale: str = "beta"
+
+
+@dataclass(frozen=True)
+class StateModelSpec:
+    """A state model to fit: its kind, which demonstrations, and kind-specific options."""
+
+    name: str
+    kind: str
+    demos: str = "all"  # "all" (τ^2k) or "subset" (τ^1k)
+    use_action: bool = False
+
+
+def param(default: Any, source: str, affects_runs: bool = True) -> Any:
+    """A config field that says where its value comes from (shown in the book).
+
+    ``affects_runs=False`` marks fields that only change how results are drawn: they are
+    left out of the config hash, so changing them reuses the stored runs.
+    """
+    meta = {"source": source, "affects_runs": affects_runs}
+    if isinstance(default, DDPGSettings | tuple):
+        return field(default_factory=lambda: default, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """What every experiment shares: an expert's state-only demonstrations, state models
+    fit to them, DDPG agents trained on each reward and evaluated on the task's measure.
+    Subclasses add their fields and set the class attributes below."""
+
+    env_id: str = param("", "the experiment's environment")
+    episode_steps: int = param(500, "the paper's episode length")
+    demo_episodes: int = param(2000, "the paper's number of demonstrations")
+    demo_seed: int = param(1_000_000, "not in the paper: reset seeds of the demo episodes")
+    ddpg: DDPGSettings = param(DDPGSettings(), "§6.1 (see DDPGSettings)")
+    agent_episodes: int = param(1000, "not in the paper: training episodes per curve")
+    eval_every_episodes: int = param(10, "not in the paper")
+    eval_episodes: int = param(10, "not in the paper: start states of each evaluation")
+    eval_seed: int = param(10_000, "not in the paper")
+    final_evaluations: int = param(
+        3, "not in the paper: evaluations averaged for the final score", affects_runs=False
+    )
+
+    experiment: ClassVar[str]
+    #: "ddpg": an agent trained on the dense reward; "guide": :class:`rse.experts.MoverGuide`
+    expert_kind: ClassVar[str] = "ddpg"
+    variants: ClassVar[tuple[RewardVariant, ...]]
+    state_models: ClassVar[tuple[StateModelSpec, ...]]
+    #: (claim, variant A, variant B, "above" or "near", "final" or "early"), tested by
+    #: :func:`rse.experiments.check_claims`
+    claims: ClassVar[tuple[tuple[str, str, str, str, str], ...]]
+
+    def model_hyper(self, spec: StateModelSpec) -> dict[str, Any]:  # pragma: no cover
+        """Hyperparameters of ``rse.fit_state_model`` for one of :attr:`state_models`."""
+        raise NotImplementedError
+
+    def env_kwargs(self, variant: RewardVariant | None = None) -> dict[str, Any]:
+        """Keyword arguments of ``gym.make`` for a variant's training env (or, with
+        ``None``, the evaluation env)."""
+        return {}
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def hash(self) -> str:
+        """Hash of the fields that determine the runs (the store folder's suffix)."""
+        d = self.to_dict()
+        for f in dataclasses.fields(self):
+            if not f.metadata.get("affects_runs", True):
+                d.pop(f.name)
+        return config_hash(d)
+
+    @property
+    def eval_seeds(self) -> list[int]:
+        return list(range(self.eval_seed, self.eval_seed + self.eval_episodes))
+
+
+@dataclass(frozen=True)
+class ReacherConfig(ExperimentConfig):
+    """The reacher experiments (§4.1): a DDPG expert, GM-family models, r_env, BC."""
+
+    env_id: str = param("rse/ReacherFixed-v0", "§4.1.1")
+    episode_steps: int = param(500, "§4.1.1: 500 steps per episode")
+    action_cost_weight: float = param(
+        0.05, "§4.1.1 writes r_env = −‖a‖ (w = 1); with it DDPG learns nothing (deviation 1)"
+    )
+    expert_episodes: int = param(
+        1000, "§4.1.1: expert trained with the dense reward for 1k episodes"
+    )
+    expert_seed: int = param(0, "not in the paper")
+    demo_episodes: int = param(2000, "§4.1.1: τ^2k, states of 2000 expert episodes")
+    demo_subset_episodes: int = param(1000, "§4.1.1: τ^1k, 1000 episodes of τ^2k at random")
+    gm_hidden: tuple[int, ...] = param((400, 300, 400), "§4.1.1: 400-300-400, ReLU")
+    gm_batch_size: int = param(16, "§4.1.1")
+    gm_epochs: int = param(50, "§4.1.1")
+    gm_learning_rate: float = param(1e-3, "not in the paper: Adam's default")
+    alpha: float = param(100.0, "§4.1.1: α of the sparse reward, eq. 7")
+    beta: float = param(100.0, "§4.1.1: β of the GM rewards, eq. 8-11")
+    bc_epochs: int = param(10, "not in the paper")
+    bc_batch_size: int = param(256, "not in the paper")
+    bc_learning_rate: float = param(1e-3, "not in the paper")
+
+    def model_hyper(self, spec: StateModelSpec) -> dict[str, Any]:
+        """Every model trains as the GM and has its hidden layers (§4.1.2, footnotes 4, 6)."""
+        hyper = {
+            "batch_size": self.gm_batch_size,
+            "epochs": self.gm_epochs,
+            "learning_rate": self.gm_learning_rate,
+        }
+        if spec.kind != "lstm":
+            hyper["hidden"] = list(self.gm_hidden)
+        if spec.kind == "gm":
+            hyper["use_action"] = spec.use_action
+        return hyper
+
+    def env_kwargs(self, variant: RewardVariant | None = None) -> dict[str, Any]:
+        weight = self.action_cost_weight
+        if variant is not None and variant.action_cost_weight is not None:
+            weight = variant.action_cost_weight
+        reward = "dense" if variant is None else variant.env_reward
+        return {"reward": reward, "action_cost_weight": weight}
+
+
+@dataclass(frozen=True)
+class ReacherFixedConfig(ReacherConfig):
+    """Reacher to a fixed point, paper §4.1.1, Fig. 2a, 3 and 8."""
+
+    map_grid: int = param(45, "Fig. 3: grid points per axis", affects_runs=False)
+    map_states: int = param(
+        1000, "Fig. 3: states averaged per end-effector position", affects_runs=False
+    )
+
+    experiment = "reacher_fixed"
+    variants = (
+        RewardVariant("dense", "Dense (6)", env_reward="dense"),
+        RewardVariant("sparse", "Sparse (7)", env_reward="sparse"),
+        RewardVariant("gm", "GM (8)", model="gm_2k"),
+        RewardVariant("gm_env", "GM with $r^{env}$ (9)", model="gm_2k", env_term=True),
+        RewardVariant("gm_1k", "GM 1000 episodes (10)", model="gm_1k", env_term=True),
+        RewardVariant("gm_action", "GM [state, action] (11)", model="gm_2k_action", env_term=True),
+        RewardVariant("bc", "Behaviour cloning", behaviour_cloning=True),
+        RewardVariant(
+            "dense_paper_cost",
+            "Dense (6), r_env = −‖a‖ as written",
+            action_cost_weight=1.0,
+            ablation=True,
+        ),
+    )
+    state_models = (
+        StateModelSpec("gm_2k", "gm", "all"),
+        StateModelSpec("gm_1k", "gm", "subset"),
+        StateModelSpec("gm_2k_action", "gm", "all", use_action=True),
+    )
+    claims = (
+        (
+            "GM with r_env (9) reaches a score near the dense reward (6)",
+            "gm_env",
+            "dense",
+            "near",
+            "final",
+        ),
+        (
+            "GM with r_env (9) is far above the sparse reward (7)",
+            "gm_env",
+            "sparse",
+            "above",
+            "final",
+        ),
+        ("GM on τ^2k (9) is above GM on τ^1k (10)", "gm_env", "gm_1k", "above", "final"),
+        (
+            "GM with r_env (9) is above GM [state, action] (11)",
+            "gm_env",
+            "gm_action",
+            "above",
+            "final",
+        ),
+        (
+            "GM with r_env (9) learns faster than GM without it (8)",
+            "gm_env",
+            "gm",
+            "above",
+            "early",
+        ),
+        ("Behaviour cloning is near the dense reward", "bc", "dense", "near", "final"),
+    )
+
+
+@dataclass(frozen=True)
+class ReacherRandomConfig(ReacherConfig):
+    """Reacher to a random point, paper §4.1.2, Fig. 2b."""
+
+    env_id: str = param("rse/ReacherRandom-v0", "§4.1.2")
+    episode_steps: int = param(400, "§4.1.2: 400 steps per episode")
+    expert_episodes: int = param(1000, "§4.1.2 as §4.1.1: DDPG on the dense reward")
+    demo_episodes: int = param(2000, "§4.1.2: states of 2000 expert episodes")
+    beta: float = param(1.0, "§4.1.2: β = 1 (eq. 14)")
+    gamma: float = param(10.0, "§4.1.2: γ = 10 (eq. 15-17)")
+    lstm_history: int = param(5, "not in the paper: n of the history s_{t-n..t}")
+    lstm_units: int = param(128, "§4.1.2, footnote 5: two LSTM layers of 128 units")
+    lstm_layers: int = param(2, "§4.1.2, footnote 5")
+    lstm_dropout: float = param(0.3, "§4.1.2, footnote 5: 30% dropout")
+    lstm_dense: int = param(40, "§4.1.2: then a 40-unit ReLU layer")
+
+    experiment = "reacher_random"
+    variants = (
+        RewardVariant("dense", "Dense (12)", env_reward="dense"),
+        RewardVariant("sparse", "Sparse (13)", env_reward="sparse"),
+        RewardVariant("gm", "GM (14)", model="gm", env_term=True, scale="beta"),
+        RewardVariant("ns", "NS (15)", model="ns", env_term=True, scale="gamma"),
+        RewardVariant("lstm", "LSTM (16)", model="lstm", env_term=True, scale="gamma"),
+        RewardVariant("fm", "FM (17)", model="fm", env_term=True, scale="gamma"),
+        RewardVariant("bc", "Behaviour cloning", behaviour_cloning=True),
+    )
+    state_models = (
+        StateModelSpec("gm", "gm"),
+        StateModelSpec("ns", "ns"),
+        StateModelSpec("lstm", "lstm"),
+        StateModelSpec("fm", "fm"),
+    )
+    claims = (
+        ("LSTM (16) reaches a score near the dense reward (12)", "lstm", "dense", "near", "final"),
+        ("LSTM (16) is above the sparse reward (13)", "lstm", "sparse", "above", "final"),
+        ("LSTM (16) is above GM (14), which fails", "lstm", "gm", "above", "final"),
+        ("NS (15) is comparable to LSTM (16) in the first episodes", "ns", "lstm", "near", "early"),
+        ("LSTM (16) is above FM (17), which performs poorly", "lstm", "fm", "above", "final"),
+        ("Behaviour cloning is near the dense reward", "bc", "dense", "near", "final"),
+    )
+
+    def model_hyper(self, spec: StateModelSpec) -> dict[str, Any]:
+        hyper = super().model_hyper(spec)
+        if spec.kind == "lstm":
+            hyper |= {
+                "history": self.lstm_history,
+                "units": self.lstm_units,
+                "layers": self.lstm_layers,
+                "dropout": self.lstm_dropout,
+                "dense": self.lstm_dense,
+            }
+        return hyper
+
+
+@dataclass(frozen=True)
+class MoverConfig(ExperimentConfig):
+    """The point mover avoiding an obstacle, paper §4.2, Fig. 4 and 5."""
+
+    env_id: str = param("rse/MoverObstacle-v0", "§4.2")
+    episode_steps: int = param(500, "§4.2: 500 steps per episode")
+    demo_episodes: int = param(800, "§4.2: 800 human-guided demonstrations (here: scripted)")
+    ddpg: DDPGSettings = param(
+        DDPGSettings(net_arch=(64, 64), buffer_size=500_000), "§6.3: 64-64, replay 500k"
+    )
+    lstm_history: int = param(5, "not in the paper: n of the history s_{t-n..t}")
+    lstm_units: int = param(256, "§4.2: two LSTM layers of 256 units")
+    lstm_layers: int = param(2, "§4.2")
+    lstm_dropout: float = param(0.0, "not in the paper")
+    model_batch_size: int = param(16, "not in the paper: as the reacher's GM")
+    model_epochs: int = param(50, "not in the paper: as the reacher's GM")
+    model_learning_rate: float = param(1e-3, "not in the paper")
+    sigma1: float = param(0.005, "§4.2: σ1 of eq. 19 (footnote 8: tried 0.002, 0.005)")
+    sigma2: float = param(0.002, "§4.2: σ2 of eq. 20 (footnote 8)")
+    selected_state: tuple[int, ...] = param(
+        (2, 3), "§4.2 leaves s' open: we predict the velocity ṗ, the part an action sets"
+    )
+
+    experiment = "mover"
+    expert_kind = "guide"
+    variants = (
+        RewardVariant("dense", "Dense (18)", env_reward="dense"),
+        RewardVariant("lstm", "LSTM (19)", model="lstm", psi="gaussian", scale="lstm_scale"),
+        RewardVariant(
+            "lstm_selected",
+            "LSTM (s') (20)",
+            model="lstm_selected",
+            psi="gaussian",
+            scale="lstm_selected_scale",
+        ),
+    )
+    state_models = (StateModelSpec("lstm", "lstm"), StateModelSpec("lstm_selected", "lstm"))
+    claims = (
+        ("LSTM (19) reaches the target faster than dense (18)", "lstm", "dense", "above", "early"),
+        ("LSTM (s') (20) is above LSTM (19)", "lstm_selected", "lstm", "above", "final"),
+        ("LSTM (s') (20) is above dense (18)", "lstm_selected", "dense", "above", "final"),
+    )
+
+    @property
+    def lstm_scale(self) -> float:
+        """1/(2σ1²) of eq. 19."""
+        return 1.0 / (2 * self.sigma1**2)
+
+    @property
+    def lstm_selected_scale(self) -> float:
+        """1/(2σ2²) of eq. 20."""
+        return 1.0 / (2 * self.sigma2**2)
+
+    def model_hyper(self, spec: StateModelSpec) -> dict[str, Any]:
+        return {
+            "history": self.lstm_history,
+            "units": self.lstm_units,
+            "layers": self.lstm_layers,
+            "dropout": self.lstm_dropout,
+            "dense": 0,  # §4.2 names no extra layer
+            "target": list(self.selected_state) if spec.name == "lstm_selected" else None,
+            "batch_size": self.model_batch_size,
+            "epochs": self.model_epochs,
+            "learning_rate": self.model_learning_rate,
+        }
+
+
+PROFILES: dict[str, dict[str, dict[str, Any]]] = {
+    "reacher_fixed": {
+        # the whole notebook in well under 3 minutes on 2 cores: checks the plumbing only
+        "smoke": {
+            "episode_steps": 100,
+            "expert_episodes": 10,
+            "demo_episodes": 20,
+            "demo_subset_episodes": 10,
+            "gm_batch_size": 256,
+            "gm_epochs": 3,
+            "agent_episodes": 4,
+            "eval_every_episodes": 2,
+            "eval_episodes": 2,
+            "bc_epochs": 2,
+            "final_evaluations": 1,
+            "map_grid": 15,
+            "map_states": 20,
+            "ddpg": {"buffer_size": 20_000, "learning_starts": 100},
+        },
+        # what the book shows: sized for ~1 h of 2 cores (see the reproducibility page)
+        "default": {
+            "expert_episodes": 80,
+            "gm_batch_size": 256,
+            "gm_epochs": 5,
+            "agent_episodes": 50,
+            "eval_every_episodes": 2,
+            "eval_episodes": 5,
+            "bc_epochs": 3,
+            "ddpg": {"buffer_size": 200_000},
+        },
+        # the paper's scale where it states one (§4.1.1, §6.1)
+        "paper": {},
+    },
+}
+# The random-target reacher is sized as the fixed one, episodes of 400 steps.
+PROFILES["reacher_random"] = {
+    "smoke": {
+        k: v for k, v in PROFILES["reacher_fixed"]["smoke"].items() if not k.startswith("map_")
+    },
+    "default": {**PROFILES["reacher_fixed"]["default"]},
+    "paper": {},
+}
+PROFILES["mover"] = {
+    "smoke": {
+        "episode_steps": 100,
+        "demo_episodes": 20,
+        "model_batch_size": 256,
+        "model_epochs": 2,
+        "lstm_units": 32,
+        "agent_episodes": 4,
+        "eval_every_episodes": 2,
+        "eval_episodes": 2,
+        "final_evaluations": 1,
+        "ddpg": {"buffer_size": 20_000, "learning_starts": 100},
+    },
+    "default": {
+        "model_batch_size": 256,
+        "model_epochs": 5,
+        "agent_episodes": 50,
+        "eval_every_episodes": 2,
+        "eval_episodes": 5,
+        "ddpg": {"buffer_size": 200_000},
+    },
+    "paper": {},
+}
+
+CONFIGS: dict[str, type[ExperimentConfig]] = {
+    "reacher_fixed": ReacherFixedConfig,
+    "reacher_random": ReacherRandomConfig,
+    "mover": MoverConfig,
+}
+
+
+def make_config(experiment: str, profile: str, **overrides: Any) -> ExperimentConfig:
+    """The frozen config of ``experiment`` at ``profile``, with single fields overridden
+    (``ddpg`` accepts a dict of :class:`DDPGSettings` fields, applied over the
+    experiment's own DDPG settings)."""
+    if experiment not in CONFIGS:
+        raise RseInputError(f"unknown experiment {experiment!r}; known: {', '.join(CONFIGS)}")
+    if profile not in PROFILES[experiment]:
+        raise RseInputError(
+            f"unknown profile {profile!r}; known: {', '.join(PROFILES[experiment])}"
+        )
+    cls = CONFIGS[experiment]
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    values = {**PROFILES[experiment][profile]}
+    for k, v in overrides.items():
+        if k not in fields:
+            raise RseInputError(f"unknown config field {k!r} for {experiment}")
+        if k == "ddpg" and isinstance(v, dict):
+            v = {**values.get("ddpg", {}), **v}
+        values[k] = v
+    if isinstance(values.get("ddpg"), dict):
+        try:
+            values["ddpg"] = dataclasses.replace(fields["ddpg"].default_factory(), **values["ddpg"])
+        except TypeError as e:
+            raise RseInputError(f"bad ddpg settings: {e}") from e
+    for k, v in values.items():
+        if isinstance(v, list):  # from JSON or papermill
+            values[k] = tuple(v)
+    return cls(**values)

@@ -1,0 +1,127 @@
+"""Record your own state-only demonstrations by playing in a window.
+
+``python -m rse.recorders mover --episodes 20 --out my_demos.npz``
+
+The mover: the green point follows the mouse pointer at the env's speed (or the arrow
+keys, while one is held); ``space`` ends the episode early, ``q`` or closing the window
+stops and saves what was recorded. The file is an ``rse.Demos`` ``.npz`` (states, and the
+actions taken, which the paper's methods never read).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from rse.demos import Demos
+from rse.envs.mover import ARENA, STEP_GAIN
+
+WINDOW = 500
+
+
+def action_towards(p: np.ndarray, pointer: np.ndarray) -> np.ndarray:
+    """The action that moves the point at ``p`` toward ``pointer`` (both arena
+    coordinates), as fast as the env allows: ``(2,)`` float32 in [-1, 1]."""
+    return np.clip((np.asarray(pointer) - np.asarray(p)) / STEP_GAIN, -1, 1).astype(np.float32)
+
+
+def pixel_to_arena(x: float, y: float, size: int = WINDOW) -> np.ndarray:
+    """Window pixel → arena coordinates (y up)."""
+    return np.array([x / size * 2 * ARENA - ARENA, ARENA - y / size * 2 * ARENA])
+
+
+def record_mover(
+    episodes: int,
+    out: str | os.PathLike,
+    seed: int = 0,
+    max_steps: int | None = None,
+    fps: int = 30,
+) -> Demos | None:
+    """Play ``episodes`` episodes of ``rse/MoverObstacle-v0`` in a pygame window and save
+    them to ``out``. Returns the demonstrations (``None`` if none was completed).
+
+    Args:
+        max_steps: cut episodes shorter than the env's 500 steps.
+        fps: steps per second of wall time (the paper's game runs at 30).
+    """
+    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    import pygame
+
+    env = gym.make("rse/MoverObstacle-v0", render_mode="rgb_array")
+    pygame.init()
+    screen = pygame.display.set_mode((WINDOW, WINDOW))
+    pygame.display.set_caption("rse: steer the green point to the red target")
+    clock = pygame.time.Clock()
+    keys = {
+        pygame.K_LEFT: (-1, 0),
+        pygame.K_RIGHT: (1, 0),
+        pygame.K_UP: (0, 1),
+        pygame.K_DOWN: (0, -1),
+    }
+    states, actions, quit_ = [], [], False
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        ep_s, ep_a = [obs], []
+        limit = max_steps or env.spec.max_episode_steps
+        for _ in range(limit):
+            end = False
+            for event in pygame.event.get():
+                if event.type == pygame.QUIT or (
+                    event.type == pygame.KEYDOWN and event.key == pygame.K_q
+                ):
+                    quit_ = True
+                if event.type == pygame.KEYDOWN and event.key == pygame.K_SPACE:
+                    end = True
+            if quit_ or end:
+                break
+            pressed = pygame.key.get_pressed()
+            held = [keys[k] for k in keys if pressed[k]]
+            if held:
+                action = np.clip(np.sum(held, axis=0), -1, 1).astype(np.float32)
+            else:
+                action = action_towards(obs[0:2], pixel_to_arena(*pygame.mouse.get_pos()))
+            obs, _, terminated, truncated, _ = env.step(action)
+            ep_s.append(obs)
+            ep_a.append(action)
+            frame = pygame.surfarray.make_surface(env.render().swapaxes(0, 1))
+            screen.blit(pygame.transform.scale(frame, (WINDOW, WINDOW)), (0, 0))
+            pygame.display.flip()
+            clock.tick(fps)
+            if terminated or truncated:
+                break
+        if len(ep_s) >= 2:
+            states.append(np.stack(ep_s))
+            actions.append(np.stack(ep_a))
+        if quit_:
+            break
+    pygame.quit()
+    env.close()
+    if not states:
+        return None
+    demos = Demos.from_trajectories(states, actions, source="recorded by a person")
+    demos.save(out)
+    return demos
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m rse.recorders", description=__doc__.splitlines()[0])
+    p.add_argument("env", choices=["mover"])
+    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    demos = record_mover(args.episodes, args.out, seed=args.seed)
+    if demos is None:
+        print("nothing recorded", file=sys.stderr)
+        return 1
+    print(f"wrote {args.out}: {demos!r}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
