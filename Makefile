@@ -5,6 +5,7 @@ NOTEBOOKS := $(wildcard notebooks/[0-9]*.py)
 EXECUTED := $(patsubst notebooks/%.py,book/_executed/%.ipynb,$(NOTEBOOKS))
 JOBS ?= 2
 SEEDS ?= 3
+EXPERIMENTS := reacher_fixed reacher_random mover
 export SDL_VIDEODRIVER := dummy
 export MPLBACKEND := Agg
 export PYTHONHASHSEED := 0
@@ -23,7 +24,9 @@ venv: .venv/.installed
 # Train what the default profile is missing from the results store (finished runs are
 # skipped, so this is a no-op on a fresh clone with the committed results).
 results: venv
-	$(PY) -m rse run reacher_fixed --profile default --seeds $(SEEDS) --jobs $(JOBS)
+	@for e in $(EXPERIMENTS); do \
+	  $(PY) -m rse run $$e --profile default --seeds $(SEEDS) --jobs $(JOBS) || exit 1; \
+	done
 
 # Execute every notebook at the default profile, then build the HTML book offline.
 book: results

@@ -71,8 +71,10 @@
 #    squared error on τ^2k's (state, action) pairs for 3 epochs; evaluated once, so its
 #    curve is flat, as in the paper.
 # 9. **Fig. 3.** The paper averages over "1000 different states" per end-effector
-#    position without saying how they are drawn; we take both elbow solutions and joint
-#    velocities uniform in [-0.05, 0.05].
+#    position without saying how they are drawn. We take either elbow solution and joint
+#    velocities drawn from the demonstrations' own. (With velocities uniform over the
+#    action's range instead, almost every such state is far from the expert's, which
+#    mostly rests at the target, and both GM maps are −1 nearly everywhere.)
 
 # %% tags=["parameters"]
 profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
@@ -171,17 +173,21 @@ ex.loss_figure(config, store)
 plt.show()
 
 # %% [markdown]
-# **Fig. 3**: reward per end-effector position, averaged over states with the end
-# effector there (both elbow solutions, joint velocities uniform in [-0.05, 0.05]), as
-# the paper averages over 1000 states. Panels (b)-(d) share one colour scale.
+# **Fig. 3**: reward per end-effector position, averaged over `map_states` states with
+# the end effector there (either elbow solution, joint velocities drawn from the
+# demonstrations), as the paper averages over 1000 states. Panels (b)-(d) share one
+# colour scale.
 
 # %%
 grid = np.linspace(-0.22, 0.22, config.map_grid)
 reach = sum(LINK_LENGTHS)
 
 
+demo_velocities = demos.all_states()[:, 3:5]
+
+
 def make_states(points, rng):
-    return states_at_end_effector(points, config.map_states, rng)
+    return states_at_end_effector(points, config.map_states, rng, demo_velocities)
 
 
 def distance_of(states):

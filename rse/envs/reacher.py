@@ -227,17 +227,24 @@ class ReacherFixedEnv(gym.Env):
 
 
 def states_at_end_effector(
-    points: np.ndarray, k: int, rng: np.random.Generator, target: tuple[float, float] = FIXED_TARGET
+    points: np.ndarray,
+    k: int,
+    rng: np.random.Generator,
+    velocities: np.ndarray | None = None,
+    target: tuple[float, float] = FIXED_TARGET,
 ) -> np.ndarray:
     """States of the fixed-target reacher whose end effector is at each point (Fig. 3).
 
     For each point, ``k`` states: either inverse-kinematics solution (elbow up or down)
-    and joint velocities uniform in [-0.05, 0.05] (one full action's angle change).
+    and joint velocities drawn from ``velocities`` (rows of an ``(M, 2)`` array, e.g. the
+    demonstrations'), or uniform in [-0.05, 0.05] (one full action's angle change) if
+    ``None``.
 
     Args:
         points: ``(G, 2)`` end-effector positions within reach.
         k: states per point.
         rng: the random generator.
+        velocities: the joint velocities to draw from.
 
     Returns:
         ``(G, k, 9)`` float32 states laid out as the observation.
@@ -252,7 +259,10 @@ def states_at_end_effector(
         l2 * np.sin(theta2), l1 + l2 * np.cos(theta2)
     )
     p2, p_ee = forward_kinematics(theta1, theta2)
-    vel = rng.uniform(-ACTION_GAIN, ACTION_GAIN, size=(len(points), k, 2))
+    if velocities is None:
+        vel = rng.uniform(-ACTION_GAIN, ACTION_GAIN, size=(len(points), k, 2))
+    else:
+        vel = np.asarray(velocities)[rng.integers(0, len(velocities), size=(len(points), k))]
     tgt = np.broadcast_to(np.asarray(target), p2.shape)
     return np.concatenate([p2, theta2[..., None], vel, tgt, p_ee - tgt], -1).astype(np.float32)
 
