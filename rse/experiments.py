@@ -193,27 +193,17 @@ def ensure_demos(
     not match it is an error."""
     name = "demos"
     seeds = range(config.demo_seed, config.demo_seed + config.demo_episodes)
+    path = store.path(name) / "demos.npz"
     if store.is_done(name):
         recorded = store.result(name)["checksum"]
-        path = store.path(name) / "demos.npz"
         if path.is_file():
-            demos = Demos.load(path)
-        else:
+            demos = Demos.load(path, state_shape=state_shape(config))
+            _check_recorded(demos, recorded, path)
+        else:  # regenerate; keep the file only if it matches (or is accepted)
             demos = rollout(config, expert, seeds, progress=progress)
-            if demos.checksum() != recorded:
-                message = (
-                    f"{store.path(name)}: regenerated demonstrations differ from the recorded "
-                    f"ones (sha256 {recorded[:12]}…, now {demos.checksum()[:12]}…): the expert, "
-                    "the simulator or the floating-point hardware differs"
-                )
-                if os.environ.get("RSE_ACCEPT_DEMOS") != "1":
-                    raise RuntimeError(
-                        message + "; set RSE_ACCEPT_DEMOS=1 to use them anyway (the stored "
-                        "models and runs were trained on the recorded ones)"
-                    )
-                warnings.warn(message + "; using them (RSE_ACCEPT_DEMOS=1)", stacklevel=2)
+            _check_recorded(demos, recorded, path)
             demos.save(path)
-        return Demos.load(path, state_shape=state_shape(config))
+        return demos
     with store.writing(name) as tmp:
         demos = rollout(config, expert, seeds, progress=progress)
         demos.save(tmp / "demos.npz")
@@ -226,6 +216,23 @@ def ensure_demos(
             },
         )
     return Demos.load(store.path(name) / "demos.npz", state_shape=state_shape(config))
+
+
+def _check_recorded(demos: Demos, recorded: str, path: Path) -> None:
+    """A regenerated (or replaced) demonstrations file must match the recorded sha256."""
+    if demos.checksum() == recorded:
+        return
+    message = (
+        f"{path}: the demonstrations differ from the recorded ones (sha256 {recorded[:12]}…, "
+        f"now {demos.checksum()[:12]}…): the expert, the simulator or the floating-point "
+        "hardware differs"
+    )
+    if os.environ.get("RSE_ACCEPT_DEMOS") != "1":
+        raise RuntimeError(
+            message + "; set RSE_ACCEPT_DEMOS=1 to use them anyway (the stored models and runs "
+            "were trained on the recorded ones)"
+        )
+    warnings.warn(message + "; using them (RSE_ACCEPT_DEMOS=1)", stacklevel=3)
 
 
 def demo_subset(config: ExperimentConfig, demos: Demos) -> Demos:

@@ -98,6 +98,12 @@ def test_demos_are_regenerated_and_checked(tmp_path, monkeypatch):
     (store.path("demos") / "demos.npz").unlink()
     with pytest.raises(RuntimeError, match="differ from the recorded"):
         ex.ensure_demos(config, store, lambda obs: policy(obs) * 0.5, progress=False)
+    assert not (store.path("demos") / "demos.npz").exists()  # a mismatch is not kept
+    Demos = type(first)
+    Demos.from_trajectories([s * 2 for s in first.states]).save(store.path("demos") / "demos.npz")
+    with pytest.raises(RuntimeError, match="differ from the recorded"):  # nor a replaced file
+        ex.ensure_demos(config, store, policy, progress=False)
     monkeypatch.setenv("RSE_ACCEPT_DEMOS", "1")
+    (store.path("demos") / "demos.npz").unlink()
     with pytest.warns(UserWarning, match="using them"):
         ex.ensure_demos(config, store, lambda obs: policy(obs) * 0.5, progress=False)
