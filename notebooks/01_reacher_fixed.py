@@ -84,9 +84,6 @@ figures_dir = "figures/reacher_fixed"  # figures and headline.json go here
 jobs = 1  # agent runs trained in parallel processes
 
 # %%
-import json
-from pathlib import Path
-
 import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Markdown, display
@@ -94,20 +91,15 @@ from IPython.display import Markdown, display
 from rse import EstimatedReward
 from rse import experiments as ex
 from rse.envs.reacher import FIXED_TARGET, LINK_LENGTHS, states_at_end_effector
-from rse.plots import plot_curves, provenance_caption, reward_map, show_reward_maps
-from rse.store import git_commit
+from rse.pages import Page
+from rse.plots import plot_curves, reward_map, show_reward_maps
 
-config = ex.make_config("reacher_fixed", profile)
-store = ex.store_for(config, profile, results_dir or ex.DEFAULT_RESULTS)
-figures = Path(figures_dir)
-figures.mkdir(parents=True, exist_ok=True)
-seed_list = list(range(seeds))
-commit = git_commit()
-print(f"profile {profile}, {seeds} seeds, store {store.dir}, commit {commit[:12]}")
+page = Page.open("reacher_fixed", profile, seeds, results_dir, figures_dir)
+config, store = page.config, page.store
 
 # %% [markdown]
-# The config of this profile. Every field names the part of the paper it comes from in
-# `rse/experiments.py`; fields marked "not in the paper" are our choices.
+# The config of this profile. Every field names the part of the paper it comes from
+# (`rse/configs.py`); fields marked "not in the paper" are our choices.
 
 # %%
 display(Markdown(ex.config_table(config)))
@@ -155,8 +147,8 @@ for ax, (title, d) in zip(axes, [("τ^2k", demos), ("τ^1k", demos_1k)]):
         aspect="equal",
         title=f"{title} ({d.n_episodes} episodes)",
     )
-provenance_caption(fig, profile, 1, store.commits(["expert", "demos"]), commit)
-fig.savefig(figures / "fig8_demonstrations.png", dpi=120, bbox_inches="tight")
+page.caption(fig, ["expert", "demos"])
+page.save(fig, "fig8_demonstrations.png")
 plt.show()
 
 # %% [markdown]
@@ -208,9 +200,8 @@ maps = {
     "(d) GM τ^1k": reward_map(gm_reward(models["gm_1k"]), make_states, grid, reach),
 }
 fig = show_reward_maps(maps, grid, FIXED_TARGET, shared=list(maps)[1:])
-model_names = [f"models/{m.name}" for m in config.state_models]
-provenance_caption(fig, profile, 1, store.commits(model_names), commit)
-fig.savefig(figures / "fig3_reward_maps.png", dpi=120, bbox_inches="tight")
+page.caption(fig, [f"models/{m.name}" for m in config.state_models])
+page.save(fig, "fig3_reward_maps.png")
 plt.show()
 peak = {
     k: grid[np.array(np.unravel_index(np.nanargmax(m), m.shape))[::-1]] for k, m in maps.items()
@@ -229,21 +220,15 @@ for k, p in peak.items():
 # read from the store; missing ones are trained here.
 
 # %%
-ex.run_experiment(
-    config, profile, seed_list, results_dir or ex.DEFAULT_RESULTS, jobs=jobs, progress=False
-)
-curves = ex.load_curves(config, store, seed_list)
-labels = {v.name: v.label for v in config.variants}
+curves = page.train(jobs)
 
 # %% [markdown]
 # **Fig. 2a**: normalized score against training episodes; mean and 95% interval over
 # seeds (the paper shows one run per curve). Dashed: hand-designed rewards and BC.
 
 # %%
-fig = ex.score_figure(
-    config, store, curves, profile, seed_list, commit, "Reacher to a fixed point (Fig. 2a)"
-)
-fig.savefig(figures / "fig2a_scores.png", dpi=120, bbox_inches="tight")
+fig = page.score_figure("Reacher to a fixed point (Fig. 2a)")
+page.save(fig, "fig2a_scores.png")
 plt.show()
 
 # %% [markdown]
@@ -252,44 +237,18 @@ plt.show()
 # distance over the evaluation episodes (lower is better).
 
 # %%
-distance_curves = ex.load_curves(config, store, seed_list, key="distance")
+distance_curves = page.curves("distance")
 ablation = ["dense", *(v.name for v in config.variants if v.ablation)]
 fig, ax = plt.subplots(figsize=(6, 3.5))
-plot_curves(ax, {labels[k]: distance_curves[k] for k in ablation if k in distance_curves})
+plot_curves(ax, {page.labels[k]: distance_curves[k] for k in ablation if k in distance_curves})
 ax.set(xlabel="training episode", ylabel="mean distance to target")
 ax.legend(fontsize=8)
-provenance_caption(fig, profile, seeds, store.commits(ex.run_names(config, seed_list)), commit)
-fig.savefig(figures / "ablation_action_cost.png", dpi=120, bbox_inches="tight")
+page.caption(fig, [f"{k}/seed-{s}" for k in ablation for s in page.seeds], seeds)
+page.save(fig, "ablation_action_cost.png")
 plt.show()
 
-# %% [markdown]
-# Final normalized score (mean of the last `final_evaluations` evaluations of each
-# seed), mean ± 95% interval over seeds, and the final mean end-effector distance.
-
 # %%
-final = ex.final_scores(curves, config.final_evaluations)
-final_distance = ex.final_scores(distance_curves, config.final_evaluations)
-display(Markdown(ex.score_table(final, final_distance, labels)))
-
-# %% [markdown]
-# The paper's claims (§4.1.1), each tested on the normalized scores of the seeds:
-# `final` is the final score above, `early` the mean over the first third of training.
-# "A above B" holds when the 95% interval of the paired difference A − B over seeds lies
-# above zero; "A near B" when the mean difference is within 0.1.
-
-# %%
-headline = ex.headline(config, store, profile, seed_list, commit, curves)
-display(Markdown(ex.claims_table(headline["claims"])))
-
-# %% [markdown]
-# Wall time of every step, from the provenance of the stored runs.
-
-# %%
-display(Markdown(ex.wall_time_table(config, store, seed_list)))
-
-# %%
-(figures / "headline.json").write_text(json.dumps(headline, indent=1))
-print(json.dumps({k: headline[k] for k in ("profile", "seeds", "config_hash")}))
+headline = page.report()
 
 # %% [markdown]
 # ## What reproduced and what did not

@@ -56,25 +56,16 @@ figures_dir = "figures/reacher_random"  # figures and headline.json go here
 jobs = 1  # agent runs trained in parallel processes
 
 # %%
-import json
-from pathlib import Path
-
 import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Markdown, display
 
 from rse import experiments as ex
 from rse.envs.reacher import LINK_LENGTHS, RANDOM_TARGET_RANGE, forward_kinematics
-from rse.plots import provenance_caption
-from rse.store import git_commit
+from rse.pages import Page
 
-config = ex.make_config("reacher_random", profile)
-store = ex.store_for(config, profile, results_dir or ex.DEFAULT_RESULTS)
-figures = Path(figures_dir)
-figures.mkdir(parents=True, exist_ok=True)
-seed_list = list(range(seeds))
-commit = git_commit()
-print(f"profile {profile}, {seeds} seeds, store {store.dir}, commit {commit[:12]}")
+page = Page.open("reacher_random", profile, seeds, results_dir, figures_dir)
+config, store = page.config, page.store
 
 # %%
 display(Markdown(ex.config_table(config)))
@@ -111,8 +102,8 @@ ax.add_patch(plt.Circle((0, 0), sum(LINK_LENGTHS), fill=False, ls="--", color="0
 r = RANDOM_TARGET_RANGE
 ax.set(xlim=(-r, r), ylim=(-r, r), aspect="equal", title=f"first 300 of {demos.n_episodes}")
 ax.legend(fontsize=7, loc="upper right")
-provenance_caption(fig, profile, 1, store.commits(["expert", "demos"]), commit)
-fig.savefig(figures / "demonstrations.png", dpi=120, bbox_inches="tight")
+page.caption(fig, ["expert", "demos"])
+page.save(fig, "demonstrations.png")
 plt.show()
 
 # %% [markdown]
@@ -134,46 +125,16 @@ plt.show()
 # mean end-effector distance over fixed evaluation episodes (their targets included).
 
 # %%
-ex.run_experiment(
-    config, profile, seed_list, results_dir or ex.DEFAULT_RESULTS, jobs=jobs, progress=False
-)
-curves = ex.load_curves(config, store, seed_list)
-labels = {v.name: v.label for v in config.variants}
+curves = page.train(jobs)
 
 # %% [markdown]
 # **Fig. 2b**: normalized score against training episodes; mean and 95% interval over
 # seeds. Dashed: hand-designed rewards and BC.
 
 # %%
-fig = ex.score_figure(
-    config, store, curves, profile, seed_list, commit, "Reacher to a random point (Fig. 2b)"
-)
-fig.savefig(figures / "fig2b_scores.png", dpi=120, bbox_inches="tight")
+fig = page.score_figure("Reacher to a random point (Fig. 2b)")
+page.save(fig, "fig2b_scores.png")
 plt.show()
 
-# %% [markdown]
-# Final normalized score (mean of the last `final_evaluations` evaluations of each
-# seed), mean ± 95% interval over seeds, and the final mean end-effector distance.
-
 # %%
-final = ex.final_scores(curves, config.final_evaluations)
-distance_curves = ex.load_curves(config, store, seed_list, key="distance")
-final_distance = ex.final_scores(distance_curves, config.final_evaluations)
-display(Markdown(ex.score_table(final, final_distance, labels)))
-
-# %% [markdown]
-# The paper's claims (§4.1.2), tested on the normalized scores of the seeds: `final` is
-# the final score above, `early` the mean over the first third of training. "A above B"
-# holds when the 95% interval of the paired difference lies above zero; "A near B" when
-# the mean difference is within 0.1.
-
-# %%
-headline = ex.headline(config, store, profile, seed_list, commit, curves)
-display(Markdown(ex.claims_table(headline["claims"])))
-
-# %%
-display(Markdown(ex.wall_time_table(config, store, seed_list)))
-
-# %%
-(figures / "headline.json").write_text(json.dumps(headline, indent=1))
-print(json.dumps({k: headline[k] for k in ("profile", "seeds", "config_hash")}))
+headline = page.report()

@@ -60,24 +60,15 @@ figures_dir = "figures/obstacle"  # figures and headline.json go here
 jobs = 1  # agent runs trained in parallel processes
 
 # %%
-import json
-from pathlib import Path
-
 import gymnasium as gym
 import matplotlib.pyplot as plt
 from IPython.display import Markdown, display
 
 from rse import experiments as ex
-from rse.plots import provenance_caption
-from rse.store import git_commit
+from rse.pages import Page
 
-config = ex.make_config("mover", profile)
-store = ex.store_for(config, profile, results_dir or ex.DEFAULT_RESULTS)
-figures = Path(figures_dir)
-figures.mkdir(parents=True, exist_ok=True)
-seed_list = list(range(seeds))
-commit = git_commit()
-print(f"profile {profile}, {seeds} seeds, store {store.dir}, commit {commit[:12]}")
+page = Page.open("mover", profile, seeds, results_dir, figures_dir)
+config, store = page.config, page.store
 
 # %%
 display(Markdown(ex.config_table(config)))
@@ -93,8 +84,8 @@ for ax, seed in zip(axes, range(3)):
     env.reset(seed=seed)
     ax.imshow(env.render())
     ax.set(xticks=[], yticks=[], title=f"reset(seed={seed})")
-provenance_caption(fig, profile, 1, [], commit)
-fig.savefig(figures / "fig4_environment.png", dpi=120, bbox_inches="tight")
+page.caption(fig, [])
+page.save(fig, "fig4_environment.png")
 plt.show()
 
 # %% [markdown]
@@ -120,8 +111,8 @@ for ax, s in zip(axes, demos.states):
     ax.plot(*s[0, 4:6], "o", color="red")
     ax.add_patch(plt.Circle(s[0, 6:8], 0.15, color="hotpink", alpha=0.6))
     ax.set(xlim=(-1, 1), ylim=(-1, 1), aspect="equal", xticks=[], yticks=[])
-provenance_caption(fig, profile, 1, store.commits(["demos"]), commit)
-fig.savefig(figures / "demonstrations.png", dpi=120, bbox_inches="tight")
+page.caption(fig, ["demos"])
+page.save(fig, "demonstrations.png")
 plt.show()
 
 # %% [markdown]
@@ -139,43 +130,19 @@ plt.show()
 # ## The agents
 
 # %%
-ex.run_experiment(
-    config, profile, seed_list, results_dir or ex.DEFAULT_RESULTS, jobs=jobs, progress=False
-)
-curves = ex.load_curves(config, store, seed_list)
-labels = {v.name: v.label for v in config.variants}
+curves = page.train(jobs)
 
 # %% [markdown]
 # **Fig. 5**: normalized score against training episodes; mean and 95% interval over
 # seeds.
 
 # %%
-fig = ex.score_figure(
-    config, store, curves, profile, seed_list, commit, "Mover with an obstacle (Fig. 5)"
-)
-fig.savefig(figures / "fig5_scores.png", dpi=120, bbox_inches="tight")
+fig = page.score_figure("Mover with an obstacle (Fig. 5)")
+page.save(fig, "fig5_scores.png")
 plt.show()
 
 # %%
-final = ex.final_scores(curves, config.final_evaluations)
-distance_curves = ex.load_curves(config, store, seed_list, key="distance")
-final_distance = ex.final_scores(distance_curves, config.final_evaluations)
-display(Markdown(ex.score_table(final, final_distance, labels)))
-
-# %% [markdown]
-# The paper's claims (§4.2), tested as on the other pages (`early`: the first third of
-# training; `final`: the last evaluations).
-
-# %%
-headline = ex.headline(config, store, profile, seed_list, commit, curves)
-display(Markdown(ex.claims_table(headline["claims"])))
-
-# %%
-display(Markdown(ex.wall_time_table(config, store, seed_list)))
-
-# %%
-(figures / "headline.json").write_text(json.dumps(headline, indent=1))
-print(json.dumps({k: headline[k] for k in ("profile", "seeds", "config_hash")}))
+headline = page.report()
 
 # %% [markdown]
 # ## Recording your own demonstrations

@@ -1,0 +1,110 @@
+"""What every experiment page (notebook) does around its own figures: open the store,
+train what is missing, draw the score figure, and report tables and headline numbers."""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rse import experiments as ex
+from rse.configs import ExperimentConfig, make_config
+from rse.store import ResultsStore, git_commit
+
+
+@dataclass
+class Page:
+    """One experiment at one profile, as a notebook shows it.
+
+    Attributes:
+        config: the frozen config. store: its results store. figures: where figures and
+        ``headline.json`` go. seeds: the agent seeds. commit: the commit drawing the page.
+    """
+
+    profile: str
+    config: ExperimentConfig
+    store: ResultsStore
+    figures: Path
+    seeds: list[int]
+    commit: str
+
+    @classmethod
+    def open(
+        cls,
+        experiment: str,
+        profile: str,
+        seeds: int,
+        results_dir: str | os.PathLike | None,
+        figures_dir: str | os.PathLike,
+    ) -> Page:
+        config = make_config(experiment, profile)
+        store = ex.store_for(config, profile, results_dir or ex.DEFAULT_RESULTS)
+        figures = Path(figures_dir)
+        figures.mkdir(parents=True, exist_ok=True)
+        page = cls(profile, config, store, figures, list(range(seeds)), git_commit())
+        print(f"profile {profile}, {seeds} seeds, store {store.dir}, commit {page.commit[:12]}")
+        return page
+
+    @property
+    def labels(self) -> dict[str, str]:
+        return {v.name: v.label for v in self.config.variants}
+
+    def caption(self, fig, names: list[str], n_seeds: int = 1) -> None:
+        """Profile, seeds and the commits of the runs ``names`` under the figure."""
+        from rse.plots import provenance_caption
+
+        provenance_caption(fig, self.profile, n_seeds, self.store.commits(names), self.commit)
+
+    def save(self, fig, name: str) -> None:
+        fig.savefig(self.figures / name, dpi=120, bbox_inches="tight")
+
+    def train(self, jobs: int = 1) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Train the runs the store lacks; return the normalized-score curves."""
+        ex.run_experiment(
+            self.config, self.profile, self.seeds, self.store.root, jobs=jobs, progress=False
+        )
+        return self.curves()
+
+    def curves(self, key: str = "score") -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        return ex.load_curves(self.config, self.store, self.seeds, key)
+
+    def score_figure(self, title: str):
+        return ex.score_figure(
+            self.config, self.store, self.curves(), self.profile, self.seeds, self.commit, title
+        )
+
+    def report(self) -> dict[str, Any]:
+        """Show the final scores, the claims and the wall times; write ``headline.json``."""
+        from IPython.display import Markdown, display
+
+        curves = self.curves()
+        final = ex.final_scores(curves, self.config.final_evaluations)
+        distance = ex.final_scores(self.curves("distance"), self.config.final_evaluations)
+        headline = ex.headline(
+            self.config, self.store, self.profile, self.seeds, self.commit, curves
+        )
+        display(
+            Markdown(
+                "**Final scores** (mean of the last `final_evaluations` evaluations "
+                "of each seed; mean ± 95% interval over seeds):"
+            )
+        )
+        display(Markdown(ex.score_table(final, distance, self.labels)))
+        display(
+            Markdown(
+                "**The paper's claims**, tested on the seeds' normalized scores "
+                "(`final`: the final scores above; `early`: the mean over the first "
+                'third of training). "A above B" holds when the 95% interval of the '
+                'paired difference A − B lies above zero; "A near B" when the mean '
+                f"difference is within {ex.NEAR}."
+            )
+        )
+        display(Markdown(ex.claims_table(headline["claims"])))
+        display(Markdown("**Wall time** of every step, from the runs' provenance:"))
+        display(Markdown(ex.wall_time_table(self.config, self.store, self.seeds)))
+        (self.figures / "headline.json").write_text(json.dumps(headline, indent=1))
+        return headline
