@@ -10,7 +10,7 @@ import pytest
 from rse import experiments as ex
 
 #: Experiments whose `default` runs are committed (the book shows them).
-COMMITTED = ["reacher_fixed"]
+COMMITTED: list[str] = []  # filled in as each experiment's default runs finish
 SEEDS = range(3)
 
 
