@@ -51,6 +51,12 @@
 #    0.003) last layers, OU θ = 0.15, σ = 0.01), SB3's defaults where the paper is silent.
 # 6. **Score**: mean distance to the target over fixed evaluation episodes, normalized so
 #    that a uniformly random policy scores 0 and the guide 1.
+# 7. **The Gaussian reward squares the error.** Eq. 19 and 20 print
+#    `exp(−‖s_{t+1} − h‖₂ / 2σ²)`. With σ1 = 0.005 that is `exp(−20000·‖e‖)`: an error
+#    of 0.001 already gives e^-20, so the reward is zero for every transition, the
+#    guide's own included (the table below measures it). We read it as the usual Gaussian
+#    `exp(−‖e‖² / 2σ²)`, for which σ is on the scale of the errors. The printed form runs
+#    as an ablation (`LSTM (19), ‖e‖ unsquared as printed`), in the tables, not in Fig. 5.
 
 # %% tags=["parameters"]
 profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
@@ -125,6 +131,13 @@ plt.show()
 models = {s.name: ex.ensure_state_model(config, store, s, demos) for s in config.state_models}
 ex.loss_figure(config, store)
 plt.show()
+
+# %% [markdown]
+# How the rewards look on the guide's own transitions (the best an agent can hope to
+# match) and on a random policy's: mean and range per reward.
+
+# %%
+display(Markdown(ex.reward_check_table(config, demos, models)))
 
 # %% [markdown]
 # ## The agents

@@ -316,6 +316,14 @@ class MoverConfig(ExperimentConfig):
             psi="gaussian",
             scale="lstm_selected_scale",
         ),
+        RewardVariant(
+            "lstm_unsquared",
+            "LSTM (19), ‖e‖ unsquared as printed",
+            model="lstm",
+            psi="gaussian_unsquared",
+            scale="lstm_scale",
+            ablation=True,
+        ),
     )
     state_models = (StateModelSpec("lstm", "lstm"), StateModelSpec("lstm_selected", "lstm"))
     claims = (
@@ -405,7 +413,7 @@ PROFILES["mover"] = {
     },
     "default": {
         "model_batch_size": 256,
-        "model_epochs": 5,
+        "model_epochs": 2,
         "agent_episodes": 50,
         "eval_every_episodes": 2,
         "eval_episodes": 5,

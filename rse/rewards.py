@@ -40,16 +40,22 @@ def normalized_score(value: np.ndarray, worst: float, best: float) -> np.ndarray
 
 # -- estimated rewards (eq. 3, 5, 8-11) -------------------------------------------------
 
-#: ψ of eq. 3/5, applied to ``x = −scale·‖s_{t+1} − prediction‖``.
-PSI: dict[str, Callable[[np.ndarray], np.ndarray]] = {
-    "tanh": np.tanh,  # eq. 8-17: tanh(−β‖·‖) = −tanh(β‖·‖)
-    "gaussian": np.exp,  # eq. 19, 20, 22: exp(−‖·‖ / 2σ²), i.e. scale = 1 / (2σ²)
-    "linear": lambda x: x,
+#: ψ of eq. 3/5 and the power of the error it reads: ``r = ψ(−scale·‖e‖^power)`` with
+#: ``e = s_{t+1} − prediction``.
+PSI: dict[str, tuple[Callable[[np.ndarray], np.ndarray], int]] = {
+    "tanh": (np.tanh, 1),  # eq. 8-17: tanh(−β‖e‖) = −tanh(β‖e‖)
+    # eq. 19, 20, 22, a Gaussian of the error: exp(−‖e‖² / 2σ²), scale = 1 / (2σ²). The
+    # paper prints ‖e‖₂ without the square; at its σ (0.002-0.02) that form is 0 for any
+    # error above a few thousandths, so we read it as the usual squared distance.
+    "gaussian": (np.exp, 2),
+    "gaussian_unsquared": (np.exp, 1),  # eq. 19 exactly as printed: exp(−‖e‖ / 2σ²)
+    "linear": (lambda x: x, 1),
 }
 
 
 class EstimatedReward:
-    """``r_t = ψ(−scale · ‖target − prediction‖₂)`` for a fitted :class:`StateModel`.
+    """``r_t = ψ(−scale · ‖target − prediction‖₂^p)`` for a fitted :class:`StateModel`
+    (``p`` = 2 for the Gaussian ψ, else 1; see :data:`PSI`).
 
     For a GM the target is ``s_{t+1}`` (or ``[s_{t+1}, a_t]``) and the prediction its
     reconstruction (eq. 3, 8-11); for a predictor the target is ``s_{t+1}`` and the
@@ -84,8 +90,9 @@ class EstimatedReward:
         Returns:
             ``(B,)`` float64 rewards.
         """
-        error = self.model.prediction_error(history, action, next_state)
-        return PSI[self.psi](-self.scale * error.astype(np.float64))
+        psi, power = PSI[self.psi]
+        error = self.model.prediction_error(history, action, next_state).astype(np.float64)
+        return psi(-self.scale * error**power)
 
 
 # -- wrappers -------------------------------------------------------------------------

@@ -162,12 +162,20 @@ def test_gm_action_needs_actions(expert_demos):
         fit_state_model("gm", no_actions, use_action=True)
 
 
-@pytest.mark.parametrize("psi, expected", [("tanh", np.tanh), ("gaussian", np.exp)])
+@pytest.mark.parametrize(
+    "psi, expected",
+    [
+        ("tanh", lambda e: np.tanh(-7.0 * e)),
+        ("gaussian", lambda e: np.exp(-7.0 * e**2)),
+        ("gaussian_unsquared", lambda e: np.exp(-7.0 * e)),
+        ("linear", lambda e: -7.0 * e),
+    ],
+)
 def test_psi(gm, psi, expected, expert_demos):
     w, n, a = expert_demos.transitions()
     r = EstimatedReward(gm, psi=psi, scale=7.0)(w[:20], a[:20], n[:20])
-    err = gm.prediction_error(w[:20], a[:20], n[:20])
-    np.testing.assert_allclose(r, expected(-7.0 * err), rtol=1e-6)
+    err = gm.prediction_error(w[:20], a[:20], n[:20]).astype(np.float64)
+    np.testing.assert_allclose(r, expected(err), rtol=1e-6)
 
 
 def test_hand_designed_rewards():
