@@ -1,11 +1,11 @@
 # The README's two commands: `make book` (the main job) and `make test` (the suite).
 SHELL := /bin/bash
 PY := .venv/bin/python
-NOTEBOOKS := $(wildcard notebooks/[0-9]*.py)
-EXECUTED := $(patsubst notebooks/%.py,book/_executed/%.ipynb,$(NOTEBOOKS))
 JOBS ?= 2
 SEEDS ?= 3
-EXPERIMENTS := reacher_fixed reacher_random mover
+# experiments whose pages the book shows (notebooks/NN_*.py, in the same order)
+EXPERIMENTS := reacher_fixed mover
+BOOK_NOTEBOOKS := notebooks/01_reacher_fixed.py notebooks/03_obstacle.py
 export SDL_VIDEODRIVER := dummy
 export MPLBACKEND := Agg
 export PYTHONHASHSEED := 0
@@ -31,7 +31,7 @@ results: venv
 # Execute every notebook at the default profile, then build the HTML book offline.
 book: results
 	@mkdir -p book/_executed
-	@for nb in $(NOTEBOOKS); do \
+	@for nb in $(BOOK_NOTEBOOKS); do \
 	  name=$$(basename $$nb .py); \
 	  .venv/bin/jupytext --quiet --to ipynb --output book/_executed/$$name.src.ipynb $$nb && \
 	  $(PY) -m papermill -k python3 --cwd . book/_executed/$$name.src.ipynb book/_executed/$$name.ipynb \
