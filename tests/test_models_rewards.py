@@ -266,3 +266,13 @@ def test_vec_wrapper_uses_terminal_observation(gm):
     assert not np.array_equal(term, obs[0])  # obs is already the next episode's reset
     expected = reward(term[None, None], a, term[None])[0]
     assert r[0] == pytest.approx(expected, abs=1e-6)
+
+
+@pytest.mark.parametrize("name", ["ns", "fm", "lstm"])
+def test_predictors_beat_standing_still(name, fitted, heldout_expert_demos):
+    """Predicting s_{t+1} = s_t is the baseline every next-state model must beat."""
+    model = fitted(name)
+    w, n, a = heldout_expert_demos.transitions(history=max(model.history_length, 1))
+    error = model.prediction_error(w, a, n).mean()
+    still = np.linalg.norm(n - w[:, -1], axis=-1).mean()
+    assert error < 0.75 * still

@@ -59,11 +59,19 @@ class StateModel(nn.Module):
     def input_shape(self) -> tuple[int, ...]:
         return (self.in_dim,)
 
+    def anchor(self, x: torch.Tensor) -> torch.Tensor | None:
+        """What the prediction is relative to: ``None`` for a GM; for a next-state
+        predictor the current state (its predicted part), so the network learns the
+        change ``s_{t+1} − s_t`` and the prediction is still ``s_{t+1}``."""
+        return None
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Prediction in environment units from raw inputs ``(B, *input_shape)``; keeps
         gradients."""
         z = (x - self.in_mean) / self.in_std
-        return self.out_mean + self.out_std * self.network(z)
+        out = self.out_mean + self.out_std * self.network(z)
+        base = self.anchor(x)
+        return out if base is None else base + out
 
     @torch.no_grad()
     def predict(self, x: np.ndarray) -> np.ndarray:
@@ -109,8 +117,10 @@ class StateModel(nn.Module):
         flat = xt.reshape(-1, self.in_dim)
         self.in_mean.copy_(flat.mean(0))
         self.in_std.copy_(flat.std(0).clamp_min(1e-6))
-        self.out_mean.copy_(yt.mean(0))
-        self.out_std.copy_(yt.std(0).clamp_min(1e-6))
+        base = self.anchor(xt)
+        rel = yt if base is None else yt - base
+        self.out_mean.copy_(rel.mean(0))
+        self.out_std.copy_(rel.std(0).clamp_min(1e-6))
         opt = torch.optim.Adam(self.parameters(), lr=learning_rate)
         losses = []
         self.train()

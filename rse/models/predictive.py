@@ -1,5 +1,10 @@
 """Temporal sequence prediction models of paper §3.2.2: next state from the current state
-(NS), from a finite history (LSTM), or from the state and the action (FM)."""
+(NS), from a finite history (LSTM), or from the state and the action (FM).
+
+Each predicts ``s_{t+1}`` as ``s_t`` plus a learned change (``StateModel.anchor``): the
+same function as predicting ``s_{t+1}`` outright, but the network then models only what
+the state does next, which a few epochs can learn to the precision a sharp reward needs
+(the mover's σ = 0.005)."""
 
 from __future__ import annotations
 
@@ -29,6 +34,9 @@ class NextStateModel(StateModel):
     kind = "ns"
     history_length = 1
 
+    def anchor(self, x: torch.Tensor) -> torch.Tensor:
+        return x
+
     def __init__(self, state_dim: int, hyper: dict[str, Any]) -> None:
         super().__init__(state_dim, state_dim, state_dim, hyper)
         self.net = mlp([state_dim, *hyper["hidden"], state_dim])
@@ -47,6 +55,9 @@ class ForwardModel(StateModel):
     kind = "fm"
     history_length = 1
     uses_action = True
+
+    def anchor(self, x: torch.Tensor) -> torch.Tensor:
+        return x[:, : self.state_dim]
 
     def __init__(self, state_dim: int, hyper: dict[str, Any]) -> None:
         dim = state_dim + int(hyper["action_dim"])
@@ -97,6 +108,10 @@ class LSTMModel(StateModel):
     @property
     def input_shape(self) -> tuple[int, ...]:
         return (self.history_length, self.state_dim)
+
+    def anchor(self, x: torch.Tensor) -> torch.Tensor:
+        last = x[:, -1]
+        return last if self.target is None else last[:, self.target]
 
     def network(self, z: torch.Tensor) -> torch.Tensor:
         out, _ = self.lstm(z)
