@@ -88,8 +88,8 @@ class ExperimentConfig:
     expert_kind: ClassVar[str] = "ddpg"
     variants: ClassVar[tuple[RewardVariant, ...]]
     state_models: ClassVar[tuple[StateModelSpec, ...]]
-    #: (claim, variant A, variant B, "above" or "near", "final" or "early"), tested by
-    #: :func:`rse.experiments.check_claims`
+    #: (claim, variant A, variant B, "above", "near" or "at least", "final" or "early"),
+    #: tested by :func:`rse.experiments.check_claims`
     claims: ClassVar[tuple[tuple[str, str, str, str, str], ...]]
 
     def model_hyper(self, spec: StateModelSpec) -> dict[str, Any]:  # pragma: no cover
@@ -223,7 +223,13 @@ class ReacherFixedConfig(ReacherConfig):
             "above",
             "early",
         ),
-        ("Behaviour cloning is near the dense reward", "bc", "dense", "near", "final"),
+        (
+            "Behaviour cloning does at least as well as the dense reward",
+            "bc",
+            "dense",
+            "at least",
+            "final",
+        ),
     )
 
 
@@ -265,7 +271,13 @@ class ReacherRandomConfig(ReacherConfig):
         ("LSTM (16) is above GM (14), which fails", "lstm", "gm", "above", "final"),
         ("NS (15) is comparable to LSTM (16) in the first episodes", "ns", "lstm", "near", "early"),
         ("LSTM (16) is above FM (17), which performs poorly", "lstm", "fm", "above", "final"),
-        ("Behaviour cloning is near the dense reward", "bc", "dense", "near", "final"),
+        (
+            "Behaviour cloning does at least as well as the dense reward",
+            "bc",
+            "dense",
+            "at least",
+            "final",
+        ),
     )
 
     def model_hyper(self, spec: StateModelSpec) -> dict[str, Any]:

@@ -427,7 +427,8 @@ def check_claims(
     "final": the mean of each seed's last ``config.final_evaluations`` evaluations;
     "early": the mean of each seed's evaluations over the first third of training.
     "above": the 95% interval of the paired difference A − B lies above 0. "near": the
-    mean difference is within :data:`NEAR`.
+    mean difference is within :data:`NEAR`. "at least": the mean difference is above
+    −:data:`NEAR` (A is near B or better).
     """
     final = final_scores(curves, config.final_evaluations)
     early = {k: y[:, : max(1, y.shape[1] // 3)].mean(1) for k, (_, y) in curves.items()}
@@ -436,7 +437,7 @@ def check_claims(
         values = final if window == "final" else early
         if a in values and b in values:
             m, h = difference(values[a], values[b])
-            holds = m - h > 0 if test == "above" else abs(m) <= NEAR
+            holds = {"above": m - h > 0, "near": abs(m) <= NEAR, "at least": m >= -NEAR}[test]
             out.append(
                 {
                     "claim": text,

@@ -100,7 +100,8 @@ class Page:
                 "(`final`: the final scores above; `early`: the mean over the first "
                 'third of training). "A above B" holds when the 95% interval of the '
                 'paired difference A − B lies above zero; "A near B" when the mean '
-                f"difference is within {ex.NEAR}."
+                f'difference is within {ex.NEAR}; "A at least B" when it is above '
+                f"−{ex.NEAR}."
             )
         )
         display(Markdown(ex.claims_table(headline["claims"])))
