@@ -253,6 +253,33 @@ headline = page.report()
 # %% [markdown]
 # ## What reproduced and what did not
 #
-# The verdicts above are computed from the runs on this page. What the `default`
-# profile, the one the book shows, found is written up on the book's page for this
-# experiment ({doc}`reacher_fixed_findings`), with the deviations from the paper.
+# Written from the `default` runs the book shows (3 seeds, 50 training episodes per
+# curve, expert of 80 episodes; runs at commit `845fcc0`); the tables above are
+# recomputed from the store whenever this page runs, so a rerun at another profile
+# gets its own verdicts, not this prose.
+#
+# 1. **GM with r_env (eq. 9) reaches the dense reward, far above the sparse one:
+#    reproduced.** Final score 0.89 ± 0.03 against dense 0.86 ± 0.14 (difference
+#    +0.03 ± 0.15) and sparse 0.27 ± 0.36 (difference +0.62 ± 0.35). The agent learns
+#    from the autoencoder's reconstruction error alone, plus the action cost, and ends
+#    0.028 from the target on average over an episode, as close as dense (0.032).
+# 2. **GM on τ^1k below GM on τ^2k: the direction reproduced, not the significance.**
+#    0.79 ± 0.74 against 0.89 ± 0.03: two seeds of τ^1k did as well (0.94, 0.99), one
+#    far worse (0.45). Three seeds cannot separate them. Fig. 3 agrees with the paper:
+#    the τ^1k autoencoder's high-reward region is narrower and more broken up along
+#    the expert's approach paths.
+# 3. **GM on [state, action] (eq. 11) is poor: reproduced on average, not
+#    significantly.** 0.36 ± 1.43, seeds −0.24, 0.40 and 0.91: the reward of an
+#    autoencoder that also reconstructs the expert's actions sends some agents away
+#    from the target (below the random policy's score, 0).
+# 4. **GM without r_env (eq. 8) converges more slowly: consistent, not established.**
+#    Final 0.51 ± 0.45 against 0.89 ± 0.03 with r_env (difference +0.38 ± 0.47); over
+#    the first third of training the two do not differ (−0.11 ± 0.32).
+# 5. **Behaviour cloning is good: reproduced.** 0.98 ± 0.09, above our dense agents
+#    (+0.12 ± 0.06) after 50 episodes, with the expert's own actions.
+# 6. **The action cost as printed (−‖a‖) stops DDPG from learning**: see the ablation
+#    figure and its row in the table (deviation 1).
+#
+# Scale matters for every verdict: the paper's expert trained 20 times longer than
+# ours and its curves are single runs of unstated length. The `paper` profile of this
+# notebook restores the paper's sizes; it has not been run.

@@ -44,7 +44,7 @@ def plot_curves(
     for label, (x, y) in curves.items():
         mean, half = mean_interval(y)
         (line,) = ax.plot(x, mean, (styles or {}).get(label, "-"), label=label)
-        ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.2, lw=0)
+        ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.12, lw=0)
 
 
 def provenance_caption(
