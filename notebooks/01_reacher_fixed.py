@@ -265,9 +265,11 @@ headline = page.report()
 #    0.028 from the target on average over an episode, as close as dense (0.032).
 # 2. **GM on τ^1k below GM on τ^2k: the direction reproduced, not the significance.**
 #    0.79 ± 0.74 against 0.89 ± 0.03: two seeds of τ^1k did as well (0.94, 0.99), one
-#    far worse (0.45). Three seeds cannot separate them. Fig. 3 agrees with the paper:
-#    the τ^1k autoencoder's high-reward region is narrower and more broken up along
-#    the expert's approach paths.
+#    far worse (0.45). Three seeds cannot separate them. Fig. 3 agrees with the paper
+#    that τ^2k gives the better map: its reward peaks sharply at the target, while the
+#    τ^1k autoencoder's peaks lower there and spreads along a few of the expert's
+#    approach paths. Both maps are near −1 away from the demonstrated states, as the
+#    paper's are: β = 100 saturates the tanh.
 # 3. **GM on [state, action] (eq. 11) is poor: reproduced on average, not
 #    significantly.** 0.36 ± 1.43, seeds −0.24, 0.40 and 0.91: the reward of an
 #    autoencoder that also reconstructs the expert's actions sends some agents away
