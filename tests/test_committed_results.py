@@ -10,7 +10,7 @@ import pytest
 from rse import experiments as ex
 
 #: Experiments whose `default` runs are committed (the book shows them).
-COMMITTED: list[str] = []  # filled in as each experiment's default runs finish
+COMMITTED = ["reacher_fixed"]
 SEEDS = range(3)
 #: Provenance known to name no clean commit, and why (the book says so too).
 KNOWN = {
