@@ -40,12 +40,11 @@
 #
 # 1. **Action cost.** The paper's r_env is `−‖a_t‖` with `a ∈ [-1, 1]²`. With it, moving
 #    at full speed costs about what it gains in distance over DDPG's 100-step horizon
-#    (γ = 0.99), and DDPG on the dense reward did not learn: mean end-effector distance
-#    0.168 after 60 episodes against 0.188 before training (seed 0; a run with γ = 0.999
-#    reached 0.163 after 40). We use `r_env = −0.05‖a‖ = −‖dθ‖`, the norm of the
-#    commanded angle change in radians; dense then reaches 0.030 after 40 episodes.
-#    (`action_cost_weight`; the env accepts `action_cost_weight=1.0` for the literal
-#    form.)
+#    (γ = 0.99), and DDPG on the dense reward barely learns: in the stored ablation
+#    below (3 seeds, 50 episodes) it ends at a normalized score of 0.24 ± 0.16 (mean
+#    distance 0.120) against 0.86 ± 0.14 (0.032) with our `r_env = −0.05‖a‖ = −‖dθ‖`,
+#    the norm of the commanded angle change in radians (`action_cost_weight`; the env
+#    takes `action_cost_weight=1.0` for the printed form).
 # 2. **Scale of the `default` profile.** Expert: 80 episodes of DDPG instead of 1000.
 #    Agents: 50 episodes per curve (the paper does not give its axis). GM: 5 epochs at
 #    batch 256 instead of 50 at batch 16. Replay buffer 200k instead of 1M (never
