@@ -593,26 +593,30 @@ def reward_check_table(
     config: ExperimentConfig, demos: Demos, models: dict[str, StateModel]
 ) -> str:
     """Markdown: every estimated reward of ``config.variants`` on the demonstrations'
-    transitions and on a uniformly random policy's (as many episodes, up to 20)."""
+    transitions, on a uniformly random policy's and on standing still (action 0), each
+    over as many episodes as the demonstrations, up to 20."""
     rng = np.random.default_rng(0)
     n = min(20, demos.n_episodes)
     seeds = range(config.eval_seed, config.eval_seed + n)
-    random_demos = rollout(
-        config,
-        lambda obs: rng.uniform(-1, 1, (len(obs), 2)).astype(np.float32),
-        seeds,
-        progress=False,
-    )
-    rows = ["| reward | on the demonstrations | on a random policy |", "|---|---|---|"]
+    shape = make_env(config).action_space.shape
+    policies = {
+        "random": lambda obs: rng.uniform(-1, 1, (len(obs), *shape)).astype(np.float32),
+        "still": lambda obs: np.zeros((len(obs), *shape), dtype=np.float32),
+    }
+    others = {k: rollout(config, p, seeds, progress=False) for k, p in policies.items()}
+    rows = [
+        "| reward | on the demonstrations | on a random policy | standing still (action 0) |",
+        "|---|---|---|---|",
+    ]
     for v in config.variants:
         if v.model is None:
             continue
         model = models[v.model]
         reward = EstimatedReward(model, psi=v.psi, scale=getattr(config, v.scale))
         cells = []
-        for d in (demos.subset(n, seed=0), random_demos):
+        for d in (demos.subset(n, seed=0), others["random"], others["still"]):
             w, nxt, a = d.transitions(history=max(model.history_length, 1))
             r = reward(w, a, nxt)
             cells.append(f"{r.mean():.3g} (min {r.min():.3g}, max {r.max():.3g})")
-        rows.append(f"| {v.label} | {cells[0]} | {cells[1]} |")
+        rows.append(f"| {v.label} | " + " | ".join(cells) + " |")
     return "\n".join(rows)
