@@ -158,6 +158,35 @@ plt.show()
 headline = page.report()
 
 # %% [markdown]
+# ## What reproduced and what did not
+#
+# Written from the `default` runs the book shows (3 seeds, 50 training episodes per
+# curve, 800 scripted demonstrations); the tables above are recomputed from the store
+# whenever this page runs.
+#
+# **Neither claim of §4.2 reproduced.** Final scores: dense 0.47 ± 0.38, LSTM (eq. 19)
+# 0.13 ± 0.53, LSTM (s') (eq. 20) 0.08 ± 0.44. Over the first third of training LSTM is
+# not ahead of dense (−0.12 ± 0.58), and LSTM (s') is above neither LSTM (−0.05 ± 0.39)
+# nor dense (−0.40 ± 0.79). The LSTM agents end about as far from the target as a random
+# policy (mean distance 1.05 and 1.11 against 1.19; the guide: 0.11).
+#
+# **Why, as far as we measured:** the reward check table above. Both LSTM rewards tell
+# the guide's transitions (0.77 and 0.92 on average) from a random policy's (0.02) very
+# well, but **standing still earns as much as the guide** (0.79 and 0.85). The guide
+# pauses now and then, and every episode starts with a history of s_0 repeated, which
+# looks like a pause; so the LSTM predicts "no motion" after no motion, and an agent that
+# does not move matches it. This is the trivial solution the paper meets with its naive
+# 3D-CNN reward on Mario (§4.4), here on the mover. Human demonstrations, which the paper
+# used, may pause less, or differently; we have not recorded any.
+#
+# The printed form of eq. 19 (‖e‖ not squared, deviation 7) gives 5·10⁻⁷ on the guide's
+# own transitions: no signal at all, and its agents score −0.01 ± 0.70.
+#
+# The dense reward of eq. 18 itself is a poor teacher here: its obstacle term
+# `+‖p_t − p_obs‖` pays for going anywhere far from the obstacle, and its agents reach
+# 0.47 after 50 episodes.
+
+# %% [markdown]
 # ## Recording your own demonstrations
 #
 # ```
