@@ -52,7 +52,8 @@ def provenance_caption(
 ) -> None:
     """Every figure says which profile, how many seeds and which commit(s) produced its
     runs (from their provenance), and the commit that drew it."""
-    runs = ", ".join(c[:12] for c in run_commits) or "none"
+    runs = ", ".join(c[:12] + ("-dirty" if c.endswith("-dirty") else "") for c in run_commits)
+    runs = runs or "none"
     fig.text(
         0.01,
         -0.01,
