@@ -20,6 +20,8 @@ sphinx:
   config:
     html_show_copyright: true
     nb_merge_streams: true
+    # markdown outputs (the notebooks' tables) are parsed as MyST, which has tables
+    nb_render_markdown_format: myst
     myst_heading_anchors: 3
     html_theme_options:
       use_download_button: false
