@@ -233,6 +233,18 @@ class ReacherFixedConfig(ReacherConfig):
     )
 
 
+def _lstm_hyper(config: Any, dense: int, target: list[int] | None = None) -> dict[str, Any]:
+    """The LSTM's shape from a config's ``lstm_*`` fields."""
+    return {
+        "history": config.lstm_history,
+        "units": config.lstm_units,
+        "layers": config.lstm_layers,
+        "dropout": config.lstm_dropout,
+        "dense": dense,
+        "target": target,
+    }
+
+
 @dataclass(frozen=True)
 class ReacherRandomConfig(ReacherConfig):
     """Reacher to a random point, paper §4.1.2, Fig. 2b."""
@@ -283,13 +295,7 @@ class ReacherRandomConfig(ReacherConfig):
     def model_hyper(self, spec: StateModelSpec) -> dict[str, Any]:
         hyper = super().model_hyper(spec)
         if spec.kind == "lstm":
-            hyper |= {
-                "history": self.lstm_history,
-                "units": self.lstm_units,
-                "layers": self.lstm_layers,
-                "dropout": self.lstm_dropout,
-                "dense": self.lstm_dense,
-            }
+            hyper |= _lstm_hyper(self, dense=self.lstm_dense)
         return hyper
 
 
@@ -355,13 +361,9 @@ class MoverConfig(ExperimentConfig):
         return 1.0 / (2 * self.sigma2**2)
 
     def model_hyper(self, spec: StateModelSpec) -> dict[str, Any]:
+        target = list(self.selected_state) if spec.name == "lstm_selected" else None
         return {
-            "history": self.lstm_history,
-            "units": self.lstm_units,
-            "layers": self.lstm_layers,
-            "dropout": self.lstm_dropout,
-            "dense": 0,  # §4.2 names no extra layer
-            "target": list(self.selected_state) if spec.name == "lstm_selected" else None,
+            **_lstm_hyper(self, dense=0, target=target),  # §4.2 names no extra layer
             "batch_size": self.model_batch_size,
             "epochs": self.model_epochs,
             "learning_rate": self.model_learning_rate,
