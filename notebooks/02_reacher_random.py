@@ -39,7 +39,7 @@
 #    fixed-target page (its deviations 1 and 3-8): r_env = −0.05‖a‖; pybullet's
 #    reacher; SB3's defaults where the paper is silent; 0 = random policy and 1 = our
 #    expert on the same evaluation episodes; mean and 95% interval over seeds.
-# 2. **Scale of the `default` profile**: expert 80 episodes (the paper: "an agent
+# 2. **Scale of the `default` profile**: expert 200 episodes (the paper: "an agent
 #    trained with the dense reward", 1000 episodes in §4.1.1), agents 50 episodes per
 #    curve, state models 5 epochs at batch 256 (the paper gives batch and epochs only
 #    for the GM: 16 and 50).

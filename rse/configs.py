@@ -404,12 +404,14 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
         "paper": {},
     },
 }
-# The random-target reacher is sized as the fixed one, episodes of 400 steps.
+# The random-target reacher is sized as the fixed one, episodes of 400 steps, but its
+# expert needs longer: a probe (seed 0) stayed at a mean distance of 0.16-0.20 for 80
+# episodes, then reached 0.06-0.09 from episode 130 to 200.
 PROFILES["reacher_random"] = {
     "smoke": {
         k: v for k, v in PROFILES["reacher_fixed"]["smoke"].items() if not k.startswith("map_")
     },
-    "default": {**PROFILES["reacher_fixed"]["default"]},
+    "default": {**PROFILES["reacher_fixed"]["default"], "expert_episodes": 200},
     "paper": {},
 }
 PROFILES["mover"] = {
