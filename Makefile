@@ -7,7 +7,6 @@ SEEDS ?= 3
 EXPERIMENTS := reacher_fixed mover
 BOOK_NOTEBOOKS := notebooks/01_reacher_fixed.py notebooks/03_obstacle.py
 export SDL_VIDEODRIVER := dummy
-export MPLBACKEND := Agg
 export PYTHONHASHSEED := 0
 
 .PHONY: venv book results test lint format lock benchmark clean-book

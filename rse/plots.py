@@ -4,12 +4,11 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from scipy import stats  # noqa: E402
+# No backend is forced here: notebooks keep their inline backend (so the book shows the
+# figures) and headless scripts get matplotlib's own fallback, Agg.
+import matplotlib.pyplot as plt
+import numpy as np
+from scipy import stats
 
 
 def mean_interval(values: np.ndarray, confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray]:

@@ -82,6 +82,12 @@ def test_notebook_writes_headline_and_figures(executed):
     for fig in FIGURES[name]:
         blob = (tmp / "figures" / fig).read_bytes()
         assert blob.startswith(PNG) and len(blob) > 10_000, fig
+    # the page itself shows the figures (an image output per saved figure at least)
+    nb = json.loads((tmp / "out.ipynb").read_text())
+    images = sum(
+        "image/png" in o.get("data", {}) for c in nb["cells"] for o in c.get("outputs", [])
+    )
+    assert images >= len(FIGURES[name]), f"{name} shows {images} figures"
     # the store holds every run, finished
     runs = list((tmp / "results").glob("*/*/*/seed-*/result.json"))
     assert len(runs) == 2 * len(config.variants)
