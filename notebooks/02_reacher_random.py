@@ -124,7 +124,7 @@ plt.show()
 # the demonstrations most.
 
 # %%
-display(Markdown(ex.reward_check_table(config, demos, models)))
+display(Markdown(ex.reward_check_table(config, demos, store)))
 
 # %% [markdown]
 # ## The agents

@@ -137,7 +137,7 @@ plt.show()
 # match) and on a random policy's: mean and range per reward.
 
 # %%
-display(Markdown(ex.reward_check_table(config, demos, models)))
+display(Markdown(ex.reward_check_table(config, demos, store)))
 
 # %% [markdown]
 # ## The agents

@@ -183,7 +183,7 @@ plt.show()
 # random policy's and on never flapping (the bird falls to the ground).
 
 # %%
-display(Markdown(ex.reward_check_table(config, demos, models)))
+display(Markdown(ex.reward_check_table(config, demos, store)))
 
 # %% [markdown]
 # And on two scripted policies that ignore the pipes: one that hovers near the height

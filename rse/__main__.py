@@ -2,4 +2,5 @@ import sys
 
 from rse.cli import main
 
-sys.exit(main())
+if __name__ == "__main__":  # subprocess envs re-import the main module
+    sys.exit(main())

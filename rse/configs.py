@@ -9,7 +9,7 @@ from typing import Any, ClassVar
 
 from rse.errors import RseInputError
 from rse.store import config_hash
-from rse.training import DDPGSettings, DQNSettings, make_ddpg, make_dqn
+from rse.training import A2CSettings, DDPGSettings, DQNSettings, make_a2c, make_ddpg, make_dqn
 
 
 @dataclass(frozen=True)
@@ -28,6 +28,9 @@ class RewardVariant:
         ablation: not a curve of the paper's figure (drawn apart).
         psi: ψ of the estimated reward (a key of ``rse.rewards.PSI``).
         scale: the config field or property holding the reward's scale (β, γ, 1/(2σ²)).
+        offset: the config field or property holding the reward's offset (1 of eq. 27,
+            ζ of eq. 28), or ``None`` for none (see ``ExperimentConfig.reward_offset``).
+        curiosity: the curiosity baseline (eq. 26): ICM's reward, trained online.
     """
 
     name: str
@@ -40,6 +43,8 @@ class RewardVariant:
     ablation: bool = False
     psi: str = "tanh"
     scale: str = "beta"
+    offset: str | None = None
+    curiosity: bool = False
 
 
 @dataclass(frozen=True)
@@ -59,7 +64,7 @@ def param(default: Any, source: str, affects_runs: bool = True) -> Any:
     left out of the config hash, so changing them reuses the stored runs.
     """
     meta = {"source": source, "affects_runs": affects_runs}
-    if isinstance(default, DDPGSettings | DQNSettings | tuple):
+    if isinstance(default, DDPGSettings | DQNSettings | A2CSettings | tuple):
         return field(default_factory=lambda: default, metadata=meta)
     return field(default=default, metadata=meta)
 
@@ -100,6 +105,13 @@ class ExperimentConfig:
     position_key: ClassVar[str | None] = None
     #: the x-axis of the curves: "episode" or "timesteps"
     curve_x: ClassVar[str] = "episode"
+    #: where the curves' values come from: "evaluation" (deterministic policy on
+    #: ``eval_seeds``) or "training" (the training episodes themselves, as A3C curves)
+    curve_source: ClassVar[str] = "evaluation"
+    #: environments each agent steps together (one VecEnv)
+    n_envs: ClassVar[int] = 1
+    #: episodes of each policy in :func:`rse.experiments.reward_check_table`
+    reward_check_episodes: ClassVar[int] = 20
 
     def model_hyper(self, spec: StateModelSpec) -> dict[str, Any]:  # pragma: no cover
         """Hyperparameters of ``rse.fit_state_model`` for one of :attr:`state_models`."""
@@ -123,6 +135,14 @@ class ExperimentConfig:
     def eval_every(self) -> dict[str, int | None]:  # pragma: no cover
         """``every_episodes`` and ``every_steps`` of :class:`rse.training.EvalCurveCallback`."""
         raise NotImplementedError
+
+    def reward_offset(self, variant: RewardVariant, model_result: dict[str, Any]) -> float:
+        """The offset of a variant's estimated reward, given its model's stored result."""
+        return 0.0 if variant.offset is None else float(getattr(self, variant.offset))
+
+    def model_extras(self, spec: StateModelSpec, model: Any) -> dict[str, Any]:
+        """What to store with a fitted model beyond its losses (Mario: the ζ of eq. 28)."""
+        return {}
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -486,6 +506,142 @@ class FlappyConfig(ExperimentConfig):
         return {"every_episodes": None, "every_steps": self.eval_every_steps}
 
 
+@dataclass(frozen=True)
+class MarioConfig(ExperimentConfig):
+    """Super Mario Bros 1-1 from gameplay video, paper §4.4, Fig. 7: a 3D-CNN predicts the
+    next frame; A2C (the synchronous A3C) learns each of six rewards."""
+
+    env_id: str = param("rse/Mario-1-1-v0", "§4.4: stage 1-1, always from the start")
+    episode_steps: int = param(
+        1000, "not in the paper: agent steps per episode at most (100 s of game time)"
+    )
+    demo_episodes: int = param(
+        15, "§4.4: 15 videos of cleared games (here: the rule-based runner's, recorded)"
+    )
+    demo_seed: int = param(
+        0, "not in the paper: the runner's first seed; games that do not clear are skipped"
+    )
+    video_frame_skip: int = param(36, "§4.4: the model's input frames are 36 apart")
+    model_filters: int = param(32, "§4.4, footnote 13: 32 filters per 3D convolution")
+    model_epochs: int = param(50, "§4.4: 50 epochs")
+    model_batch_size: int = param(8, "§4.4: batch 8")
+    model_learning_rate: float = param(1e-3, "not in the paper: Adam's default")
+    zeta: float | None = param(
+        None,
+        "§4.4: ζ = 0.025, 'the reward value of staying fixed at the initial position'; "
+        "None: calibrated that way on our model (deviation)",
+    )
+    zeta_steps: int = param(100, "not in the paper: agent steps standing still that calibrate ζ")
+    a2c: A2CSettings = param(A2CSettings(), "§4.4 (A3C) and Pathak et al. 2017 (see A2CSettings)")
+    agent_steps: int = param(3_000_000, "footnote 14: 3.0M steps")
+    eval_every_steps: int = param(20_000, "not in the paper: a curve point per this many steps")
+    eval_episodes: int = param(5, "not in the paper: random-policy episodes of the score's 0")
+    subprocess_envs: bool = param(
+        True,
+        "not in the paper: the envs step in subprocesses, as A3C's workers (SubprocVecEnv)",
+        affects_runs=False,
+    )
+
+    experiment = "mario"
+    expert_kind = "video"
+    reward_check_episodes = 3  # the game has no randomness: standing still is one episode
+    measure = "x_pos"
+    measure_reduce = "max"
+    measure_label = "distance travelled (Mario's farthest x)"
+    stuck_below = 100  # Mario starts at x = 40: an episode never past 100 stayed put
+    curve_x = "timesteps"
+    curve_source = "training"
+    variants = (
+        RewardVariant("zero", "Zero (23)", env_reward="zero"),
+        RewardVariant("distance", "Distance (24)", env_reward="distance"),
+        RewardVariant("score", "Score (25)", env_reward="score"),
+        RewardVariant("curiosity", "Curiosity (26)", env_reward="zero", curiosity=True),
+        RewardVariant(
+            "cnn3d_naive",
+            "3D-CNN naïve (27)",
+            env_reward="zero",
+            model="cnn3d",
+            psi="linear",
+            scale="error_scale",
+            offset="naive_offset",
+        ),
+        RewardVariant(
+            "cnn3d",
+            "3D-CNN (28)",
+            env_reward="zero",
+            model="cnn3d",
+            psi="relu",
+            scale="error_scale",
+            offset="zeta",
+        ),
+    )
+    state_models = (StateModelSpec("cnn3d", "cnn3d"),)
+    claims = (
+        ("3D-CNN (28) learns faster than curiosity (26)", "cnn3d", "curiosity", "above", "early"),
+        ("3D-CNN (28) is above curiosity (26)", "cnn3d", "curiosity", "above", "final"),
+        (
+            "3D-CNN (28) is above 3D-CNN naïve (27), which stays at the start",
+            "cnn3d",
+            "cnn3d_naive",
+            "above",
+            "final",
+        ),
+    )
+
+    @property
+    def n_envs(self) -> int:  # type: ignore[override]
+        return self.a2c.n_envs
+
+    @property
+    def error_scale(self) -> float:
+        """‖e‖ of eq. 27-28 as the per-pixel RMS error, ‖e‖₂ / √(42·42): on that scale
+        standing still costs about the paper's ζ = 0.025 (deviation)."""
+        from rse.envs.mario import FRAME_SIZE
+
+        return 1.0 / FRAME_SIZE
+
+    @property
+    def naive_offset(self) -> float:
+        """The 1 of eq. 27."""
+        return 1.0
+
+    def reward_offset(self, variant: RewardVariant, model_result: dict[str, Any]) -> float:
+        if variant.offset == "zeta" and self.zeta is None:
+            return float(model_result["zeta"])
+        return super().reward_offset(variant, model_result)
+
+    def model_extras(self, spec: StateModelSpec, model: Any) -> dict[str, Any]:
+        """ζ calibrated as §4.4 says: the mean error (on the scale of eq. 28) of standing
+        still at the start for ``zeta_steps`` steps."""
+        from rse.envs.mario import standing_still
+
+        frames = standing_still(self.zeta_steps)
+        error = model.prediction_error(frames[:-1, None], None, frames[1:])
+        return {"zeta": float(self.error_scale * error.mean())}
+
+    def model_hyper(self, spec: StateModelSpec) -> dict[str, Any]:
+        return {
+            "filters": self.model_filters,
+            "epochs": self.model_epochs,
+            "batch_size": self.model_batch_size,
+            "learning_rate": self.model_learning_rate,
+        }
+
+    def env_kwargs(self, variant: RewardVariant | None = None) -> dict[str, Any]:
+        return {"reward": "distance" if variant is None else variant.env_reward}
+
+    def make_agent(self, env: Any, seed: int) -> Any:
+        return make_a2c(env, self.a2c, seed=seed)
+
+    @property
+    def agent_steps_total(self) -> int:
+        return self.agent_steps
+
+    @property
+    def eval_every(self) -> dict[str, int | None]:
+        return {"every_episodes": None, "every_steps": self.eval_every_steps}
+
+
 PROFILES: dict[str, dict[str, dict[str, Any]]] = {
     "reacher_fixed": {
         # the whole notebook in well under 3 minutes on 2 cores: checks the plumbing only
@@ -587,14 +743,43 @@ PROFILES["flappy"] = {
     "paper": {},
 }
 
+# Mario: A2C with 20 envs runs about 117 agent steps/s in one process on an idle core,
+# 174 with the envs in subprocesses on both cores; the 3D-CNN's reward costs about a
+# third of that. The default profile trains each curve for 40k steps (~6-10 minutes).
+PROFILES["mario"] = {
+    "smoke": {
+        "demo_episodes": 2,
+        "model_epochs": 1,
+        "zeta_steps": 10,
+        "episode_steps": 100,
+        "agent_steps": 800,
+        "eval_every_steps": 400,
+        "eval_episodes": 1,
+        "final_evaluations": 1,
+        "subprocess_envs": False,
+        "a2c": {"n_envs": 4},
+    },
+    # frames 6 apart, the agent's own spacing (the paper's 36 ranks random play above
+    # the expert's when the reward reads the agent's frames: benchmarks/mario_frame_skip.py);
+    # 8 epochs of the 3,858 transitions that gives are as many samples as 50 of 636
+    "default": {
+        "video_frame_skip": 6,
+        "model_epochs": 8,
+        "agent_steps": 40_000,
+        "eval_every_steps": 2_000,
+    },
+    "paper": {},
+}
+
 CONFIGS: dict[str, type[ExperimentConfig]] = {
     "reacher_fixed": ReacherFixedConfig,
     "reacher_random": ReacherRandomConfig,
     "mover": MoverConfig,
     "flappy": FlappyConfig,
+    "mario": MarioConfig,
 }
 #: config fields holding agent settings, overridable with a dict of their fields
-SETTINGS_FIELDS = ("ddpg", "dqn")
+SETTINGS_FIELDS = ("ddpg", "dqn", "a2c")
 
 
 def make_config(experiment: str, profile: str, **overrides: Any) -> ExperimentConfig:

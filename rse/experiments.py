@@ -17,6 +17,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 from rse.configs import (  # noqa: F401  (re-exported: notebooks use ``ex.make_config``)
     CONFIGS,
@@ -35,6 +36,7 @@ from rse.models import StateModel, fit_state_model, load_state_model
 from rse.rewards import EstimatedReward, VecEstimatedReward, normalized_score
 from rse.store import ResultsStore
 from rse.training import (
+    EpisodeCurveCallback,
     EvalCurveCallback,
     evaluate,
     fit_bc,
@@ -101,6 +103,8 @@ def ensure_expert(config: ExperimentConfig, store: ResultsStore, progress: bool 
         stored result (curve, references).
     """
     name = "expert"
+    if config.expert_kind == "video":
+        return _ensure_video_expert(config, store)
     if config.expert_kind in SCRIPTED_EXPERTS:
         return _ensure_scripted(config, store)
     if not store.is_done(name):
@@ -131,18 +135,23 @@ def _measure(config: ExperimentConfig, env: gym.Env, policy) -> float:
     )
 
 
-def _score_references(config: ExperimentConfig, eval_env: gym.Env, expert) -> dict[str, float]:
-    """The measure of a uniformly random policy (score 0) and of the expert (score 1)
-    over the evaluation episodes."""
+def _random_measure(config: ExperimentConfig, eval_env: gym.Env) -> float:
+    """The measure of a uniformly random policy over the evaluation episodes (score 0)."""
     rng = np.random.default_rng(config.eval_seed)
     space = eval_env.action_space
     if isinstance(space, gym.spaces.Discrete):
         rand = lambda _: int(rng.integers(0, space.n))  # noqa: E731
     else:
         rand = lambda _: rng.uniform(-1, 1, space.shape).astype(np.float32)  # noqa: E731
+    return _measure(config, eval_env, rand)
+
+
+def _score_references(config: ExperimentConfig, eval_env: gym.Env, expert) -> dict[str, float]:
+    """The measure of a uniformly random policy (score 0) and of the expert (score 1)
+    over the evaluation episodes."""
     m = config.measure
     return {
-        f"random_{m}": _measure(config, eval_env, rand),
+        f"random_{m}": _random_measure(config, eval_env),
         f"expert_{m}": _measure(config, eval_env, expert),
     }
 
@@ -156,11 +165,67 @@ def _scripted_expert(config: ExperimentConfig, seed: int):
 
 
 #: expert kinds that are scripted, not trained (``ExperimentConfig.expert_kind``), and
-#: what the store records of them; :func:`_scripted_expert` makes them
+#: what the store records of them; :func:`_scripted_expert` makes them ("video" is
+#: :func:`_ensure_video_expert`'s)
 SCRIPTED_EXPERTS = {
     "guide": "scripted guide (rse.experts.MoverGuide)",
     "planner": "look-ahead planner (rse.experts.FlappyPlanner)",
 }
+VIDEO_EXPERT = "rule-based runner (rse.experts.MarioRunner), recorded to mp4"
+
+
+def record_runner(seed: int, path: str | os.PathLike) -> dict:
+    """Record one game of :class:`rse.experts.MarioRunner` to an mp4; its last frame's
+    ``frames``, ``x_pos``, ``flag_get`` and ``score``."""
+    from rse.experts import MarioRunner, play_mario
+
+    return play_mario(MarioRunner(seed), video=str(path))
+
+
+def _ensure_video_expert(config: ExperimentConfig, store: ResultsStore):
+    """§4.4's gameplay videos: the rule-based runner plays 1-1 from seed ``demo_seed``
+    on, and the first ``demo_episodes`` games that clear the stage are kept as mp4
+    files, as the paper's videos were all of cleared games. The videos are not
+    committed: missing ones are recorded again from their seeds (the game and the
+    runner are deterministic) and the demonstrations' checksum checks them.
+
+    Returns:
+        ``(video paths, stored result)``; the result's ``expert_x_pos`` is the videos'
+        mean farthest x, ``random_x_pos`` a random policy's.
+    """
+    if not store.is_done("expert"):
+        with store.writing("expert") as tmp:
+            seeds, games, seed = [], [], config.demo_seed
+            while len(seeds) < config.demo_episodes:
+                if seed - config.demo_seed >= 20 * config.demo_episodes:
+                    raise RuntimeError(
+                        f"the runner cleared 1-1 in only {len(seeds)} of {seed} games"
+                    )
+                path = tmp / "videos" / f"runner-{seed}.mp4"
+                game = record_runner(seed, path)
+                if game["flag_get"]:
+                    seeds.append(seed)
+                    games.append(game)
+                else:
+                    path.unlink()
+                seed += 1
+            m = config.measure
+            store.finish(
+                tmp,
+                {
+                    "kind": VIDEO_EXPERT,
+                    "seeds": seeds,
+                    "games": games,
+                    f"random_{m}": _random_measure(config, make_env(config)),
+                    f"expert_{m}": float(np.mean([g[m] for g in games])),
+                },
+            )
+    result = store.result("expert")
+    paths = [store.path("expert") / "videos" / f"runner-{s}.mp4" for s in result["seeds"]]
+    for seed, path in zip(result["seeds"], paths):
+        if not path.is_file():
+            record_runner(seed, path)
+    return paths, result
 
 
 def _ensure_scripted(config: ExperimentConfig, store: ResultsStore):
@@ -237,7 +302,18 @@ def ensure_demos(
     regenerated from the committed expert); its checksum is, and a regeneration that does
     not match it is an error."""
     name = "demos"
-    seeds = range(config.demo_seed, config.demo_seed + config.demo_episodes)
+    if config.expert_kind == "video":  # the expert is a list of gameplay videos
+
+        def generate() -> Demos:
+            from rse.video import demos_from_videos
+
+            return demos_from_videos(expert, frame_skip=config.video_frame_skip)
+    else:
+        seeds = range(config.demo_seed, config.demo_seed + config.demo_episodes)
+
+        def generate() -> Demos:
+            return rollout(config, expert, seeds, progress=progress)
+
     path = store.path(name) / "demos.npz"
     if store.is_done(name):
         recorded = store.result(name)["checksum"]
@@ -245,12 +321,12 @@ def ensure_demos(
             demos = Demos.load(path, state_shape=state_shape(config))
             _check_recorded(demos, recorded, path)
         else:  # regenerate; keep the file only if it matches (or is accepted)
-            demos = rollout(config, expert, seeds, progress=progress)
+            demos = generate()
             _check_recorded(demos, recorded, path)
             demos.save(path)
         return demos
     with store.writing(name) as tmp:
-        demos = rollout(config, expert, seeds, progress=progress)
+        demos = generate()
         demos.save(tmp / "demos.npz")
         store.finish(
             tmp,
@@ -305,7 +381,14 @@ def ensure_state_model(
                 spec.kind, data, seed=0, progress=progress, **config.model_hyper(spec)
             )
             model.save(tmp / "model.pt")
-            store.finish(tmp, {"losses": model.hyper["losses"], "n_episodes": data.n_episodes})
+            store.finish(
+                tmp,
+                {
+                    "losses": model.hyper["losses"],
+                    "n_episodes": data.n_episodes,
+                    **config.model_extras(spec, model),
+                },
+            )
     return load_state_model(store.path(name) / "model.pt")
 
 
@@ -369,29 +452,55 @@ def train_variant(
     torch.set_num_threads(1)
     expert_result = store.result("expert")
     eval_env = make_env(config)
+    extras: dict[str, Any] = {}
     with store.writing(name) as tmp:
         if variant.behaviour_cloning:
             value = _measure(config, eval_env, _behaviour_cloning(config, store, seed, progress))
             episodes = config.agent_steps_total // config.episode_steps
             rows = [(0, 0, value), (episodes, config.agent_steps_total, value)]
         else:
-            venv = make_vec_env(lambda: make_env(config, variant), n_envs=1, seed=seed)
+            venv = make_vec_env(
+                lambda: make_env(config, variant),
+                n_envs=config.n_envs,
+                seed=seed,
+                vec_env_cls=SubprocVecEnv
+                if getattr(config, "subprocess_envs", False)
+                else DummyVecEnv,
+            )
             if variant.model is not None:
-                model = load_state_model(store.path(f"models/{variant.model}") / "model.pt")
-                scale = getattr(config, variant.scale)
-                reward = EstimatedReward(model, psi=variant.psi, scale=scale)
+                reward = estimated_reward(config, store, variant)
                 venv = VecEstimatedReward(
                     venv,
                     reward,
                     "action_cost" if variant.env_term else None,
                     target_key=config.position_key,
                 )
+            if variant.curiosity:
+                from rse.curiosity import VecCuriosityReward
+
+                venv = VecCuriosityReward(venv, seed=seed)
             agent = config.make_agent(venv, seed)
-            cb = EvalCurveCallback(
-                lambda pol: _measure(config, eval_env, pol), **config.eval_every, progress=progress
-            )
-            agent.learn(config.agent_steps_total, callback=cb)
+            if config.curve_source == "training":
+                cb = EpisodeCurveCallback(
+                    config.measure, config.eval_every["every_steps"], progress=progress
+                )
+            else:
+                cb = EvalCurveCallback(
+                    lambda pol: _measure(config, eval_env, pol),
+                    **config.eval_every,
+                    progress=progress,
+                )
+            try:
+                agent.learn(config.agent_steps_total, callback=cb)
+            finally:
+                venv.close()
             rows = cb.rows
+            if isinstance(cb, EpisodeCurveCallback):
+                extras = {
+                    "episode_values": cb.episode_values,
+                    "episode_timesteps": cb.episode_timesteps,
+                    "episode_lengths": cb.episode_lengths,
+                }
         measure = np.array([r[2] for r in rows])
         store.finish(
             tmp,
@@ -402,9 +511,25 @@ def train_variant(
                 "timesteps": [r[1] for r in rows],
                 config.measure: measure.tolist(),
                 "score": score_of(config, expert_result, measure).tolist(),
+                **extras,
             },
         )
+    eval_env.close()
     return store.result(name)
+
+
+def estimated_reward(
+    config: ExperimentConfig, store: ResultsStore, variant: RewardVariant
+) -> EstimatedReward:
+    """A model variant's reward from its stored model (scale and offset from the config,
+    a calibrated offset from the model's stored result)."""
+    path = f"models/{variant.model}"
+    return EstimatedReward(
+        load_state_model(store.path(path) / "model.pt"),
+        psi=variant.psi,
+        scale=getattr(config, variant.scale),
+        offset=config.reward_offset(variant, store.result(path)),
+    )
 
 
 def _train_variant_job(args: tuple) -> str:
@@ -432,8 +557,9 @@ def run_experiment(
     demos = ensure_demos(config, store, expert, progress)
     for spec in config.state_models:
         ensure_state_model(config, store, spec, demos, progress)
+    # seed by seed, so that a profile cut short has every curve of its first seeds
     todo = [
-        (v, s) for v in config.variants for s in seeds if not store.is_done(f"{v.name}/seed-{s}")
+        (v, s) for s in seeds for v in config.variants if not store.is_done(f"{v.name}/seed-{s}")
     ]
     log(f"{store.dir}: {len(todo)} of {len(config.variants) * len(seeds)} runs to train")
     if jobs <= 1:
@@ -666,15 +792,13 @@ def headline(
     }
 
 
-def reward_check_table(
-    config: ExperimentConfig, demos: Demos, models: dict[str, StateModel]
-) -> str:
+def reward_check_table(config: ExperimentConfig, demos: Demos, store: ResultsStore) -> str:
     """Markdown: every estimated reward of ``config.variants`` on the demonstrations'
     transitions, on a uniformly random policy's and on standing still (action 0; in
-    Flappy Bird: never flapping), each over as many episodes as the demonstrations, up to
-    20."""
+    Flappy Bird: never flapping; in Mario: NOOP), each over as many episodes as the
+    demonstrations, up to ``config.reward_check_episodes``."""
     rng = np.random.default_rng(0)
-    n = min(20, demos.n_episodes)
+    n = min(config.reward_check_episodes, demos.n_episodes)
     seeds = range(config.eval_seed, config.eval_seed + n)
     space = make_env(config).action_space
     if isinstance(space, gym.spaces.Discrete):
@@ -695,12 +819,38 @@ def reward_check_table(
     for v in config.variants:
         if v.model is None:
             continue
-        model = models[v.model]
-        reward = EstimatedReward(model, psi=v.psi, scale=getattr(config, v.scale))
+        reward = estimated_reward(config, store, v)
         cells = []
         for d in (demos.subset(n, seed=0), others["random"], others["still"]):
-            w, nxt, a = d.transitions(history=max(model.history_length, 1))
+            w, nxt, a = d.transitions(history=max(reward.history_length, 1))
             r = reward(w, a, d.next_positions() if config.position_key else nxt)
             cells.append(f"{r.mean():.3g} (min {r.min():.3g}, max {r.max():.3g})")
         rows.append(f"| {v.label} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
+def episode_table(config: ExperimentConfig, store: ResultsStore, seeds: Sequence[int]) -> str:
+    """Markdown, for runs whose curves are their training episodes: over the last third
+    of each variant's training episodes (all seeds), the mean measure, the share of
+    episodes whose measure stayed at most ``config.stuck_below`` (Mario: never past
+    x = 100) and the mean episode length."""
+    rows = [
+        f"| reward | episodes | mean {config.measure} | share ≤ {config.stuck_below} "
+        "| mean length (steps) |",
+        "|---|---|---|---|---|",
+    ]
+    for v in config.variants:
+        names = [f"{v.name}/seed-{s}" for s in seeds]
+        if not all(store.is_done(n) for n in names):
+            continue
+        values, lengths = [], []
+        for r in map(store.result, names):
+            late = np.asarray(r["episode_timesteps"]) > config.agent_steps_total * 2 / 3
+            values += list(np.asarray(r["episode_values"])[late])
+            lengths += list(np.asarray(r["episode_lengths"])[late])
+        values = np.array(values)
+        rows.append(
+            f"| {v.label} | {len(values)} | {values.mean():.0f} | "
+            f"{np.mean(values <= config.stuck_below):.0%} | {np.mean(lengths):.0f} |"
+        )
     return "\n".join(rows)

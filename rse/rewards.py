@@ -40,8 +40,8 @@ def normalized_score(value: np.ndarray, worst: float, best: float) -> np.ndarray
 
 # -- estimated rewards (eq. 3, 5, 8-11) -------------------------------------------------
 
-#: ψ of eq. 3/5 and the power of the error it reads: ``r = ψ(−scale·‖e‖^power)`` with
-#: ``e = s_{t+1} − prediction``.
+#: ψ of eq. 3/5 and the power of the error it reads: ``r = ψ(offset − scale·‖e‖^power)``
+#: with ``e = s_{t+1} − prediction`` (offset 0 except in eq. 27-28).
 PSI: dict[str, tuple[Callable[[np.ndarray], np.ndarray], int]] = {
     "tanh": (np.tanh, 1),  # eq. 8-17: tanh(−β‖e‖) = −tanh(β‖e‖)
     # eq. 19, 20, 22, a Gaussian of the error: exp(−‖e‖² / 2σ²), scale = 1 / (2σ²). The
@@ -49,13 +49,14 @@ PSI: dict[str, tuple[Callable[[np.ndarray], np.ndarray], int]] = {
     # error above a few thousandths, so we read it as the usual squared distance.
     "gaussian": (np.exp, 2),
     "gaussian_unsquared": (np.exp, 1),  # eq. 19 exactly as printed: exp(−‖e‖ / 2σ²)
-    "linear": (lambda x: x, 1),
+    "linear": (lambda x: x, 1),  # eq. 27 with offset 1: 1 − ‖e‖
+    "relu": (lambda x: np.maximum(x, 0.0), 1),  # eq. 28 with offset ζ: max(0, ζ − ‖e‖)
 }
 
 
 class EstimatedReward:
-    """``r_t = ψ(−scale · ‖target − prediction‖₂^p)`` for a fitted :class:`StateModel`
-    (``p`` = 2 for the Gaussian ψ, else 1; see :data:`PSI`).
+    """``r_t = ψ(offset − scale · ‖target − prediction‖₂^p)`` for a fitted
+    :class:`StateModel` (``p`` = 2 for the Gaussian ψ, else 1; see :data:`PSI`).
 
     For a GM the target is ``s_{t+1}`` (or ``[s_{t+1}, a_t]``) and the prediction its
     reconstruction (eq. 3, 8-11); for a predictor the target is ``s_{t+1}`` and the
@@ -65,12 +66,15 @@ class EstimatedReward:
         model: the state model.
         psi: a key of :data:`PSI`.
         scale: β (or γ, or 1/(2σ²)) of the paper's equation.
+        offset: 1 of eq. 27, ζ of eq. 28; 0 elsewhere.
     """
 
-    def __init__(self, model: StateModel, psi: str = "tanh", scale: float = 1.0) -> None:
+    def __init__(
+        self, model: StateModel, psi: str = "tanh", scale: float = 1.0, offset: float = 0.0
+    ) -> None:
         if psi not in PSI:
             raise ValueError(f"unknown psi {psi!r}; known: {', '.join(PSI)}")
-        self.model, self.psi, self.scale = model, psi, float(scale)
+        self.model, self.psi, self.scale, self.offset = model, psi, float(scale), float(offset)
 
     @property
     def history_length(self) -> int:
@@ -92,7 +96,7 @@ class EstimatedReward:
         """
         psi, power = PSI[self.psi]
         error = self.model.prediction_error(history, action, next_state).astype(np.float64)
-        return psi(-self.scale * error**power)
+        return psi(self.offset - self.scale * error**power)
 
 
 # -- wrappers -------------------------------------------------------------------------

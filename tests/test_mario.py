@@ -165,3 +165,37 @@ def test_a2c_has_pathaks_network_and_adam():
     agent.learn(20)  # two updates of 2 envs × 5 steps change the weights
     assert any(not torch.equal(a, b) for a, b in zip(before, agent.policy.parameters()))
     venv.close()
+
+
+class _Hill(gym.Env):
+    """Five-step episodes whose ``x_pos`` climbs to 3 and falls back: 1, 2, 3, 2, 1."""
+
+    observation_space = gym.spaces.Box(0, 255, (4, 42, 42), np.uint8)
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return self.observation_space.sample() * 0, {"x_pos": 0}
+
+    def step(self, action):
+        self.t += 1
+        info = {"x_pos": 3 - abs(3 - self.t)}
+        return self.observation_space.sample() * 0, 0.0, self.t == 5, False, info
+
+
+def test_episode_curve_records_each_training_episodes_farthest_x():
+    from stable_baselines3 import A2C
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from rse.training import EpisodeCurveCallback
+
+    venv = DummyVecEnv([_Hill, _Hill])
+    cb = EpisodeCurveCallback("x_pos", every_steps=10, progress=False)
+    A2C("CnnPolicy", venv, n_steps=5, seed=0, policy_kwargs={"normalize_images": False}).learn(
+        40, callback=cb
+    )
+    # 2 envs × 20 steps: 8 episodes, each counted at its largest x (3), not its last (1)
+    assert cb.episode_values == [3.0] * 8
+    assert cb.episode_timesteps == [10, 10, 20, 20, 30, 30, 40, 40]
+    assert cb.rows == [(2, 10, 3.0), (4, 20, 3.0), (6, 30, 3.0), (8, 40, 3.0)]

@@ -163,19 +163,23 @@ def test_gm_action_needs_actions(expert_demos):
 
 
 @pytest.mark.parametrize(
-    "psi, expected",
+    "psi, offset, expected",
     [
-        ("tanh", lambda e: np.tanh(-7.0 * e)),
-        ("gaussian", lambda e: np.exp(-7.0 * e**2)),
-        ("gaussian_unsquared", lambda e: np.exp(-7.0 * e)),
-        ("linear", lambda e: -7.0 * e),
+        ("tanh", 0.0, lambda e: np.tanh(-7.0 * e)),
+        ("gaussian", 0.0, lambda e: np.exp(-7.0 * e**2)),
+        ("gaussian_unsquared", 0.0, lambda e: np.exp(-7.0 * e)),
+        ("linear", 0.0, lambda e: -7.0 * e),
+        ("linear", 1.0, lambda e: 1.0 - 7.0 * e),  # eq. 27
+        ("relu", 0.3, lambda e: np.maximum(0.0, 0.3 - 7.0 * e)),  # eq. 28, ζ = 0.3
     ],
 )
-def test_psi(gm, psi, expected, expert_demos):
+def test_psi(gm, psi, offset, expected, expert_demos):
     w, n, a = expert_demos.transitions()
-    r = EstimatedReward(gm, psi=psi, scale=7.0)(w[:20], a[:20], n[:20])
+    r = EstimatedReward(gm, psi=psi, scale=7.0, offset=offset)(w[:20], a[:20], n[:20])
     err = gm.prediction_error(w[:20], a[:20], n[:20]).astype(np.float64)
     np.testing.assert_allclose(r, expected(err), rtol=1e-6)
+    if psi == "relu":  # the threshold really cuts: some transitions pay 0, some more
+        assert np.any(r == 0.0) and np.any(r > 0.0)
 
 
 def test_hand_designed_rewards():

@@ -176,3 +176,21 @@ class MarioEnv(gym.Env):
         if self._nes is not None:  # nes-py refuses a second close
             self._nes.close()
             self._nes = None
+
+
+def standing_still(steps: int) -> np.ndarray:
+    """The observations ``(steps + 1, 4, 42, 42)`` uint8 of Mario standing still (NOOP)
+    at the start of 1-1 for ``steps`` agent steps (fewer if he dies), the reset
+    observation first: what §4.4 calibrates ζ of eq. 28 on."""
+    env = MarioEnv(reward="zero")
+    try:
+        obs, _ = env.reset()
+        out = [obs]
+        for _ in range(steps):
+            obs, _, terminated, truncated, _ = env.step(0)
+            out.append(obs)
+            if terminated or truncated:
+                break
+    finally:
+        env.close()
+    return np.stack(out)

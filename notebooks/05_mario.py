@@ -1,0 +1,289 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # Super Mario Bros 1-1 from gameplay video (§4.4, Fig. 7)
+#
+# The agent sees four stacked 42×42 gray frames and picks one of 14 button
+# combinations, held for 6 emulator frames. The demonstrations are gameplay videos of
+# cleared games, frames only: a 3D-CNN learns to predict the next frame from the four
+# before it, and the agent is paid for transitions the model predicts well, either
+# `1 − ‖s_{t+1} − h(s_t)‖` (eq. 27, "naïve") or `max(0, ζ − ‖s_{t+1} − h(s_t)‖)`
+# (eq. 28), with ζ the error of standing still at the start. A2C learns from these, from
+# no reward (eq. 23), from the distance moved (eq. 24), from the score (eq. 25) and from
+# the curiosity of Pathak et al. (2017) (eq. 26).
+#
+# **The exact commands** behind this page (from the repository root):
+#
+# ```
+# python -m rse run mario --profile default --seeds 3 --jobs 2
+# jupytext --to ipynb --output /tmp/05.ipynb notebooks/05_mario.py
+# papermill -k python3 --cwd . /tmp/05.ipynb book/_executed/05_mario.ipynb \
+#     -p profile default -p seeds 3 -p figures_dir book/figures/05_mario
+# ```
+#
+# ## Deviations from the paper
+#
+# 1. **The videos are a rule-based player's, not people's.** The paper used 15 videos
+#    of cleared games by five people (25,000 frames). Ours are 15 games of
+#    `rse.experts.MarioRunner`, which reads the game's RAM every frame, runs right and
+#    jumps for enemies, walls and 1-1's three pits, with per-game imperfections (jump
+#    length and timing, short pauses); games that do not clear the stage are left out,
+#    as the paper's were. Each game is encoded to an ordinary H.264 mp4 and the
+#    demonstrations are read back from the files (`rse.video.demos_from_videos`), the
+#    route a person's gameplay video takes (see the end of this page). The videos are not
+#    committed; they are re-recorded from their seeds (the game and the player are
+#    deterministic) and the demonstrations' checksum is checked.
+# 2. **A2C, not A3C.** stable-baselines3 has A3C's synchronous form: 20 environments
+#    (Pathak's 20 workers) step together in subprocesses, 20-step rollouts, Adam at
+#    1e-4, entropy 0.01, gradient norm 40 (Pathak et al.'s settings; the paper gives
+#    none). Pathak's network has an LSTM of 256 after its four convolutions; SB3's A2C is
+#    not recurrent, so a 256-unit ELU layer stands there.
+# 3. **‖e‖ is the per-pixel RMS error**, `‖s_{t+1} − h(s_t)‖₂ / 42`. With ζ = 0.025 the
+#    paper's norm cannot be the plain 2-norm of a 42×42 frame in [0, 1] units (standing
+#    still costs about 0.5 on that scale); per pixel it is about the paper's number.
+# 4. **ζ is calibrated, not copied.** §4.4 takes ζ = 0.025 as "the reward value obtained
+#    by just staying fixed at the initial position"; we compute the same thing on our
+#    model: the mean error of 100 steps of NOOP at the start (the value is printed
+#    below). Standing still then earns about 0.
+# 5. **The curves are training episodes**, as A3C curves are drawn: every
+#    `eval_every_steps` steps, the mean over the episodes that ended since the last
+#    point of the farthest x Mario reached in each (an episode still running counts at
+#    its farthest x so far when none ended). The score maps a random policy's farthest x
+#    to 0 and the videos' (the flag, x = 3161) to 1.
+# 6. **Episodes last at most 1000 agent steps** (100 s of game time); Mario's death or
+#    the flag end them earlier. The paper gives no limit.
+# 7. **The `default` budget is tiny**: see `agent_steps` in the table below, against the
+#    paper's millions (footnote 14: 3.0M steps reach x ≈ 600-700 with the distance
+#    reward). The `paper` profile has 3M steps per curve, about 12 core-hours each here.
+# 8. **Curiosity is ours**, written to Pathak et al.'s published sizes (`rse.curiosity`):
+#    its forward and inverse models train online, one Adam step every 5 steps of all
+#    envs, and its reward alone (η = 0.01) trains the agent, as in their "no extrinsic
+#    reward" runs.
+# 9. **3 seeds**, mean and 95% t-interval.
+
+# %% tags=["parameters"]
+profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
+seeds = 3  # agent seeds 0 … seeds-1
+results_dir = None  # the results store; None: data/results
+figures_dir = "figures/mario"  # figures and headline.json go here
+jobs = 1  # agent runs trained in parallel processes
+
+# %%
+import tempfile
+
+import gymnasium as gym
+import matplotlib.pyplot as plt
+import numpy as np
+from IPython.display import Markdown, display
+
+from rse import experiments as ex
+from rse.envs.mario import FRAME_SIZE, standing_still
+from rse.pages import Page
+from rse.video import demos_from_videos
+
+page = Page.open("mario", profile, seeds, results_dir, figures_dir)
+config, store = page.config, page.store
+
+# %%
+display(Markdown(ex.config_table(config)))
+
+# %% [markdown]
+# ## The game
+#
+# The screen as `render()` draws it after 60 agent steps running right, and the
+# observation the agent gets at the same moment: the last four 42×42 frames, oldest
+# first.
+
+# %%
+env = gym.make(config.env_id, render_mode="rgb_array")
+obs, info = env.reset(seed=0)
+for _ in range(60):
+    obs, *_ = env.step(9)  # right + B
+fig, axes = plt.subplots(1, 5, figsize=(12, 2.8), gridspec_kw={"width_ratios": [1.3, 1, 1, 1, 1]})
+axes[0].imshow(env.render())
+axes[0].set(xticks=[], yticks=[], title="screen (256×240)")
+for k, ax in enumerate(axes[1:]):
+    ax.imshow(obs[k], cmap="gray", vmin=0, vmax=255)
+    ax.set(xticks=[], yticks=[], title=f"frame t−{3 - k}")
+env.close()
+page.caption(fig, [])
+page.save(fig, "frames.png")
+plt.show()
+
+# %% [markdown]
+# ## The gameplay videos
+#
+# The runner plays from seed `demo_seed` on; the first `demo_episodes` games that reach
+# the flag are kept as mp4 files, and the demonstrations are read back from them: every
+# `video_frame_skip`-th frame, gray 42×42, in stacks of four.
+
+# %%
+videos, expert_result = ex.ensure_expert(config, store)
+demos = ex.ensure_demos(config, store, videos)
+games = expert_result["games"]
+print(
+    f"{len(videos)} videos (runner seeds {expert_result['seeds']}), "
+    f"{sum(g['frames'] for g in games):,} frames, all at the flag (x = "
+    f"{expert_result['expert_x_pos']:.0f}); a random policy reaches x = "
+    f"{expert_result['random_x_pos']:.0f}"
+)
+print(demos)
+
+# %%
+states = demos.states[0]
+shown = np.linspace(0, len(states) - 1, 8).astype(int)
+fig, axes = plt.subplots(1, 8, figsize=(12, 1.9))
+for ax, t in zip(axes, shown):
+    ax.imshow(states[t, -1], cmap="gray", vmin=0, vmax=255)
+    ax.set(xticks=[], yticks=[], title=f"state {t}")
+fig.suptitle(f"the first video's demonstrations, newest frame of each state ({videos[0].name})")
+page.caption(fig, ["expert"])
+page.save(fig, "demonstrations.png")
+plt.show()
+
+# %% [markdown]
+# ## The reward model
+#
+# The 3D-CNN's training loss (squared error of the next frame, in [0, 1] units, summed
+# over its 1764 pixels).
+
+# %%
+models = {s.name: ex.ensure_state_model(config, store, s, demos) for s in config.state_models}
+model = models["cnn3d"]
+zeta = store.result("models/cnn3d")["zeta"]
+print(f"ζ calibrated on standing still: {zeta:.4f} (the paper's: 0.025)")
+ex.loss_figure(config, store)
+plt.show()
+
+# %% [markdown]
+# Predicted against true next frames on a game the model has not seen: the runner's
+# next cleared game after the demonstrations', read from its video the same way.
+# Each row: the newest input frame, the true next frame, the prediction, and the
+# absolute error.
+
+# %%
+held_out_seed, held_out_dir = max(expert_result["seeds"]) + 1, tempfile.mkdtemp()
+while True:
+    held_out_video = f"{held_out_dir}/runner-{held_out_seed}.mp4"
+    if ex.record_runner(held_out_seed, held_out_video)["flag_get"]:
+        break
+    held_out_seed += 1
+held_out = demos_from_videos([held_out_video], frame_skip=config.video_frame_skip)
+windows, nexts, _ = held_out.transitions(history=1)
+picks = np.linspace(5, len(windows) - 5, 4).astype(int)
+predicted = model.predict(windows[picks, -1]).reshape(-1, FRAME_SIZE, FRAME_SIZE)
+fig, axes = plt.subplots(len(picks), 4, figsize=(7, 1.9 * len(picks)))
+for row, (t, p) in enumerate(zip(picks, predicted)):
+    true = nexts[t, -1] / 255.0
+    images = [windows[t, -1, -1] / 255.0, true, p, np.abs(true - p)]
+    titles = ["input (newest)", "true next", "predicted", "|error|"]
+    for ax, image, title in zip(axes[row], images, titles):
+        ax.imshow(image, cmap="gray", vmin=0, vmax=1)
+        ax.set(xticks=[], yticks=[], title=f"{title}" if row == 0 else "")
+    axes[row, 0].set_ylabel(f"state {t}", fontsize=8)
+page.caption(fig, ["models/cnn3d"])
+page.save(fig, "predicted_frames.png")
+plt.show()
+
+# %% [markdown]
+# The model's error (per-pixel RMS, the ‖e‖ of eq. 27-28 here) on the held-out game at
+# the model's frame spacing and at the agent's (every 6th frame), on a random policy's
+# play, on standing still at the start (what ζ is), and on running right without
+# jumping. The thresholded reward pays only transitions with an error below ζ.
+
+# %%
+rng = np.random.default_rng(0)
+
+
+def play(policy, steps: int = 300) -> np.ndarray:
+    """Errors of the agent's own transitions (frames 6 apart) under ``policy``."""
+    env = gym.make(config.env_id)
+    obs, _ = env.reset(seed=0)
+    history, after = [], []
+    for _ in range(steps):
+        nxt, _, terminated, truncated, _ = env.step(policy())
+        history.append(obs)
+        after.append(nxt)
+        obs = nxt
+        if terminated or truncated:
+            break
+    env.close()
+    return model.prediction_error(np.stack(history)[:, None], None, np.stack(after))
+
+
+def error_of(demos_) -> np.ndarray:
+    w, n, _ = demos_.transitions(history=1)
+    return model.prediction_error(w, None, n)
+
+
+still = standing_still(config.zeta_steps)
+errors = {
+    f"held-out game, frames {config.video_frame_skip} apart": error_of(held_out),
+    "held-out game, frames 6 apart (the agent's)": error_of(
+        demos_from_videos([held_out_video], frame_skip=6)
+    ),
+    "random policy": play(lambda: int(rng.integers(0, 14))),
+    "standing still (NOOP) at the start": model.prediction_error(still[:-1, None], None, still[1:]),
+    "running right (right + B)": play(lambda: 9),
+}
+rows = [
+    "| transitions | mean ‖e‖ | median | share below ζ | n |",
+    "|---|---|---|---|---|",
+]
+for name, e in errors.items():
+    e = e * config.error_scale
+    rows.append(
+        f"| {name} | {e.mean():.4f} | {np.median(e):.4f} | {np.mean(e < zeta):.0%} | {len(e)} |"
+    )
+display(Markdown("\n".join(rows)))
+
+# %% [markdown]
+# What the two estimated rewards pay on the demonstrations' transitions, on a random
+# policy's and on standing still.
+
+# %%
+display(Markdown(ex.reward_check_table(config, demos, store)))
+
+# %% [markdown]
+# ## The agents
+#
+# A2C on each of the six rewards; the curve of each run is the farthest x of its own
+# training episodes.
+
+# %%
+curves = page.train(jobs)
+
+# %% [markdown]
+# **Fig. 7**: distance travelled (Mario's farthest x per training episode) against
+# training steps; mean and 95% interval over seeds. Dashed: the rewards without a model
+# (zero, distance, score, curiosity). Mario starts at x = 40; the first pipe is at
+# about x = 450 and the flag at 3161.
+
+# %%
+fig = page.score_figure("Super Mario Bros 1-1 (Fig. 7)", key=config.measure)
+page.save(fig, "fig7_distance.png")
+plt.show()
+
+# %%
+headline = page.report()
+
+# %% [markdown]
+# Did the naïve reward (27) settle on standing still? The last third of each run's
+# training episodes: their mean farthest x, the share that never got past x = 100, and
+# their mean length in agent steps.
+
+# %%
+display(Markdown(ex.episode_table(config, store, page.seeds)))
