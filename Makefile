@@ -4,8 +4,8 @@ PY := .venv/bin/python
 JOBS ?= 2
 SEEDS ?= 3
 # experiments whose pages the book shows (notebooks/NN_*.py, in the same order)
-EXPERIMENTS := reacher_fixed reacher_random mover flappy
-BOOK_NOTEBOOKS := notebooks/01_reacher_fixed.py notebooks/02_reacher_random.py notebooks/03_obstacle.py notebooks/04_flappy.py
+EXPERIMENTS := reacher_fixed reacher_random mover flappy mario
+BOOK_NOTEBOOKS := notebooks/01_reacher_fixed.py notebooks/02_reacher_random.py notebooks/03_obstacle.py notebooks/04_flappy.py notebooks/05_mario.py
 export SDL_VIDEODRIVER := dummy
 export PYTHONHASHSEED := 0
 

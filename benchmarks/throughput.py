@@ -1,4 +1,4 @@
-"""Throughput figures: env steps/s raw and with the estimated reward, DDPG and DQN
+"""Throughput figures: env steps/s raw and with the estimated reward, DDPG, DQN and A2C
 training steps/s. Prints a markdown table and writes it to benchmarks/results.md (shown on the
 book's reproducibility page). Run on an otherwise idle machine: `make benchmark`."""
 
@@ -101,11 +101,40 @@ def dqn_steps_per_s(steps: int, with_lstm_reward: bool) -> float:
     return steps / (time.perf_counter() - start)
 
 
+def a2c_steps_per_s(steps: int, subprocess: bool, cnn3d_reward: bool = False) -> float:
+    """A2C on Mario as the `default` profile trains it (20 envs), the envs in this
+    process or in subprocesses, on eq. 24 or on the 3D-CNN's reward (eq. 28)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    from rse.configs import make_config
+    from rse.training import make_a2c
+
+    config = make_config("mario", "default")
+    venv = make_vec_env(
+        "rse/Mario-1-1-v0",
+        n_envs=config.n_envs,
+        seed=0,
+        vec_env_cls=SubprocVecEnv if subprocess else DummyVecEnv,
+    )
+    if cnn3d_reward:
+        demos = rse.Demos.from_trajectories([np.zeros((11, 4, 42, 42), np.uint8)] * 2)
+        model = rse.fit_state_model("cnn3d", demos, epochs=1, progress=False)
+        reward = EstimatedReward(model, psi="relu", scale=config.error_scale, offset=0.01)
+        venv = VecEstimatedReward(venv, reward)
+    agent = make_a2c(venv, config.a2c, seed=0)
+    agent.learn(800)  # warm up
+    start = time.perf_counter()
+    agent.learn(steps, reset_num_timesteps=False)
+    venv.close()
+    return steps / (time.perf_counter() - start)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--steps", type=int, default=20_000)
     p.add_argument("--ddpg-steps", type=int, default=2_000)
     p.add_argument("--dqn-steps", type=int, default=2_000)
+    p.add_argument("--a2c-steps", type=int, default=4_000)
     p.add_argument("--out", type=Path, default=Path(__file__).with_name("results.md"))
     args = p.parse_args()
     reward = EstimatedReward(gm_model(), psi="tanh", scale=100.0)
@@ -130,6 +159,18 @@ def main() -> None:
         (
             "DQN on Flappy Bird, eq. 22 (CNN-LSTM reward, one model call per frame)",
             dqn_steps_per_s(args.dqn_steps, with_lstm_reward=True),
+        ),
+        (
+            "A2C on Mario, 20 envs in one process, eq. 24",
+            a2c_steps_per_s(args.a2c_steps, subprocess=False),
+        ),
+        (
+            "A2C on Mario, 20 envs in subprocesses (both cores), eq. 24",
+            a2c_steps_per_s(args.a2c_steps, subprocess=True),
+        ),
+        (
+            "A2C on Mario, 20 envs in one process, 3D-CNN reward (eq. 28)",
+            a2c_steps_per_s(args.a2c_steps, subprocess=False, cnn3d_reward=True),
         ),
     ]
     load = os.getloadavg()[0]

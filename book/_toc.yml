@@ -5,4 +5,5 @@ chapters:
   - file: _executed/02_reacher_random
   - file: _executed/03_obstacle
   - file: _executed/04_flappy
+  - file: _executed/05_mario
   - file: reproducibility

@@ -51,28 +51,38 @@
 #    1e-4, entropy 0.01, gradient norm 40 (Pathak et al.'s settings; the paper gives
 #    none). Pathak's network has an LSTM of 256 after its four convolutions; SB3's A2C is
 #    not recurrent, so a 256-unit ELU layer stands there.
-# 3. **‖e‖ is the per-pixel RMS error**, `‖s_{t+1} − h(s_t)‖₂ / 42`. With ζ = 0.025 the
+# 3. **At the `default` profile the model learns from frames 6 apart**, the agent's own
+#    spacing; the paper's are 36 apart "as humans cannot play as fast as an RL agent",
+#    with the agent's left at 6. We measured that choice
+#    (`benchmarks/mario_frame_skip.py`, results in `benchmarks/mario_frame_skip.md`):
+#    trained on frames 36 apart and read on the agent's, the model predicts a jump six
+#    times too large and ranks a random policy's play above the expert's (error 2.08
+#    against 2.72); trained on frames 6 apart it ranks them the other way (1.13 against
+#    1.03). 8 epochs of the 3,858 transitions that spacing gives are as many samples as
+#    the paper's 50 epochs of the 636 at 36. The `paper` profile keeps 36 and 50.
+# 4. **‖e‖ is the per-pixel RMS error**, `‖s_{t+1} − h(s_t)‖₂ / 42`. With ζ = 0.025 the
 #    paper's norm cannot be the plain 2-norm of a 42×42 frame in [0, 1] units (standing
 #    still costs about 0.5 on that scale); per pixel it is about the paper's number.
-# 4. **ζ is calibrated, not copied.** §4.4 takes ζ = 0.025 as "the reward value obtained
+# 5. **ζ is calibrated, not copied.** §4.4 takes ζ = 0.025 as "the reward value obtained
 #    by just staying fixed at the initial position"; we compute the same thing on our
 #    model: the mean error of 100 steps of NOOP at the start (the value is printed
 #    below). Standing still then earns about 0.
-# 5. **The curves are training episodes**, as A3C curves are drawn: every
+# 6. **The curves are training episodes**, as A3C curves are drawn: every
 #    `eval_every_steps` steps, the mean over the episodes that ended since the last
 #    point of the farthest x Mario reached in each (an episode still running counts at
 #    its farthest x so far when none ended). The score maps a random policy's farthest x
 #    to 0 and the videos' (the flag, x = 3161) to 1.
-# 6. **Episodes last at most 1000 agent steps** (100 s of game time); Mario's death or
+# 7. **Episodes last at most 1000 agent steps** (100 s of game time); Mario's death or
 #    the flag end them earlier. The paper gives no limit.
-# 7. **The `default` budget is tiny**: see `agent_steps` in the table below, against the
-#    paper's millions (footnote 14: 3.0M steps reach x ≈ 600-700 with the distance
-#    reward). The `paper` profile has 3M steps per curve, about 12 core-hours each here.
-# 8. **Curiosity is ours**, written to Pathak et al.'s published sizes (`rse.curiosity`):
+# 8. **The `default` budget is tiny**: 40k agent steps per curve (`agent_steps` in the
+#    table below), against the paper's millions (footnote 14: 3.0M steps reach x ≈
+#    600-700 with the distance reward). The `paper` profile has 3M steps per curve,
+#    about 7 core-hours each here.
+# 9. **Curiosity is ours**, written to Pathak et al.'s published sizes (`rse.curiosity`):
 #    its forward and inverse models train online, one Adam step every 5 steps of all
 #    envs, and its reward alone (η = 0.01) trains the agent, as in their "no extrinsic
 #    reward" runs.
-# 9. **3 seeds**, mean and 95% t-interval.
+# 10. **3 seeds**, mean and 95% t-interval.
 
 # %% tags=["parameters"]
 profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
@@ -103,15 +113,15 @@ display(Markdown(ex.config_table(config)))
 # %% [markdown]
 # ## The game
 #
-# The screen as `render()` draws it after 60 agent steps running right, and the
+# The screen as `render()` draws it after 14 agent steps running right, and the
 # observation the agent gets at the same moment: the last four 42×42 frames, oldest
 # first.
 
 # %%
 env = gym.make(config.env_id, render_mode="rgb_array")
 obs, info = env.reset(seed=0)
-for _ in range(60):
-    obs, *_ = env.step(9)  # right + B
+for _ in range(14):  # right + B: the screen scrolls; a 17th step meets the first goomba
+    obs, *_ = env.step(9)
 fig, axes = plt.subplots(1, 5, figsize=(12, 2.8), gridspec_kw={"width_ratios": [1.3, 1, 1, 1, 1]})
 axes[0].imshow(env.render())
 axes[0].set(xticks=[], yticks=[], title="screen (256×240)")

@@ -743,17 +743,17 @@ PROFILES["flappy"] = {
     "paper": {},
 }
 
-# Mario: A2C with 20 envs runs about 117 agent steps/s in one process on an idle core,
-# 174 with the envs in subprocesses on both cores; the 3D-CNN's reward costs about a
-# third of that. The default profile trains each curve for 40k steps (~6-10 minutes).
+# Mario: A2C with 20 envs runs about 120 agent steps/s in one process on an idle core
+# (benchmarks/results.md), less with the 3D-CNN's reward or the ICM; the default profile
+# trains each curve for 40k steps, 18 curves in about 80 minutes of both cores.
 PROFILES["mario"] = {
     "smoke": {
         "demo_episodes": 2,
         "model_epochs": 1,
         "zeta_steps": 10,
         "episode_steps": 100,
-        "agent_steps": 800,
-        "eval_every_steps": 400,
+        "agent_steps": 480,
+        "eval_every_steps": 240,
         "eval_episodes": 1,
         "final_evaluations": 1,
         "subprocess_envs": False,

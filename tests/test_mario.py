@@ -199,3 +199,48 @@ def test_episode_curve_records_each_training_episodes_farthest_x():
     assert cb.episode_values == [3.0] * 8
     assert cb.episode_timesteps == [10, 10, 20, 20, 30, 30, 40, 40]
     assert cb.rows == [(2, 10, 3.0), (4, 20, 3.0), (6, 30, 3.0), (8, 40, 3.0)]
+
+
+@pytest.fixture(scope="module")
+def runner_videos(tmp_path_factory):
+    """Three cleared games of the rule-based runner as mp4 (seeds 0, 4, 5 clear 1-1)."""
+    from rse.experiments import record_runner
+
+    out = tmp_path_factory.mktemp("runner")
+    paths = {s: out / f"runner-{s}.mp4" for s in (0, 4, 5)}
+    for seed, path in paths.items():
+        assert record_runner(seed, path)["flag_get"]
+    return paths
+
+
+def test_3d_cnn_predicts_held_out_expert_video_forward_not_backward(runner_videos):
+    """A model of the expert's frame sequences: on a game it has not seen, its error is
+    lower when the frames run forward than on the same frames played backwards (Mario
+    runs left, the screen scrolls the wrong way), segment by segment (permutation test),
+    and lower than copying the last frame. Which is not the same as ranking expert play
+    above every other play: the Mario page measures random play near the start, which
+    is easier to predict than the expert's scrolling screen."""
+    from rse.demos import Demos, history_windows
+    from rse.models import fit_state_model
+    from rse.video import demos_from_videos
+    from tests.test_models_rewards import permutation_p_value
+
+    train = demos_from_videos([runner_videos[0], runner_videos[4]], frame_skip=6)
+    model = fit_state_model("cnn3d", train, seed=0, progress=False, epochs=2, filters=8)
+    forward = demos_from_videos([runner_videos[5]], frame_skip=6)
+    frames = forward.states[0][:, -1]  # the newest frame of each state: the video's frames
+    backward = Demos.from_trajectories([history_windows(frames[::-1].copy(), 4)])
+
+    def segment_errors(demos, n=20):
+        windows, nexts, _ = demos.transitions(history=1)
+        e = model.prediction_error(windows, None, nexts)
+        return np.array([e[i : i + n].mean() for i in range(0, len(e) - n + 1, n)]), e
+
+    fwd, fwd_all = segment_errors(forward)
+    bwd, _ = segment_errors(backward)
+    assert permutation_p_value(-fwd, -bwd) < 0.01  # the reward −‖e‖ ranks forward higher
+    windows, nexts, _ = forward.transitions(history=1)
+    copy_last = np.linalg.norm(
+        (nexts[:, -1] - windows[:, 0, -1].astype(np.float32)) / 255, axis=(1, 2)
+    )
+    assert fwd_all.mean() < 0.85 * copy_last.mean()

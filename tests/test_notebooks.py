@@ -21,6 +21,7 @@ NOTEBOOKS = {
     "02_reacher_random": "reacher_random",
     "03_obstacle": "mover",
     "04_flappy": "flappy",
+    "05_mario": "mario",
 }
 PNG = b"\x89PNG\r\n\x1a\n"
 FIGURES = {
@@ -33,6 +34,7 @@ FIGURES = {
     "02_reacher_random": ["fig2b_scores.png", "demonstrations.png"],
     "03_obstacle": ["fig4_environment.png", "fig5_scores.png", "demonstrations.png"],
     "04_flappy": ["frames.png", "predicted_positions.png", "fig6_pipes.png"],
+    "05_mario": ["frames.png", "demonstrations.png", "predicted_frames.png", "fig7_distance.png"],
 }
 
 
