@@ -244,3 +244,33 @@ def test_3d_cnn_predicts_held_out_expert_video_forward_not_backward(runner_video
         (nexts[:, -1] - windows[:, 0, -1].astype(np.float32)) / 255, axis=(1, 2)
     )
     assert fwd_all.mean() < 0.85 * copy_last.mean()
+
+
+def test_icm_inverse_loss_falls_where_actions_are_visible():
+    """ICM's inverse model learns ``a_t`` from ``(s_t, s_{t+1})`` when the action shows
+    in the frames: each of 4 actions moves a bright square a different way."""
+    import torch
+
+    from rse.curiosity import BETA, ICM
+
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    icm = ICM((4, 42, 42), n_actions=4)
+    opt = torch.optim.Adam(icm.parameters(), lr=1e-3)
+    shifts = [(0, 4), (0, -4), (4, 0), (-4, 0)]  # right, left, down, up
+    losses = []
+    for _ in range(150):
+        obs = np.zeros((32, 4, 42, 42), np.uint8)
+        for o, (y, x) in zip(obs, rng.integers(8, 26, (32, 2))):
+            o[:, y : y + 8, x : x + 8] = 255
+        actions = rng.integers(0, 4, 32)
+        nxt = np.stack([np.roll(o, shifts[a], axis=(1, 2)) for o, a in zip(obs, actions)])
+        _, inverse, forward = icm.losses(
+            torch.as_tensor(obs), torch.as_tensor(actions), torch.as_tensor(nxt)
+        )
+        opt.zero_grad()
+        ((1 - BETA) * inverse + BETA * forward).backward()
+        opt.step()
+        losses.append(float(inverse))
+    assert np.mean(losses[:10]) > 0.9 * np.log(4)  # chance at the start
+    assert np.mean(losses[-10:]) < 0.5 * np.log(4)
