@@ -212,7 +212,9 @@ plt.show()
 # The model's error (per-pixel RMS, the ‖e‖ of eq. 27-28 here) on the held-out game at
 # the model's frame spacing and at the agent's (every 6th frame), on a random policy's
 # play, on standing still at the start (what ζ is), and on running right without
-# jumping. The thresholded reward pays only transitions with an error below ζ.
+# jumping; and, for scale, the error of no model at all (the last frame as the
+# prediction) on the held-out game. The thresholded reward pays only transitions with
+# an error below ζ.
 
 # %%
 rng = np.random.default_rng(0)
@@ -242,9 +244,15 @@ def error_of(demos_) -> np.ndarray:
 still = standing_still(config.zeta_steps)
 errors = {
     f"held-out game, frames {config.video_frame_skip} apart": error_of(held_out),
-    "held-out game, frames 6 apart (the agent's)": error_of(
-        demos_from_videos([held_out_video], frame_skip=6)
+    "the same, copying the last frame (no model)": np.linalg.norm(
+        (nexts[:, -1] - windows[:, 0, -1].astype(np.float32)) / 255.0, axis=(1, 2)
     ),
+}
+if config.video_frame_skip != 6:
+    errors["held-out game, frames 6 apart (the agent's)"] = error_of(
+        demos_from_videos([held_out_video], frame_skip=6)
+    )
+errors |= {
     "random policy": play(lambda: int(rng.integers(0, 14))),
     "standing still (NOOP) at the start": model.prediction_error(still[:-1, None], None, still[1:]),
     "running right (right + B)": play(lambda: 9),
@@ -297,3 +305,49 @@ headline = page.report()
 
 # %%
 display(Markdown(ex.episode_table(config, store, page.seeds)))
+
+# %% [markdown]
+# ## What reproduced and what did not
+#
+# **Not decided yet.** The committed `default` runs are not complete: Fig. 7 and the
+# claims above are drawn from the seeds the store holds (the wall-time table says which
+# runs are done), and `make book` trains the rest (about 40 minutes of both cores per
+# seed). The verdict on the paper's two claims (the thresholded 3D-CNN learns faster
+# than curiosity; the naïve 3D-CNN settles on standing still) will be written here from
+# 3 seeds.
+#
+# **What the reward model does, measured above** (these tables do not depend on the
+# agents): the 3D-CNN predicts the next frame of a game it has not seen to a per-pixel
+# RMS error of about 0.025, well below copying the last frame (the table's second row;
+# the tests also check that it predicts a game played forward far better than
+# backward). But standing
+# still at the start is predicted about twice as well (0.012: that is ζ here), and a
+# random policy's play nearly as well as the expert's (0.027 against 0.025). So the
+# naïve reward (27) pays every kind of play about the same (0.975-0.99 per step) and
+# standing still the most, the trivial solution §4.4 describes. The thresholded reward
+# (28) pays only the transitions predicted better than standing still: 8% of the
+# held-out game's, 1% of a random policy's; per step it pays the demonstrations about
+# 8 times what it pays a random policy or standing still, but only 0.00025 on average,
+# so an agent on it learns from a reward that is zero almost everywhere.
+
+# %% [markdown]
+# ## Your own gameplay videos
+#
+# ```
+# python -m rse.recorders mario --episodes 3 --out my_mario.npz
+# ```
+#
+# opens 1-1 in a window (arrows move, `z` jumps, `x` runs, `q` stops) and saves each
+# game as `my_mario-<n>.mp4` and the demonstrations read back from the videos. Any
+# ordinary gameplay video of 1-1 (the NES picture, 256×240, or a recording of it) goes
+# the same way:
+#
+# ```python
+# import gymnasium as gym
+# import rse
+# from rse.video import demos_from_videos
+# demos = demos_from_videos(["my_mario-0.mp4", "my_mario-1.mp4"], frame_skip=6)
+# model = rse.fit_state_model("cnn3d", demos, epochs=8)
+# reward = rse.EstimatedReward(model, psi="relu", scale=1 / 42, offset=0.0124)  # ζ
+# env = rse.EstimatedRewardWrapper(gym.make("rse/Mario-1-1-v0", reward="zero"), reward)
+# ```
