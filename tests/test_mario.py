@@ -271,6 +271,6 @@ def test_icm_inverse_loss_falls_where_actions_are_visible():
         opt.zero_grad()
         ((1 - BETA) * inverse + BETA * forward).backward()
         opt.step()
-        losses.append(float(inverse))
+        losses.append(float(inverse.detach()))
     assert np.mean(losses[:10]) > 0.9 * np.log(4)  # chance at the start
     assert np.mean(losses[-10:]) < 0.5 * np.log(4)
