@@ -309,26 +309,37 @@ display(Markdown(ex.episode_table(config, store, page.seeds)))
 # %% [markdown]
 # ## What reproduced and what did not
 #
-# **Not decided yet.** The committed `default` runs are not complete: Fig. 7 and the
-# claims above are drawn from the seeds the store holds (the wall-time table says which
-# runs are done), and `make book` trains the rest (about 40 minutes of both cores per
-# seed). The verdict on the paper's two claims (the thresholded 3D-CNN learns faster
-# than curiosity; the naïve 3D-CNN settles on standing still) will be written here from
-# 3 seeds.
+# Written from the `default` runs the book shows (3 seeds, 40k agent steps per curve,
+# 15 runner videos); the tables above are recomputed from the store whenever this page
+# runs.
 #
-# **What the reward model does, measured above** (these tables do not depend on the
+# **Neither claim of §4.4 is shown at this budget.** Farthest x per training episode at
+# the end (mean of the last 3 curve points, ± 95% interval over seeds; a random policy
+# reaches 552, the flag is at 3161): zero 656 ± 153, distance 754 ± 51, score
+# 599 ± 264, curiosity 616 ± 162, 3D-CNN naïve 593 ± 243, 3D-CNN 697 ± 186.
+# "3D-CNN (28) learns faster than curiosity (26)": +0.021 ± 0.027 in normalized score
+# over the first third, not significant; at the end +0.031 ± 0.085. Only the distance
+# reward (24) is clearly past a random policy (per seed 731, 763, 770); every other
+# interval includes the zero reward's. 40k steps are 1.3% of the 3M after which the
+# paper's distance agent reached x ≈ 600-700 (footnote 14).
+#
+# **The naïve reward (27) did not settle on standing still in 40k steps**: none of its
+# late episodes stayed below x = 100 (the table above). Its reward does favour it,
+# though (0.988 per step standing still against 0.975 for the expert's transitions):
+# the trivial solution is in the reward, the agent had not found it yet.
+#
+# **What the reward model does**, measured above (these tables do not depend on the
 # agents): the 3D-CNN predicts the next frame of a game it has not seen to a per-pixel
 # RMS error of about 0.025, well below copying the last frame (the table's second row;
 # the tests also check that it predicts a game played forward far better than
-# backward). But standing
-# still at the start is predicted about twice as well (0.012: that is ζ here), and a
-# random policy's play nearly as well as the expert's (0.027 against 0.025). So the
-# naïve reward (27) pays every kind of play about the same (0.975-0.99 per step) and
-# standing still the most, the trivial solution §4.4 describes. The thresholded reward
-# (28) pays only the transitions predicted better than standing still: 8% of the
-# held-out game's, 1% of a random policy's; per step it pays the demonstrations about
-# 8 times what it pays a random policy or standing still, but only 0.00025 on average,
-# so an agent on it learns from a reward that is zero almost everywhere.
+# backward). But standing still at the start is predicted about twice as well (0.012:
+# that is ζ here), and a random policy's play nearly as well as the expert's (0.027
+# against 0.025). So the naïve reward pays every kind of play about the same and
+# standing still the most. The thresholded reward (28) pays only the transitions
+# predicted better than standing still: 8% of the held-out game's, 1% of a random
+# policy's; per step it pays the demonstrations about 8 times what it pays a random
+# policy or standing still, but only 0.00025 on average, so an agent on it learns
+# from a reward that is zero almost everywhere, as the zero reward's agent does.
 
 # %% [markdown]
 # ## Your own gameplay videos

@@ -10,7 +10,7 @@ import pytest
 from rse import experiments as ex
 
 #: Experiments whose `default` runs are committed (the book shows them).
-COMMITTED = ["reacher_fixed", "mover", "reacher_random", "flappy"]
+COMMITTED = ["reacher_fixed", "mover", "reacher_random", "flappy", "mario"]
 SEEDS = range(3)
 #: Provenance known to name no clean commit, and why (the book says so too).
 KNOWN = {
