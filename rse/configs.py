@@ -436,8 +436,24 @@ class MoverConfig(DDPGExperimentConfig):
         }
 
 
+class StepBudget:
+    """For configs counted in agent steps (``agent_steps``, ``eval_every_steps``), not
+    episodes."""
+
+    agent_steps: int
+    eval_every_steps: int
+
+    @property
+    def agent_steps_total(self) -> int:
+        return self.agent_steps
+
+    @property
+    def eval_every(self) -> dict[str, int | None]:
+        return {"every_episodes": None, "every_steps": self.eval_every_steps}
+
+
 @dataclass(frozen=True)
-class FlappyConfig(ExperimentConfig):
+class FlappyConfig(StepBudget, ExperimentConfig):
     """Flappy Bird from pixels, paper §4.3, Fig. 6: a position-predicting reward, DQN."""
 
     env_id: str = param("rse/FlappyBird-v0", "§4.3: Lau (2017)'s game")
@@ -497,17 +513,9 @@ class FlappyConfig(ExperimentConfig):
     def make_agent(self, env: Any, seed: int) -> Any:
         return make_dqn(env, self.dqn, seed=seed)
 
-    @property
-    def agent_steps_total(self) -> int:
-        return self.agent_steps
-
-    @property
-    def eval_every(self) -> dict[str, int | None]:
-        return {"every_episodes": None, "every_steps": self.eval_every_steps}
-
 
 @dataclass(frozen=True)
-class MarioConfig(ExperimentConfig):
+class MarioConfig(StepBudget, ExperimentConfig):
     """Super Mario Bros 1-1 from gameplay video, paper §4.4, Fig. 7: a 3D-CNN predicts the
     next frame; A2C (the synchronous A3C) learns each of six rewards."""
 
@@ -632,14 +640,6 @@ class MarioConfig(ExperimentConfig):
 
     def make_agent(self, env: Any, seed: int) -> Any:
         return make_a2c(env, self.a2c, seed=seed)
-
-    @property
-    def agent_steps_total(self) -> int:
-        return self.agent_steps
-
-    @property
-    def eval_every(self) -> dict[str, int | None]:
-        return {"every_episodes": None, "every_steps": self.eval_every_steps}
 
 
 PROFILES: dict[str, dict[str, dict[str, Any]]] = {
