@@ -2,7 +2,7 @@
 SHELL := /bin/bash
 PY := .venv/bin/python
 JOBS ?= 2
-SEEDS ?= 3
+SEEDS ?= 5
 # experiments whose pages the book shows (notebooks/NN_*.py, in the same order)
 EXPERIMENTS := reacher_fixed reacher_random mover flappy mario
 BOOK_NOTEBOOKS := notebooks/01_reacher_fixed.py notebooks/02_reacher_random.py notebooks/03_obstacle.py notebooks/04_flappy.py notebooks/05_mario.py

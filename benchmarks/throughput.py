@@ -1,6 +1,8 @@
-"""Throughput figures: env steps/s raw and with the estimated reward, DDPG, DQN and A2C
-training steps/s. Prints a markdown table and writes it to benchmarks/results.md (shown on the
-book's reproducibility page). Run on an otherwise idle machine: `make benchmark`."""
+"""Throughput figures: env steps/s raw and with the estimated reward, DDPG (SB3 and the
+batched learner side by side), DQN and A2C training steps/s. Prints a markdown table per
+group and writes it to ``benchmarks/results-<group>.md`` (``results.md`` holds the
+whole table of 2026-12-14; the book's reproducibility page shows them). Run on an
+otherwise idle machine: ``make benchmark`` (or ``--only ddpg``)."""
 
 from __future__ import annotations
 
@@ -53,13 +55,63 @@ def vec_steps_per_s(venv, steps: int) -> float:
     return (steps // n) * n / (time.perf_counter() - start)
 
 
-def ddpg_steps_per_s(steps: int) -> float:
+def ddpg_steps_per_s(
+    steps: int, net_arch: tuple[int, ...] = (400, 300), cheap_wins: bool = False, warmup: int = 1000
+) -> float:
+    """SB3's DDPG on the fixed reacher, one agent; ``cheap_wins``: flush-to-zero and fused
+    Adam (``rse.training.make_ddpg``'s default), else SB3 as it comes. The first
+    ``warmup`` updates are not timed: Adam's moments of dead units turn subnormal only
+    after a few hundred, and a shorter run would hide their cost."""
+    torch.set_flush_denormal(cheap_wins)
+    settings = DDPGSettings(
+        net_arch=net_arch, buffer_size=steps + warmup + 200, learning_starts=100
+    )
     venv = make_vec_env(ENV, n_envs=1, seed=0)
-    agent = make_ddpg(venv, DDPGSettings(buffer_size=steps + 10, learning_starts=100), seed=0)
-    agent.learn(200)  # warm up
+    agent = make_ddpg(venv, settings, seed=0, fast=cheap_wins)
+    agent.learn(warmup + 100)
     start = time.perf_counter()
     agent.learn(steps, reset_num_timesteps=False)
     return steps / (time.perf_counter() - start)
+
+
+def batched_ddpg_steps_per_s(
+    steps: int, k: int, net_arch: tuple[int, ...] = (400, 300), warmup: int = 1000
+) -> float:
+    """``rse.batched``: K agents on K fixed reachers in one process, aggregate env steps/s
+    (each agent steps its env and takes one gradient step per step, as SB3's)."""
+    from rse.batched import BatchedDDPG, run_agents
+
+    settings = DDPGSettings(
+        net_arch=net_arch, buffer_size=steps + warmup + 200, learning_starts=100
+    )
+    envs = [gym.make(ENV) for _ in range(k)]
+    agent = BatchedDDPG(9, 2, settings, seeds=range(k))
+    run_agents(agent, envs, range(k), warmup + 100)
+    settings_late = replace(settings, learning_starts=0)  # already past the warm-up
+    agent.settings = settings_late
+    start = time.perf_counter()
+    run_agents(agent, envs, range(k), steps)
+    return k * steps / (time.perf_counter() - start)
+
+
+def ddpg_rows(steps: int) -> list[tuple[str, float]]:
+    """SB3 and the batched learner side by side, both network sizes, K = 1, 7, 21."""
+    rows = []
+    for arch in ((400, 300), (64, 64)):
+        name = "-".join(map(str, arch))
+        n = steps if arch == (400, 300) else 4 * steps
+        rows.append((f"SB3 DDPG {name}, as it comes", ddpg_steps_per_s(n, arch)))
+        rows.append(
+            (f"SB3 DDPG {name}, flush-to-zero + fused Adam", ddpg_steps_per_s(n, arch, True))
+        )
+        for k in (1, 7, 21):
+            rows.append(
+                (
+                    f"batched DDPG {name}, K = {k}",
+                    batched_ddpg_steps_per_s(max(n // k, 200), k, arch),
+                )
+            )
+    return rows
 
 
 def flappy_steps_per_s(steps: int, planner: bool = False) -> float:
@@ -129,16 +181,9 @@ def a2c_steps_per_s(steps: int, subprocess: bool, cnn3d_reward: bool = False) ->
     return steps / (time.perf_counter() - start)
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--steps", type=int, default=20_000)
-    p.add_argument("--ddpg-steps", type=int, default=2_000)
-    p.add_argument("--dqn-steps", type=int, default=2_000)
-    p.add_argument("--a2c-steps", type=int, default=4_000)
-    p.add_argument("--out", type=Path, default=Path(__file__).with_name("results.md"))
-    args = p.parse_args()
+def env_rows(args) -> list[tuple[str, float]]:
     reward = EstimatedReward(gm_model(), psi="tanh", scale=100.0)
-    rows = [
+    return [
         ("env, raw (1 env)", env_steps_per_s(gym.make(ENV), args.steps)),
         (
             "env + EstimatedRewardWrapper (GM, 1 env)",
@@ -149,7 +194,11 @@ def main() -> None:
             "DummyVecEnv + VecEstimatedReward (GM, 8 envs, one model call per step)",
             vec_steps_per_s(VecEstimatedReward(make_vec_env(ENV, n_envs=8), reward), args.steps),
         ),
-        ("DDPG 400-300, batch 64, 1 gradient step per env step", ddpg_steps_per_s(args.ddpg_steps)),
+    ]
+
+
+def flappy_rows(args) -> list[tuple[str, float]]:
+    return [
         ("Flappy Bird, raw (1 env)", flappy_steps_per_s(args.steps)),
         ("Flappy Bird, the planner deciding every frame", flappy_steps_per_s(2_000, planner=True)),
         (
@@ -160,6 +209,11 @@ def main() -> None:
             "DQN on Flappy Bird, eq. 22 (CNN-LSTM reward, one model call per frame)",
             dqn_steps_per_s(args.dqn_steps, with_lstm_reward=True),
         ),
+    ]
+
+
+def mario_rows(args) -> list[tuple[str, float]]:
+    return [
         (
             "A2C on Mario, 20 envs in one process, eq. 24",
             a2c_steps_per_s(args.a2c_steps, subprocess=False),
@@ -173,18 +227,55 @@ def main() -> None:
             a2c_steps_per_s(args.a2c_steps, subprocess=False, cnn3d_reward=True),
         ),
     ]
+
+
+GROUP_ROWS = {"env": env_rows, "flappy": flappy_rows, "mario": mario_rows}
+
+
+def table(rows: list[tuple[str, float]], note: str = "") -> str:
     load = os.getloadavg()[0]
     lines = [
-        f"Measured {time.strftime('%Y-%m-%d')} on {platform.machine()}, {os.cpu_count()} cores, "
-        f"one torch thread, load average {load:.2f} at the end; torch {torch.__version__}.",
+        f"Measured {time.strftime('%Y-%m-%d')} on {platform.machine()} "
+        f"({platform.processor() or 'cpu'}), {os.cpu_count()} cores, one torch thread, "
+        f"load average {load:.2f} at the end; torch {torch.__version__}.{note}",
         "",
-        "| what | env steps/s |",
+        "| what | env steps/s (all agents of a process) |",
         "|---|---|",
         *(f"| {name} | {value:,.0f} |" for name, value in rows),
     ]
-    text = "\n".join(lines) + "\n"
-    print(text)
-    args.out.write_text(text)
+    return "\n".join(lines) + "\n"
+
+
+#: one group of rows per results file
+GROUPS = ("env", "ddpg", "flappy", "mario")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--only", choices=GROUPS, action="append", help="groups to run (default all)")
+    p.add_argument("--steps", type=int, default=20_000)
+    p.add_argument("--ddpg-steps", type=int, default=1_500)
+    p.add_argument("--dqn-steps", type=int, default=2_000)
+    p.add_argument("--a2c-steps", type=int, default=4_000)
+    args = p.parse_args()
+    here = Path(__file__).parent
+    for group in args.only or GROUPS:
+        if group == "ddpg":
+            rows = ddpg_rows(args.ddpg_steps)
+            text = table(rows, " One process alone.")
+            sb3 = dict(rows)["SB3 DDPG 400-300, as it comes"]
+            ratio = dict(rows)["batched DDPG 400-300, K = 7"] / sb3
+            ratio64 = (
+                dict(rows)["batched DDPG 64-64, K = 21"] / dict(rows)["SB3 DDPG 64-64, as it comes"]
+            )
+            text += (
+                f"\nbatched over SB3 as it comes: {ratio64:.2f}× (K=21, 64-64)\n"
+                f"ddpg speedup over stable-baselines3: {ratio:.2f}× (K=7, 400-300)\n"
+            )
+        else:
+            text = table(GROUP_ROWS[group](args))
+        print(text, end="")
+        (here / f"results-{group}.md").write_text(text)
 
 
 if __name__ == "__main__":

@@ -11,6 +11,14 @@ from rse.errors import RseInputError
 from rse.store import config_hash
 from rse.training import A2CSettings, DDPGSettings, DQNSettings, make_a2c, make_ddpg, make_dqn
 
+#: The version of the recorder of expert rollouts (``rse.experts.record_episodes``), in
+#: the config hash of every experiment whose demonstrations it records. Version 1 (the
+#: results before 2026-12-15) kept each episode's first state as a view of a reused
+#: buffer, so s_0 held the episode's last state: its demonstrations, the models fit to
+#: them and the agents trained on those are stale, and a new hash keeps the store from
+#: reusing them. Mario's demonstrations are read from video, not recorded this way.
+RECORDER_VERSION = 2
+
 
 @dataclass(frozen=True)
 class RewardVariant:
@@ -110,8 +118,11 @@ class ExperimentConfig:
     curve_source: ClassVar[str] = "evaluation"
     #: environments each agent steps together (one VecEnv)
     n_envs: ClassVar[int] = 1
-    #: episodes of each policy in :func:`rse.experiments.reward_check_table`
+    #: episodes of each policy in :func:`rse.experiments.ensure_reward_check`
     reward_check_episodes: ClassVar[int] = 20
+    #: a transition whose state changes by at most this (max-norm) is "standing still"
+    #: in the reward check's moving phase (:func:`rse.experiments.per_episode_reward`)
+    still_below: ClassVar[float] = 1e-3
 
     def model_hyper(self, spec: StateModelSpec) -> dict[str, Any]:  # pragma: no cover
         """Hyperparameters of ``rse.fit_state_model`` for one of :attr:`state_models`."""
@@ -144,15 +155,24 @@ class ExperimentConfig:
         """What to store with a fitted model beyond its losses (Mario: the ζ of eq. 28)."""
         return {}
 
+    def demo_ends(self, info: dict[str, Any]) -> bool:
+        """Whether a recorded episode ends at a step with this ``info`` before the env
+        ends it (the mover's demonstrations end at the target)."""
+        return False
+
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
     def hash(self) -> str:
-        """Hash of the fields that determine the runs (the store folder's suffix)."""
+        """Hash of the fields that determine the runs (the store folder's suffix), and of
+        the demonstrations recorder's version where the expert's rollouts are recorded
+        (:data:`RECORDER_VERSION`)."""
         d = self.to_dict()
         for f in dataclasses.fields(self):
             if not f.metadata.get("affects_runs", True):
                 d.pop(f.name)
+        if self.expert_kind != "video":
+            d["demos_recorder"] = RECORDER_VERSION
         return config_hash(d)
 
     @property
@@ -166,6 +186,15 @@ class DDPGExperimentConfig(ExperimentConfig):
     episodes."""
 
     ddpg: DDPGSettings = param(DDPGSettings(), "§6.1 (see DDPGSettings)")
+    learner: str = param(
+        "batched",
+        "not in the paper: 'batched' trains the agents of a profile together, K per "
+        "process (rse.batched, SB3's DDPG update, tested equal); 'sb3': one "
+        "stable-baselines3 DDPG per run",
+    )
+    batch_agents: int = param(
+        8, "not in the paper: at most this many agents per batch", affects_runs=False
+    )
     agent_episodes: int = param(1000, "not in the paper: training episodes per curve")
     eval_every_episodes: int = param(10, "not in the paper")
 
@@ -226,7 +255,7 @@ class ReacherConfig(DDPGExperimentConfig):
         if variant is not None and variant.action_cost_weight is not None:
             weight = variant.action_cost_weight
         reward = "dense" if variant is None else variant.env_reward
-        return {"reward": reward, "action_cost_weight": weight}
+        return {"reward": reward, "action_cost_weight": weight, "sparse_alpha": self.alpha}
 
 
 @dataclass(frozen=True)
@@ -326,6 +355,10 @@ class ReacherRandomConfig(ReacherConfig):
     lstm_layers: int = param(2, "§4.1.2, footnote 5")
     lstm_dropout: float = param(0.3, "§4.1.2, footnote 5: 30% dropout")
     lstm_dense: int = param(40, "§4.1.2: then a 40-unit ReLU layer")
+    predictor_residual: bool = param(
+        False,
+        "§3.2.2: NS, LSTM and FM predict s_{t+1}; True: s_t plus a learned change (ablation)",
+    )
 
     experiment = "reacher_random"
     variants = (
@@ -362,6 +395,8 @@ class ReacherRandomConfig(ReacherConfig):
         hyper = super().model_hyper(spec)
         if spec.kind == "lstm":
             hyper |= _lstm_hyper(self, dense=self.lstm_dense)
+        if spec.kind != "gm":
+            hyper["residual"] = self.predictor_residual
         return hyper
 
 
@@ -386,6 +421,19 @@ class MoverConfig(DDPGExperimentConfig):
     sigma2: float = param(0.002, "§4.2: σ2 of eq. 20 (footnote 8)")
     selected_state: tuple[int, ...] = param(
         (2, 3), "§4.2 leaves s' open: we predict the velocity ṗ, the part an action sets"
+    )
+    predictor_residual: bool = param(
+        False, "§4.2: the LSTMs predict s_{t+1} (s'_{t+1}); True: s_t plus a change (ablation)"
+    )
+    guide_pause_rate: float = param(
+        0.0,
+        "§4.2: the demonstrations guide the mover to the target; 0.01: the guide pauses "
+        "5-20 steps at that rate per step (our earlier default, an ablation)",
+    )
+    demos_end_at_target: bool = param(
+        True,
+        "§4.2: a demonstration ends when the mover reaches the target (distance < 0.05); "
+        "False: it rests there until step 500 (our earlier default, an ablation)",
     )
 
     experiment = "mover"
@@ -416,6 +464,9 @@ class MoverConfig(DDPGExperimentConfig):
         ("LSTM (s') (20) is above dense (18)", "lstm_selected", "dense", "above", "final"),
     )
 
+    def demo_ends(self, info: dict[str, Any]) -> bool:
+        return self.demos_end_at_target and bool(info["reached"])
+
     @property
     def lstm_scale(self) -> float:
         """1/(2σ1²) of eq. 19."""
@@ -430,6 +481,7 @@ class MoverConfig(DDPGExperimentConfig):
         target = list(self.selected_state) if spec.name == "lstm_selected" else None
         return {
             **_lstm_hyper(self, dense=0, target=target),  # §4.2 names no extra layer
+            "residual": self.predictor_residual,
             "batch_size": self.model_batch_size,
             "epochs": self.model_epochs,
             "learning_rate": self.model_learning_rate,
@@ -661,7 +713,8 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
             "map_states": 20,
             "ddpg": {"buffer_size": 20_000, "learning_starts": 100},
         },
-        # what the book shows: sized for ~1 h of 2 cores (see the reproducibility page)
+        # what the book shows: 5 seeds; the dense reward's agents reach ~0.85 of the
+        # expert in 50 episodes (it needs no longer to test the claims)
         "default": {
             "expert_episodes": 80,
             "gm_batch_size": 256,
@@ -670,7 +723,6 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
             "eval_every_episodes": 2,
             "eval_episodes": 5,
             "bc_epochs": 3,
-            "ddpg": {"buffer_size": 200_000},
         },
         # the paper's scale where it states one (§4.1.1, §6.1)
         "paper": {},
@@ -683,7 +735,13 @@ PROFILES["reacher_random"] = {
     "smoke": {
         k: v for k, v in PROFILES["reacher_fixed"]["smoke"].items() if not k.startswith("map_")
     },
-    "default": {**PROFILES["reacher_fixed"]["default"], "expert_episodes": 200},
+    # the expert learns between episodes 80 and 130: agents get 300 episodes (issue 13)
+    "default": {
+        **PROFILES["reacher_fixed"]["default"],
+        "expert_episodes": 200,
+        "agent_episodes": 300,
+        "eval_every_episodes": 5,
+    },
     "paper": {},
 }
 PROFILES["mover"] = {
@@ -699,13 +757,13 @@ PROFILES["mover"] = {
         "final_evaluations": 1,
         "ddpg": {"buffer_size": 20_000, "learning_starts": 100},
     },
+    # dense reached 0.47 of the guide in 50 episodes, still rising: 200
     "default": {
         "model_batch_size": 256,
         "model_epochs": 2,
-        "agent_episodes": 50,
-        "eval_every_episodes": 2,
+        "agent_episodes": 200,
+        "eval_every_episodes": 4,
         "eval_episodes": 5,
-        "ddpg": {"buffer_size": 200_000},
     },
     "paper": {},
 }

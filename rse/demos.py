@@ -64,6 +64,9 @@ class Demos:
         positions: ``None``, or ``n_episodes`` arrays shaped ``(T_i + 1, k)``: a measured
             part ``s'`` of each state that the observation does not hold as numbers,
             such as the bird's absolute position in Flappy Bird (eq. 22), float32.
+        seeds: ``None``, or the reset seed of each episode (``n_episodes`` ints), so
+            that an episode can be checked against its env (its first state is
+            ``reset(seed)``'s observation; its actions replay its states).
 
     States are float32, except uint8 frames, which stay uint8.
     Built through :meth:`from_trajectories` or :meth:`load`, both of which validate: at
@@ -74,6 +77,7 @@ class Demos:
     actions: tuple[np.ndarray, ...] | None = None
     source: str = "demos"
     positions: tuple[np.ndarray, ...] | None = None
+    seeds: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
         if len(self.states) == 0:
@@ -112,6 +116,14 @@ class Demos:
                         f"{self.source}: episode {i} has {len(s)} states but {len(p)} positions"
                     )
             object.__setattr__(self, "positions", tuple(p.astype(np.float32) for p in positions))
+        if self.seeds is not None:
+            seeds = np.asarray(self.seeds)
+            if seeds.shape != (len(states),) or not np.issubdtype(seeds.dtype, np.integer):
+                raise RseInputError(
+                    f"{self.source}: seeds must be one integer per episode ({len(states)}), "
+                    f"got shape {seeds.shape} of {seeds.dtype}"
+                )
+            object.__setattr__(self, "seeds", tuple(int(x) for x in seeds))
 
     # -- construction -------------------------------------------------------------
     @classmethod
@@ -121,6 +133,7 @@ class Demos:
         actions: Sequence[np.ndarray] | None = None,
         source: str = "demos",
         positions: Sequence[np.ndarray] | None = None,
+        seeds: Sequence[int] | None = None,
     ) -> Demos:
         """Validated demonstrations from per-episode arrays (see the class docstring)."""
         return cls(
@@ -128,6 +141,7 @@ class Demos:
             None if actions is None else tuple(actions),
             source,
             None if positions is None else tuple(positions),
+            None if seeds is None else tuple(seeds),
         )
 
     @classmethod
@@ -149,6 +163,7 @@ class Demos:
                 flat, lengths = f["states"], f["lengths"]
                 flat_actions = f["actions"] if "actions" in f else None
                 flat_positions = f["positions"] if "positions" in f else None
+                seeds = f["seeds"] if "seeds" in f else None
         except RseInputError:
             raise
         except (zipfile.BadZipFile, EOFError, OSError, ValueError) as e:
@@ -169,7 +184,9 @@ class Demos:
             if len(flat_positions) != len(flat):
                 raise RseInputError(f"{path}: number of positions does not match the states")
             positions = np.split(flat_positions, bounds)
-        demos = cls.from_trajectories(states, actions, source=str(path), positions=positions)
+        demos = cls.from_trajectories(
+            states, actions, source=str(path), positions=positions, seeds=seeds
+        )
         if state_shape is not None and demos.state_shape != tuple(state_shape):
             raise RseInputError(
                 f"{path}: states have shape {demos.state_shape}, the environment's are "
@@ -189,6 +206,8 @@ class Demos:
             arrays["actions"] = np.concatenate(self.actions)
         if self.positions is not None:
             arrays["positions"] = np.concatenate(self.positions)
+        if self.seeds is not None:
+            arrays["seeds"] = np.array(self.seeds, dtype=np.int64)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
         try:
             with os.fdopen(fd, "wb") as f:
@@ -231,6 +250,7 @@ class Demos:
             actions,
             source=f"{self.source}[{n_episodes} episodes]",
             positions=positions,
+            seeds=None if self.seeds is None else [self.seeds[i] for i in idx],
         )
 
     def all_states(self) -> np.ndarray:
@@ -268,7 +288,7 @@ class Demos:
         return np.concatenate([p[1:] for p in self.positions])
 
     def checksum(self) -> str:
-        """sha256 of the states, actions and positions, to check a regeneration."""
+        """sha256 of the states, actions, positions and seeds, to check a regeneration."""
         h = hashlib.sha256()
         for s in self.states:
             h.update(np.ascontiguousarray(s).tobytes())
@@ -276,6 +296,8 @@ class Demos:
             h.update(np.ascontiguousarray(a).tobytes())
         for p in self.positions or ():
             h.update(np.ascontiguousarray(p).tobytes())
+        if self.seeds is not None:
+            h.update(np.array(self.seeds, dtype=np.int64).tobytes())
         return h.hexdigest()
 
     def __repr__(self) -> str:

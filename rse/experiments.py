@@ -4,6 +4,7 @@ the tables and figures every experiment page shares."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import warnings
@@ -53,7 +54,7 @@ def store_for(config: ExperimentConfig, profile: str, results: str | os.PathLike
 
 
 def run_names(config: ExperimentConfig, seeds: Sequence[int]) -> list[str]:
-    return [f"{v.name}/seed-{s}" for v in config.variants for s in seeds]
+    return [run_name(v, s) for v in config.variants for s in seeds]
 
 
 def state_shape(config: ExperimentConfig) -> tuple[int, ...]:
@@ -110,21 +111,32 @@ def ensure_expert(config: ExperimentConfig, store: ResultsStore, progress: bool 
     if not store.is_done(name):
         torch.set_num_threads(1)
         with store.writing(name) as tmp:
-            env = make_vec_env(lambda: make_env(config), n_envs=1, seed=config.expert_seed)
-            model = make_ddpg(env, config.ddpg, seed=config.expert_seed)
             eval_env = make_env(config)
-            cb = EvalCurveCallback(
-                lambda pol: _measure(config, eval_env, pol), **config.eval_every, progress=progress
-            )
-            model.learn(config.expert_episodes * config.episode_steps, callback=cb)
-            torch.save(model.policy.actor.state_dict(), tmp / "actor.pt")
+            total = config.expert_episodes * config.episode_steps
+            if config.learner == "batched":
+                agent, (rows,) = train_ddpg_agents(
+                    config, store, [(None, config.expert_seed)], total, progress
+                )
+                torch.save(agent.actor_state_dict(0), tmp / "actor.pt")
+                policy = lambda obs: agent.predict(np.asarray(obs)[None])[0]  # noqa: E731
+            else:
+                env = make_vec_env(lambda: make_env(config), n_envs=1, seed=config.expert_seed)
+                model = make_ddpg(env, config.ddpg, seed=config.expert_seed)
+                cb = EvalCurveCallback(
+                    lambda pol: _measure(config, eval_env, pol),
+                    **config.eval_every,
+                    progress=progress,
+                )
+                model.learn(total, callback=cb)
+                torch.save(model.policy.actor.state_dict(), tmp / "actor.pt")
+                rows, policy = cb.rows, sb3_policy(model)
             curve = {
-                "episode": [r[0] for r in cb.rows],
-                "timesteps": [r[1] for r in cb.rows],
-                config.measure: [r[2] for r in cb.rows],
+                "episode": [r[0] for r in rows],
+                "timesteps": [r[1] for r in rows],
+                config.measure: [r[2] for r in rows],
             }
-            refs = _score_references(config, eval_env, sb3_policy(model))
-            store.finish(tmp, {"curve": curve, **refs})
+            refs = _score_references(config, eval_env, policy)
+            store.finish(tmp, {"curve": curve, "learner": learner_name(config), **refs})
     return _load_actor(config, store.path(name) / "actor.pt"), store.result(name)
 
 
@@ -160,7 +172,7 @@ def _scripted_expert(config: ExperimentConfig, seed: int):
     from rse.experts import FlappyPlanner, MoverGuide
 
     if config.expert_kind == "guide":
-        return MoverGuide(seed=seed)
+        return MoverGuide(seed=seed, pause_rate=config.guide_pause_rate)
     return FlappyPlanner(horizon=config.planner_horizon)
 
 
@@ -248,50 +260,21 @@ def rollout(
     batch: int = 50,
     progress: bool = True,
 ) -> Demos:
-    """Record one episode per reset seed, stepping ``batch`` envs together so the policy
-    is called once per step for all of them (on the observations, or on the ``info``
-    dicts for a scripted expert with ``uses_info``). An episode ends when its env
-    terminates or after ``episode_steps``. States and actions are kept (a discrete
-    action as ``(1,)``), and ``info[config.position_key]`` when the config names one."""
-    from tqdm.auto import tqdm
+    """One episode of ``policy`` per reset seed in the experiment's env, at most
+    ``episode_steps`` long and ended where ``config.demo_ends(info)``, with
+    ``info[config.position_key]`` when the config names one
+    (:func:`rse.experts.record_episodes`)."""
+    from rse.experts import record_episodes
 
-    states, actions, positions = [], [], []
-    seeds = list(seeds)
-    key = config.position_key
-    uses_info = getattr(policy, "uses_info", False)
-    envs = [make_env(config) for _ in range(min(batch, len(seeds)))]
-    discrete = isinstance(envs[0].action_space, gym.spaces.Discrete)
-    for start in tqdm(range(0, len(seeds), batch), desc="demos", disable=not progress, leave=False):
-        chunk = seeds[start : start + batch]
-        if hasattr(policy, "reset"):  # a stateful scripted policy starts new episodes
-            policy.reset(len(chunk))
-        resets = [env.reset(seed=int(s)) for env, s in zip(envs, chunk)]
-        obs = np.stack([o for o, _ in resets])
-        infos = [i for _, i in resets]
-        ep_s, ep_a = [[o] for o in obs], [[] for _ in chunk]
-        ep_p = [[i[key]] if key else [] for i in infos]
-        active = np.ones(len(chunk), dtype=bool)
-        for _ in range(config.episode_steps):
-            act = policy(infos) if uses_info else policy(obs)
-            for i, env in enumerate(envs[: len(chunk)]):
-                if not active[i]:
-                    continue
-                o, _, terminated, truncated, info = env.step(act[i])
-                ep_s[i].append(o)
-                ep_a[i].append(np.atleast_1d(act[i] if discrete else np.clip(act[i], -1, 1)))
-                if key:
-                    ep_p[i].append(info[key])
-                obs[i], infos[i] = o, info
-                active[i] = not (terminated or truncated)
-            if not active.any():
-                break
-        states += [np.stack(x) for x in ep_s]
-        actions += [np.stack(x).astype(np.float32) for x in ep_a]
-        positions += [np.stack(x) for x in ep_p] if key else []
-    for env in envs:
-        env.close()
-    return Demos.from_trajectories(
-        states, actions, source="expert rollouts", positions=positions if key else None
+    return record_episodes(
+        lambda: make_env(config),
+        policy,
+        seeds,
+        config.episode_steps,
+        position_key=config.position_key,
+        batch=batch,
+        progress=progress,
+        stop=config.demo_ends,
     )
 
 
@@ -392,6 +375,117 @@ def ensure_state_model(
     return load_state_model(store.path(name) / "model.pt")
 
 
+# -- the reward check -------------------------------------------------------------------
+
+
+def check_policies(config: ExperimentConfig, expert) -> dict[str, tuple[Any, list[int]]]:
+    """The policies every estimated reward is checked on, with their reset seeds: the
+    expert on episodes it did not demonstrate (seeds after the demonstrations'), a
+    uniformly random policy and standing still (action 0: in Flappy Bird never flapping),
+    each on ``reward_check_episodes`` episodes."""
+    n = config.reward_check_episodes
+    first = config.demo_seed + config.demo_episodes
+    held_out = list(range(first, first + n))
+    if config.expert_kind in SCRIPTED_EXPERTS:  # a fresh one: its draws do not depend on
+        expert = _scripted_expert(config, seed=first)  # whether demos were made just now
+    others = list(range(config.eval_seed, config.eval_seed + n))
+    rng = np.random.default_rng(config.eval_seed)
+    space = make_env(config).action_space
+    if isinstance(space, gym.spaces.Discrete):
+        random = lambda obs: rng.integers(0, space.n, len(obs))  # noqa: E731
+        still = lambda obs: np.zeros(len(obs), dtype=np.int64)  # noqa: E731
+    else:
+        random = lambda obs: rng.uniform(-1, 1, (len(obs), *space.shape)).astype(np.float32)  # noqa: E731
+        still = lambda obs: np.zeros((len(obs), *space.shape), dtype=np.float32)  # noqa: E731
+    return {"expert": (expert, held_out), "random": (random, others), "still": (still, others)}
+
+
+def per_episode_reward(
+    config: ExperimentConfig, reward: EstimatedReward, demos: Demos, moving: bool = False
+) -> np.ndarray:
+    """The mean estimated reward of each episode's transitions ``(n_episodes,)`` (ψ of
+    the model's error alone, without an r_env term). ``moving``: only transitions where
+    the state changed by more than ``config.still_below`` (max-norm), the moving phase of
+    an expert that rests (episodes without one are left out)."""
+    out = []
+    for i in range(demos.n_episodes):
+        one = Demos.from_trajectories(
+            demos.states[i : i + 1],
+            None if demos.actions is None else demos.actions[i : i + 1],
+            positions=None if demos.positions is None else demos.positions[i : i + 1],
+        )
+        w, nxt, a = one.transitions(history=max(reward.history_length, 1))
+        r = reward(w, a, one.next_positions() if config.position_key else nxt)
+        if moving:
+            change = np.abs(nxt.astype(np.float64) - w[:, -1]).reshape(len(nxt), -1).max(1)
+            r = r[change > config.still_below]
+            if len(r) == 0:
+                continue
+        out.append(float(r.mean()))
+    return np.array(out)
+
+
+def bootstrap_interval(values: np.ndarray, seed: int = 0, n: int = 2000) -> tuple[float, float]:
+    """95% percentile bootstrap interval of the mean of ``values``."""
+    values = np.asarray(values, dtype=np.float64)
+    if len(values) < 2:
+        return float(values.mean()), float(values.mean())
+    rng = np.random.default_rng(seed)
+    means = values[rng.integers(0, len(values), (n, len(values)))].mean(1)
+    low, high = np.percentile(means, [2.5, 97.5])
+    return float(low), float(high)
+
+
+def ensure_reward_check(
+    config: ExperimentConfig, store: ResultsStore, expert, progress: bool = True
+):
+    """The reward check, stored before any agent trains (``checks/rewards``): every
+    estimated reward of ``config.variants``, per step, on the expert's held-out
+    episodes, on their moving phase, on a random policy and on standing still
+    (:func:`check_policies`), each the mean over episodes with a 95% bootstrap interval.
+    ``expert_first`` says whether the held-out expert earns more than both random play
+    and standing still, by intervals that do not overlap; where it does not, an agent
+    that fails on that reward fails on the reward, not as an agent. ``None`` for
+    experiments whose expert is recorded video (Mario's page checks its model on a
+    held-out game)."""
+    name = "checks/rewards"
+    if config.expert_kind == "video":
+        return None
+    if not store.is_done(name):
+        with store.writing(name) as tmp:
+            rollouts = {
+                k: rollout(config, policy, seeds, progress=False)
+                for k, (policy, seeds) in check_policies(config, expert).items()
+            }
+            rows: dict[str, Any] = {}
+            for v in config.variants:
+                if v.model is None:
+                    continue
+                reward = estimated_reward(config, store, v)
+                cells = {}
+                for k, demos in rollouts.items():
+                    for label, moving in ((k, False), ("expert_moving", True)):
+                        if moving and k != "expert":
+                            continue
+                        values = per_episode_reward(config, reward, demos, moving)
+                        low, high = bootstrap_interval(values)
+                        cells[label] = {
+                            "mean": float(values.mean()),
+                            "low": low,
+                            "high": high,
+                            "episodes": len(values),
+                            "per_episode": values.tolist(),
+                        }
+                e = cells["expert"]
+                cells["expert_first"] = bool(
+                    e["low"] > cells["random"]["high"] and e["low"] > cells["still"]["high"]
+                )
+                rows[v.name] = cells
+            seeds = {k: s for k, (_, s) in check_policies(config, expert).items()}
+            store.finish(tmp, {"seeds": seeds, "still_below": config.still_below, "rewards": rows})
+    return store.result(name)
+
+
 # -- agents ---------------------------------------------------------------------------
 
 
@@ -446,7 +540,7 @@ def train_variant(
     reward; it is always evaluated on the task's own measure (``config.measure``, e.g.
     the mean end-effector distance) over ``config.eval_seeds``, stored with its
     normalized score."""
-    name = f"{variant.name}/seed-{seed}"
+    name = run_name(variant, seed)
     if store.is_done(name):
         return store.result(name)
     torch.set_num_threads(1)
@@ -455,6 +549,7 @@ def train_variant(
     extras: dict[str, Any] = {}
     with store.writing(name) as tmp:
         if variant.behaviour_cloning:
+            learner = "behaviour cloning (rse.training)"
             value = _measure(config, eval_env, _behaviour_cloning(config, store, seed, progress))
             episodes = config.agent_steps_total // config.episode_steps
             rows = [(0, 0, value), (episodes, config.agent_steps_total, value)]
@@ -480,6 +575,7 @@ def train_variant(
 
                 venv = VecCuriosityReward(venv, seed=seed)
             agent = config.make_agent(venv, seed)
+            learner = learner_name(config)
             if config.curve_source == "training":
                 cb = EpisodeCurveCallback(
                     config.measure, config.eval_every["every_steps"], progress=progress
@@ -501,21 +597,145 @@ def train_variant(
                     "episode_timesteps": cb.episode_timesteps,
                     "episode_lengths": cb.episode_lengths,
                 }
-        measure = np.array([r[2] for r in rows])
         store.finish(
             tmp,
-            {
-                "variant": variant.name,
-                "seed": seed,
-                "episode": [r[0] for r in rows],
-                "timesteps": [r[1] for r in rows],
-                config.measure: measure.tolist(),
-                "score": score_of(config, expert_result, measure).tolist(),
-                **extras,
-            },
+            run_result(config, expert_result, variant, seed, rows, {**extras, "learner": learner}),
         )
     eval_env.close()
     return store.result(name)
+
+
+def run_result(
+    config: ExperimentConfig,
+    expert_result: dict,
+    variant: RewardVariant,
+    seed: int,
+    rows: Sequence[tuple[int, int, float]],
+    extras: dict[str, Any],
+) -> dict[str, Any]:
+    """What a finished run stores: its curve rows ``(episode, timesteps, measure)``, the
+    normalized score of each, and ``extras``."""
+    measure = np.array([r[2] for r in rows])
+    return {
+        "variant": variant.name,
+        "seed": seed,
+        "episode": [r[0] for r in rows],
+        "timesteps": [r[1] for r in rows],
+        config.measure: measure.tolist(),
+        "score": score_of(config, expert_result, measure).tolist(),
+        **extras,
+    }
+
+
+def learner_name(config: ExperimentConfig) -> str:
+    """The learner a config's agents train with, as the store records it."""
+    import stable_baselines3
+
+    if getattr(config, "learner", "sb3") == "batched":
+        from rse.batched import LEARNER
+
+        return LEARNER
+    return f"stable-baselines3 {stable_baselines3.__version__}"
+
+
+def uses_batched_learner(config: ExperimentConfig, variant: RewardVariant) -> bool:
+    """Whether a run trains in a :class:`rse.batched.BatchedDDPG` batch."""
+    return getattr(config, "learner", "sb3") == "batched" and not variant.behaviour_cloning
+
+
+def train_ddpg_agents(
+    config: ExperimentConfig,
+    store: ResultsStore,
+    runs: Sequence[tuple[RewardVariant | None, int]],
+    total_steps: int,
+    progress: bool = True,
+):
+    """Train one DDPG agent per ``(variant, seed)`` (``None``: the env's dense reward, as
+    the expert) together in one :class:`rse.batched.BatchedDDPG`, each in its own env
+    with its own reward, and evaluate each on the task's measure at the start and every
+    ``eval_every_episodes`` of its episodes, as :class:`rse.training.EvalCurveCallback`
+    does for SB3.
+
+    Returns:
+        ``(agent, rows)``: the trained agents and, per run, the curve rows
+        ``(episode, timesteps, measure)``.
+    """
+    from rse.batched import AgentRewards, BatchedDDPG, evaluate_agents, run_agents
+
+    envs = [make_env(config, v) for v, _ in runs]
+    eval_envs = [make_env(config) for _ in runs]
+    shared: dict[str, tuple] = {}  # one reward object per variant: one model call per step
+
+    def reward_of(v: RewardVariant | None) -> tuple | None:
+        if v is None or v.model is None:
+            return None
+        if v.name not in shared:
+            term = "action_cost" if v.env_term else None
+            shared[v.name] = (estimated_reward(config, store, v), term, config.position_key)
+        return shared[v.name]
+
+    seeds = [s for _, s in runs]
+    space = envs[0].action_space
+    agent = BatchedDDPG(envs[0].observation_space.shape[0], space.shape[0], config.ddpg, seeds)
+    rows: list[list[tuple[int, int, float]]] = [[] for _ in runs]
+    episodes = np.zeros(len(runs), dtype=int)
+
+    def record(which: Sequence[int], steps: int) -> None:
+        values = evaluate_agents(
+            agent,
+            which,
+            [eval_envs[i] for i in which],
+            config.eval_seeds,
+            config.measure,
+            config.measure_reduce,
+        ).mean(1)
+        for i, v in zip(which, values):
+            rows[i].append((int(episodes[i]), steps, float(v)))
+
+    def on_episode_end(which: np.ndarray, steps: int) -> None:
+        episodes[which] += 1
+        due = [int(i) for i in which if episodes[i] % config.eval_every_episodes == 0]
+        if due:
+            record(due, steps)
+
+    record(range(len(runs)), 0)
+    rewards = AgentRewards([reward_of(v) for v, _ in runs])
+    run_agents(agent, envs, seeds, total_steps, rewards, on_episode_end, progress)
+    for env in envs + eval_envs:
+        env.close()
+    return agent, rows
+
+
+def train_batch(
+    config: ExperimentConfig,
+    store: ResultsStore,
+    runs: Sequence[tuple[RewardVariant, int]],
+    progress: bool = True,
+) -> list[str]:
+    """Train the unfinished of ``runs`` as one batch (:func:`train_ddpg_agents`). Every
+    run's folder is written under its temporary name while the batch trains, and all
+    are stored at the batch's end, when every run of it finishes (they share one
+    budget); a batch killed mid-way leaves none of them finished, and the next call
+    redoes them. The provenance's wall time is the batch's, for all its runs; the
+    result's ``batch`` says how many shared it."""
+    runs = [(v, s) for v, s in runs if not store.is_done(run_name(v, s))]
+    if not runs:
+        return []
+    torch.set_num_threads(1)
+    expert_result = store.result("expert")
+    names = [run_name(v, s) for v, s in runs]
+    extras = {"learner": learner_name(config), "batch": len(runs)}
+    with contextlib.ExitStack() as stack:
+        tmps = [stack.enter_context(store.writing(n)) for n in names]
+        _, rows = train_ddpg_agents(config, store, runs, config.agent_steps_total, progress)
+        for (v, s), tmp, r in zip(runs, tmps, rows):
+            store.finish(tmp, run_result(config, expert_result, v, s, r, extras))
+    return names
+
+
+def run_name(variant: RewardVariant, seed: int) -> str:
+    """The store name of one curve: ``<variant>/seed-<seed>``."""
+    return f"{variant.name}/seed-{seed}"
 
 
 def estimated_reward(
@@ -532,10 +752,37 @@ def estimated_reward(
     )
 
 
-def _train_variant_job(args: tuple) -> str:
-    config, root, profile, variant, seed = args
-    train_variant(config, store_for(config, profile, root), variant, seed, progress=False)
-    return f"{variant.name}/seed-{seed}"
+def _train_task(
+    config: ExperimentConfig, store: ResultsStore, runs: list, batched: bool, progress: bool
+) -> list[str]:
+    """One run, or one batch of runs (:func:`train_batch`); the names it stored."""
+    if batched:
+        return train_batch(config, store, runs, progress)
+    ((variant, seed),) = runs
+    train_variant(config, store, variant, seed, progress)
+    return [run_name(variant, seed)]
+
+
+def _job(args: tuple) -> list[str]:
+    config, root, profile, runs, batched = args
+    return _train_task(config, store_for(config, profile, root), runs, batched, progress=False)
+
+
+def batches(
+    runs: Sequence[tuple[RewardVariant, int]], jobs: int, max_agents: int, agent_bytes: int
+) -> list[list[tuple[RewardVariant, int]]]:
+    """Split runs (in order) into batches of near-equal size: as few as keep each at
+    most ``max_agents`` agents and within a share of the machine's memory (half of it
+    over ``jobs`` processes at ``agent_bytes`` per agent), in a multiple of ``jobs`` so
+    the processes finish together."""
+    if not runs:
+        return []
+    memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    fit = max(1, min(max_agents, int(memory / 2 / max(jobs, 1) // max(agent_bytes, 1))))
+    n = -(-len(runs) // fit)
+    n = min(len(runs), -(-n // jobs) * jobs)
+    size = -(-len(runs) // n)
+    return [list(runs[i : i + size]) for i in range(0, len(runs), size)]
 
 
 def run_experiment(
@@ -549,28 +796,43 @@ def run_experiment(
 ) -> ResultsStore:
     """Every step of the figure; finished steps are skipped, interrupted ones redone.
 
+    DDPG runs train in batches of :class:`rse.batched.BatchedDDPG` agents when the
+    config's ``learner`` is ``"batched"`` (:func:`batches`); every other run alone.
+
     Args:
-        jobs: agent runs trained in parallel processes (one torch thread each).
+        seeds: the seeds of the curves (e.g. ``range(5)``).
+        jobs: runs or batches trained in parallel processes (one torch thread each).
     """
     store = store_for(config, profile, results)
     expert, _ = ensure_expert(config, store, progress)
     demos = ensure_demos(config, store, expert, progress)
     for spec in config.state_models:
         ensure_state_model(config, store, spec, demos, progress)
+    ensure_reward_check(config, store, expert, progress)
     # seed by seed, so that a profile cut short has every curve of its first seeds
-    todo = [
-        (v, s) for s in seeds for v in config.variants if not store.is_done(f"{v.name}/seed-{s}")
-    ]
+    todo = [(v, s) for s in seeds for v in config.variants if not store.is_done(run_name(v, s))]
     log(f"{store.dir}: {len(todo)} of {len(config.variants) * len(seeds)} runs to train")
+    tasks = [([r], False) for r in todo if not uses_batched_learner(config, r[0])]
+    batchable = [r for r in todo if uses_batched_learner(config, r[0])]
+    if batchable:
+        from rse.batched import ReplayBuffers
+
+        env = make_env(config)
+        per_agent = ReplayBuffers.bytes_per_agent(
+            config.ddpg.buffer_size, env.observation_space.shape[0], env.action_space.shape[0]
+        )
+        env.close()
+        groups = batches(batchable, jobs, config.batch_agents, per_agent)
+        log(f"  {len(batchable)} DDPG runs in {len(groups)} batches of {len(groups[0])} agents")
+        tasks = [(g, True) for g in groups] + tasks
     if jobs <= 1:
-        for v, s in todo:
-            train_variant(config, store, v, s, progress)
-            log(f"done {v.name}/seed-{s}")
+        for runs, batched in tasks:
+            log(f"done {', '.join(_train_task(config, store, runs, batched, progress))}")
     else:
         with ProcessPoolExecutor(jobs, mp_context=get_context("spawn")) as pool:
-            args = [(config, str(results), profile, v, s) for v, s in todo]
-            for name in pool.map(_train_variant_job, args):
-                log(f"done {name}")
+            args = [(config, str(results), profile, runs, b) for runs, b in tasks]
+            for names in pool.map(_job, args):
+                log(f"done {', '.join(names)}")
     return store
 
 

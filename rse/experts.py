@@ -236,3 +236,80 @@ def play_mario(player: MarioRunner, video: str | None = None, max_frames: int = 
     finally:
         env.close()
     return last
+
+
+def record_episodes(
+    make_env,
+    policy,
+    seeds,
+    max_steps: int,
+    position_key: str | None = None,
+    batch: int = 50,
+    source: str = "expert rollouts",
+    progress: bool = False,
+    stop=None,
+):
+    """Record one episode of ``policy`` per reset seed as :class:`rse.Demos`.
+
+    ``batch`` envs step together so the policy is called once per step for all of them
+    (on the observations ``(n, *obs_shape)``, or on the ``info`` dicts for a scripted
+    expert with ``uses_info``; a policy with ``reset(n)`` is reset at each batch's
+    start). An episode ends when its env terminates or truncates, after ``max_steps``,
+    or at a step whose ``info`` makes ``stop(info)`` true. States, actions (a discrete
+    action as ``(1,)``, a continuous one clipped to [-1, 1]), ``info[position_key]``
+    when given, and the seeds are kept.
+
+    Every kept state is the env's own array for that step, never a row of the buffer
+    that the policy reads (rows of a reused buffer are views: the first version of this
+    loop kept such a view as each episode's first state, which by the end held its last
+    state). ``tests/test_demos_recorded.py`` checks the result against the env: the
+    first state is ``reset(seed)``'s observation, and replaying the actions from that
+    seed gives every recorded state.
+
+    Args:
+        make_env: a function returning a fresh gymnasium env.
+    """
+    import gymnasium as gym
+    from tqdm.auto import tqdm
+
+    from rse.demos import Demos
+
+    seeds = [int(s) for s in seeds]
+    states, actions, positions = [], [], []
+    uses_info = getattr(policy, "uses_info", False)
+    envs = [make_env() for _ in range(min(batch, len(seeds)))]
+    discrete = isinstance(envs[0].action_space, gym.spaces.Discrete)
+    for start in tqdm(range(0, len(seeds), batch), desc="demos", disable=not progress, leave=False):
+        chunk = seeds[start : start + batch]
+        if hasattr(policy, "reset"):
+            policy.reset(len(chunk))
+        resets = [env.reset(seed=s) for env, s in zip(envs, chunk)]
+        ep_s = [[o] for o, _ in resets]
+        ep_a: list[list[np.ndarray]] = [[] for _ in chunk]
+        ep_p = [[i[position_key]] if position_key else [] for _, i in resets]
+        obs = np.stack([o for o, _ in resets])  # the policy's input, rewritten every step
+        infos = [i for _, i in resets]
+        active = np.ones(len(chunk), dtype=bool)
+        for _ in range(max_steps):
+            act = policy(infos) if uses_info else policy(obs)
+            for i, env in enumerate(envs[: len(chunk)]):
+                if not active[i]:
+                    continue
+                a = act[i] if discrete else np.clip(act[i], -1, 1)
+                o, _, terminated, truncated, info = env.step(a)
+                ep_s[i].append(o)
+                ep_a[i].append(np.atleast_1d(np.array(a, dtype=np.float32)))
+                if position_key:
+                    ep_p[i].append(info[position_key])
+                obs[i], infos[i] = o, info
+                active[i] = not (terminated or truncated or (stop is not None and stop(info)))
+            if not active.any():
+                break
+        states += [np.stack(x) for x in ep_s]
+        actions += [np.stack(x) for x in ep_a]
+        positions += [np.stack(x) for x in ep_p] if position_key else []
+    for env in envs:
+        env.close()
+    return Demos.from_trajectories(
+        states, actions, source=source, positions=positions if position_key else None, seeds=seeds
+    )

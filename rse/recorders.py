@@ -81,7 +81,7 @@ def record_mover(
         pygame.K_UP: (0, 1),
         pygame.K_DOWN: (0, -1),
     }
-    states, actions, quit_ = [], [], False
+    states, actions, seeds, quit_ = [], [], [], False
     for episode in range(episodes):
         obs, _ = env.reset(seed=seed + episode)
         ep_s, ep_a = [obs], []
@@ -113,13 +113,14 @@ def record_mover(
         if len(ep_s) >= 2:
             states.append(np.stack(ep_s))
             actions.append(np.stack(ep_a))
+            seeds.append(seed + episode)
         if quit_:
             break
     pygame.quit()
     env.close()
     if not states:
         return None
-    demos = Demos.from_trajectories(states, actions, source="recorded by a person")
+    demos = Demos.from_trajectories(states, actions, source="recorded by a person", seeds=seeds)
     demos.save(out)
     return demos
 
@@ -143,7 +144,7 @@ def record_flappy(
 
     env = gym.make("rse/FlappyBird-v0", render_mode="rgb_array")
     pygame, screen, clock = _window((SCREEN_WIDTH, SCREEN_HEIGHT), "rse: space flaps")
-    states, actions, positions, quit_ = [], [], [], False
+    states, actions, positions, seeds, quit_ = [], [], [], [], False
     for episode in range(episodes):
         obs, info = env.reset(seed=seed + episode)
         ep_s, ep_a, ep_p = [obs], [], [info["bird_position"]]
@@ -169,6 +170,7 @@ def record_flappy(
             states.append(np.stack(ep_s))
             actions.append(np.array(ep_a, dtype=np.float32))
             positions.append(np.stack(ep_p))
+            seeds.append(seed + episode)
         if quit_:
             break
     pygame.quit()
@@ -176,7 +178,7 @@ def record_flappy(
     if not states:
         return None
     demos = Demos.from_trajectories(
-        states, actions, source="recorded by a person", positions=positions
+        states, actions, source="recorded by a person", positions=positions, seeds=seeds
     )
     demos.save(out)
     return demos

@@ -1,5 +1,7 @@
-"""Every reward of the paper in one place, and the wrappers that put a learned one in
-place of the environment's."""
+"""The estimated rewards of the paper (eq. 3, 5, 8-28: ψ of a state model's error) and
+the wrappers that put one in place of the environment's. The hand-designed rewards live
+with their environments (eq. 6-7 in ``rse.envs.reacher``, eq. 18 in ``rse.envs.mover``,
+eq. 21 in ``rse.envs.flappy``, eq. 23-25 in ``rse.envs.mario``)."""
 
 from __future__ import annotations
 
@@ -11,26 +13,6 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from rse.models.base import StateModel
-
-# -- hand-designed rewards (§4.1.1) ---------------------------------------------------
-
-
-def action_cost(action: np.ndarray, weight: float) -> np.ndarray:
-    """``r_env = −w‖a‖₂`` (§4.1.1 with w = 1; see ``rse.envs.reacher.ACTION_COST_WEIGHT``),
-    ``(..., act_dim)`` → ``(...)``."""
-    return -weight * np.linalg.norm(np.asarray(action, dtype=np.float64), axis=-1)
-
-
-def dense_reward(distance: np.ndarray, action: np.ndarray, weight: float) -> np.ndarray:
-    """Eq. 6: ``−‖p_ee − p_tgt‖ + r_env``."""
-    return -np.asarray(distance) + action_cost(action, weight)
-
-
-def sparse_reward(
-    distance: np.ndarray, action: np.ndarray, weight: float, alpha: float = 100.0
-) -> np.ndarray:
-    """Eq. 7: ``−tanh(α‖p_ee − p_tgt‖) + r_env`` (α = 100)."""
-    return -np.tanh(alpha * np.asarray(distance)) + action_cost(action, weight)
 
 
 def normalized_score(value: np.ndarray, worst: float, best: float) -> np.ndarray:

@@ -48,8 +48,20 @@ def init_final_layers(model: DDPG, bound: float) -> None:
     policy.critic_target.load_state_dict(policy.critic.state_dict())
 
 
-def make_ddpg(env: VecEnv | gym.Env, settings: DDPGSettings, seed: int) -> DDPG:
-    """A DDPG agent with tanh actor output (SB3's default for DDPG) and OU noise."""
+def fast_numerics(enabled: bool = True) -> dict:
+    """Flush denormal floats to zero in this process (Adam's moments of dead ReLU units
+    turn subnormal after a few hundred updates and halve the speed) and return the
+    ``optimizer_kwargs`` of a fused Adam: the same arithmetic, measured faster
+    (``benchmarks/throughput.py``)."""
+    if enabled:
+        torch.set_flush_denormal(True)
+        return {"fused": True}
+    return {}
+
+
+def make_ddpg(env: VecEnv | gym.Env, settings: DDPGSettings, seed: int, fast: bool = True) -> DDPG:
+    """A DDPG agent with tanh actor output (SB3's default for DDPG) and OU noise;
+    ``fast``: see :func:`fast_numerics`."""
     n_actions = int(np.prod(env.action_space.shape))
     noise = OrnsteinUhlenbeckActionNoise(
         mean=np.zeros(n_actions),
@@ -68,7 +80,10 @@ def make_ddpg(env: VecEnv | gym.Env, settings: DDPGSettings, seed: int) -> DDPG:
         train_freq=settings.train_freq,
         gradient_steps=settings.gradient_steps,
         action_noise=noise,
-        policy_kwargs={"net_arch": list(settings.net_arch)},
+        policy_kwargs={
+            "net_arch": list(settings.net_arch),
+            "optimizer_kwargs": fast_numerics(fast),
+        },
         seed=seed,
         device="cpu",
         verbose=0,
@@ -94,11 +109,46 @@ class DQNSettings:
     exploration_final_eps: float = 1e-4  # Lau (2017)
     exploration_fraction: float = 0.5  # not in the paper (Lau: over 2M frames)
     train_freq: int = 1  # Lau (2017): a gradient step every frame
+    loss: str = "mse"  # §6.4: mean squared error; "huber": SB3's Huber loss (ablation)
+
+
+class _HuberAsMSE:
+    """``torch.nn.functional`` as SB3's DQN module sees it, with its Huber loss replaced
+    by the squared error (everything else passed through)."""
+
+    def __getattr__(self, name: str):
+        if name == "smooth_l1_loss":
+            return torch.nn.functional.mse_loss
+        return getattr(torch.nn.functional, name)
+
+
+class MSEDQN(DQN):
+    """SB3's DQN with the mean squared TD error of §6.4 in place of its Huber loss: the
+    same ``train``, with the one loss call it makes swapped (tested against a
+    hand-computed update)."""
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        import stable_baselines3.dqn.dqn as sb3_dqn
+
+        functional = sb3_dqn.F
+        sb3_dqn.F = _HuberAsMSE()
+        try:
+            super().train(gradient_steps, batch_size)
+        finally:
+            sb3_dqn.F = functional
+
+
+#: DQNSettings.loss → the DQN class that minimizes it
+DQN_LOSSES: dict[str, type[DQN]] = {"mse": MSEDQN, "huber": DQN}
 
 
 def make_dqn(env: VecEnv | gym.Env, settings: DQNSettings, seed: int) -> DQN:
-    """An SB3 DQN with the network of §6.4 and Adam (SB3's default optimizer)."""
-    return DQN(
+    """An SB3 DQN with the network of §6.4, Adam (SB3's default optimizer) and the loss
+    of ``settings.loss`` (:data:`DQN_LOSSES`), with the flush-to-zero and fused Adam of
+    :func:`fast_numerics`."""
+    if settings.loss not in DQN_LOSSES:
+        raise ValueError(f"unknown DQN loss {settings.loss!r}; known: {', '.join(DQN_LOSSES)}")
+    return DQN_LOSSES[settings.loss](
         "CnnPolicy",
         env,
         learning_rate=settings.learning_rate,
@@ -111,6 +161,7 @@ def make_dqn(env: VecEnv | gym.Env, settings: DQNSettings, seed: int) -> DQN:
         exploration_initial_eps=settings.exploration_initial_eps,
         exploration_final_eps=settings.exploration_final_eps,
         exploration_fraction=settings.exploration_fraction,
+        policy_kwargs={"optimizer_kwargs": fast_numerics()},
         seed=seed,
         device="cpu",
         verbose=0,
@@ -155,7 +206,8 @@ class A2CSettings:
 
 
 def make_a2c(env: VecEnv, settings: A2CSettings, seed: int) -> A2C:
-    """An SB3 A2C on :class:`PathakCNN` features, optimized by Adam as Pathak's A3C."""
+    """An SB3 A2C on :class:`PathakCNN` features, optimized by Adam as Pathak's A3C, with
+    the flush-to-zero and fused Adam of :func:`fast_numerics`."""
     return A2C(
         "CnnPolicy",
         env,
@@ -168,6 +220,7 @@ def make_a2c(env: VecEnv, settings: A2CSettings, seed: int) -> A2C:
         policy_kwargs={
             "features_extractor_class": PathakCNN,
             "optimizer_class": torch.optim.Adam,
+            "optimizer_kwargs": fast_numerics(),
         },
         seed=seed,
         device="cpu",

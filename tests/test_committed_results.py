@@ -1,5 +1,6 @@
 """The committed `default` results: complete, produced by committed code, and found by
-the current config (a changed hyperparameter changes the store folder, and this fails)."""
+the current config (a changed hyperparameter changes the store folder, and this fails);
+no store of an older config is shipped beside them."""
 
 from __future__ import annotations
 
@@ -8,34 +9,67 @@ import json
 import pytest
 
 from rse import experiments as ex
+from rse.configs import CONFIGS
 
-#: Experiments whose `default` runs are committed (the book shows them).
-COMMITTED = ["reacher_fixed", "mover", "reacher_random", "flappy", "mario"]
-SEEDS = range(3)
-#: Provenance known to name no clean commit, and why (the book says so too).
-KNOWN = {
-    ("reacher_fixed", "demos"): "written before provenance took the commit at import: it "
-    "took the one at the end of the step, while rse/ had uncommitted edits",
+#: Experiments whose `default` runs are committed (the book shows them), and their seeds.
+COMMITTED = {"mario": range(3)}
+#: Experiments whose `default` results are being regenerated, and why: their store may
+#: hold some finished runs (checked as the others), or none yet.
+REGENERATING = {
+    "reacher_fixed": "demonstrations recorder fixed (rse.configs.RECORDER_VERSION 2)",
+    "reacher_random": "demonstrations recorder fixed (rse.configs.RECORDER_VERSION 2)",
+    "mover": "demonstrations recorder fixed (rse.configs.RECORDER_VERSION 2)",
+    "flappy": "demonstrations recorder fixed (rse.configs.RECORDER_VERSION 2)",
 }
 
 
-@pytest.mark.parametrize("experiment", COMMITTED)
-def test_default_results_are_complete(experiment):
-    config = ex.make_config(experiment, "default")
-    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
-    names = [
+def test_every_experiment_is_accounted_for():
+    assert set(COMMITTED) | set(REGENERATING) == set(CONFIGS)
+    assert not set(COMMITTED) & set(REGENERATING)
+
+
+def _names(config, seeds):
+    return [
         "expert",
         "demos",
         *(f"models/{m.name}" for m in config.state_models),
-        *ex.run_names(config, SEEDS),
+        *ex.run_names(config, seeds),
     ]
+
+
+def _check_finished(experiment, store, names):
+    for name in names:
+        if not store.is_done(name):
+            continue
+        prov = json.loads((store.path(name) / "provenance.json").read_text())
+        assert len(prov["git_commit"]) == 40, f"{experiment} {name} was run from uncommitted code"
+
+
+@pytest.mark.parametrize("experiment", sorted(CONFIGS))
+def test_only_the_current_store_is_committed(experiment):
+    config = ex.make_config(experiment, "default")
+    current = ex.store_for(config, "default", ex.DEFAULT_RESULTS).dir.name
+    found = [p.name for p in (ex.DEFAULT_RESULTS / experiment).glob("default-*")]
+    assert set(found) <= {current}, f"{experiment}: stale stores {sorted(set(found) - {current})}"
+
+
+@pytest.mark.parametrize("experiment", sorted(COMMITTED))
+def test_default_results_are_complete(experiment):
+    config = ex.make_config(experiment, "default")
+    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+    seeds = COMMITTED[experiment]
+    names = _names(config, seeds)
     missing = [n for n in names if not store.is_done(n)]
     assert not missing, f"{store.dir}: not finished: {missing}"
-    for name in names:
-        prov = json.loads((store.path(name) / "provenance.json").read_text())
-        if (experiment, name) not in KNOWN:
-            assert len(prov["git_commit"]) == 40, f"{name} was run from uncommitted code"
-    for name in ex.run_names(config, SEEDS):
+    _check_finished(experiment, store, names)
+    for name in ex.run_names(config, seeds):
         result = store.result(name)
         assert len(result["score"]) == len(result["episode"]) >= 2
         assert result["timesteps"][-1] == config.agent_steps_total
+
+
+@pytest.mark.parametrize("experiment", sorted(REGENERATING))
+def test_regenerated_runs_so_far_are_from_committed_code(experiment):
+    config = ex.make_config(experiment, "default")
+    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+    _check_finished(experiment, store, _names(config, range(10)))

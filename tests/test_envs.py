@@ -132,3 +132,24 @@ def test_random_target_reacher_draws_targets_and_drops_relative_position():
     assert info["distance"] == pytest.approx(
         np.linalg.norm(info["p_ee"] - env.unwrapped.target), abs=1e-9
     )
+
+
+def test_sparse_alpha_is_the_configs():
+    """α of eq. 7 reaches the env from the config: a different α, a different reward."""
+    import dataclasses
+
+    from rse import experiments as ex
+    from rse.configs import make_config
+
+    config = make_config("reacher_fixed", "smoke")
+    sparse = next(v for v in config.variants if v.name == "sparse")
+    rewards = []
+    for alpha in (100.0, 10.0):
+        env = ex.make_env(dataclasses.replace(config, alpha=alpha), sparse)
+        env.reset(seed=0)
+        _, r, *_ = env.step(np.zeros(2, np.float32))
+        distance = env.unwrapped._info(0.0)["distance"]
+        assert r == pytest.approx(-np.tanh(alpha * distance))
+        rewards.append(r)
+        env.close()
+    assert rewards[0] != pytest.approx(rewards[1])

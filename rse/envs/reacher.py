@@ -8,8 +8,6 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from rse.rewards import action_cost, dense_reward, sparse_reward
-
 #: Lengths of the two links (paper §4.1; pybullet's ``mjcf/reacher.xml``).
 LINK_LENGTHS = (0.1, 0.11)
 #: Joint-angle change per unit action, dθ = 0.05·a (paper §4.1).
@@ -27,6 +25,27 @@ ACTION_COST_WEIGHT = 0.05
 FIXED_TARGET = (0.1, 0.1)
 #: Largest end-effector distance to the fixed target: the arm's reach plus |p_tgt|.
 MAX_DISTANCE = sum(LINK_LENGTHS) + float(np.hypot(*FIXED_TARGET))
+
+# -- the hand-designed rewards of §4.1.1 ------------------------------------------------
+
+
+def action_cost(action: np.ndarray, weight: float) -> np.ndarray:
+    """``r_env = −w‖a‖₂`` (§4.1.1 with w = 1; see :data:`ACTION_COST_WEIGHT`),
+    ``(..., act_dim)`` → ``(...)``."""
+    return -weight * np.linalg.norm(np.asarray(action, dtype=np.float64), axis=-1)
+
+
+def dense_reward(distance: np.ndarray, action: np.ndarray, weight: float) -> np.ndarray:
+    """Eq. 6: ``−‖p_ee − p_tgt‖ + r_env``."""
+    return -np.asarray(distance) + action_cost(action, weight)
+
+
+def sparse_reward(
+    distance: np.ndarray, action: np.ndarray, weight: float, alpha: float = SPARSE_ALPHA
+) -> np.ndarray:
+    """Eq. 7: ``−tanh(α‖p_ee − p_tgt‖) + r_env`` (the paper's α = 100)."""
+    return -np.tanh(alpha * np.asarray(distance)) + action_cost(action, weight)
+
 
 _ARM_JOINTS = (0, 2)  # joint0 (shoulder) and joint1 (elbow) of the arm body
 _FINGERTIP_LINK = 4
@@ -100,6 +119,7 @@ class ReacherFixedEnv(gym.Env):
 
     ## Arguments
     ``reward``: ``"dense"`` or ``"sparse"``. ``action_cost_weight``: ``w`` above.
+    ``sparse_alpha``: α of the sparse reward (eq. 7; the paper's 100).
     ``render_mode``: ``None`` or ``"rgb_array"``.
     """
 
@@ -110,12 +130,16 @@ class ReacherFixedEnv(gym.Env):
         reward: str = "dense",
         action_cost_weight: float = ACTION_COST_WEIGHT,
         render_mode: str | None = None,
+        sparse_alpha: float = SPARSE_ALPHA,
     ) -> None:
         if reward not in ("dense", "sparse"):
             raise ValueError(f"reward must be 'dense' or 'sparse', got {reward!r}")
         if not action_cost_weight >= 0:
             raise ValueError(f"action_cost_weight must be >= 0, got {action_cost_weight!r}")
         self.action_cost_weight = float(action_cost_weight)
+        if not sparse_alpha > 0:
+            raise ValueError(f"sparse_alpha must be > 0, got {sparse_alpha!r}")
+        self.sparse_alpha = float(sparse_alpha)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.reward_kind = reward
@@ -210,7 +234,7 @@ class ReacherFixedEnv(gym.Env):
         if self.reward_kind == "dense":
             reward = dense_reward(info["distance"], a, self.action_cost_weight)
         else:
-            reward = sparse_reward(info["distance"], a, self.action_cost_weight, SPARSE_ALPHA)
+            reward = sparse_reward(info["distance"], a, self.action_cost_weight, self.sparse_alpha)
         return self._state(), float(reward), False, False, info
 
     def render(self) -> np.ndarray | None:

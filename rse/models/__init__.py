@@ -34,6 +34,7 @@ STATE_MODELS: dict[str, tuple[type[StateModel], dict[str, Any]]] = {
             "batch_size": 16,  # not in the paper: as the GM
             "epochs": 50,  # not in the paper: as the GM
             "learning_rate": 1e-3,  # not in the paper
+            "residual": False,  # §3.2.2: h(s_t) predicts s_{t+1}; True: s_t + h(s_t)
         },
     ),
     "fm": (
@@ -43,6 +44,7 @@ STATE_MODELS: dict[str, tuple[type[StateModel], dict[str, Any]]] = {
             "batch_size": 16,
             "epochs": 50,
             "learning_rate": 1e-3,
+            "residual": False,  # eq. 17: f(s_t, a_t) predicts s_{t+1}
         },
     ),
     "lstm": (
@@ -57,6 +59,7 @@ STATE_MODELS: dict[str, tuple[type[StateModel], dict[str, Any]]] = {
             "batch_size": 16,
             "epochs": 50,
             "learning_rate": 1e-3,
+            "residual": False,  # eq. 16, 19, 20: the LSTM predicts s_{t+1} (or s'_{t+1})
         },
     ),
     "cnn_lstm": (
@@ -78,6 +81,9 @@ STATE_MODELS: dict[str, tuple[type[StateModel], dict[str, Any]]] = {
             "batch_size": 8,  # §4.4
             "epochs": 50,  # §4.4
             "learning_rate": 1e-3,  # not in the paper
+            # §4.4 has "a final layer to reconstruct the image"; the committed Mario model
+            # predicts the last frame plus a change (True) and is not yet remeasured
+            "residual": True,
         },
     ),
 }

@@ -60,17 +60,28 @@ class StateModel(nn.Module):
         return (self.in_dim,)
 
     def anchor(self, x: torch.Tensor) -> torch.Tensor | None:
-        """What the prediction is relative to: ``None`` for a GM; for a next-state
-        predictor the current state (its predicted part), so the network learns the
-        change ``s_{t+1} − s_t`` and the prediction is still ``s_{t+1}``."""
+        """What a residual predictor's output is relative to: ``None`` for a GM; for a
+        next-state predictor the current state (its predicted part)."""
         return None
+
+    @property
+    def residual(self) -> bool:
+        """Whether the network predicts the change ``s_{t+1} − s_t`` and the prediction is
+        ``s_t`` plus it (hyperparameter ``residual``), or ``s_{t+1}`` outright, as the
+        paper's predictors do (§3.2.2, §4.4). A model saved before the option existed
+        was residual."""
+        has_anchor = type(self).anchor is not StateModel.anchor
+        return has_anchor and bool(self.hyper.get("residual", True))
+
+    def _base(self, x: torch.Tensor) -> torch.Tensor | None:
+        return self.anchor(x) if self.residual else None
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Prediction in environment units from raw inputs ``(B, *input_shape)``; keeps
         gradients."""
         z = (x - self.in_mean) / self.in_std
         out = self.out_mean + self.out_std * self.network(z)
-        base = self.anchor(x)
+        base = self._base(x)
         return out if base is None else base + out
 
     @torch.no_grad()
@@ -105,7 +116,10 @@ class StateModel(nn.Module):
         progress: bool = True,
     ) -> list[float]:
         """Minimize the mean squared error in environment units (eq. 2 / eq. 4 with a
-        Gaussian likelihood) with Adam. Sets the normalization from ``x`` and ``y``.
+        Gaussian likelihood) with Adam. Sets the normalization from ``x`` and ``y``:
+        inputs are standardized per dimension; the network's output is de-standardized
+        by the mean and spread of what it predicts (``s_{t+1}``, or the change
+        ``s_{t+1} − s_t`` for a :attr:`residual` model).
 
         Returns:
             The mean training loss of every epoch.
@@ -117,7 +131,7 @@ class StateModel(nn.Module):
         flat = xt.reshape(-1, self.in_dim)
         self.in_mean.copy_(flat.mean(0))
         self.in_std.copy_(flat.std(0).clamp_min(1e-6))
-        base = self.anchor(xt)
+        base = self._base(xt)
         rel = yt if base is None else yt - base
         self.out_mean.copy_(rel.mean(0))
         self.out_std.copy_(rel.std(0).clamp_min(1e-6))

@@ -1,10 +1,10 @@
 """Temporal sequence prediction models of paper §3.2.2: next state from the current state
 (NS), from a finite history (LSTM), or from the state and the action (FM).
 
-Each predicts ``s_{t+1}`` as ``s_t`` plus a learned change (``StateModel.anchor``): the
-same function as predicting ``s_{t+1}`` outright, but the network then models only what
-the state does next, which a few epochs can learn to the precision a sharp reward needs
-(the mover's σ = 0.005)."""
+Each predicts ``s_{t+1}`` outright, as the paper's (``residual=False``, the default), or
+as ``s_t`` plus a learned change (``residual=True``, our ablation: the same function, but
+an under-trained network then falls back to "no change", which is what standing still
+produces; see ``StateModel.residual``)."""
 
 from __future__ import annotations
 
