@@ -124,7 +124,8 @@ plt.show()
 # the demonstrations most.
 
 # %%
-display(Markdown(ex.reward_check_table(config, demos, store)))
+check = ex.ensure_reward_check(config, store, expert)
+display(Markdown(ex.stored_reward_check_table(config, check)))
 
 # %% [markdown]
 # ## The agents

@@ -137,7 +137,8 @@ plt.show()
 # match) and on a random policy's: mean and range per reward.
 
 # %%
-display(Markdown(ex.reward_check_table(config, demos, store)))
+check = ex.ensure_reward_check(config, store, guide)
+display(Markdown(ex.stored_reward_check_table(config, check)))
 
 # %% [markdown]
 # ## The agents

@@ -183,7 +183,8 @@ plt.show()
 # random policy's and on never flapping (the bird falls to the ground).
 
 # %%
-display(Markdown(ex.reward_check_table(config, demos, store)))
+check = ex.ensure_reward_check(config, store, expert)
+display(Markdown(ex.stored_reward_check_table(config, check)))
 
 # %% [markdown]
 # And on two scripted policies that ignore the pipes: one that hovers near the height

@@ -1054,6 +1054,32 @@ def headline(
     }
 
 
+def stored_reward_check_table(config: ExperimentConfig, check: dict[str, Any]) -> str:
+    """Markdown of the stored reward check (:func:`ensure_reward_check`): per estimated
+    reward, the mean per-step reward [95% interval] on each policy's episodes, and
+    whether the held-out expert comes first; where it does not, the row says that an
+    agent's failure on that reward is the reward's."""
+    seeds = check["seeds"]
+    n = {k: len(v) for k, v in seeds.items()}
+    rows = [
+        f"| reward | held-out expert ({n['expert']} episodes) | its moving phase | "
+        f"random policy ({n['random']}) | standing still ({n['still']}) | expert first? |",
+        "|---|---|---|---|---|---|",
+    ]
+    for v in config.variants:
+        cells = check["rewards"].get(v.name)
+        if cells is None:
+            continue
+
+        def fmt(c: dict[str, Any]) -> str:
+            return f"{c['mean']:.3g} [{c['low']:.3g}, {c['high']:.3g}]"
+
+        first = "yes" if cells["expert_first"] else "**no**: a failure here is the reward's"
+        row = [fmt(cells[k]) for k in ("expert", "expert_moving", "random", "still")]
+        rows.append(f"| {v.label} | " + " | ".join(row) + f" | {first} |")
+    return "\n".join(rows)
+
+
 def reward_check_table(config: ExperimentConfig, demos: Demos, store: ResultsStore) -> str:
     """Markdown: every estimated reward of ``config.variants`` on the demonstrations'
     transitions, on a uniformly random policy's and on standing still (action 0; in
