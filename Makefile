@@ -27,7 +27,7 @@ venv: .venv/.installed
 # skipped, so this is a no-op on a fresh clone with the committed results).
 results: venv
 	@for e in $(EXPERIMENTS); do \
-	  $(PY) -m rse run $$e --profile default --seeds $(SEEDS) --jobs $(JOBS) || exit 1; \
+	  $(PY) -m rse run $$e --profile default $(if $(SEEDS),--seeds $(SEEDS)) --jobs $(JOBS) || exit 1; \
 	done
 
 # Execute every notebook at the default profile, then build the HTML book offline.
@@ -37,9 +37,12 @@ book: results
 	  name=$$(basename $$nb .py); \
 	  .venv/bin/jupytext --quiet --to ipynb --output book/_executed/$$name.src.ipynb $$nb && \
 	  $(PY) -m papermill -k python3 --cwd . book/_executed/$$name.src.ipynb book/_executed/$$name.ipynb \
-	    -p profile default -p seeds $(SEEDS) -p figures_dir book/figures/$$name || exit 1; \
+	    -p profile default $(if $(SEEDS),-p seeds "$(SEEDS)") -p figures_dir book/figures/$$name || exit 1; \
 	  rm book/_executed/$$name.src.ipynb; \
 	done
+	@mkdir -p book/_generated
+	$(PY) -c "from pathlib import Path; from rse.report import experiments_table; \
+	  Path('book/_generated/experiments.md').write_text(experiments_table(Path('notebooks')))"
 	.venv/bin/jupyter-book build book -W --keep-going
 	@echo "book: book/_build/html/index.html"
 
@@ -61,4 +64,4 @@ benchmark: venv
 	$(PY) benchmarks/throughput.py
 
 clean-book:
-	rm -rf book/_build book/_executed book/figures
+	rm -rf book/_build book/_executed book/figures book/_generated

@@ -20,6 +20,7 @@ from pathlib import Path
 import torch
 
 from rse import experiments as ex
+from rse.configs import make_config
 
 COLUMNS = ("expert", "expert_moving", "random", "still")
 
@@ -46,7 +47,7 @@ def main() -> None:
     )
     args = p.parse_args()
     torch.set_num_threads(1)
-    config = ex.make_config(args.experiment, args.profile)
+    config = make_config(args.experiment, args.profile)
     forms = {config.predictor_residual: config}
     forms[not config.predictor_residual] = dataclasses.replace(
         config, predictor_residual=not config.predictor_residual
@@ -76,7 +77,8 @@ def main() -> None:
                 f"| {loss:.3g} |"
             )
         lines.append("")
-        lines.append(f"{'residual' if residual else 'direct'}: store `{store.dir}`")
+        where = store.dir.relative_to(root)
+        lines.append(f"{'residual' if residual else 'direct'}: store `{where}` under `{root.name}`")
         lines.append("")
     text = "\n".join(lines) + "\n"
     print(text)

@@ -20,7 +20,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 import rse
 from rse import EstimatedReward, EstimatedRewardWrapper, VecEstimatedReward
-from rse.training import DDPGSettings, make_ddpg, make_dqn
+from rse.agents import DDPGSettings, make_ddpg, make_dqn
 
 torch.set_num_threads(1)
 ENV = "rse/ReacherFixed-v0"
@@ -59,7 +59,7 @@ def ddpg_steps_per_s(
     steps: int, net_arch: tuple[int, ...] = (400, 300), cheap_wins: bool = False, warmup: int = 1000
 ) -> float:
     """SB3's DDPG on the fixed reacher, one agent; ``cheap_wins``: flush-to-zero and fused
-    Adam (``rse.training.make_ddpg``'s default), else SB3 as it comes. The first
+    Adam (``rse.agents.make_ddpg``'s default), else SB3 as it comes. The first
     ``warmup`` updates are not timed: Adam's moments of dead units turn subnormal only
     after a few hundred, and a shorter run would hide their cost."""
     torch.set_flush_denormal(cheap_wins)
@@ -158,8 +158,8 @@ def a2c_steps_per_s(steps: int, subprocess: bool, cnn3d_reward: bool = False) ->
     process or in subprocesses, on eq. 24 or on the 3D-CNN's reward (eq. 28)."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
+    from rse.agents import make_a2c
     from rse.configs import make_config
-    from rse.training import make_a2c
 
     config = make_config("mario", "default")
     venv = make_vec_env(

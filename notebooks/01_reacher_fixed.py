@@ -77,7 +77,7 @@
 
 # %% tags=["parameters"]
 profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
-seeds = 3  # agent seeds 0 … seeds-1
+seeds = None  # None: the seeds the book shows; or a count (0 … n-1), or a list: [3, 4, 5]
 results_dir = None  # the results store; None: data/results
 figures_dir = "figures/reacher_fixed"  # figures and headline.json go here
 jobs = 1  # agent runs trained in parallel processes
@@ -92,6 +92,7 @@ from rse import experiments as ex
 from rse.envs.reacher import FIXED_TARGET, LINK_LENGTHS, states_at_end_effector
 from rse.pages import Page
 from rse.plots import plot_curves, reward_map, show_reward_maps
+from rse.store import model_key, run_key
 
 page = Page.open("reacher_fixed", profile, seeds, results_dir, figures_dir)
 config, store = page.config, page.store
@@ -101,7 +102,7 @@ config, store = page.config, page.store
 # (`rse/configs.py`); fields marked "not in the paper" are our choices.
 
 # %%
-display(Markdown(ex.config_table(config)))
+display(Markdown(page.config_table()))
 
 # %% [markdown]
 # ## The expert and its demonstrations
@@ -160,7 +161,7 @@ plt.show()
 models = {
     spec.name: ex.ensure_state_model(config, store, spec, demos) for spec in config.state_models
 }
-ex.loss_figure(config, store)
+page.loss_figure()
 plt.show()
 
 # %% [markdown]
@@ -199,7 +200,7 @@ maps = {
     "(d) GM τ^1k": reward_map(gm_reward(models["gm_1k"]), make_states, grid, reach),
 }
 fig = show_reward_maps(maps, grid, FIXED_TARGET, shared=list(maps)[1:])
-page.caption(fig, [f"models/{m.name}" for m in config.state_models])
+page.caption(fig, [model_key(m.name) for m in config.state_models])
 page.save(fig, "fig3_reward_maps.png")
 plt.show()
 peak = {
@@ -242,7 +243,7 @@ fig, ax = plt.subplots(figsize=(6, 3.5))
 plot_curves(ax, {page.labels[k]: distance_curves[k] for k in ablation if k in distance_curves})
 ax.set(xlabel="training episode", ylabel="mean distance to target")
 ax.legend(fontsize=8)
-page.caption(fig, [f"{k}/seed-{s}" for k in ablation for s in page.seeds], seeds)
+page.caption(fig, [run_key(k, s) for k in ablation for s in page.seeds], len(page.seeds))
 page.save(fig, "ablation_action_cost.png")
 plt.show()
 

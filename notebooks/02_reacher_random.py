@@ -50,7 +50,7 @@
 
 # %% tags=["parameters"]
 profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
-seeds = 3  # agent seeds 0 … seeds-1
+seeds = None  # None: the seeds the book shows; or a count (0 … n-1), or a list: [3, 4, 5]
 results_dir = None  # the results store; None: data/results
 figures_dir = "figures/reacher_random"  # figures and headline.json go here
 jobs = 1  # agent runs trained in parallel processes
@@ -68,7 +68,7 @@ page = Page.open("reacher_random", profile, seeds, results_dir, figures_dir)
 config, store = page.config, page.store
 
 # %%
-display(Markdown(ex.config_table(config)))
+display(Markdown(page.config_table()))
 
 # %% [markdown]
 # ## The expert and its demonstrations
@@ -115,7 +115,7 @@ plt.show()
 
 # %%
 models = {s.name: ex.ensure_state_model(config, store, s, demos) for s in config.state_models}
-ex.loss_figure(config, store)
+page.loss_figure()
 plt.show()
 
 # %% [markdown]
@@ -125,7 +125,7 @@ plt.show()
 
 # %%
 check = ex.ensure_reward_check(config, store, expert)
-display(Markdown(ex.stored_reward_check_table(config, check)))
+display(Markdown(page.reward_check_table(check)))
 
 # %% [markdown]
 # ## The agents

@@ -83,7 +83,7 @@
 
 # %% tags=["parameters"]
 profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
-seeds = 3  # agent seeds 0 … seeds-1
+seeds = None  # None: the seeds the book shows; or a count (0 … n-1), or a list: [3, 4, 5]
 results_dir = None  # the results store; None: data/results
 figures_dir = "figures/flappy"  # figures and headline.json go here
 jobs = 1  # agent runs trained in parallel processes
@@ -98,12 +98,13 @@ from rse import EstimatedReward
 from rse import experiments as ex
 from rse.envs.flappy import SCREEN_HEIGHT
 from rse.pages import Page
+from rse.store import model_key
 
 page = Page.open("flappy", profile, seeds, results_dir, figures_dir)
 config, store = page.config, page.store
 
 # %%
-display(Markdown(ex.config_table(config)))
+display(Markdown(page.config_table()))
 
 # %% [markdown]
 # ## The game
@@ -147,7 +148,7 @@ print(
 # %%
 models = {s.name: ex.ensure_state_model(config, store, s, demos) for s in config.state_models}
 model = models["lstm"]
-ex.loss_figure(config, store)
+page.loss_figure()
 plt.show()
 
 # %% [markdown]
@@ -174,7 +175,7 @@ for ax, (title, d) in zip(axes, held_out.items()):
     ax.set(xlabel="frame", ylabel="y (pixels, down)", title=f"{title}: RMS error {rms:.1f} px")
     ax.invert_yaxis()
 axes[0].legend(fontsize=8)
-page.caption(fig, ["models/lstm"])
+page.caption(fig, [model_key("lstm")])
 page.save(fig, "predicted_positions.png")
 plt.show()
 
@@ -184,7 +185,7 @@ plt.show()
 
 # %%
 check = ex.ensure_reward_check(config, store, expert)
-display(Markdown(ex.stored_reward_check_table(config, check)))
+display(Markdown(page.reward_check_table(check)))
 
 # %% [markdown]
 # And on two scripted policies that ignore the pipes: one that hovers near the height

@@ -86,7 +86,7 @@
 
 # %% tags=["parameters"]
 profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
-seeds = 3  # agent seeds 0 … seeds-1
+seeds = None  # None: the seeds the book shows; or a count (0 … n-1), or a list: [3, 4, 5]
 results_dir = None  # the results store; None: data/results
 figures_dir = "figures/mario"  # figures and headline.json go here
 jobs = 1  # agent runs trained in parallel processes
@@ -102,13 +102,14 @@ from IPython.display import Markdown, display
 from rse import experiments as ex
 from rse.envs.mario import FRAME_SIZE, standing_still
 from rse.pages import Page
+from rse.store import model_key
 from rse.video import demos_from_videos
 
 page = Page.open("mario", profile, seeds, results_dir, figures_dir)
 config, store = page.config, page.store
 
 # %%
-display(Markdown(ex.config_table(config)))
+display(Markdown(page.config_table()))
 
 # %% [markdown]
 # ## The game
@@ -173,9 +174,9 @@ plt.show()
 # %%
 models = {s.name: ex.ensure_state_model(config, store, s, demos) for s in config.state_models}
 model = models["cnn3d"]
-zeta = store.result("models/cnn3d")["zeta"]
+zeta = store.result(model_key("cnn3d"))["zeta"]
 print(f"ζ calibrated on standing still: {zeta:.4f} (the paper's: 0.025)")
-ex.loss_figure(config, store)
+page.loss_figure()
 plt.show()
 
 # %% [markdown]
@@ -204,7 +205,7 @@ for row, (t, p) in enumerate(zip(picks, predicted)):
         ax.imshow(image, cmap="gray", vmin=0, vmax=1)
         ax.set(xticks=[], yticks=[], title=f"{title}" if row == 0 else "")
     axes[row, 0].set_ylabel(f"state {t}", fontsize=8)
-page.caption(fig, ["models/cnn3d"])
+page.caption(fig, [model_key("cnn3d")])
 page.save(fig, "predicted_frames.png")
 plt.show()
 
@@ -304,7 +305,7 @@ headline = page.report()
 # their mean length in agent steps.
 
 # %%
-display(Markdown(ex.episode_table(config, store, page.seeds)))
+display(Markdown(page.episode_table()))
 
 # %% [markdown]
 # ## What reproduced and what did not

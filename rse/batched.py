@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from rse.training import DDPGSettings
+from rse.agents import DDPGSettings
 
 #: the learner's name and version, recorded with every run it trains
 LEARNER = "rse.batched.BatchedDDPG 1"
@@ -438,14 +438,14 @@ def evaluate_agents(
     info_key: str,
     reduce: str,
 ) -> np.ndarray:
-    """:func:`rse.training.evaluate` for several agents at once: agent ``which[j]``'s
+    """:func:`rse.evaluation.evaluate` for several agents at once: agent ``which[j]``'s
     deterministic actor plays one episode per seed in ``envs[j]``, all of them in
     lockstep with one batched forward pass per step.
 
     Returns:
         ``(len(which), len(seeds))``: the per-episode measure.
     """
-    from rse.training import REDUCE
+    from rse.evaluation import REDUCE
 
     which = list(which)
     sub = BatchedDDPG.__new__(BatchedDDPG)  # the actors of ``which`` alone

@@ -19,9 +19,19 @@ def _parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="train every run of an experiment's figure")
     run.add_argument("experiment")
     run.add_argument("--profile", default="default")
-    run.add_argument("--seeds", type=int, default=3, help="number of seeds: 0 … N-1")
+    run.add_argument(
+        "--seeds",
+        default=None,
+        help="a count N (seeds 0 … N-1) or a list: 3,4,5 (default: the book's)",
+    )
     run.add_argument("--results", type=Path, default=None, help="results store root")
     run.add_argument("--jobs", type=int, default=1, help="agent runs in parallel processes")
+    run.add_argument(
+        "--learner",
+        choices=("batched", "sb3"),
+        default=None,
+        help="DDPG experiments: K agents per process (default) or one SB3 DDPG per run",
+    )
 
     fit = sub.add_parser("fit", help="fit a state model to a demonstrations file")
     fit.add_argument("kind")
@@ -43,19 +53,22 @@ def _parser() -> argparse.ArgumentParser:
     status = sub.add_parser("status", help="which runs are done, running, interrupted, pending")
     status.add_argument("experiment", nargs="?", default=None)
     status.add_argument("--profile", default="default")
-    status.add_argument("--seeds", type=int, default=3)
+    status.add_argument("--seeds", default=None, help="as for run")
     status.add_argument("--results", type=Path, default=None)
     return p
 
 
 def _cmd_run(args: argparse.Namespace) -> None:
     from rse import experiments as ex
+    from rse.configs import make_config, seed_list
 
-    config = ex.make_config(args.experiment, args.profile)
-    if args.seeds < 1 or args.jobs < 1:
-        raise RseInputError("--seeds and --jobs must be at least 1")
+    overrides = {} if args.learner is None else {"learner": args.learner}
+    config = make_config(args.experiment, args.profile, **overrides)
+    seeds = seed_list(config.book_seeds if args.seeds is None else args.seeds)
+    if args.jobs < 1:
+        raise RseInputError("--jobs must be at least 1")
     ex.run_experiment(
-        config, args.profile, range(args.seeds), args.results or ex.DEFAULT_RESULTS, jobs=args.jobs
+        config, args.profile, seeds, args.results or ex.DEFAULT_RESULTS, jobs=args.jobs
     )
 
 
@@ -87,26 +100,28 @@ def _cmd_demos(args: argparse.Namespace) -> None:
     import shutil
 
     from rse import experiments as ex
+    from rse.configs import make_config
 
-    config = ex.make_config(args.experiment, args.profile)
+    config = make_config(args.experiment, args.profile)
     store = ex.store_for(config, args.profile, args.results or ex.DEFAULT_RESULTS)
     expert, _ = ex.ensure_expert(config, store)
     demos = ex.ensure_demos(config, store, expert)
-    print(f"{demos!r} in {store.path('demos') / 'demos.npz'}")
+    print(f"{demos!r} in {store.demos_path}")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(store.path("demos") / "demos.npz", args.out)
+        shutil.copyfile(store.demos_path, args.out)
 
 
 def _cmd_status(args: argparse.Namespace) -> None:
     from rse import experiments as ex
+    from rse.configs import CONFIGS, make_config, seed_list
 
-    names = [args.experiment] if args.experiment else list(ex.CONFIGS)
+    names = [args.experiment] if args.experiment else list(CONFIGS)
     for name in names:
-        config = ex.make_config(name, args.profile)
+        config = make_config(name, args.profile)
         store = ex.store_for(config, args.profile, args.results or ex.DEFAULT_RESULTS)
-        steps = ["expert", "demos", *(f"models/{m.name}" for m in config.state_models)]
-        rows = store.status(steps + ex.run_names(config, range(args.seeds)))
+        seeds = seed_list(config.book_seeds if args.seeds is None else args.seeds)
+        rows = store.status(ex.step_names(config, seeds))
         print(f"{store.dir}")
         for r in rows:
             t = f"  {r.wall_time_s:8.1f} s" if r.wall_time_s is not None else ""

@@ -20,31 +20,14 @@ import torch
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-from rse.configs import (  # noqa: F401  (re-exported: notebooks use ``ex.make_config``)
-    CONFIGS,
-    PROFILES,
-    ExperimentConfig,
-    FlappyConfig,
-    MoverConfig,
-    ReacherFixedConfig,
-    ReacherRandomConfig,
-    RewardVariant,
-    StateModelSpec,
-    make_config,
-)
+from rse.agents import make_agent, make_ddpg
+from rse.bc import fit_bc, fit_bc_classifier
+from rse.configs import ExperimentConfig, RewardVariant, StateModelSpec
 from rse.demos import Demos
+from rse.evaluation import EpisodeCurveCallback, EvalCurveCallback, evaluate, sb3_policy
 from rse.models import StateModel, fit_state_model, load_state_model
 from rse.rewards import EstimatedReward, VecEstimatedReward, normalized_score
-from rse.store import ResultsStore
-from rse.training import (
-    EpisodeCurveCallback,
-    EvalCurveCallback,
-    evaluate,
-    fit_bc,
-    fit_bc_classifier,
-    make_ddpg,
-    sb3_policy,
-)
+from rse.store import DEMOS, DEMOS_FILE, EXPERT, REWARD_CHECK, ResultsStore, model_key, run_key
 
 DEFAULT_RESULTS = Path(__file__).resolve().parent.parent / "data" / "results"
 
@@ -54,7 +37,16 @@ def store_for(config: ExperimentConfig, profile: str, results: str | os.PathLike
 
 
 def run_names(config: ExperimentConfig, seeds: Sequence[int]) -> list[str]:
+    """Every curve of the figure at these seeds."""
     return [run_name(v, s) for v in config.variants for s in seeds]
+
+
+def step_names(config: ExperimentConfig, seeds: Sequence[int]) -> list[str]:
+    """Every step of the pipeline in the store, in order: expert, demonstrations, state
+    models, the reward check (where there is one), the curves."""
+    check = [] if config.expert_kind == "video" else [REWARD_CHECK]
+    models = [model_key(m.name) for m in config.state_models]
+    return [EXPERT, DEMOS, *models, *check, *run_names(config, seeds)]
 
 
 def state_shape(config: ExperimentConfig) -> tuple[int, ...]:
@@ -103,10 +95,10 @@ def ensure_expert(config: ExperimentConfig, store: ResultsStore, progress: bool 
         ``(actor, result)``: the expert's deterministic policy ``(…, 9) → (…, 2)`` and its
         stored result (curve, references).
     """
-    name = "expert"
+    name = EXPERT
     if config.expert_kind == "video":
         return _ensure_video_expert(config, store)
-    if config.expert_kind in SCRIPTED_EXPERTS:
+    if config.expert_kind == "scripted":
         return _ensure_scripted(config, store)
     if not store.is_done(name):
         torch.set_num_threads(1)
@@ -168,21 +160,6 @@ def _score_references(config: ExperimentConfig, eval_env: gym.Env, expert) -> di
     }
 
 
-def _scripted_expert(config: ExperimentConfig, seed: int):
-    from rse.experts import FlappyPlanner, MoverGuide
-
-    if config.expert_kind == "guide":
-        return MoverGuide(seed=seed, pause_rate=config.guide_pause_rate)
-    return FlappyPlanner(horizon=config.planner_horizon)
-
-
-#: expert kinds that are scripted, not trained (``ExperimentConfig.expert_kind``), and
-#: what the store records of them; :func:`_scripted_expert` makes them ("video" is
-#: :func:`_ensure_video_expert`'s)
-SCRIPTED_EXPERTS = {
-    "guide": "scripted guide (rse.experts.MoverGuide)",
-    "planner": "look-ahead planner (rse.experts.FlappyPlanner)",
-}
 VIDEO_EXPERT = "rule-based runner (rse.experts.MarioRunner), recorded to mp4"
 
 
@@ -205,8 +182,8 @@ def _ensure_video_expert(config: ExperimentConfig, store: ResultsStore):
         ``(video paths, stored result)``; the result's ``expert_x_pos`` is the videos'
         mean farthest x, ``random_x_pos`` a random policy's.
     """
-    if not store.is_done("expert"):
-        with store.writing("expert") as tmp:
+    if not store.is_done(EXPERT):
+        with store.writing(EXPERT) as tmp:
             seeds, games, seed = [], [], config.demo_seed
             while len(seeds) < config.demo_episodes:
                 if seed - config.demo_seed >= 20 * config.demo_episodes:
@@ -232,8 +209,8 @@ def _ensure_video_expert(config: ExperimentConfig, store: ResultsStore):
                     f"expert_{m}": float(np.mean([g[m] for g in games])),
                 },
             )
-    result = store.result("expert")
-    paths = [store.path("expert") / "videos" / f"runner-{s}.mp4" for s in result["seeds"]]
+    result = store.result(EXPERT)
+    paths = [store.path(EXPERT) / "videos" / f"runner-{s}.mp4" for s in result["seeds"]]
     for seed, path in zip(result["seeds"], paths):
         if not path.is_file():
             record_runner(seed, path)
@@ -242,12 +219,12 @@ def _ensure_video_expert(config: ExperimentConfig, store: ResultsStore):
 
 def _ensure_scripted(config: ExperimentConfig, store: ResultsStore):
     """A scripted expert: nothing to train, only the score references."""
-    if not store.is_done("expert"):
-        with store.writing("expert") as tmp:
-            expert = _scripted_expert(config, seed=config.eval_seed)
+    if not store.is_done(EXPERT):
+        with store.writing(EXPERT) as tmp:
+            expert = config.scripted_expert(seed=config.eval_seed)
             refs = _score_references(config, make_env(config), expert)
-            store.finish(tmp, {"kind": SCRIPTED_EXPERTS[config.expert_kind], **refs})
-    return _scripted_expert(config, seed=config.demo_seed), store.result("expert")
+            store.finish(tmp, {"kind": config.expert_description, **refs})
+    return config.scripted_expert(seed=config.demo_seed), store.result(EXPERT)
 
 
 # -- demonstrations -------------------------------------------------------------------
@@ -284,7 +261,7 @@ def ensure_demos(
     """τ^2k: the expert's ``demo_episodes`` episodes. The ``.npz`` is not committed (it is
     regenerated from the committed expert); its checksum is, and a regeneration that does
     not match it is an error."""
-    name = "demos"
+    name = DEMOS
     if config.expert_kind == "video":  # the expert is a list of gameplay videos
 
         def generate() -> Demos:
@@ -297,7 +274,7 @@ def ensure_demos(
         def generate() -> Demos:
             return rollout(config, expert, seeds, progress=progress)
 
-    path = store.path(name) / "demos.npz"
+    path = store.demos_path
     if store.is_done(name):
         recorded = store.result(name)["checksum"]
         if path.is_file():
@@ -310,7 +287,7 @@ def ensure_demos(
         return demos
     with store.writing(name) as tmp:
         demos = generate()
-        demos.save(tmp / "demos.npz")
+        demos.save(tmp / DEMOS_FILE)
         store.finish(
             tmp,
             {
@@ -319,7 +296,7 @@ def ensure_demos(
                 "n_transitions": demos.n_transitions,
             },
         )
-    return Demos.load(store.path(name) / "demos.npz", state_shape=state_shape(config))
+    return Demos.load(store.demos_path, state_shape=state_shape(config))
 
 
 def _check_recorded(demos: Demos, recorded: str, path: Path) -> None:
@@ -355,7 +332,7 @@ def ensure_state_model(
     progress: bool = True,
 ) -> StateModel:
     """Fit (or load) one of ``config.state_models``."""
-    name = f"models/{spec.name}"
+    name = model_key(spec.name)
     if not store.is_done(name):
         torch.set_num_threads(1)
         data = demos if spec.demos == "all" else demo_subset(config, demos)
@@ -369,7 +346,7 @@ def ensure_state_model(
                 {
                     "losses": model.hyper["losses"],
                     "n_episodes": data.n_episodes,
-                    **config.model_extras(spec, model),
+                    **({"zeta": calibrate_zeta(config, model)} if config.calibrates_zeta else {}),
                 },
             )
     return load_state_model(store.path(name) / "model.pt")
@@ -386,8 +363,8 @@ def check_policies(config: ExperimentConfig, expert) -> dict[str, tuple[Any, lis
     n = config.reward_check_episodes
     first = config.demo_seed + config.demo_episodes
     held_out = list(range(first, first + n))
-    if config.expert_kind in SCRIPTED_EXPERTS:  # a fresh one: its draws do not depend on
-        expert = _scripted_expert(config, seed=first)  # whether demos were made just now
+    if config.expert_kind == "scripted":  # a fresh one: its draws do not depend on
+        expert = config.scripted_expert(seed=first)  # whether demos were made just now
     others = list(range(config.eval_seed, config.eval_seed + n))
     rng = np.random.default_rng(config.eval_seed)
     space = make_env(config).action_space
@@ -448,7 +425,7 @@ def ensure_reward_check(
     that fails on that reward fails on the reward, not as an agent. ``None`` for
     experiments whose expert is recorded video (Mario's page checks its model on a
     held-out game)."""
-    name = "checks/rewards"
+    name = REWARD_CHECK
     if config.expert_kind == "video":
         return None
     if not store.is_done(name):
@@ -486,6 +463,16 @@ def ensure_reward_check(
     return store.result(name)
 
 
+def calibrate_zeta(config: ExperimentConfig, model: StateModel) -> float:
+    """ζ of eq. 28 calibrated as §4.4 says: the mean error (on the scale of eq. 28) of
+    Mario standing still at the start for ``zeta_steps`` steps, stored with the model."""
+    from rse.envs.mario import standing_still
+
+    frames = standing_still(config.zeta_steps)
+    error = model.prediction_error(frames[:-1, None], None, frames[1:])
+    return float(config.error_scale * error.mean())
+
+
 # -- agents ---------------------------------------------------------------------------
 
 
@@ -499,7 +486,7 @@ def _behaviour_cloning(
 ) -> Callable[[np.ndarray], np.ndarray]:
     """BC on the demonstrations' (observation, action) pairs: DDPG's actor shape for a
     continuous action, the DQN's network with a logit per action for a discrete one."""
-    demos = Demos.load(store.path("demos") / "demos.npz", state_shape=state_shape(config))
+    demos = Demos.load(store.demos_path, state_shape=state_shape(config))
     observations = np.concatenate([s[:-1] for s in demos.states])
     actions = np.concatenate(demos.actions)
     env = make_env(config)
@@ -544,12 +531,12 @@ def train_variant(
     if store.is_done(name):
         return store.result(name)
     torch.set_num_threads(1)
-    expert_result = store.result("expert")
+    expert_result = store.result(EXPERT)
     eval_env = make_env(config)
     extras: dict[str, Any] = {}
     with store.writing(name) as tmp:
         if variant.behaviour_cloning:
-            learner = "behaviour cloning (rse.training)"
+            learner = "behaviour cloning (rse.bc)"
             value = _measure(config, eval_env, _behaviour_cloning(config, store, seed, progress))
             episodes = config.agent_steps_total // config.episode_steps
             rows = [(0, 0, value), (episodes, config.agent_steps_total, value)]
@@ -558,9 +545,7 @@ def train_variant(
                 lambda: make_env(config, variant),
                 n_envs=config.n_envs,
                 seed=seed,
-                vec_env_cls=SubprocVecEnv
-                if getattr(config, "subprocess_envs", False)
-                else DummyVecEnv,
+                vec_env_cls=SubprocVecEnv if config.subprocess_envs else DummyVecEnv,
             )
             if variant.model is not None:
                 reward = estimated_reward(config, store, variant)
@@ -574,7 +559,7 @@ def train_variant(
                 from rse.curiosity import VecCuriosityReward
 
                 venv = VecCuriosityReward(venv, seed=seed)
-            agent = config.make_agent(venv, seed)
+            agent = make_agent(venv, config.agent_settings, seed)
             learner = learner_name(config)
             if config.curve_source == "training":
                 cb = EpisodeCurveCallback(
@@ -631,7 +616,7 @@ def learner_name(config: ExperimentConfig) -> str:
     """The learner a config's agents train with, as the store records it."""
     import stable_baselines3
 
-    if getattr(config, "learner", "sb3") == "batched":
+    if config.learner == "batched":
         from rse.batched import LEARNER
 
         return LEARNER
@@ -640,7 +625,7 @@ def learner_name(config: ExperimentConfig) -> str:
 
 def uses_batched_learner(config: ExperimentConfig, variant: RewardVariant) -> bool:
     """Whether a run trains in a :class:`rse.batched.BatchedDDPG` batch."""
-    return getattr(config, "learner", "sb3") == "batched" and not variant.behaviour_cloning
+    return config.learner == "batched" and not variant.behaviour_cloning
 
 
 def train_ddpg_agents(
@@ -653,7 +638,7 @@ def train_ddpg_agents(
     """Train one DDPG agent per ``(variant, seed)`` (``None``: the env's dense reward, as
     the expert) together in one :class:`rse.batched.BatchedDDPG`, each in its own env
     with its own reward, and evaluate each on the task's measure at the start and every
-    ``eval_every_episodes`` of its episodes, as :class:`rse.training.EvalCurveCallback`
+    ``eval_every_episodes`` of its episodes, as :class:`rse.evaluation.EvalCurveCallback`
     does for SB3.
 
     Returns:
@@ -722,7 +707,7 @@ def train_batch(
     if not runs:
         return []
     torch.set_num_threads(1)
-    expert_result = store.result("expert")
+    expert_result = store.result(EXPERT)
     names = [run_name(v, s) for v, s in runs]
     extras = {"learner": learner_name(config), "batch": len(runs)}
     with contextlib.ExitStack() as stack:
@@ -734,8 +719,8 @@ def train_batch(
 
 
 def run_name(variant: RewardVariant, seed: int) -> str:
-    """The store name of one curve: ``<variant>/seed-<seed>``."""
-    return f"{variant.name}/seed-{seed}"
+    """The store name of one curve (:func:`rse.store.run_key`)."""
+    return run_key(variant.name, seed)
 
 
 def estimated_reward(
@@ -743,11 +728,11 @@ def estimated_reward(
 ) -> EstimatedReward:
     """A model variant's reward from its stored model (scale and offset from the config,
     a calibrated offset from the model's stored result)."""
-    path = f"models/{variant.model}"
+    path = model_key(variant.model)
     return EstimatedReward(
         load_state_model(store.path(path) / "model.pt"),
         psi=variant.psi,
-        scale=getattr(config, variant.scale),
+        scale=config.reward_scale(variant),
         offset=config.reward_offset(variant, store.result(path)),
     )
 
@@ -836,248 +821,7 @@ def run_experiment(
     return store
 
 
-# -- reading the store back -----------------------------------------------------------
-
-#: Two normalized scores within this of each other count as "near" in the claim checks.
-NEAR = 0.1
-
-
-def load_curves(
-    config: ExperimentConfig, store: ResultsStore, seeds: Sequence[int], key: str = "score"
-) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """variant name → ``(episodes (n_points,), values (n_seeds, n_points))`` of every
-    variant whose runs are all done."""
-    out = {}
-    for v in config.variants:
-        names = [f"{v.name}/seed-{s}" for s in seeds]
-        if not all(store.is_done(n) for n in names):
-            continue
-        results = [store.result(n) for n in names]
-        x = np.array(results[0][config.curve_x])
-        out[v.name] = (x, np.array([r[key] for r in results]))
-    return out
-
-
-def final_scores(
-    curves: dict[str, tuple[np.ndarray, np.ndarray]], last: int
-) -> dict[str, np.ndarray]:
-    """variant → ``(n_seeds,)`` mean of the last ``last`` evaluations of each seed."""
-    return {k: y[:, -last:].mean(1) for k, (_, y) in curves.items()}
-
-
-def difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
-    """Mean of ``a − b`` over seeds (paired by seed) and its 95% t-interval half-width."""
-    from rse.plots import mean_interval
-
-    mean, half = mean_interval((np.asarray(a) - np.asarray(b))[:, None])
-    return float(mean[0]), float(half[0])
-
-
-def check_claims(
-    config: ExperimentConfig, curves: dict[str, tuple[np.ndarray, np.ndarray]]
-) -> list[dict[str, Any]]:
-    """The paper's findings (``config.claims``), each tested on normalized scores.
-
-    "final": the mean of each seed's last ``config.final_evaluations`` evaluations;
-    "early": the mean of each seed's evaluations over the first third of training.
-    "above": the 95% interval of the paired difference A − B lies above 0. "near": the
-    mean difference is within :data:`NEAR`. "at least": the mean difference is above
-    −:data:`NEAR` (A is near B or better).
-    """
-    final = final_scores(curves, config.final_evaluations)
-    early = {k: y[:, : max(1, y.shape[1] // 3)].mean(1) for k, (_, y) in curves.items()}
-    out = []
-    for text, a, b, test, window in config.claims:
-        values = final if window == "final" else early
-        if a in values and b in values:
-            m, h = difference(values[a], values[b])
-            holds = {"above": m - h > 0, "near": abs(m) <= NEAR, "at least": m >= -NEAR}[test]
-            out.append(
-                {
-                    "claim": text,
-                    "a": a,
-                    "b": b,
-                    "window": window,
-                    "difference": m,
-                    "interval": h,
-                    "holds": bool(holds),
-                }
-            )
-    return out
-
-
-# -- tables for the book ----------------------------------------------------------------
-
-
-def config_table(config: ExperimentConfig) -> str:
-    """A markdown table of every field, its value and its source."""
-    rows = ["| field | value | source |", "|---|---|---|"]
-    for f in dataclasses.fields(config):
-        value = getattr(config, f.name)
-        if dataclasses.is_dataclass(value):  # DDPGSettings, DQNSettings
-            value = ", ".join(f"{k}={v}" for k, v in dataclasses.asdict(value).items())
-        rows.append(f"| `{f.name}` | {value} | {f.metadata.get('source', '')} |")
-    return "\n".join(rows)
-
-
-def score_table(
-    final: dict[str, np.ndarray],
-    measure: dict[str, np.ndarray],
-    labels: dict[str, str],
-    measure_name: str = "distance",
-) -> str:
-    """Markdown: variant, final score mean ± 95% interval, the final measure (distance,
-    pipes, …), per-seed scores."""
-    from rse.plots import mean_interval
-
-    rows = [
-        f"| reward | final score | final {measure_name} | per seed |",
-        "|---|---|---|---|",
-    ]
-    for k, v in final.items():
-        m, h = mean_interval(v[:, None])
-        seeds = ", ".join(f"{x:.2f}" for x in v)
-        rows.append(
-            f"| {labels[k]} | {m[0]:.3f} ± {h[0]:.3f} | {measure[k].mean():.4g} | {seeds} |"
-        )
-    return "\n".join(rows)
-
-
-def claims_table(claims: list[dict[str, Any]]) -> str:
-    rows = ["| claim of the paper | scores | A − B | holds here |", "|---|---|---|---|"]
-    for c in claims:
-        rows.append(
-            f"| {c['claim']} | {c['window']} | {c['difference']:+.3f} ± {c['interval']:.3f} | "
-            f"{'yes' if c['holds'] else '**no**'} |"
-        )
-    return "\n".join(rows)
-
-
-def wall_time_table(config: ExperimentConfig, store: ResultsStore, seeds: Sequence[int]) -> str:
-    """Markdown: wall time of each step of the pipeline, read from the runs' provenance."""
-    groups = {
-        "expert": ["expert"],
-        "demonstrations": ["demos"],
-        "state models": [f"models/{m.name}" for m in config.state_models],
-        **{f"agents: {v.name}": [f"{v.name}/seed-{s}" for s in seeds] for v in config.variants},
-    }
-    rows = ["| step | runs done | wall time (s, one core each) |", "|---|---|---|"]
-    total = 0.0
-    for title, names in groups.items():
-        status = store.status(names)
-        t = sum(r.wall_time_s or 0.0 for r in status)
-        total += t
-        done = sum(r.state == "done" for r in status)
-        rows.append(f"| {title} | {done}/{len(names)} | {t:,.0f} |")
-    rows.append(f"| **total** | | **{total:,.0f}** |")
-    return "\n".join(rows)
-
-
-# -- the parts of a page every experiment shares ----------------------------------------
-
-
-def loss_figure(config: ExperimentConfig, store: ResultsStore):
-    """Training loss per epoch of every state model."""
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(5, 3))
-    for spec in config.state_models:
-        ax.plot(store.result(f"models/{spec.name}")["losses"], label=spec.name)
-    ax.set(xlabel="epoch", ylabel="training loss (squared error)", yscale="log")
-    ax.legend(fontsize=8)
-    return fig
-
-
-def score_figure(
-    config: ExperimentConfig,
-    store: ResultsStore,
-    curves: dict[str, tuple[np.ndarray, np.ndarray]],
-    profile: str,
-    seeds: Sequence[int],
-    commit: str,
-    title: str,
-    ylabel: str = "normalized score",
-):
-    """The paper's score figure: ``curves`` (normalized scores, or the raw measure)
-    against training episodes or frames, mean and 95% interval over seeds;
-    hand-designed rewards and BC dashed, ablations left out."""
-    import matplotlib.pyplot as plt
-
-    from rse.plots import plot_curves, provenance_caption
-
-    labels = {v.name: v.label for v in config.variants}
-    dashed = {labels[v.name] for v in config.variants if v.model is None}
-    fig, ax = plt.subplots(figsize=(7, 4.2))
-    plot_curves(
-        ax,
-        {labels[k]: v for k, v in curves.items() if not _variant(config, k).ablation},
-        styles={label: "--" for label in dashed},
-    )
-    xlabel = "training episode" if config.curve_x == "episode" else "training frames"
-    ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
-    ax.legend(fontsize=8, loc="lower right")
-    provenance_caption(fig, profile, len(seeds), store.commits(run_names(config, seeds)), commit)
-    return fig
-
-
-def _variant(config: ExperimentConfig, name: str) -> RewardVariant:
-    return next(v for v in config.variants if v.name == name)
-
-
-def headline(
-    config: ExperimentConfig,
-    store: ResultsStore,
-    profile: str,
-    seeds: Sequence[int],
-    commit: str,
-    curves: dict[str, tuple[np.ndarray, np.ndarray]],
-) -> dict[str, Any]:
-    """The page's headline numbers, for the JSON that tests read."""
-    expert = store.result("expert")
-    final = final_scores(curves, config.final_evaluations)
-    m = config.measure
-    measure = final_scores(load_curves(config, store, seeds, m), config.final_evaluations)
-    return {
-        "experiment": config.experiment,
-        "profile": profile,
-        "seeds": len(seeds),
-        "commit": commit,
-        "run_commits": store.commits(run_names(config, seeds)),
-        "config_hash": config.hash(),
-        f"expert_{m}": expert[f"expert_{m}"],
-        f"random_{m}": expert[f"random_{m}"],
-        "final_score": {
-            k: {"mean": float(v.mean()), "per_seed": v.tolist()} for k, v in final.items()
-        },
-        f"final_{m}": {k: float(v.mean()) for k, v in measure.items()},
-        "claims": check_claims(config, curves),
-    }
-
-
-def stored_reward_check_table(config: ExperimentConfig, check: dict[str, Any]) -> str:
-    """Markdown of the stored reward check (:func:`ensure_reward_check`): per estimated
-    reward, the mean per-step reward [95% interval] on each policy's episodes, and
-    whether the held-out expert comes first; where it does not, the row says that an
-    agent's failure on that reward is the reward's."""
-    seeds = check["seeds"]
-    n = {k: len(v) for k, v in seeds.items()}
-    rows = [
-        f"| reward | held-out expert ({n['expert']} episodes) | its moving phase | "
-        f"random policy ({n['random']}) | standing still ({n['still']}) | expert first? |",
-        "|---|---|---|---|---|---|",
-    ]
-    for v in config.variants:
-        cells = check["rewards"].get(v.name)
-        if cells is None:
-            continue
-
-        def fmt(c: dict[str, Any]) -> str:
-            return f"{c['mean']:.3g} [{c['low']:.3g}, {c['high']:.3g}]"
-
-        first = "yes" if cells["expert_first"] else "**no**: a failure here is the reward's"
-        row = [fmt(cells[k]) for k in ("expert", "expert_moving", "random", "still")]
-        rows.append(f"| {v.label} | " + " | ".join(row) + f" | {first} |")
-    return "\n".join(rows)
+# -- a check a page runs (Mario's, on its video demonstrations) -------------------------
 
 
 def reward_check_table(config: ExperimentConfig, demos: Demos, store: ResultsStore) -> str:
@@ -1114,31 +858,4 @@ def reward_check_table(config: ExperimentConfig, demos: Demos, store: ResultsSto
             r = reward(w, a, d.next_positions() if config.position_key else nxt)
             cells.append(f"{r.mean():.3g} (min {r.min():.3g}, max {r.max():.3g})")
         rows.append(f"| {v.label} | " + " | ".join(cells) + " |")
-    return "\n".join(rows)
-
-
-def episode_table(config: ExperimentConfig, store: ResultsStore, seeds: Sequence[int]) -> str:
-    """Markdown, for runs whose curves are their training episodes: over the last third
-    of each variant's training episodes (all seeds), the mean measure, the share of
-    episodes whose measure stayed at most ``config.stuck_below`` (Mario: never past
-    x = 100) and the mean episode length."""
-    rows = [
-        f"| reward | episodes | mean {config.measure} | share ≤ {config.stuck_below} "
-        "| mean length (steps) |",
-        "|---|---|---|---|---|",
-    ]
-    for v in config.variants:
-        names = [f"{v.name}/seed-{s}" for s in seeds]
-        if not all(store.is_done(n) for n in names):
-            continue
-        values, lengths = [], []
-        for r in map(store.result, names):
-            late = np.asarray(r["episode_timesteps"]) > config.agent_steps_total * 2 / 3
-            values += list(np.asarray(r["episode_values"])[late])
-            lengths += list(np.asarray(r["episode_lengths"])[late])
-        values = np.array(values)
-        rows.append(
-            f"| {v.label} | {len(values)} | {values.mean():.0f} | "
-            f"{np.mean(values <= config.stuck_below):.0%} | {np.mean(lengths):.0f} |"
-        )
     return "\n".join(rows)

@@ -256,7 +256,7 @@ def record_episodes(
     expert with ``uses_info``; a policy with ``reset(n)`` is reset at each batch's
     start). An episode ends when its env terminates or truncates, after ``max_steps``,
     or at a step whose ``info`` makes ``stop(info)`` true. States, actions (a discrete
-    action as ``(1,)``, a continuous one clipped to [-1, 1]), ``info[position_key]``
+    action as ``(1,)``, a continuous one clipped to the action space), ``info[position_key]``
     when given, and the seeds are kept.
 
     Every kept state is the env's own array for that step, never a row of the buffer
@@ -278,7 +278,8 @@ def record_episodes(
     states, actions, positions = [], [], []
     uses_info = getattr(policy, "uses_info", False)
     envs = [make_env() for _ in range(min(batch, len(seeds)))]
-    discrete = isinstance(envs[0].action_space, gym.spaces.Discrete)
+    space = envs[0].action_space
+    discrete = isinstance(space, gym.spaces.Discrete)
     for start in tqdm(range(0, len(seeds), batch), desc="demos", disable=not progress, leave=False):
         chunk = seeds[start : start + batch]
         if hasattr(policy, "reset"):
@@ -295,7 +296,7 @@ def record_episodes(
             for i, env in enumerate(envs[: len(chunk)]):
                 if not active[i]:
                     continue
-                a = act[i] if discrete else np.clip(act[i], -1, 1)
+                a = act[i] if discrete else np.clip(act[i], space.low, space.high)
                 o, _, terminated, truncated, info = env.step(a)
                 ep_s[i].append(o)
                 ep_a[i].append(np.atleast_1d(np.array(a, dtype=np.float32)))

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -12,7 +13,8 @@ from typing import Any
 import numpy as np
 
 from rse import experiments as ex
-from rse.configs import ExperimentConfig, make_config
+from rse import report
+from rse.configs import ExperimentConfig, make_config, seed_list
 from rse.store import ResultsStore, git_commit
 
 
@@ -37,16 +39,19 @@ class Page:
         cls,
         experiment: str,
         profile: str,
-        seeds: int,
+        seeds: int | Sequence[int] | None,
         results_dir: str | os.PathLike | None,
         figures_dir: str | os.PathLike,
     ) -> Page:
+        """``seeds``: a count (seeds 0 … n−1), the seeds themselves (``[3, 4, 5]``), or
+        ``None``: the seeds the book shows (``config.book_seeds``)."""
         config = make_config(experiment, profile)
         store = ex.store_for(config, profile, results_dir or ex.DEFAULT_RESULTS)
         figures = Path(figures_dir)
         figures.mkdir(parents=True, exist_ok=True)
-        page = cls(profile, config, store, figures, list(range(seeds)), git_commit())
-        print(f"profile {profile}, {seeds} seeds, store {store.dir}, commit {page.commit[:12]}")
+        chosen = seed_list(config.book_seeds if seeds is None else seeds)
+        page = cls(profile, config, store, figures, chosen, git_commit())
+        print(f"profile {profile}, seeds {chosen}, store {store.dir}, commit {page.commit[:12]}")
         return page
 
     @property
@@ -70,13 +75,13 @@ class Page:
         return self.curves()
 
     def curves(self, key: str = "score") -> dict[str, tuple[np.ndarray, np.ndarray]]:
-        return ex.load_curves(self.config, self.store, self.seeds, key)
+        return report.load_curves(self.config, self.store, self.seeds, key)
 
     def score_figure(self, title: str, key: str = "score"):
         """The score figure of normalized scores, or (``key=config.measure``) of the
         task's raw measure."""
         ylabel = "normalized score" if key == "score" else self.config.measure_label
-        return ex.score_figure(
+        return report.score_figure(
             self.config,
             self.store,
             self.curves(key),
@@ -87,14 +92,31 @@ class Page:
             ylabel=ylabel,
         )
 
+    def config_table(self) -> str:
+        """Markdown: every config field, its value and its source."""
+        return report.config_table(self.config)
+
+    def loss_figure(self):
+        """Training loss per epoch of every state model."""
+        return report.loss_figure(self.config, self.store)
+
+    def reward_check_table(self, check: dict[str, Any]) -> str:
+        """Markdown of the stored reward check (``rse.experiments.ensure_reward_check``)."""
+        return report.stored_reward_check_table(self.config, check)
+
+    def episode_table(self) -> str:
+        """Markdown of the training episodes' late measures (curves from training)."""
+        return report.episode_table(self.config, self.store, self.seeds)
+
     def report(self) -> dict[str, Any]:
         """Show the final scores, the claims and the wall times; write ``headline.json``."""
         from IPython.display import Markdown, display
 
         curves = self.curves()
-        final = ex.final_scores(curves, self.config.final_evaluations)
-        measure = ex.final_scores(self.curves(self.config.measure), self.config.final_evaluations)
-        headline = ex.headline(
+        final = report.final_scores(curves, self.config.final_evaluations)
+        last = self.config.final_evaluations
+        measure = report.final_scores(self.curves(self.config.measure), last)
+        headline = report.headline(
             self.config, self.store, self.profile, self.seeds, self.commit, curves
         )
         display(
@@ -103,19 +125,19 @@ class Page:
                 "of each seed; mean ± 95% interval over seeds):"
             )
         )
-        display(Markdown(ex.score_table(final, measure, self.labels, self.config.measure)))
+        display(Markdown(report.score_table(final, measure, self.labels, self.config.measure)))
         display(
             Markdown(
                 "**The paper's claims**, tested on the seeds' normalized scores "
                 "(`final`: the final scores above; `early`: the mean over the first "
                 'third of training). "A above B" holds when the 95% interval of the '
                 'paired difference A − B lies above zero; "A near B" when the mean '
-                f'difference is within {ex.NEAR}; "A at least B" when it is above '
-                f"−{ex.NEAR}."
+                f'difference is within {report.NEAR}; "A at least B" when it is above '
+                f"−{report.NEAR}."
             )
         )
-        display(Markdown(ex.claims_table(headline["claims"])))
+        display(Markdown(report.claims_table(headline["claims"])))
         display(Markdown("**Wall time** of every step, from the runs' provenance:"))
-        display(Markdown(ex.wall_time_table(self.config, self.store, self.seeds)))
+        display(Markdown(report.wall_time_table(self.config, self.store, self.seeds)))
         (self.figures / "headline.json").write_text(json.dumps(headline, indent=1))
         return headline

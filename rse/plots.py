@@ -111,24 +111,3 @@ def show_reward_maps(
         ax.set_yticks([-0.2, 0, 0.2])
         fig.colorbar(im, ax=ax, shrink=0.8)
     return fig
-
-
-def draw_reacher(theta: np.ndarray, target: Sequence[float], size: int = 240) -> np.ndarray:
-    """An ``(size, size, 3)`` uint8 picture of the arm (blue), end effector (green) and
-    target (red), as the paper's Fig. 1."""
-    from rse.envs.reacher import forward_kinematics
-
-    p2, p_ee = forward_kinematics(theta[0], theta[1])
-    fig = plt.figure(figsize=(size / 80, size / 80), dpi=80)
-    ax = fig.add_axes([0, 0, 1, 1])
-    ax.plot([0, p2[0], p_ee[0]], [0, p2[1], p_ee[1]], "-", color="tab:blue", lw=4)
-    ax.plot(*p_ee, "o", color="tab:green", ms=7)
-    ax.plot(*target, "o", color="red", ms=6)
-    ax.set_xlim(-0.3, 0.3)
-    ax.set_ylim(-0.3, 0.3)
-    ax.set_aspect("equal")
-    ax.axis("off")
-    fig.canvas.draw()
-    img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
-    plt.close(fig)
-    return img

@@ -26,6 +26,28 @@ from pathlib import Path
 from typing import Any
 
 RESULT_FILE = "result.json"
+
+# -- the names of the pipeline's steps in a store (their one spelling) ------------------
+
+#: the expert (its policy or videos, and the score references)
+EXPERT = "expert"
+#: the demonstrations (their checksum; the ``.npz`` itself is regenerated, not committed)
+DEMOS = "demos"
+DEMOS_FILE = "demos.npz"
+#: the reward check of every estimated reward (``rse.experiments.ensure_reward_check``)
+REWARD_CHECK = "checks/rewards"
+
+
+def model_key(name: str) -> str:
+    """A fitted state model: ``models/<name>``."""
+    return f"models/{name}"
+
+
+def run_key(variant: str, seed: int) -> str:
+    """One curve: ``<reward variant>/seed-<seed>``."""
+    return f"{variant}/seed-{seed}"
+
+
 PROVENANCE_FILE = "provenance.json"
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -52,15 +74,19 @@ def git_commit() -> str:
 COMMIT_AT_IMPORT = git_commit()
 
 
-def _lock_hash() -> str:
-    lock = REPO_ROOT / "environment.lock"
+#: the lock files ``make venv`` installs from, hashed into every run's provenance
+LOCKS = ("environment.lock", "environment-mario.lock")
+
+
+def _lock_hash(name: str = "environment.lock") -> str:
+    lock = REPO_ROOT / name
     if not lock.is_file():
         return "unknown"
     return hashlib.sha256(lock.read_bytes()).hexdigest()[:16]
 
 
 def provenance(wall_time_s: float) -> dict[str, Any]:
-    """Commit, lock hash, versions and wall time of a run."""
+    """Commit, lock hashes, versions and wall time of a run."""
     import gymnasium
     import numpy
     import stable_baselines3
@@ -69,6 +95,7 @@ def provenance(wall_time_s: float) -> dict[str, Any]:
     return {
         "git_commit": COMMIT_AT_IMPORT,
         "environment_lock_sha256": _lock_hash(),
+        "lock_sha256": {name: _lock_hash(name) for name in LOCKS},
         "python": platform.python_version(),
         "versions": {
             "torch": torch.__version__,
@@ -117,6 +144,11 @@ class ResultsStore:
 
     def path(self, name: str) -> Path:
         return self.dir / name
+
+    @property
+    def demos_path(self) -> Path:
+        """The demonstrations file of the :data:`DEMOS` step."""
+        return self.path(DEMOS) / DEMOS_FILE
 
     def is_done(self, name: str) -> bool:
         return (self.path(name) / RESULT_FILE).is_file()

@@ -9,6 +9,7 @@ import torch
 
 import rse  # noqa: F401  (registers the environments)
 from rse.demos import Demos
+from rse.experts import record_episodes
 
 torch.set_num_threads(1)
 
@@ -34,20 +35,16 @@ def ik_policy(obs: np.ndarray) -> np.ndarray:
 
 
 def record(policy, seeds, steps: int = 100) -> Demos:
-    env = gym.make("rse/ReacherFixed-v0", max_episode_steps=steps)
-    states, actions = [], []
-    for seed in seeds:
-        obs, _ = env.reset(seed=int(seed))
-        s, a = [obs], []
-        for _ in range(steps):
-            act = policy(obs)
-            obs, *_ = env.step(act)
-            s.append(obs)
-            a.append(np.clip(act, -1, 1))
-        states.append(np.stack(s))
-        actions.append(np.stack(a))
-    env.close()
-    return Demos.from_trajectories(states, actions, source="test rollouts")
+    """Episodes of ``policy`` on the fixed reacher, ``steps`` long (the package's
+    recorder, :func:`rse.experts.record_episodes`)."""
+    return record_episodes(
+        lambda: gym.make("rse/ReacherFixed-v0", max_episode_steps=steps),
+        policy,
+        seeds,
+        steps,
+        batch=10,
+        source="test rollouts",
+    )
 
 
 @pytest.fixture(scope="session")
@@ -63,4 +60,6 @@ def heldout_expert_demos() -> Demos:
 @pytest.fixture(scope="session")
 def random_demos() -> Demos:
     rng = np.random.default_rng(0)
-    return record(lambda _: rng.uniform(-1, 1, 2).astype(np.float32), range(2000, 2012))
+    return record(
+        lambda obs: rng.uniform(-1, 1, (len(obs), 2)).astype(np.float32), range(2000, 2012)
+    )

@@ -11,8 +11,8 @@ from scipy import stats
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
+from rse.agents import DDPGSettings, make_ddpg
 from rse.batched import AgentRewards, Batch, BatchedDDPG, evaluate_agents, run_agents
-from rse.training import DDPGSettings, make_ddpg
 
 SETTINGS = DDPGSettings(net_arch=(400, 300), buffer_size=1000)
 

@@ -9,7 +9,7 @@ import json
 import pytest
 
 from rse import experiments as ex
-from rse.configs import CONFIGS
+from rse.configs import CONFIGS, make_config
 
 #: Experiments whose `default` runs are committed (the book shows them), and their seeds.
 COMMITTED = {"mario": range(3)}
@@ -47,7 +47,7 @@ def _check_finished(experiment, store, names):
 
 @pytest.mark.parametrize("experiment", sorted(CONFIGS))
 def test_only_the_current_store_is_committed(experiment):
-    config = ex.make_config(experiment, "default")
+    config = make_config(experiment, "default")
     current = ex.store_for(config, "default", ex.DEFAULT_RESULTS).dir.name
     found = [p.name for p in (ex.DEFAULT_RESULTS / experiment).glob("default-*")]
     assert set(found) <= {current}, f"{experiment}: stale stores {sorted(set(found) - {current})}"
@@ -55,7 +55,7 @@ def test_only_the_current_store_is_committed(experiment):
 
 @pytest.mark.parametrize("experiment", sorted(COMMITTED))
 def test_default_results_are_complete(experiment):
-    config = ex.make_config(experiment, "default")
+    config = make_config(experiment, "default")
     store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
     seeds = COMMITTED[experiment]
     names = _names(config, seeds)
@@ -70,6 +70,6 @@ def test_default_results_are_complete(experiment):
 
 @pytest.mark.parametrize("experiment", sorted(REGENERATING))
 def test_regenerated_runs_so_far_are_from_committed_code(experiment):
-    config = ex.make_config(experiment, "default")
+    config = make_config(experiment, "default")
     store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
     _check_finished(experiment, store, _names(config, range(10)))

@@ -41,7 +41,7 @@ def test_ddpg_expert_rollout_matches_env():
     """The rollout of a DDPG actor (untrained: the same code path as the trained one)."""
     from stable_baselines3.common.env_util import make_vec_env
 
-    from rse.training import make_ddpg
+    from rse.agents import make_ddpg
 
     config = make_config("reacher_random", "smoke")
     venv = make_vec_env(lambda: ex.make_env(config), n_envs=1)

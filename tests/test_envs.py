@@ -153,3 +153,32 @@ def test_sparse_alpha_is_the_configs():
         rewards.append(r)
         env.close()
     assert rewards[0] != pytest.approx(rewards[1])
+
+
+def test_envs_import_nothing_of_the_learned_reward_layer():
+    """rse/envs/*.py import no torch, stable-baselines3, models, rewards or pipeline."""
+    import ast
+    from pathlib import Path
+
+    banned = (
+        "torch",
+        "stable_baselines3",
+        "rse.rewards",
+        "rse.models",
+        "rse.experiments",
+        "rse.agents",
+        "rse.evaluation",
+        "rse.bc",
+        "rse.batched",
+        "rse.plots",
+        "rse.configs",
+    )
+    for path in (Path(__file__).parent.parent / "rse" / "envs").glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module]
+            for name in names:
+                assert not name.startswith(banned), f"{path.name} imports {name}"

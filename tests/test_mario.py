@@ -152,7 +152,7 @@ def test_a2c_has_pathaks_network_and_adam():
     import torch
     from stable_baselines3.common.env_util import make_vec_env
 
-    from rse.training import A2CSettings, PathakCNN, make_a2c
+    from rse.agents import A2CSettings, PathakCNN, make_a2c
 
     venv = make_vec_env("rse/Mario-1-1-v0", n_envs=2, seed=0)
     agent = make_a2c(venv, A2CSettings(n_envs=2, n_steps=5), seed=0)
@@ -188,7 +188,7 @@ def test_episode_curve_records_each_training_episodes_farthest_x():
     from stable_baselines3 import A2C
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from rse.training import EpisodeCurveCallback
+    from rse.evaluation import EpisodeCurveCallback
 
     venv = DummyVecEnv([_Hill, _Hill])
     cb = EpisodeCurveCallback("x_pos", every_steps=10, progress=False)

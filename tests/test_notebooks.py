@@ -4,6 +4,7 @@ pass over the same (already populated) results store."""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -13,35 +14,31 @@ import numpy as np
 import papermill
 import pytest
 
-from rse.experiments import CONFIGS
+from rse.configs import CONFIGS
+from rse.report import page_notebooks
 
 ROOT = Path(__file__).resolve().parent.parent
-NOTEBOOKS = {
-    "01_reacher_fixed": "reacher_fixed",
-    "02_reacher_random": "reacher_random",
-    "03_obstacle": "mover",
-    "04_flappy": "flappy",
-    "05_mario": "mario",
-}
 PNG = b"\x89PNG\r\n\x1a\n"
-FIGURES = {
-    "01_reacher_fixed": [
-        "fig2a_scores.png",
-        "fig3_reward_maps.png",
-        "fig8_demonstrations.png",
-        "ablation_action_cost.png",
-    ],
-    "02_reacher_random": ["fig2b_scores.png", "demonstrations.png"],
-    "03_obstacle": ["fig4_environment.png", "fig5_scores.png", "demonstrations.png"],
-    "04_flappy": ["frames.png", "predicted_positions.png", "fig6_pipes.png"],
-    "05_mario": ["frames.png", "demonstrations.png", "predicted_frames.png", "fig7_distance.png"],
-}
 
 
-def test_every_notebook_is_listed_and_paired():
-    sources = sorted(p.stem for p in (ROOT / "notebooks").glob("[0-9]*.py"))
-    assert sources == sorted(NOTEBOOKS)
-    for name in sources:
+def _discover() -> tuple[dict[str, str], dict[str, list[str]]]:
+    """Every page ``notebooks/NN_*.py``: the experiment it opens (``Page.open("…")``) and
+    the figures it saves (``page.save(fig, "….png")``), read from its source."""
+    experiments, figures = {}, {}
+    for path, experiment in page_notebooks(ROOT / "notebooks").items():
+        text = path.read_text()
+        experiments[path.stem] = experiment
+        figures[path.stem] = re.findall(r'page\.save\(\s*\w+,\s*"([^"]+\.png)"\s*\)', text)
+    return experiments, figures
+
+
+NOTEBOOKS, FIGURES = _discover()
+
+
+def test_every_experiment_has_a_page_and_every_page_is_paired():
+    assert sorted(NOTEBOOKS.values()) == sorted(CONFIGS)
+    assert all(FIGURES.values()), FIGURES
+    for name in NOTEBOOKS:
         py = jupytext.read(ROOT / "notebooks" / f"{name}.py")
         ipynb = jupytext.read(ROOT / "notebooks" / f"{name}.ipynb")
         assert [c.source for c in py.cells] == [c.source for c in ipynb.cells], (

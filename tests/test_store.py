@@ -84,8 +84,9 @@ def test_demos_are_regenerated_and_checked(tmp_path, monkeypatch):
     """The demonstrations file is not committed: a missing one is rolled out again from
     the expert and must match the recorded checksum."""
     from rse import experiments as ex
+    from rse.configs import make_config
 
-    config = ex.make_config("reacher_fixed", "smoke", demo_episodes=3, demo_subset_episodes=2)
+    config = make_config("reacher_fixed", "smoke", demo_episodes=3, demo_subset_episodes=2)
     store = ex.store_for(config, "smoke", tmp_path)
 
     def policy(obs):
@@ -107,3 +108,35 @@ def test_demos_are_regenerated_and_checked(tmp_path, monkeypatch):
     (store.path("demos") / "demos.npz").unlink()
     with pytest.warns(UserWarning, match="using them"):
         ex.ensure_demos(config, store, lambda obs: policy(obs) * 0.5, progress=False)
+
+
+def test_a_batch_that_fails_leaves_no_finished_run(tmp_path, monkeypatch):
+    """The runs of a batch are stored together at its end: an exception mid-way (as a
+    kill would) leaves none finished and no temporary folder, and the next call trains
+    them all."""
+    import rse.batched
+    from rse import experiments as ex
+    from rse.configs import make_config
+
+    config = make_config("reacher_fixed", "smoke", expert_episodes=2, agent_episodes=2)
+    store = ex.store_for(config, "smoke", tmp_path)
+    ex.ensure_expert(config, store, progress=False)
+    runs = [(v, 0) for v in config.variants if v.model is None and not v.behaviour_cloning]
+    real = rse.batched.run_agents
+
+    def dies(agent, envs, seeds, total, *args, **kwargs):
+        real(agent, envs, seeds, total // 2, *args, **kwargs)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(rse.batched, "run_agents", dies)
+    with pytest.raises(KeyboardInterrupt):
+        ex.train_batch(config, store, runs, progress=False)
+    assert not any(store.is_done(ex.run_name(v, s)) for v, s in runs)
+    assert not list(store.dir.rglob(".tmp-*"))
+    monkeypatch.setattr(rse.batched, "run_agents", real)
+    names = ex.train_batch(config, store, runs, progress=False)
+    assert names == [ex.run_name(v, s) for v, s in runs]
+    for v, s in runs:
+        result = store.result(ex.run_name(v, s))
+        assert result["batch"] == len(runs) and result["learner"] == rse.batched.LEARNER
+        assert result["timesteps"][-1] == config.agent_steps_total

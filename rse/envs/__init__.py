@@ -1,23 +1,29 @@
-"""Environments of the paper, registered with gymnasium under the ``rse/`` namespace."""
+"""Environments of the paper, registered with gymnasium under the ``rse/`` namespace.
+
+Each module of this package is one environment family and lists the ids it registers
+in its ``REGISTRATION``; they are collected here, so a new environment's module needs no
+edit of this file. Nothing here imports the learned-reward layer (tested).
+"""
+
+import pkgutil
+from importlib import import_module
 
 from gymnasium.envs.registration import register, registry
 
-from rse.envs.flappy import FlappyBirdEnv
-from rse.envs.mario import MarioEnv
-from rse.envs.mover import MoverObstacleEnv
-from rse.envs.reacher import ReacherFixedEnv, ReacherRandomEnv
+
+def _collect() -> dict[str, tuple[str, int]]:
+    envs: dict[str, tuple[str, int]] = {}
+    for info in pkgutil.iter_modules(__path__):
+        module = import_module(f"{__name__}.{info.name}")
+        for env_id, spec in getattr(module, "REGISTRATION", {}).items():
+            if env_id in envs:
+                raise RuntimeError(f"rse.envs.{info.name}: {env_id} is registered twice")
+            envs[env_id] = spec
+    return envs
+
 
 #: Registered id → (entry point, episode length used by the paper).
-ENVS = {
-    "rse/ReacherFixed-v0": ("rse.envs.reacher:ReacherFixedEnv", 500),  # §4.1.1
-    "rse/ReacherRandom-v0": ("rse.envs.reacher:ReacherRandomEnv", 400),  # §4.1.2
-    "rse/MoverObstacle-v0": ("rse.envs.mover:MoverObstacleEnv", 500),  # §4.2
-    # §4.3 gives no length; 2000 frames is about 50 pipes
-    "rse/FlappyBird-v0": ("rse.envs.flappy:FlappyBirdEnv", 2000),
-    # §4.4 gives no length; 1000 agent steps (6000 frames) is five times what clearing
-    # 1-1 takes, and within the game's own timer
-    "rse/Mario-1-1-v0": ("rse.envs.mario:MarioEnv", 1000),
-}
+ENVS = _collect()
 #: Registered id → episode length.
 ENV_IDS = {env_id: steps for env_id, (_, steps) in ENVS.items()}
 
@@ -29,13 +35,4 @@ def register_envs() -> None:
             register(id=env_id, entry_point=entry_point, max_episode_steps=steps)
 
 
-__all__ = [
-    "ENVS",
-    "ENV_IDS",
-    "FlappyBirdEnv",
-    "MarioEnv",
-    "MoverObstacleEnv",
-    "ReacherFixedEnv",
-    "ReacherRandomEnv",
-    "register_envs",
-]
+__all__ = ["ENVS", "ENV_IDS", "register_envs"]

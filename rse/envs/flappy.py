@@ -204,3 +204,8 @@ class FlappyBirdEnv(gym.Env):
         if self.render_mode != "rgb_array":
             return None
         return _PALETTE[self._labels]
+
+
+#: the ids this module registers (collected by ``rse.envs``): id → (entry point,
+#: episode length). §4.3 gives no length; 2000 frames is about 50 pipes.
+REGISTRATION = {"rse/FlappyBird-v0": ("rse.envs.flappy:FlappyBirdEnv", 2000)}

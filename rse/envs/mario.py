@@ -194,3 +194,9 @@ def standing_still(steps: int) -> np.ndarray:
     finally:
         env.close()
     return np.stack(out)
+
+
+#: the ids this module registers (collected by ``rse.envs``): id → (entry point,
+#: episode length). §4.4 gives no length; 1000 agent steps (6000 frames) is five times
+#: what clearing 1-1 takes, and within the game's own timer.
+REGISTRATION = {"rse/Mario-1-1-v0": ("rse.envs.mario:MarioEnv", 1000)}

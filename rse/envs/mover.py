@@ -145,3 +145,8 @@ class MoverObstacleEnv(gym.Env):
             r = radius / (2 * ARENA) * size
             img[(xx - cx) ** 2 + (yy - cy) ** 2 <= r**2] = colour
         return img
+
+
+#: the ids this module registers (collected by ``rse.envs``): id → (entry point, the
+#: episode length the paper uses)
+REGISTRATION = {"rse/MoverObstacle-v0": ("rse.envs.mover:MoverObstacleEnv", 500)}  # §4.2

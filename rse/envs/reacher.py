@@ -86,6 +86,27 @@ def forward_kinematics(theta1: np.ndarray, theta2: np.ndarray) -> tuple[np.ndarr
     return p2, p_ee
 
 
+def draw_reacher(theta: np.ndarray, target: Any, size: int = 240) -> np.ndarray:
+    """An ``(size, size, 3)`` uint8 picture of the arm (blue), end effector (green) and
+    target (red), as the paper's Fig. 1 (drawn off-screen: pyplot is not touched)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    p2, p_ee = forward_kinematics(theta[0], theta[1])
+    fig = Figure(figsize=(size / 80, size / 80), dpi=80)
+    canvas = FigureCanvasAgg(fig)
+    ax = fig.add_axes([0, 0, 1, 1])
+    ax.plot([0, p2[0], p_ee[0]], [0, p2[1], p_ee[1]], "-", color="tab:blue", lw=4)
+    ax.plot(*p_ee, "o", color="tab:green", ms=7)
+    ax.plot(*target, "o", color="red", ms=6)
+    ax.set_xlim(-0.3, 0.3)
+    ax.set_ylim(-0.3, 0.3)
+    ax.set_aspect("equal")
+    ax.axis("off")
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+
+
 class ReacherFixedEnv(gym.Env):
     """Reach a fixed point with a two-link planar arm (paper §4.1.1).
 
@@ -240,8 +261,6 @@ class ReacherFixedEnv(gym.Env):
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
             return None
-        from rse.plots import draw_reacher  # matplotlib only when asked to draw
-
         return draw_reacher(self._theta, self.target)
 
     def close(self) -> None:
@@ -338,3 +357,11 @@ class ReacherRandomEnv(ReacherFixedEnv):
         gym.Env.reset(self, seed=seed)
         self.target = self.np_random.uniform(-RANDOM_TARGET_RANGE, RANDOM_TARGET_RANGE, 2)
         return super().reset(seed=None, options=options)
+
+
+#: the ids this module registers (collected by ``rse.envs``): id → (entry point, the
+#: episode length the paper uses)
+REGISTRATION = {
+    "rse/ReacherFixed-v0": ("rse.envs.reacher:ReacherFixedEnv", 500),  # §4.1.1
+    "rse/ReacherRandom-v0": ("rse.envs.reacher:ReacherRandomEnv", 400),  # §4.1.2
+}

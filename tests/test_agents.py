@@ -11,7 +11,7 @@ from stable_baselines3 import DQN
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
-from rse.training import MSEDQN
+from rse.agents import MSEDQN
 
 
 def _one_update(cls, batch):

@@ -1,0 +1,121 @@
+"""One frozen config per experiment, a field per hyperparameter with the paper section it
+comes from, and its profiles (``smoke``, ``default``, ``paper``) as named presets.
+
+Each experiment's module (``reacher``, ``mover``, ``flappy``, ``mario``) holds its config
+class and its profiles and lists them in its ``CONFIGS`` and ``PROFILES``; this package
+collects every such module (:data:`CONFIGS`, :data:`PROFILES`: a new experiment's module
+is found without an edit here) and builds configs (:func:`make_config`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pkgutil
+from collections.abc import Sequence
+from importlib import import_module
+from typing import Any
+
+from rse.configs.base import (
+    RECORDER_VERSION,
+    Claim,
+    DDPGExperimentConfig,
+    ExperimentConfig,
+    RewardVariant,
+    StateModelSpec,
+    param,
+)
+from rse.errors import RseInputError
+
+
+def _collect() -> tuple[dict[str, type[ExperimentConfig]], dict[str, dict[str, dict[str, Any]]]]:
+    """Every experiment module of this package (all but ``base``) and what it defines:
+    its ``CONFIGS`` (experiment → config class) and ``PROFILES`` (experiment → profile →
+    field values), ordered by the paper's section."""
+    configs: dict[str, type[ExperimentConfig]] = {}
+    profiles: dict[str, dict[str, dict[str, Any]]] = {}
+    for info in pkgutil.iter_modules(__path__):
+        if info.name == "base":
+            continue
+        module = import_module(f"{__name__}.{info.name}")
+        for name, cls in module.CONFIGS.items():
+            if cls.experiment != name or name in configs:
+                raise RuntimeError(f"rse.configs.{info.name}: experiment {name!r} clashes")
+            configs[name], profiles[name] = cls, module.PROFILES[name]
+    order = sorted(configs, key=lambda n: configs[n].section)
+    return {n: configs[n] for n in order}, {n: profiles[n] for n in order}
+
+
+#: experiment name → its config class, and → its profiles (``smoke``, ``default``,
+#: ``paper``, …: field values over the class's defaults)
+CONFIGS, PROFILES = _collect()
+
+#: config fields holding agent settings, overridable with a dict of their fields
+SETTINGS_FIELDS = ("ddpg", "dqn", "a2c")
+
+
+def make_config(experiment: str, profile: str, **overrides: Any) -> ExperimentConfig:
+    """The frozen config of ``experiment`` at ``profile``, with single fields overridden
+    (``ddpg``, ``dqn`` and ``a2c`` accept a dict of their settings' fields, applied over
+    the experiment's own settings)."""
+    if experiment not in CONFIGS:
+        raise RseInputError(f"unknown experiment {experiment!r}; known: {', '.join(CONFIGS)}")
+    if profile not in PROFILES[experiment]:
+        raise RseInputError(
+            f"unknown profile {profile!r}; known: {', '.join(PROFILES[experiment])}"
+        )
+    cls = CONFIGS[experiment]
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    values = {**PROFILES[experiment][profile]}
+    for k, v in overrides.items():
+        if k not in fields:
+            raise RseInputError(f"unknown config field {k!r} for {experiment}")
+        if k in SETTINGS_FIELDS and isinstance(v, dict):
+            v = {**values.get(k, {}), **v}
+        values[k] = v
+    for k in SETTINGS_FIELDS:
+        if isinstance(values.get(k), dict):
+            try:
+                values[k] = dataclasses.replace(fields[k].default_factory(), **values[k])
+            except TypeError as e:
+                raise RseInputError(f"bad {k} settings: {e}") from e
+    for k, v in values.items():
+        if isinstance(v, list):  # from JSON or papermill
+            values[k] = tuple(v)
+    return cls(**values)
+
+
+_SEEDS = "seeds must be a count ≥ 1 or distinct seeds ≥ 0 (--seeds 5, or --seeds 3,4,5)"
+
+
+def seed_list(seeds: int | str | Sequence[int]) -> list[int]:
+    """Seeds as a count (``5``: 0 … 4), a comma-separated string (``"3,4,5"``) or a
+    sequence; a bad value is an :class:`RseInputError`."""
+    try:
+        if isinstance(seeds, str):
+            s = seeds.strip().strip("[]")
+            out = [int(x) for x in s.split(",")] if "," in s else list(range(int(s)))
+        elif isinstance(seeds, int):
+            out = list(range(seeds))
+        else:
+            out = [int(x) for x in seeds]
+    except (TypeError, ValueError) as e:
+        raise RseInputError(f"{_SEEDS}, got {seeds!r}") from e
+    if not out or min(out) < 0 or len(set(out)) != len(out):
+        raise RseInputError(f"{_SEEDS}, got {seeds!r}")
+    return out
+
+
+__all__ = [
+    "CONFIGS",
+    "PROFILES",
+    "RECORDER_VERSION",
+    "SETTINGS_FIELDS",
+    "Claim",
+    "DDPGExperimentConfig",
+    "ExperimentConfig",
+    "RewardVariant",
+    "StateModelSpec",
+    "make_config",
+    "seed_list",
+    "param",
+]

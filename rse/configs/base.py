@@ -1,0 +1,301 @@
+"""What every experiment's config shares: the frozen base config and its parts (reward
+variants, state-model specs, claims, ``param``). Each experiment's module holds its
+config class and its profiles together; ``rse.configs`` collects them."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Literal
+
+from rse.agents import A2CSettings, DDPGSettings, DQNSettings
+from rse.store import config_hash
+
+#: The version of the recorder of expert rollouts (``rse.experts.record_episodes``), in
+#: the config hash of every experiment whose demonstrations it records. Version 1 (the
+#: results before 2026-12-15) kept each episode's first state as a view of a reused
+#: buffer, so s_0 held the episode's last state: its demonstrations, the models fit to
+#: them and the agents trained on those are stale, and a new hash keeps the store from
+#: reusing them. Mario's demonstrations are read from video, not recorded this way.
+RECORDER_VERSION = 2
+
+#: A reward's scale (β, γ, 1/(2σ²)): a number, or a function of the config.
+Scale = float | Callable[[Any], float]
+#: A reward's offset (1 of eq. 27, ζ of eq. 28): a number, or a function of the config
+#: and the stored result of the variant's state model (ζ calibrated at fit time).
+Offset = float | Callable[[Any, dict[str, Any]], float]
+
+
+@dataclass(frozen=True)
+class RewardVariant:
+    """One curve of a figure: which reward trains the agent.
+
+    Attributes:
+        name: the run's folder name. label: the legend entry (the paper's, with its eq.).
+        env_reward: the env's own reward when no model replaces it (``"dense"``,
+            ``"sparse"``, Mario's ``"zero"``, ``"distance"``, ``"score"``).
+        model: the state model's name in ``state_models``, or ``None`` for a
+            hand-designed reward.
+        env_term: whether r_env (the action cost) is added to the estimated reward.
+        behaviour_cloning: the BC baseline (no RL).
+        action_cost_weight: overrides the config's r_env weight for this variant.
+        ablation: not a curve of the paper's figure (drawn apart).
+        psi: ψ of the estimated reward (a key of ``rse.rewards.PSI``).
+        scale: the reward's scale (β, γ, 1/(2σ²)): a number or ``f(config)``.
+        offset: the reward's offset (1 of eq. 27, ζ of eq. 28): a number or
+            ``f(config, model_result)``.
+        curiosity: the curiosity baseline (eq. 26): ICM's reward, trained online.
+    """
+
+    name: str
+    label: str
+    env_reward: str = "dense"
+    model: str | None = None
+    env_term: bool = False
+    behaviour_cloning: bool = False
+    action_cost_weight: float | None = None
+    ablation: bool = False
+    psi: str = "tanh"
+    scale: Scale = 1.0
+    offset: Offset = 0.0
+    curiosity: bool = False
+
+
+@dataclass(frozen=True)
+class StateModelSpec:
+    """A state model to fit: its kind, which demonstrations, and kind-specific options."""
+
+    name: str
+    kind: str
+    demos: Literal["all", "subset"] = "all"  # τ^2k or τ^1k
+    use_action: bool = False
+
+
+@dataclass(frozen=True)
+class Claim:
+    """A finding of the paper, tested on the normalized scores of two variants.
+
+    Attributes:
+        text: the claim in a few words. a, b: the variants compared (A − B).
+        test: "above" (A's interval lies above B's), "near" (A within ``NEAR`` of B) or
+            "at least" (A above B − ``NEAR``); see ``rse.experiments.check_claims``.
+        window: "final" (the last evaluations) or "early" (the first third).
+    """
+
+    text: str
+    a: str
+    b: str
+    test: Literal["above", "near", "at least"]
+    window: Literal["final", "early"]
+
+
+def param(default: Any, source: str, affects_runs: bool = True) -> Any:
+    """A config field that says where its value comes from (shown in the book).
+
+    ``affects_runs=False`` marks fields that only change how results are drawn: they are
+    left out of the config hash, so changing them reuses the stored runs.
+    """
+    meta = {"source": source, "affects_runs": affects_runs}
+    if isinstance(default, DDPGSettings | DQNSettings | A2CSettings | tuple):
+        return field(default_factory=lambda: default, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """What every experiment shares: an expert's state-only demonstrations, state models
+    fit to them, agents trained on each reward and evaluated on the task's measure.
+
+    Subclasses add their fields and set the class attributes below. Every attribute the
+    pipeline (``rse.experiments``) reads is declared here, with the value an experiment
+    that does not use it has.
+    """
+
+    env_id: str = param("", "the experiment's environment")
+    episode_steps: int = param(500, "the paper's episode length")
+    demo_episodes: int = param(2000, "the paper's number of demonstrations")
+    demo_seed: int = param(1_000_000, "not in the paper: reset seeds of the demo episodes")
+    eval_episodes: int = param(10, "not in the paper: start states of each evaluation")
+    eval_seed: int = param(10_000, "not in the paper")
+    final_evaluations: int = param(
+        3, "not in the paper: evaluations averaged for the final score", affects_runs=False
+    )
+
+    experiment: ClassVar[str]
+    #: the paper's section and a few words for the book's table of experiments
+    section: ClassVar[str] = ""
+    title: ClassVar[str] = ""
+    #: "ddpg": an agent trained on the dense reward; "scripted": the policy of
+    #: :meth:`scripted_expert` (the mover's guide, Flappy's planner); "video": recorded
+    #: gameplay videos (Mario)
+    expert_kind: ClassVar[Literal["ddpg", "scripted", "video"]] = "ddpg"
+    #: what the store records of a scripted expert
+    expert_description: ClassVar[str] = ""
+    variants: ClassVar[tuple[RewardVariant, ...]]
+    state_models: ClassVar[tuple[StateModelSpec, ...]]
+    claims: ClassVar[tuple[Claim, ...]]
+    #: the task's measure: an ``info`` key, reduced per episode by its "mean", "last" or
+    #: "max" value (:func:`rse.evaluation.evaluate`); the normalized score maps a random
+    #: policy's measure to 0 and the expert's to 1
+    measure: ClassVar[str] = "distance"
+    measure_reduce: ClassVar[Literal["mean", "last", "max"]] = "mean"
+    measure_label: ClassVar[str] = "mean distance to the target"
+    #: an ``info`` key holding the part s' of the state a model predicts when it is not
+    #: in the observation (eq. 22); recorded with the demonstrations
+    position_key: ClassVar[str | None] = None
+    #: the x-axis of the curves
+    curve_x: ClassVar[Literal["episode", "timesteps"]] = "episode"
+    #: where the curves' values come from: "evaluation" (deterministic policy on
+    #: ``eval_seeds``) or "training" (the training episodes themselves, as A3C curves)
+    curve_source: ClassVar[Literal["evaluation", "training"]] = "evaluation"
+    #: environments each agent steps together (one VecEnv), and whether in subprocesses
+    n_envs: ClassVar[int] = 1
+    subprocess_envs: ClassVar[bool] = False
+    #: ``"batched"``: DDPG runs train together (:mod:`rse.batched`); ``"sb3"``: alone
+    learner: ClassVar[str] = "sb3"
+    #: whether the pipeline calibrates ζ of eq. 28 on a fitted model (Mario)
+    calibrates_zeta: ClassVar[bool] = False
+    #: the seeds (0 … n−1) of the curves the book shows
+    book_seeds: ClassVar[int] = 5
+    #: episodes of each policy in :func:`rse.experiments.ensure_reward_check`
+    reward_check_episodes: ClassVar[int] = 20
+    #: a transition whose state changes by at most this (max-norm) is "standing still"
+    #: in the reward check's moving phase (:func:`rse.experiments.per_episode_reward`)
+    still_below: ClassVar[float] = 1e-3
+    #: a trained expert's settings (``expert_kind == "ddpg"``)
+    expert_seed: ClassVar[int] = 0
+    expert_episodes: ClassVar[int] = 0
+    #: the spacing of the frames read from video (``expert_kind == "video"``)
+    video_frame_skip: ClassVar[int] = 1
+    #: τ^1k's size (``StateModelSpec.demos == "subset"``)
+    demo_subset_episodes: ClassVar[int] = 0
+    #: behaviour cloning (``RewardVariant.behaviour_cloning``)
+    bc_epochs: ClassVar[int] = 0
+    bc_batch_size: ClassVar[int] = 0
+    bc_learning_rate: ClassVar[float] = 0.0
+
+    def model_hyper(self, spec: StateModelSpec) -> dict[str, Any]:  # pragma: no cover
+        """Hyperparameters of ``rse.fit_state_model`` for one of :attr:`state_models`."""
+        raise NotImplementedError
+
+    def env_kwargs(self, variant: RewardVariant | None = None) -> dict[str, Any]:
+        """Keyword arguments of ``gym.make`` for a variant's training env (or, with
+        ``None``, the evaluation env)."""
+        return {}
+
+    @property
+    def agent_settings(self) -> DDPGSettings | DQNSettings | A2CSettings:  # pragma: no cover
+        """The settings of the agent that learns each reward (its type picks the agent:
+        :func:`rse.agents.make_agent`)."""
+        raise NotImplementedError
+
+    @property
+    def agent_steps_total(self) -> int:  # pragma: no cover
+        """Environment steps of one training run."""
+        raise NotImplementedError
+
+    @property
+    def eval_every(self) -> dict[str, int | None]:  # pragma: no cover
+        """``every_episodes`` and ``every_steps`` of :class:`rse.evaluation.EvalCurveCallback`."""
+        raise NotImplementedError
+
+    def reward_scale(self, variant: RewardVariant) -> float:
+        """The scale of a variant's estimated reward."""
+        s = variant.scale
+        return float(s(self) if callable(s) else s)
+
+    def reward_offset(self, variant: RewardVariant, model_result: dict[str, Any]) -> float:
+        """The offset of a variant's estimated reward, given its model's stored result."""
+        o = variant.offset
+        return float(o(self, model_result) if callable(o) else o)
+
+    def scripted_expert(self, seed: int) -> Any:  # pragma: no cover
+        """A scripted expert's policy (``expert_kind == "scripted"``), drawing its
+        imperfections from ``seed``: called on observations ``(n, *obs_shape)`` (or, with
+        ``uses_info``, on the ``info`` dicts) for ``n`` actions, ``reset(n)`` at the
+        start of ``n`` episodes."""
+        raise NotImplementedError
+
+    def demo_ends(self, info: dict[str, Any]) -> bool:
+        """Whether a recorded episode ends at a step with this ``info`` before the env
+        ends it (the mover's demonstrations end at the target)."""
+        return False
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def hash(self) -> str:
+        """Hash of the fields that determine the runs (the store folder's suffix), and of
+        the demonstrations recorder's version where the expert's rollouts are recorded
+        (:data:`RECORDER_VERSION`)."""
+        d = self.to_dict()
+        for f in dataclasses.fields(self):
+            if not f.metadata.get("affects_runs", True):
+                d.pop(f.name)
+        if self.expert_kind != "video":
+            d["demos_recorder"] = RECORDER_VERSION
+        return config_hash(d)
+
+    @property
+    def eval_seeds(self) -> list[int]:
+        return list(range(self.eval_seed, self.eval_seed + self.eval_episodes))
+
+
+@dataclass(frozen=True)
+class DDPGExperimentConfig(ExperimentConfig):
+    """Experiments with a continuous action, learnt by DDPG (§4.1, §4.2), counted in
+    episodes."""
+
+    ddpg: DDPGSettings = param(DDPGSettings(), "§6.1 (see DDPGSettings)")
+    learner: str = param(  # type: ignore[misc]
+        "batched",
+        "not in the paper: 'batched' trains the agents of a profile together, K per "
+        "process (rse.batched, SB3's DDPG update, tested equal); 'sb3': one "
+        "stable-baselines3 DDPG per run",
+    )
+    batch_agents: int = param(
+        8, "not in the paper: at most this many agents per batch", affects_runs=False
+    )
+    agent_episodes: int = param(1000, "not in the paper: training episodes per curve")
+    eval_every_episodes: int = param(10, "not in the paper")
+
+    @property
+    def agent_settings(self) -> DDPGSettings:
+        return self.ddpg
+
+    @property
+    def agent_steps_total(self) -> int:
+        return self.agent_episodes * self.episode_steps
+
+    @property
+    def eval_every(self) -> dict[str, int | None]:
+        return {"every_episodes": self.eval_every_episodes, "every_steps": None}
+
+
+class StepBudget:
+    """For configs counted in agent steps (``agent_steps``, ``eval_every_steps``), not
+    episodes."""
+
+    agent_steps: int
+    eval_every_steps: int
+
+    @property
+    def agent_steps_total(self) -> int:
+        return self.agent_steps
+
+    @property
+    def eval_every(self) -> dict[str, int | None]:
+        return {"every_episodes": None, "every_steps": self.eval_every_steps}
+
+
+def lstm_hyper(config: Any, dense: int, target: list[int] | None = None) -> dict[str, Any]:
+    """The LSTM's shape from a config's ``lstm_*`` fields."""
+    return {
+        "history": config.lstm_history,
+        "units": config.lstm_units,
+        "layers": config.lstm_layers,
+        "dropout": config.lstm_dropout,
+        "dense": dense,
+        "target": target,
+    }

@@ -1,0 +1,270 @@
+"""The reacher experiments (§4.1): to a fixed point (Fig. 2a, 3, 8) and to a random
+point (Fig. 2b); their configs and profiles."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from rse.configs.base import (
+    Claim,
+    DDPGExperimentConfig,
+    RewardVariant,
+    StateModelSpec,
+    lstm_hyper,
+    param,
+)
+
+
+@dataclass(frozen=True)
+class ReacherConfig(DDPGExperimentConfig):
+    """The reacher experiments (§4.1): a DDPG expert, GM-family models, r_env, BC."""
+
+    measure_label = "mean end-effector distance to the target"
+
+    env_id: str = param("rse/ReacherFixed-v0", "§4.1.1")
+    episode_steps: int = param(500, "§4.1.1: 500 steps per episode")
+    action_cost_weight: float = param(
+        0.05, "§4.1.1 writes r_env = −‖a‖ (w = 1); with it DDPG learns nothing (deviation 1)"
+    )
+    expert_episodes: int = param(
+        1000, "§4.1.1: expert trained with the dense reward for 1k episodes"
+    )
+    expert_seed: int = param(0, "not in the paper")
+    demo_episodes: int = param(2000, "§4.1.1: τ^2k, states of 2000 expert episodes")
+    demo_subset_episodes: int = param(1000, "§4.1.1: τ^1k, 1000 episodes of τ^2k at random")
+    gm_hidden: tuple[int, ...] = param((400, 300, 400), "§4.1.1: 400-300-400, ReLU")
+    gm_batch_size: int = param(16, "§4.1.1")
+    gm_epochs: int = param(50, "§4.1.1")
+    gm_learning_rate: float = param(1e-3, "not in the paper: Adam's default")
+    alpha: float = param(100.0, "§4.1.1: α of the sparse reward, eq. 7")
+    beta: float = param(100.0, "§4.1.1: β of the GM rewards, eq. 8-11")
+    bc_epochs: int = param(10, "not in the paper")
+    bc_batch_size: int = param(256, "not in the paper")
+    bc_learning_rate: float = param(1e-3, "not in the paper")
+
+    def model_hyper(self, spec: StateModelSpec) -> dict[str, Any]:
+        """Every model trains as the GM and has its hidden layers (§4.1.2, footnotes 4, 6)."""
+        hyper = {
+            "batch_size": self.gm_batch_size,
+            "epochs": self.gm_epochs,
+            "learning_rate": self.gm_learning_rate,
+        }
+        if spec.kind != "lstm":
+            hyper["hidden"] = list(self.gm_hidden)
+        if spec.kind == "gm":
+            hyper["use_action"] = spec.use_action
+        return hyper
+
+    def env_kwargs(self, variant: RewardVariant | None = None) -> dict[str, Any]:
+        weight = self.action_cost_weight
+        if variant is not None and variant.action_cost_weight is not None:
+            weight = variant.action_cost_weight
+        reward = "dense" if variant is None else variant.env_reward
+        return {"reward": reward, "action_cost_weight": weight, "sparse_alpha": self.alpha}
+
+
+@dataclass(frozen=True)
+class ReacherFixedConfig(ReacherConfig):
+    """Reacher to a fixed point, paper §4.1.1, Fig. 2a, 3 and 8."""
+
+    map_grid: int = param(45, "Fig. 3: grid points per axis", affects_runs=False)
+    map_states: int = param(
+        1000, "Fig. 3: states averaged per end-effector position", affects_runs=False
+    )
+
+    experiment = "reacher_fixed"
+    section = "4.1.1"
+    title = "reacher to a fixed point"
+    variants = (
+        RewardVariant("dense", "Dense (6)", env_reward="dense"),
+        RewardVariant("sparse", "Sparse (7)", env_reward="sparse"),
+        RewardVariant("gm", "GM (8)", model="gm_2k", scale=lambda c: c.beta),
+        RewardVariant(
+            "gm_env", "GM with $r^{env}$ (9)", model="gm_2k", env_term=True, scale=lambda c: c.beta
+        ),
+        RewardVariant(
+            "gm_1k", "GM 1000 episodes (10)", model="gm_1k", env_term=True, scale=lambda c: c.beta
+        ),
+        RewardVariant(
+            "gm_action",
+            "GM [state, action] (11)",
+            model="gm_2k_action",
+            env_term=True,
+            scale=lambda c: c.beta,
+        ),
+        RewardVariant("bc", "Behaviour cloning", behaviour_cloning=True),
+        RewardVariant(
+            "dense_paper_cost",
+            "Dense (6), r_env = −‖a‖ as written",
+            action_cost_weight=1.0,
+            ablation=True,
+        ),
+    )
+    state_models = (
+        StateModelSpec("gm_2k", "gm", "all"),
+        StateModelSpec("gm_1k", "gm", "subset"),
+        StateModelSpec("gm_2k_action", "gm", "all", use_action=True),
+    )
+    claims = (
+        Claim(
+            "GM with r_env (9) reaches a score near the dense reward (6)",
+            "gm_env",
+            "dense",
+            "near",
+            "final",
+        ),
+        Claim(
+            "GM with r_env (9) is far above the sparse reward (7)",
+            "gm_env",
+            "sparse",
+            "above",
+            "final",
+        ),
+        Claim("GM on τ^2k (9) is above GM on τ^1k (10)", "gm_env", "gm_1k", "above", "final"),
+        Claim(
+            "GM with r_env (9) is above GM [state, action] (11)",
+            "gm_env",
+            "gm_action",
+            "above",
+            "final",
+        ),
+        Claim(
+            "GM with r_env (9) learns faster than GM without it (8)",
+            "gm_env",
+            "gm",
+            "above",
+            "early",
+        ),
+        Claim(
+            "Behaviour cloning does at least as well as the dense reward",
+            "bc",
+            "dense",
+            "at least",
+            "final",
+        ),
+    )
+
+
+@dataclass(frozen=True)
+class ReacherRandomConfig(ReacherConfig):
+    """Reacher to a random point, paper §4.1.2, Fig. 2b."""
+
+    env_id: str = param("rse/ReacherRandom-v0", "§4.1.2")
+    episode_steps: int = param(400, "§4.1.2: 400 steps per episode")
+    expert_episodes: int = param(1000, "§4.1.2 as §4.1.1: DDPG on the dense reward")
+    demo_episodes: int = param(2000, "§4.1.2: states of 2000 expert episodes")
+    beta: float = param(1.0, "§4.1.2: β = 1 (eq. 14)")
+    gamma: float = param(10.0, "§4.1.2: γ = 10 (eq. 15-17)")
+    lstm_history: int = param(5, "not in the paper: n of the history s_{t-n..t}")
+    lstm_units: int = param(128, "§4.1.2, footnote 5: two LSTM layers of 128 units")
+    lstm_layers: int = param(2, "§4.1.2, footnote 5")
+    lstm_dropout: float = param(0.3, "§4.1.2, footnote 5: 30% dropout")
+    lstm_dense: int = param(40, "§4.1.2: then a 40-unit ReLU layer")
+    predictor_residual: bool = param(
+        False,
+        "§3.2.2: NS, LSTM and FM predict s_{t+1}; True: s_t plus a learned change (ablation)",
+    )
+
+    experiment = "reacher_random"
+    section = "4.1.2"
+    title = "reacher to a random point"
+    variants = (
+        RewardVariant("dense", "Dense (12)", env_reward="dense"),
+        RewardVariant("sparse", "Sparse (13)", env_reward="sparse"),
+        RewardVariant("gm", "GM (14)", model="gm", env_term=True, scale=lambda c: c.beta),
+        RewardVariant("ns", "NS (15)", model="ns", env_term=True, scale=lambda c: c.gamma),
+        RewardVariant("lstm", "LSTM (16)", model="lstm", env_term=True, scale=lambda c: c.gamma),
+        RewardVariant("fm", "FM (17)", model="fm", env_term=True, scale=lambda c: c.gamma),
+        RewardVariant("bc", "Behaviour cloning", behaviour_cloning=True),
+    )
+    state_models = (
+        StateModelSpec("gm", "gm"),
+        StateModelSpec("ns", "ns"),
+        StateModelSpec("lstm", "lstm"),
+        StateModelSpec("fm", "fm"),
+    )
+    claims = (
+        Claim(
+            "LSTM (16) reaches a score near the dense reward (12)", "lstm", "dense", "near", "final"
+        ),
+        Claim("LSTM (16) is above the sparse reward (13)", "lstm", "sparse", "above", "final"),
+        Claim("LSTM (16) is above GM (14), which fails", "lstm", "gm", "above", "final"),
+        Claim(
+            "NS (15) is comparable to LSTM (16) in the first episodes",
+            "ns",
+            "lstm",
+            "near",
+            "early",
+        ),
+        Claim("LSTM (16) is above FM (17), which performs poorly", "lstm", "fm", "above", "final"),
+        Claim(
+            "Behaviour cloning does at least as well as the dense reward",
+            "bc",
+            "dense",
+            "at least",
+            "final",
+        ),
+    )
+
+    def model_hyper(self, spec: StateModelSpec) -> dict[str, Any]:
+        hyper = super().model_hyper(spec)
+        if spec.kind == "lstm":
+            hyper |= lstm_hyper(self, dense=self.lstm_dense)
+        if spec.kind != "gm":
+            hyper["residual"] = self.predictor_residual
+        return hyper
+
+
+PROFILES: dict[str, dict[str, dict[str, Any]]] = {}
+PROFILES["reacher_fixed"] = {
+    # the whole notebook in well under 3 minutes on 2 cores: checks the plumbing only
+    "smoke": {
+        "episode_steps": 100,
+        "expert_episodes": 10,
+        "demo_episodes": 20,
+        "demo_subset_episodes": 10,
+        "gm_batch_size": 256,
+        "gm_epochs": 3,
+        "agent_episodes": 4,
+        "eval_every_episodes": 2,
+        "eval_episodes": 2,
+        "bc_epochs": 2,
+        "final_evaluations": 1,
+        "map_grid": 15,
+        "map_states": 20,
+        "ddpg": {"buffer_size": 20_000, "learning_starts": 100},
+    },
+    # what the book shows: 5 seeds; the dense reward's agents reach ~0.85 of the
+    # expert in 50 episodes (it needs no longer to test the claims)
+    "default": {
+        "expert_episodes": 80,
+        "gm_batch_size": 256,
+        "gm_epochs": 5,
+        "agent_episodes": 50,
+        "eval_every_episodes": 2,
+        "eval_episodes": 5,
+        "bc_epochs": 3,
+    },
+    # the paper's scale where it states one (§4.1.1, §6.1)
+    "paper": {},
+}
+# The random-target reacher is sized as the fixed one, episodes of 400 steps, but its
+# expert needs longer: a probe (seed 0) stayed at a mean distance of 0.16-0.20 for 80
+# episodes, then reached 0.06-0.09 from episode 130 to 200.
+PROFILES["reacher_random"] = {
+    "smoke": {
+        k: v for k, v in PROFILES["reacher_fixed"]["smoke"].items() if not k.startswith("map_")
+    },
+    # the expert learns between episodes 80 and 130: agents get 300 episodes (issue 13)
+    "default": {
+        **PROFILES["reacher_fixed"]["default"],
+        "expert_episodes": 200,
+        "agent_episodes": 300,
+        "eval_every_episodes": 5,
+    },
+    "paper": {},
+}
+
+#: the experiments this module defines (collected by ``rse.configs``)
+CONFIGS = {"reacher_fixed": ReacherFixedConfig, "reacher_random": ReacherRandomConfig}

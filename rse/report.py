@@ -1,0 +1,323 @@
+"""Reading the results store back into what a page shows: curves, final scores, the
+paper's claims checked, tables and figures. Pure functions of a config and a store
+(nothing here trains or records); ``rse.pages.Page`` calls them for a notebook."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rse.configs import ExperimentConfig, RewardVariant
+from rse.store import DEMOS, EXPERT, ResultsStore, model_key, run_key
+
+#: Two normalized scores within this of each other count as "near" in the claim checks.
+NEAR = 0.1
+
+
+def load_curves(
+    config: ExperimentConfig, store: ResultsStore, seeds: Sequence[int], key: str = "score"
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """variant name → ``(episodes (n_points,), values (n_seeds, n_points))`` of every
+    variant whose runs are all done."""
+    out = {}
+    for v in config.variants:
+        names = [run_key(v.name, s) for s in seeds]
+        if not all(store.is_done(n) for n in names):
+            continue
+        results = [store.result(n) for n in names]
+        x = np.array(results[0][config.curve_x])
+        out[v.name] = (x, np.array([r[key] for r in results]))
+    return out
+
+
+def final_scores(
+    curves: dict[str, tuple[np.ndarray, np.ndarray]], last: int
+) -> dict[str, np.ndarray]:
+    """variant → ``(n_seeds,)`` mean of the last ``last`` evaluations of each seed."""
+    return {k: y[:, -last:].mean(1) for k, (_, y) in curves.items()}
+
+
+def difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Mean of ``a − b`` over seeds (paired by seed) and its 95% t-interval half-width."""
+    from rse.plots import mean_interval
+
+    mean, half = mean_interval((np.asarray(a) - np.asarray(b))[:, None])
+    return float(mean[0]), float(half[0])
+
+
+def check_claims(
+    config: ExperimentConfig, curves: dict[str, tuple[np.ndarray, np.ndarray]]
+) -> list[dict[str, Any]]:
+    """The paper's findings (``config.claims``), each tested on normalized scores.
+
+    "final": the mean of each seed's last ``config.final_evaluations`` evaluations;
+    "early": the mean of each seed's evaluations over the first third of training.
+    "above": the 95% interval of the paired difference A − B lies above 0. "near": the
+    mean difference is within :data:`NEAR`. "at least": the mean difference is above
+    −:data:`NEAR` (A is near B or better).
+    """
+    final = final_scores(curves, config.final_evaluations)
+    early = {k: y[:, : max(1, y.shape[1] // 3)].mean(1) for k, (_, y) in curves.items()}
+    out = []
+    for c in config.claims:
+        values = final if c.window == "final" else early
+        if c.a in values and c.b in values:
+            m, h = difference(values[c.a], values[c.b])
+            holds = {"above": m - h > 0, "near": abs(m) <= NEAR, "at least": m >= -NEAR}[c.test]
+            out.append(
+                {
+                    "claim": c.text,
+                    "a": c.a,
+                    "b": c.b,
+                    "window": c.window,
+                    "difference": m,
+                    "interval": h,
+                    "holds": bool(holds),
+                }
+            )
+    return out
+
+
+# -- tables for the book ----------------------------------------------------------------
+
+
+def config_table(config: ExperimentConfig) -> str:
+    """A markdown table of every field, its value and its source."""
+    rows = ["| field | value | source |", "|---|---|---|"]
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if dataclasses.is_dataclass(value):  # DDPGSettings, DQNSettings
+            value = ", ".join(f"{k}={v}" for k, v in dataclasses.asdict(value).items())
+        rows.append(f"| `{f.name}` | {value} | {f.metadata.get('source', '')} |")
+    return "\n".join(rows)
+
+
+def score_table(
+    final: dict[str, np.ndarray],
+    measure: dict[str, np.ndarray],
+    labels: dict[str, str],
+    measure_name: str = "distance",
+) -> str:
+    """Markdown: variant, final score mean ± 95% interval, the final measure (distance,
+    pipes, …), per-seed scores."""
+    from rse.plots import mean_interval
+
+    rows = [
+        f"| reward | final score | final {measure_name} | per seed |",
+        "|---|---|---|---|",
+    ]
+    for k, v in final.items():
+        m, h = mean_interval(v[:, None])
+        seeds = ", ".join(f"{x:.2f}" for x in v)
+        rows.append(
+            f"| {labels[k]} | {m[0]:.3f} ± {h[0]:.3f} | {measure[k].mean():.4g} | {seeds} |"
+        )
+    return "\n".join(rows)
+
+
+def claims_table(claims: list[dict[str, Any]]) -> str:
+    rows = ["| claim of the paper | scores | A − B | holds here |", "|---|---|---|---|"]
+    for c in claims:
+        rows.append(
+            f"| {c['claim']} | {c['window']} | {c['difference']:+.3f} ± {c['interval']:.3f} | "
+            f"{'yes' if c['holds'] else '**no**'} |"
+        )
+    return "\n".join(rows)
+
+
+def wall_time_table(config: ExperimentConfig, store: ResultsStore, seeds: Sequence[int]) -> str:
+    """Markdown: wall time of each step of the pipeline, read from the runs' provenance."""
+    groups = {
+        "expert": [EXPERT],
+        "demonstrations": [DEMOS],
+        "state models": [model_key(m.name) for m in config.state_models],
+        **{f"agents: {v.name}": [run_key(v.name, s) for s in seeds] for v in config.variants},
+    }
+    rows = ["| step | runs done | wall time (s, one core each) |", "|---|---|---|"]
+    total = 0.0
+    for title, names in groups.items():
+        status = store.status(names)
+        t = sum(r.wall_time_s or 0.0 for r in status)
+        total += t
+        done = sum(r.state == "done" for r in status)
+        rows.append(f"| {title} | {done}/{len(names)} | {t:,.0f} |")
+    rows.append(f"| **total** | | **{total:,.0f}** |")
+    return "\n".join(rows)
+
+
+# -- the parts of a page every experiment shares ----------------------------------------
+
+
+def loss_figure(config: ExperimentConfig, store: ResultsStore):
+    """Training loss per epoch of every state model."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3))
+    for spec in config.state_models:
+        ax.plot(store.result(model_key(spec.name))["losses"], label=spec.name)
+    ax.set(xlabel="epoch", ylabel="training loss (squared error)", yscale="log")
+    ax.legend(fontsize=8)
+    return fig
+
+
+def score_figure(
+    config: ExperimentConfig,
+    store: ResultsStore,
+    curves: dict[str, tuple[np.ndarray, np.ndarray]],
+    profile: str,
+    seeds: Sequence[int],
+    commit: str,
+    title: str,
+    ylabel: str = "normalized score",
+):
+    """The paper's score figure: ``curves`` (normalized scores, or the raw measure)
+    against training episodes or frames, mean and 95% interval over seeds;
+    hand-designed rewards and BC dashed, ablations left out."""
+    import matplotlib.pyplot as plt
+
+    from rse.plots import plot_curves, provenance_caption
+
+    labels = {v.name: v.label for v in config.variants}
+    dashed = {labels[v.name] for v in config.variants if v.model is None}
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    plot_curves(
+        ax,
+        {labels[k]: v for k, v in curves.items() if not _variant(config, k).ablation},
+        styles={label: "--" for label in dashed},
+    )
+    xlabel = "training episode" if config.curve_x == "episode" else "training frames"
+    ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
+    ax.legend(fontsize=8, loc="lower right")
+    provenance_caption(
+        fig,
+        profile,
+        len(seeds),
+        store.commits([run_key(v.name, s) for v in config.variants for s in seeds]),
+        commit,
+    )
+    return fig
+
+
+def _variant(config: ExperimentConfig, name: str) -> RewardVariant:
+    return next(v for v in config.variants if v.name == name)
+
+
+def headline(
+    config: ExperimentConfig,
+    store: ResultsStore,
+    profile: str,
+    seeds: Sequence[int],
+    commit: str,
+    curves: dict[str, tuple[np.ndarray, np.ndarray]],
+) -> dict[str, Any]:
+    """The page's headline numbers, for the JSON that tests read."""
+    expert = store.result(EXPERT)
+    final = final_scores(curves, config.final_evaluations)
+    m = config.measure
+    measure = final_scores(load_curves(config, store, seeds, m), config.final_evaluations)
+    return {
+        "experiment": config.experiment,
+        "profile": profile,
+        "seeds": len(seeds),
+        "commit": commit,
+        "run_commits": store.commits([run_key(v.name, s) for v in config.variants for s in seeds]),
+        "config_hash": config.hash(),
+        f"expert_{m}": expert[f"expert_{m}"],
+        f"random_{m}": expert[f"random_{m}"],
+        "final_score": {
+            k: {"mean": float(v.mean()), "per_seed": v.tolist()} for k, v in final.items()
+        },
+        f"final_{m}": {k: float(v.mean()) for k, v in measure.items()},
+        "claims": check_claims(config, curves),
+    }
+
+
+def stored_reward_check_table(config: ExperimentConfig, check: dict[str, Any]) -> str:
+    """Markdown of the stored reward check (:func:`ensure_reward_check`): per estimated
+    reward, the mean per-step reward [95% interval] on each policy's episodes, and
+    whether the held-out expert comes first; where it does not, the row says that an
+    agent's failure on that reward is the reward's."""
+    seeds = check["seeds"]
+    n = {k: len(v) for k, v in seeds.items()}
+    rows = [
+        f"| reward | held-out expert ({n['expert']} episodes) | its moving phase | "
+        f"random policy ({n['random']}) | standing still ({n['still']}) | expert first? |",
+        "|---|---|---|---|---|---|",
+    ]
+    for v in config.variants:
+        cells = check["rewards"].get(v.name)
+        if cells is None:
+            continue
+
+        def fmt(c: dict[str, Any]) -> str:
+            return f"{c['mean']:.3g} [{c['low']:.3g}, {c['high']:.3g}]"
+
+        first = "yes" if cells["expert_first"] else "**no**: a failure here is the reward's"
+        row = [fmt(cells[k]) for k in ("expert", "expert_moving", "random", "still")]
+        rows.append(f"| {v.label} | " + " | ".join(row) + f" | {first} |")
+    return "\n".join(rows)
+
+
+def episode_table(config: ExperimentConfig, store: ResultsStore, seeds: Sequence[int]) -> str:
+    """Markdown, for runs whose curves are their training episodes: over the last third
+    of each variant's training episodes (all seeds), the mean measure, the share of
+    episodes whose measure stayed at most ``config.stuck_below`` (Mario: never past
+    x = 100) and the mean episode length."""
+    rows = [
+        f"| reward | episodes | mean {config.measure} | share ≤ {config.stuck_below} "
+        "| mean length (steps) |",
+        "|---|---|---|---|---|",
+    ]
+    for v in config.variants:
+        names = [run_key(v.name, s) for s in seeds]
+        if not all(store.is_done(n) for n in names):
+            continue
+        values, lengths = [], []
+        for r in map(store.result, names):
+            late = np.asarray(r["episode_timesteps"]) > config.agent_steps_total * 2 / 3
+            values += list(np.asarray(r["episode_values"])[late])
+            lengths += list(np.asarray(r["episode_lengths"])[late])
+        values = np.array(values)
+        rows.append(
+            f"| {v.label} | {len(values)} | {values.mean():.0f} | "
+            f"{np.mean(values <= config.stuck_below):.0%} | {np.mean(lengths):.0f} |"
+        )
+    return "\n".join(rows)
+
+
+def page_notebooks(notebooks: Path) -> dict[Path, str]:
+    """Every page ``notebooks/NN_*.py`` and the experiment it opens (its one
+    ``Page.open("…")``); a page that opens none or several is an error."""
+    import re
+
+    out = {}
+    for path in sorted(notebooks.glob("[0-9][0-9]_*.py")):
+        opened = re.findall(r'Page\.open\(\s*"([a-z_0-9]+)"', path.read_text())
+        if len(opened) != 1:
+            raise ValueError(f"{path}: opens {opened}; a page opens one experiment")
+        out[path] = opened[0]
+    return out
+
+
+#: the agent each settings type trains, as the book names it
+AGENT_NAMES = {"DDPGSettings": "DDPG", "DQNSettings": "DQN", "A2CSettings": "A2C (the paper: A3C)"}
+
+
+def experiments_table(notebooks: Path) -> str:
+    """Markdown: one row per registered experiment (``rse.configs.CONFIGS``): its
+    section, title, state models, agent and page (the notebook in ``notebooks`` that
+    opens it), for the book's introduction."""
+    from rse.configs import CONFIGS, make_config
+
+    pages = {experiment: path.stem for path, experiment in page_notebooks(notebooks).items()}
+    rows = ["| § | experiment | state models | agent | page |", "|---|---|---|---|---|"]
+    for name, cls in sorted(CONFIGS.items(), key=lambda kv: kv[1].section):
+        kinds = ", ".join(dict.fromkeys(m.kind.upper().replace("_", "-") for m in cls.state_models))
+        agent = AGENT_NAMES[type(make_config(name, "smoke").agent_settings).__name__]
+        page = f"{{doc}}`_executed/{pages[name]}`" if name in pages else "(no page)"
+        rows.append(f"| {cls.section} | {cls.title} | {kinds} | {agent} | {page} |")
+    return "\n".join(rows) + "\n"

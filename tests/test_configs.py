@@ -1,0 +1,81 @@
+"""Configs: profiles merge over the defaults, the hash sees exactly the fields that
+change runs, and the committed stores' hashes stay what they were."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from rse.configs import CONFIGS, PROFILES, Claim, make_config, seed_list
+from rse.errors import RseInputError
+
+#: the hashes of the `default` stores (a changed hash orphans committed results: change
+#: this table only together with regenerated results)
+DEFAULT_HASHES = {
+    "reacher_fixed": "d50f9b09",
+    "reacher_random": "82a411e6",
+    "mover": "da77fd5e",
+    "flappy": "83697cb4",
+    "mario": "4a51b239",
+}
+
+
+def test_every_experiment_has_the_three_profiles():
+    for name, cls in CONFIGS.items():
+        assert cls.experiment == name
+        assert {"smoke", "default", "paper"} <= set(PROFILES[name])
+
+
+@pytest.mark.parametrize("experiment", sorted(CONFIGS))
+def test_default_hash_is_pinned(experiment):
+    assert make_config(experiment, "default").hash() == DEFAULT_HASHES[experiment]
+
+
+def test_settings_merge_field_by_field():
+    config = make_config("reacher_fixed", "smoke", ddpg={"batch_size": 32})
+    assert config.ddpg.batch_size == 32
+    assert config.ddpg.buffer_size == 20_000  # from the smoke profile, kept
+    assert config.ddpg.net_arch == (400, 300)  # from the defaults
+    with pytest.raises(RseInputError, match="ddpg"):
+        make_config("reacher_fixed", "smoke", ddpg={"no_such": 1})
+    with pytest.raises(RseInputError, match="no_such"):
+        make_config("reacher_fixed", "smoke", no_such=1)
+
+
+def test_hash_ignores_drawing_fields_and_sees_the_rest():
+    base = make_config("reacher_fixed", "default")
+    drawing = [f.name for f in dataclasses.fields(base) if not f.metadata["affects_runs"]]
+    assert {"final_evaluations", "map_grid", "batch_agents"} <= set(drawing)
+    for name in drawing:
+        value = getattr(base, name)
+        changed = dataclasses.replace(base, **{name: value + 1})
+        assert changed.hash() == base.hash(), name
+    for name in ("alpha", "agent_episodes", "learner"):
+        value = getattr(base, name)
+        other = "sb3" if name == "learner" else value + 1
+        assert dataclasses.replace(base, **{name: other}).hash() != base.hash(), name
+
+
+def test_claims_and_scales_are_values():
+    for cls in CONFIGS.values():
+        config = make_config(cls.experiment, "smoke")
+        names = {v.name for v in cls.variants}
+        for c in cls.claims:
+            assert isinstance(c, Claim) and {c.a, c.b} <= names
+        for v in cls.variants:
+            if v.model is not None:
+                assert config.reward_scale(v) > 0
+    mario = make_config("mario", "smoke")
+    by = {v.name: v for v in mario.variants}
+    assert mario.reward_offset(by["cnn3d_naive"], {}) == 1.0
+    assert mario.reward_offset(by["cnn3d"], {"zeta": 0.02}) == 0.02
+    assert dataclasses.replace(mario, zeta=0.03).reward_offset(by["cnn3d"], {"zeta": 0.02}) == 0.03
+
+
+def test_seeds_are_a_count_or_a_list():
+    assert seed_list(3) == [0, 1, 2] and seed_list("3,4,5") == [3, 4, 5]
+    assert seed_list([7]) == [7] and seed_list("2") == [0, 1]
+    for bad in (0, "x", [1, 1], [-1]):
+        with pytest.raises(RseInputError, match="--seeds"):
+            seed_list(bad)
