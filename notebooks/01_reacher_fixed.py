@@ -27,10 +27,10 @@
 # both for every notebook):
 #
 # ```
-# python -m rse run reacher_fixed --profile default --seeds 3 --jobs 2
+# python -m rse run reacher_fixed --profile default --jobs 2
 # jupytext --to ipynb --output /tmp/01.ipynb notebooks/01_reacher_fixed.py
 # papermill -k python3 --cwd . /tmp/01.ipynb book/_executed/01_reacher_fixed.ipynb \
-#     -p profile default -p seeds 3 -p figures_dir book/figures/01_reacher_fixed
+#     -p profile default -p figures_dir book/figures/01_reacher_fixed
 # ```
 #
 # The first trains whatever the results store lacks (it is resumable); the second only
@@ -40,16 +40,14 @@
 #
 # 1. **Action cost.** The paper's r_env is `−‖a_t‖` with `a ∈ [-1, 1]²`. With it, moving
 #    at full speed costs about what it gains in distance over DDPG's 100-step horizon
-#    (γ = 0.99), and DDPG on the dense reward barely learns: in the stored ablation
-#    below (3 seeds, 50 episodes) it ends at a normalized score of 0.24 ± 0.16 (mean
-#    distance 0.120) against 0.86 ± 0.14 (0.032) with our `r_env = −0.05‖a‖ = −‖dθ‖`,
-#    the norm of the commanded angle change in radians (`action_cost_weight`; the env
-#    takes `action_cost_weight=1.0` for the printed form).
+#    (γ = 0.99), and DDPG on the dense reward barely learns (the ablation curve below,
+#    `dense_paper_cost`, measures it) with the printed form; we use
+#    `r_env = −0.05‖a‖ = −‖dθ‖`, the norm of the commanded angle change in radians
+#    (`action_cost_weight`; the env takes `action_cost_weight=1.0` for the printed form).
 # 2. **Scale of the `default` profile.** Expert: 80 episodes of DDPG instead of 1000.
 #    Agents: 50 episodes per curve (the paper does not give its axis). GM: 5 epochs at
-#    batch 256 instead of 50 at batch 16. Replay buffer 200k instead of 1M (never
-#    filled in 25k steps, so this changes nothing). The `paper` profile restores every
-#    value the paper gives; nobody has run it here (≈ 1 h per run on one core).
+#    batch 256 instead of 50 at batch 16. Replay buffer 1M as §6.1. The `paper` profile
+#    restores every value the paper gives; nobody has run it here.
 # 3. **Normalized score.** The paper normalizes "to a minimum (0) and a maximum (1)".
 #    We map the mean end-effector distance of a uniformly random policy to 0 and that of
 #    our expert to 1, both over the same fixed evaluation episodes; above 1 is better
@@ -253,35 +251,10 @@ headline = page.report()
 # %% [markdown]
 # ## What reproduced and what did not
 #
-# Written from the `default` runs the book shows (3 seeds, 50 training episodes per
-# curve, expert of 80 episodes; runs at commit `845fcc0`); the tables above are
-# recomputed from the store whenever this page runs, so a rerun at another profile
-# gets its own verdicts, not this prose.
-#
-# 1. **GM with r_env (eq. 9) reaches the dense reward, far above the sparse one:
-#    reproduced.** Final score 0.89 ± 0.03 against dense 0.86 ± 0.14 (difference
-#    +0.03 ± 0.15) and sparse 0.27 ± 0.36 (difference +0.62 ± 0.35). The agent learns
-#    from the autoencoder's reconstruction error alone, plus the action cost, and ends
-#    0.028 from the target on average over an episode, as close as dense (0.032).
-# 2. **GM on τ^1k below GM on τ^2k: the direction reproduced, not the significance.**
-#    0.79 ± 0.74 against 0.89 ± 0.03: two seeds of τ^1k did as well (0.94, 0.99), one
-#    far worse (0.45). Three seeds cannot separate them. Fig. 3 agrees with the paper
-#    that τ^2k gives the better map: its reward peaks sharply at the target, while the
-#    τ^1k autoencoder's peaks lower there and spreads along a few of the expert's
-#    approach paths. Both maps are near −1 away from the demonstrated states, as the
-#    paper's are: β = 100 saturates the tanh.
-# 3. **GM on [state, action] (eq. 11) is poor: reproduced on average, not
-#    significantly.** 0.36 ± 1.43, seeds −0.24, 0.40 and 0.91: the reward of an
-#    autoencoder that also reconstructs the expert's actions sends some agents away
-#    from the target (below the random policy's score, 0).
-# 4. **GM without r_env (eq. 8) converges more slowly: consistent, not established.**
-#    Final 0.51 ± 0.45 against 0.89 ± 0.03 with r_env (difference +0.38 ± 0.47); over
-#    the first third of training the two do not differ (−0.11 ± 0.32).
-# 5. **Behaviour cloning is good: reproduced.** 0.98 ± 0.09, above our dense agents
-#    (+0.12 ± 0.06) after 50 episodes, with the expert's own actions.
-# 6. **The action cost as printed (−‖a‖) stops DDPG from learning**: see the ablation
-#    figure and its row in the table (deviation 1).
-#
-# Scale matters for every verdict: the paper's expert trained 20 times longer than
-# ours and its curves are single runs of unstated length. The `paper` profile of this
-# notebook restores the paper's sizes; it has not been run.
+# *Withdrawn, to be rewritten from the regenerated runs.* The verdicts this section gave
+# until 2026-12-15 rested on demonstrations recorded with a bug (each episode's first
+# state was its last; see the reproducibility page) and on budgets at which the dense
+# reward had not learned; they were withdrawn with their results. The tables above
+# (final scores, the paper's claims tested, wall times) are computed from whatever runs
+# the store holds each time this page runs; the written verdicts return when the
+# `default` runs at their new budget and 5 seeds are all in.

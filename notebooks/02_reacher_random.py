@@ -27,10 +27,10 @@
 # **The exact commands** behind this page (from the repository root):
 #
 # ```
-# python -m rse run reacher_random --profile default --seeds 3 --jobs 2
+# python -m rse run reacher_random --profile default --jobs 2
 # jupytext --to ipynb --output /tmp/02.ipynb notebooks/02_reacher_random.py
 # papermill -k python3 --cwd . /tmp/02.ipynb book/_executed/02_reacher_random.ipynb \
-#     -p profile default -p seeds 3 -p figures_dir book/figures/02_reacher_random
+#     -p profile default -p figures_dir book/figures/02_reacher_random
 # ```
 #
 # ## Deviations from the paper
@@ -40,13 +40,15 @@
 #    reacher; SB3's defaults where the paper is silent; 0 = random policy and 1 = our
 #    expert on the same evaluation episodes; mean and 95% interval over seeds.
 # 2. **Scale of the `default` profile**: expert 200 episodes (the paper: "an agent
-#    trained with the dense reward", 1000 episodes in §4.1.1), agents 50 episodes per
-#    curve, state models 5 epochs at batch 256 (the paper gives batch and epochs only
+#    trained with the dense reward", 1000 episodes in §4.1.1), agents 300 episodes per
+#    curve (our expert needed about 130), state models 5 epochs at batch 256 (the paper gives batch and epochs only
 #    for the GM: 16 and 50).
 # 3. **LSTM history.** The paper feeds "a finite state history" without its length; we
 #    use the last 5 states (`lstm_history`), padded with s_0 at the start of an episode.
 #    The LSTM's cells use tanh (PyTorch's); dropout 0.3 between the two layers.
 # 4. **All estimated rewards add r_env**, as eq. 14-17 write.
+# 5. **The predictors are the paper's**: NS, LSTM and FM output s_{t+1} directly; a
+#    residual form (s_t plus a predicted change) is an ablation (`predictor_residual`).
 
 # %% tags=["parameters"]
 profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
@@ -151,37 +153,10 @@ headline = page.report()
 # %% [markdown]
 # ## What reproduced and what did not
 #
-# Written from the `default` runs the book shows (3 seeds, 50 training episodes per
-# curve, an expert of 200 episodes, τ of 2000 expert episodes); the tables above are
-# recomputed from the store whenever this page runs.
-#
-# **At this budget Fig. 2b cannot be reproduced: after 50 episodes no DDPG agent, the
-# dense reward's included, does better than a random policy.** Final scores: dense
-# −0.50 ± 0.47, sparse −0.74 ± 1.21, GM −0.47 ± 0.50, NS −0.09 ± 0.82, LSTM −0.29 ± 1.36,
-# FM −0.71 ± 1.04 (mean end-effector distances 0.16-0.20 against 0.152 for a random
-# policy and 0.081 for the expert). Our own DDPG expert needed about 130 episodes of the
-# dense reward before it began to reach the targets (deviation 2), so 50 episodes are too
-# few for any reward here; the paper's curves run to 1000.
-#
-# Claim by claim (the claims table above):
-#
-# 1. *LSTM near dense*: not shown (+0.21 ± 1.82; both below a random policy).
-# 2. *LSTM above sparse*: not shown (+0.45 ± 2.56).
-# 3. *GM fails, LSTM above it*: GM does fail (−0.47), but so do the others; LSTM − GM
-#    +0.18 ± 1.83.
-# 4. *NS comparable to LSTM early*: NS is ahead of LSTM over the first third by
-#    +0.23 ± 0.25 (not within our "near" margin of 0.1, though the interval includes it).
-# 5. *FM poor*: FM has the lowest estimated-reward score (−0.71), but LSTM − FM
-#    +0.42 ± 0.96 is not significant.
-# 6. *BC good*: reproduced: BC reaches 0.86 ± 0.35 (mean distance 0.091), far above
-#    every DDPG agent.
-#
-# **What the reward check table shows.** Every predictive reward tells the expert's
-# transitions (about −0.03) from a random policy's (about −0.5) well, so the models have
-# learned the expert's dynamics; but **standing still earns the LSTM reward better than
-# the expert's own transitions do** (−0.015 against −0.026), and nearly as much NS and FM
-# reward. The expert slows down and stops at its target, and an arm that does not move is
-# easy to predict. This is the same trivial solution as on the mover page and as the
-# paper's naive 3D-CNN reward on Mario (§4.4). r_env (−0.05‖a‖) pays standing still too.
-# Whether longer training escapes it is open: a `default` profile with several hundred
-# agent episodes per curve would take about 10 core-hours here (deviation 2).
+# *Withdrawn, to be rewritten from the regenerated runs.* The verdicts this section gave
+# until 2026-12-15 rested on demonstrations recorded with a bug (each episode's first
+# state was its last; see the reproducibility page) and on budgets at which the dense
+# reward had not learned; they were withdrawn with their results. The tables above
+# (final scores, the paper's claims tested, wall times) are computed from whatever runs
+# the store holds each time this page runs; the written verdicts return when the
+# `default` runs at their new budget and 5 seeds are all in.

@@ -25,10 +25,10 @@
 # **The exact commands** behind this page (from the repository root):
 #
 # ```
-# python -m rse run mover --profile default --seeds 3 --jobs 2
+# python -m rse run mover --profile default --jobs 2
 # jupytext --to ipynb --output /tmp/03.ipynb notebooks/03_obstacle.py
 # papermill -k python3 --cwd . /tmp/03.ipynb book/_executed/03_obstacle.ipynb \
-#     -p profile default -p seeds 3 -p figures_dir book/figures/03_obstacle
+#     -p profile default -p figures_dir book/figures/03_obstacle
 # ```
 #
 # ## Deviations from the paper
@@ -36,9 +36,14 @@
 # 1. **Scripted, not human, demonstrations.** The paper used 800 "human-guided"
 #    episodes. The figures here use 800 episodes of a scripted guide
 #    (`rse.experts.MoverGuide`) that heads for the target, detours around the obstacle on
-#    whichever side it happens to be, and plays imperfectly: a wandering heading, a speed
-#    of its own each episode, pauses. `python -m rse.recorders mover` lets a person record
-#    their own (see the end of this page).
+#    whichever side it happens to be, and plays imperfectly: a wandering heading and a
+#    speed of its own each episode. Each demonstration ends when the mover reaches the
+#    target (distance < 0.05), as the paper's guide the mover *to* it; the guide does not
+#    pause. (Until 2026-12-15 it paused 5-20 steps at a rate of 0.01 per step and rested
+#    at the target to step 500, so that about 80% of its states stood still:
+#    `guide_pause_rate` and `demos_end_at_target` keep that as an ablation.)
+#    `python -m rse.recorders mover` lets a person record their own (see the end of this
+#    page).
 # 2. **The environment's geometry is ours**: the paper gives none. Arena [-1, 1]², steps
 #    of 0.02·a, an obstacle disc of radius 0.15 the point cannot enter (it stops on the
 #    rim), starts at least 0.8 apart, the obstacle on the way half of the time.
@@ -46,8 +51,8 @@
 #    action sets directly; the paper does not say which part it predicted.
 # 4. **LSTM**: two layers of 256 units as §4.2, but with PyTorch's tanh cells (the paper
 #    says ReLU), no dropout, a history of 5 states.
-# 5. **Scale of the `default` profile**: agents 50 episodes per curve; LSTMs 5 epochs at
-#    batch 256; replay 200k (never filled). DDPG as §6.3 otherwise (64-64, U(-0.003,
+# 5. **Scale of the `default` profile**: agents 200 episodes per curve (the config table
+#    above has every value); LSTMs 2 epochs at batch 256; replay 500k (§6.3). DDPG as §6.3 otherwise (64-64, U(-0.003,
 #    0.003) last layers, OU θ = 0.15, σ = 0.01), SB3's defaults where the paper is silent.
 # 6. **Score**: mean distance to the target over fixed evaluation episodes, normalized so
 #    that a uniformly random policy scores 0 and the guide 1.
@@ -57,6 +62,13 @@
 #    guide's own included (the table below measures it). We read it as the usual Gaussian
 #    `exp(−‖e‖² / 2σ²)`, for which σ is on the scale of the errors. The printed form runs
 #    as an ablation (`LSTM (19), ‖e‖ unsquared as printed`), in the tables, not in Fig. 5.
+# 8. **Step size against σ.** A full action moves the point 0.02 per step; σ1 = 0.005
+#    and σ2 = 0.002 of eq. 19-20 are a quarter and a tenth of that: the rewards are
+#    sharp on the scale of one step.
+# 9. **The predictors are the paper's**: the LSTMs output s_{t+1} (or s'_{t+1})
+#    directly. A residual form (s_t plus a predicted change) let standing still outrank
+#    the guide on eq. 20's reward in the reward check (reproducibility page); it is an
+#    ablation (`predictor_residual`).
 
 # %% tags=["parameters"]
 profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
@@ -161,31 +173,13 @@ headline = page.report()
 # %% [markdown]
 # ## What reproduced and what did not
 #
-# Written from the `default` runs the book shows (3 seeds, 50 training episodes per
-# curve, 800 scripted demonstrations); the tables above are recomputed from the store
-# whenever this page runs.
-#
-# **Neither claim of §4.2 reproduced.** Final scores: dense 0.47 ± 0.38, LSTM (eq. 19)
-# 0.13 ± 0.53, LSTM (s') (eq. 20) 0.08 ± 0.44. Over the first third of training LSTM is
-# not ahead of dense (−0.12 ± 0.58), and LSTM (s') is above neither LSTM (−0.05 ± 0.39)
-# nor dense (−0.40 ± 0.79). The LSTM agents end about as far from the target as a random
-# policy (mean distance 1.05 and 1.11 against 1.19; the guide: 0.11).
-#
-# **Why, as far as we measured:** the reward check table above. Both LSTM rewards tell
-# the guide's transitions (0.77 and 0.92 on average) from a random policy's (0.02) very
-# well, but **standing still earns as much as the guide** (0.79 and 0.85). The guide
-# pauses now and then, and every episode starts with a history of s_0 repeated, which
-# looks like a pause; so the LSTM predicts "no motion" after no motion, and an agent that
-# does not move matches it. This is the trivial solution the paper meets with its naive
-# 3D-CNN reward on Mario (§4.4), here on the mover. Human demonstrations, which the paper
-# used, may pause less, or differently; we have not recorded any.
-#
-# The printed form of eq. 19 (‖e‖ not squared, deviation 7) gives 5·10⁻⁷ on the guide's
-# own transitions: no signal at all, and its agents score −0.01 ± 0.70.
-#
-# The dense reward of eq. 18 itself is a poor teacher here: its obstacle term
-# `+‖p_t − p_obs‖` pays for going anywhere far from the obstacle, and its agents reach
-# 0.47 after 50 episodes.
+# *Withdrawn, to be rewritten from the regenerated runs.* The verdicts this section gave
+# until 2026-12-15 rested on demonstrations recorded with a bug (each episode's first
+# state was its last; see the reproducibility page) and on budgets at which the dense
+# reward had not learned; they were withdrawn with their results. The tables above
+# (final scores, the paper's claims tested, wall times) are computed from whatever runs
+# the store holds each time this page runs; the written verdicts return when the
+# `default` runs at their new budget and 5 seeds are all in.
 
 # %% [markdown]
 # ## Recording your own demonstrations

@@ -28,10 +28,10 @@
 # **The exact commands** behind this page (from the repository root):
 #
 # ```
-# python -m rse run flappy --profile default --seeds 3 --jobs 2
+# python -m rse run flappy --profile default --jobs 2
 # jupytext --to ipynb --output /tmp/04.ipynb notebooks/04_flappy.py
 # papermill -k python3 --cwd . /tmp/04.ipynb book/_executed/04_flappy.ipynb \
-#     -p profile default -p seeds 3 -p figures_dir book/figures/04_flappy
+#     -p profile default -p figures_dir book/figures/04_flappy
 # ```
 #
 # ## Deviations from the paper
@@ -76,7 +76,7 @@
 #    passes all 26 pipes of a 1000-frame episode); Fig. 6 below shows the pipes.
 # 8. **Behaviour cloning** uses the DQN's network with a logit per action, trained by
 #    cross-entropy on the 10 episodes (5 epochs, batch 32, Adam 1e-4).
-# 9. **3 seeds**, mean and 95% t-interval.
+# 9. **5 seeds** (`book_seeds`), mean and 95% t-interval.
 # 10. **The `paper` profile** keeps §6.4's replay memory of 2M transitions; SB3 stores
 #     both observations of each (2 × 25.6 kB), about 100 GB: it will not fit on a
 #     machine like ours.
@@ -250,37 +250,13 @@ headline = page.report()
 # %% [markdown]
 # ## What reproduced and what did not
 #
-# Written from the `default` runs the book shows (3 seeds, 100k training frames per
-# curve, 10 planner episodes as τ); the tables above are recomputed from the store
-# whenever this page runs.
-#
-# **Neither claim of §4.3 reproduced.** Pipes passed per evaluation episode at the end
-# (mean of the last 3 evaluations; 26 is all the pipes of a 1000-frame game): dense
-# reward 22.8 ± 3.8 (seeds 21.1, 24.1, 23.2), LSTM reward 1.2 ± 0.7 (1.1, 0.9, 1.5),
-# behaviour cloning 9.9 ± 22.6 (9.6, 19.2, 1.0). In normalized scores, LSTM − dense is
-# −0.83 ± 0.15 and LSTM − BC −0.34 ± 0.90: the LSTM reward is far below the hand-crafted
-# one, and not shown to beat BC either (BC itself varies from 1 to 19 pipes with its
-# seed). The dense agents passed 5 pipes or more from 45-55k frames on; no LSTM agent
-# passed more than 3.6 in any evaluation.
-#
-# **The reward model is not what failed.** It predicts the expert's next height to
-# about 4 pixels (RMS) on an episode it has not seen, pays the expert's transitions 0.98 per frame
-# against about 0.3 for a random policy's and 0 for never flapping (the tables above),
-# and ranks held-out expert play above random play in the tests.
-#
-# **What it pays for, as far as we measured:** a policy that ignores the pipes and
-# hovers near the expert's usual height earns almost as much per frame as the expert
-# (0.94 against 0.98, the hover table above) until it hits the first pipe. Eq. 22
-# compares heights only, frame by frame; it says little about *where the pipes are*,
-# and it has no crash penalty: dying only ends the stream of rewards. The dense reward
-# pays +1 per pipe and −1 for a crash, exactly the events that matter. Our guess, not
-# tested here: with DQN's discount of 0.99 the LSTM agents first learn to hover (which
-# the reward pays at once) and the gain from passing pipes only shows through long
-# bootstrapped returns. Two deviations may also weigh more here than for the dense
-# reward: SB3's Huber loss where §6.4 says mean squared error (the LSTM reward's
-# returns are about seven times the dense reward's, so more TD errors fall in Huber's
-# linear part), and 100k frames where the paper gives no number. An ablation with the
-# MSE loss, and longer runs, are the next things to measure.
+# *Withdrawn, to be rewritten from the regenerated runs.* The verdicts this section gave
+# until 2026-12-15 rested on demonstrations recorded with a bug (each episode's first
+# state was its last; see the reproducibility page) and on budgets at which the dense
+# reward had not learned; they were withdrawn with their results. The tables above
+# (final scores, the paper's claims tested, wall times) are computed from whatever runs
+# the store holds each time this page runs; the written verdicts return when the
+# `default` runs at their new budget and 5 seeds are all in.
 
 # %% [markdown]
 # ## Recording your own demonstrations

@@ -39,7 +39,7 @@ def _max_difference(agent: BatchedDDPG, k: int, model) -> float:
     for net, seq in pairs:
         linears = [m for m in seq if isinstance(m, torch.nn.Linear)]
         for w, b, lin in zip(net.weights, net.biases, linears):
-            worst = max(worst, float((w[k] - lin.weight.detach().T).abs().max()))
+            worst = max(worst, float((w[k] - lin.weight.detach()).abs().max()))
             worst = max(worst, float((b[k, 0] - lin.bias.detach()).abs().max()))
     return worst
 

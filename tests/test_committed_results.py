@@ -23,9 +23,21 @@ REGENERATING = {
 }
 
 
-def test_every_experiment_is_accounted_for():
-    assert set(COMMITTED) | set(REGENERATING) == set(CONFIGS)
+def test_committed_and_regenerating_are_experiments():
+    assert set(COMMITTED) | set(REGENERATING) <= set(CONFIGS)
     assert not set(COMMITTED) & set(REGENERATING)
+
+
+@pytest.mark.parametrize("experiment", sorted(CONFIGS))
+def test_an_experiment_without_results_says_so(experiment):
+    """A store committed for an experiment that is in neither list is an error; an
+    experiment with none (a new one) is skipped, by name."""
+    store = ex.store_for(make_config(experiment, "default"), "default", ex.DEFAULT_RESULTS)
+    if experiment in COMMITTED or experiment in REGENERATING:
+        return
+    if not store.dir.exists():
+        pytest.skip(f"{experiment}: no committed default results")
+    raise AssertionError(f"{store.dir} is committed: list {experiment} in COMMITTED")
 
 
 def _names(config, seeds):

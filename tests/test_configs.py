@@ -27,9 +27,15 @@ def test_every_experiment_has_the_three_profiles():
         assert {"smoke", "default", "paper"} <= set(PROFILES[name])
 
 
-@pytest.mark.parametrize("experiment", sorted(CONFIGS))
+@pytest.mark.parametrize("experiment", sorted(DEFAULT_HASHES))
 def test_default_hash_is_pinned(experiment):
     assert make_config(experiment, "default").hash() == DEFAULT_HASHES[experiment]
+
+
+def test_every_experiment_with_committed_results_is_pinned():
+    from tests.test_committed_results import COMMITTED, REGENERATING
+
+    assert set(COMMITTED) | set(REGENERATING) <= set(DEFAULT_HASHES)
 
 
 def test_settings_merge_field_by_field():

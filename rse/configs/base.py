@@ -212,9 +212,10 @@ class ExperimentConfig:
 
     def scripted_expert(self, seed: int) -> Any:  # pragma: no cover
         """A scripted expert's policy (``expert_kind == "scripted"``), drawing its
-        imperfections from ``seed``: called on observations ``(n, *obs_shape)`` (or, with
-        ``uses_info``, on the ``info`` dicts) for ``n`` actions, ``reset(n)`` at the
-        start of ``n`` episodes."""
+        imperfections from ``seed``: called on one observation ``obs_shape`` for one
+        action (evaluation) and on a batch ``(n, *obs_shape)`` for ``n`` (recording; or,
+        with ``uses_info``, on ``info`` dicts), and ``reset(n)`` at the start of ``n``
+        episodes if it has that method."""
         raise NotImplementedError
 
     def demo_ends(self, info: dict[str, Any]) -> bool:
