@@ -41,8 +41,8 @@
 #    expert on the same evaluation episodes; mean and 95% interval over seeds.
 # 2. **Scale of the `default` profile**: expert 200 episodes (the paper: "an agent
 #    trained with the dense reward", 1000 episodes in §4.1.1), agents 300 episodes per
-#    curve (our expert needed about 130), state models 5 epochs at batch 256 (the paper gives batch and epochs only
-#    for the GM: 16 and 50).
+#    curve (our expert needed about 130), state models 5 epochs at batch 256 (the
+#    paper gives batch and epochs only for the GM: 16 and 50).
 # 3. **LSTM history.** The paper feeds "a finite state history" without its length; we
 #    use the last 5 states (`lstm_history`), padded with s_0 at the start of an episode.
 #    The LSTM's cells use tanh (PyTorch's); dropout 0.3 between the two layers.

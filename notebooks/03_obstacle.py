@@ -52,8 +52,9 @@
 # 4. **LSTM**: two layers of 256 units as §4.2, but with PyTorch's tanh cells (the paper
 #    says ReLU), no dropout, a history of 5 states.
 # 5. **Scale of the `default` profile**: agents 200 episodes per curve (the config table
-#    above has every value); LSTMs 2 epochs at batch 256; replay 500k (§6.3). DDPG as §6.3 otherwise (64-64, U(-0.003,
-#    0.003) last layers, OU θ = 0.15, σ = 0.01), SB3's defaults where the paper is silent.
+#    above has every value); LSTMs 2 epochs at batch 256; replay 500k (§6.3). DDPG as
+#    §6.3 otherwise (64-64, U(-0.003, 0.003) last layers, OU θ = 0.15, σ = 0.01), SB3's
+#    defaults where the paper is silent.
 # 6. **Score**: mean distance to the target over fixed evaluation episodes, normalized so
 #    that a uniformly random policy scores 0 and the guide 1.
 # 7. **The Gaussian reward squares the error.** Eq. 19 and 20 print
