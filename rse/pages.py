@@ -130,10 +130,9 @@ class Page:
             Markdown(
                 "**The paper's claims**, tested on the seeds' normalized scores "
                 "(`final`: the final scores above; `early`: the mean over the first "
-                'third of training). "A above B" holds when the 95% interval of the '
-                'paired difference A − B lies above zero; "A near B" when the mean '
-                f'difference is within {report.NEAR}; "A at least B" when it is above '
-                f"−{report.NEAR}."
+                "third of training) by the rule on the reproducibility page "
+                "(`rse.report.verdict`), on the 95% interval of the paired difference "
+                f'A − B, with {report.NEAR} as the margin of "near".'
             )
         )
         display(Markdown(report.claims_table(headline["claims"])))

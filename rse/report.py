@@ -49,16 +49,59 @@ def difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     return float(mean[0]), float(half[0])
 
 
+#: the four verdicts, from the claim holding to its opposite holding
+VERDICTS = ("reproduced", "not reproduced", "inconclusive", "contradicted")
+
+
+def verdict(test: str, low: float, high: float, margin: float = NEAR) -> str:
+    """The verdict on a claim about A − B from the 95% interval ``[low, high]`` of the
+    paired difference (normalized scores; ``margin`` is what counts as "near").
+
+    - "above" (A − B > 0): **reproduced** if ``low > 0``; **contradicted** if
+      ``high < 0`` (B significantly above A); **not reproduced** if the interval lies in
+      ``[−margin, margin]`` without being below zero (A is not meaningfully above B, and
+      not significantly below); otherwise **inconclusive** (the interval holds both the
+      claim and its negation).
+    - "near" (|A − B| ≤ margin): **reproduced** if the interval lies in
+      ``[−margin, margin]``; **contradicted** if it lies wholly outside it; otherwise
+      inconclusive.
+    - "at least" (A − B ≥ −margin): **reproduced** if ``low ≥ −margin``;
+      **contradicted** if ``high < −margin``; otherwise inconclusive.
+    """
+    if low > high:
+        raise ValueError(f"interval [{low}, {high}] is empty")
+    if test == "above":
+        if low > 0:
+            return "reproduced"
+        if high < 0:
+            return "contradicted"
+        if high <= margin and low >= -margin:
+            return "not reproduced"
+        return "inconclusive"
+    if test == "near":
+        if -margin <= low and high <= margin:
+            return "reproduced"
+        if high < -margin or low > margin:
+            return "contradicted"
+        return "inconclusive"
+    if test == "at least":
+        if low >= -margin:
+            return "reproduced"
+        if high < -margin:
+            return "contradicted"
+        return "inconclusive"
+    raise ValueError(f"unknown claim test {test!r}; known: above, near, at least")
+
+
 def check_claims(
     config: ExperimentConfig, curves: dict[str, tuple[np.ndarray, np.ndarray]]
 ) -> list[dict[str, Any]]:
-    """The paper's findings (``config.claims``), each tested on normalized scores.
+    """The paper's findings (``config.claims``), each tested on normalized scores by
+    :func:`verdict` on the 95% t-interval of the paired (by seed) difference A − B.
 
     "final": the mean of each seed's last ``config.final_evaluations`` evaluations;
     "early": the mean of each seed's evaluations over the first third of training.
-    "above": the 95% interval of the paired difference A − B lies above 0. "near": the
-    mean difference is within :data:`NEAR`. "at least": the mean difference is above
-    −:data:`NEAR` (A is near B or better).
+    ``holds`` is ``verdict == "reproduced"``.
     """
     final = final_scores(curves, config.final_evaluations)
     early = {k: y[:, : max(1, y.shape[1] // 3)].mean(1) for k, (_, y) in curves.items()}
@@ -67,16 +110,18 @@ def check_claims(
         values = final if c.window == "final" else early
         if c.a in values and c.b in values:
             m, h = difference(values[c.a], values[c.b])
-            holds = {"above": m - h > 0, "near": abs(m) <= NEAR, "at least": m >= -NEAR}[c.test]
+            v = verdict(c.test, m - h, m + h)
             out.append(
                 {
                     "claim": c.text,
                     "a": c.a,
                     "b": c.b,
+                    "test": c.test,
                     "window": c.window,
                     "difference": m,
                     "interval": h,
-                    "holds": bool(holds),
+                    "verdict": v,
+                    "holds": v == "reproduced",
                 }
             )
     return out
@@ -120,11 +165,12 @@ def score_table(
 
 
 def claims_table(claims: list[dict[str, Any]]) -> str:
-    rows = ["| claim of the paper | scores | A − B | holds here |", "|---|---|---|---|"]
+    """Markdown: each claim, its window, A − B with its 95% interval, the verdict."""
+    rows = ["| claim of the paper | scores | A − B | verdict |", "|---|---|---|---|"]
     for c in claims:
+        v = c["verdict"] if c["verdict"] == "reproduced" else f"**{c['verdict']}**"
         rows.append(
-            f"| {c['claim']} | {c['window']} | {c['difference']:+.3f} ± {c['interval']:.3f} | "
-            f"{'yes' if c['holds'] else '**no**'} |"
+            f"| {c['claim']} | {c['window']} | {c['difference']:+.3f} ± {c['interval']:.3f} | {v} |"
         )
     return "\n".join(rows)
 

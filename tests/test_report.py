@@ -1,0 +1,72 @@
+"""The report side: claim verdicts by the written rule, on hand-made curves."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rse.configs import make_config
+from rse.report import NEAR, VERDICTS, check_claims, final_scores, verdict
+
+
+@pytest.mark.parametrize(
+    "test, low, high, expected",
+    [
+        ("above", 0.05, 0.3, "reproduced"),
+        ("above", -0.3, -0.01, "contradicted"),
+        ("above", -0.05, 0.08, "not reproduced"),  # not meaningfully above, not below
+        ("above", -0.05, 0.4, "inconclusive"),
+        ("above", -0.4, 0.05, "inconclusive"),
+        ("near", -0.08, 0.09, "reproduced"),
+        ("near", 0.11, 0.5, "contradicted"),
+        ("near", -0.6, -0.2, "contradicted"),
+        ("near", -0.05, 0.3, "inconclusive"),
+        ("at least", -0.09, 0.5, "reproduced"),
+        ("at least", -0.5, -0.12, "contradicted"),
+        ("at least", -0.3, 0.2, "inconclusive"),
+    ],
+)
+def test_verdict_rule(test, low, high, expected):
+    assert NEAR == 0.1
+    assert verdict(test, low, high) == expected
+    assert expected in VERDICTS
+
+
+def test_verdict_rejects_bad_input():
+    with pytest.raises(ValueError, match="empty"):
+        verdict("above", 0.2, 0.1)
+    with pytest.raises(ValueError, match="unknown"):
+        verdict("beyond", 0.0, 0.1)
+
+
+def _curves(means: dict[str, float], seeds: int = 5, points: int = 9, noise: float = 0.02):
+    rng = np.random.default_rng(0)
+    x = np.arange(points)
+    return {k: (x, m + noise * rng.standard_normal((seeds, points))) for k, m in means.items()}
+
+
+def test_claims_on_hand_made_curves():
+    """Mover claims: LSTM (s') far above both others: the two "above LSTM/dense" claims
+    are reproduced; LSTM vs dense early equal: not reproduced."""
+    config = make_config("mover", "smoke")
+    curves = _curves({"dense": 0.5, "lstm": 0.5, "lstm_selected": 0.9, "lstm_unsquared": 0.0})
+    by = {c["claim"]: c for c in check_claims(config, curves)}
+    assert len(by) == len(config.claims)
+    verdicts = {c.text: by[c.text]["verdict"] for c in config.claims}
+    assert verdicts["LSTM (s') (20) is above LSTM (19)"] == "reproduced"
+    assert verdicts["LSTM (s') (20) is above dense (18)"] == "reproduced"
+    assert verdicts["LSTM (19) reaches the target faster than dense (18)"] == "not reproduced"
+    assert all(by[t]["holds"] == (v == "reproduced") for t, v in verdicts.items())
+    # the opposite ordering contradicts
+    flipped = _curves({"dense": 0.9, "lstm": 0.9, "lstm_selected": 0.2, "lstm_unsquared": 0.0})
+    assert {c["verdict"] for c in check_claims(config, flipped) if c["a"] == "lstm_selected"} == {
+        "contradicted"
+    }
+
+
+def test_claims_skip_missing_variants_and_final_uses_the_last_evaluations():
+    config = make_config("mover", "smoke")
+    x = np.arange(4)
+    curves = {"dense": (x, np.array([[0.0, 0.0, 0.0, 1.0]] * 3))}
+    assert check_claims(config, curves) == []
+    assert final_scores(curves, 1)["dense"].tolist() == [1.0, 1.0, 1.0]
