@@ -81,6 +81,7 @@ figures_dir = "figures/reacher_fixed"  # figures and headline.json go here
 jobs = 1  # agent runs trained in parallel processes
 
 # %%
+# %matplotlib inline
 import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Markdown, display

@@ -79,6 +79,7 @@ figures_dir = "figures/obstacle"  # figures and headline.json go here
 jobs = 1  # agent runs trained in parallel processes
 
 # %%
+# %matplotlib inline
 import gymnasium as gym
 import matplotlib.pyplot as plt
 from IPython.display import Markdown, display

@@ -89,6 +89,7 @@ figures_dir = "figures/flappy"  # figures and headline.json go here
 jobs = 1  # agent runs trained in parallel processes
 
 # %%
+# %matplotlib inline
 import gymnasium as gym
 import matplotlib.pyplot as plt
 import numpy as np

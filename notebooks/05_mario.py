@@ -92,6 +92,7 @@ figures_dir = "figures/mario"  # figures and headline.json go here
 jobs = 1  # agent runs trained in parallel processes
 
 # %%
+# %matplotlib inline
 import tempfile
 
 import gymnasium as gym

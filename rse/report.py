@@ -367,3 +367,19 @@ def experiments_table(notebooks: Path) -> str:
         page = f"{{doc}}`_executed/{pages[name]}`" if name in pages else "(no page)"
         rows.append(f"| {cls.section} | {cls.title} | {kinds} | {agent} | {page} |")
     return "\n".join(rows) + "\n"
+
+
+def page_figures_missing(source: Path, executed: Path) -> str | None:
+    """Whether an executed page shows at least one image per figure its source saves
+    (``page.save(fig, "….png")``): ``None`` if it does, else the reason. ``make book``
+    fails on a page that does not (a matplotlib backend without inline output, e.g.
+    ``MPLBACKEND=Agg`` in the environment, used to build pages with no figure)."""
+    import json
+    import re
+
+    saved = len(re.findall(r"page\.save\(", source.read_text()))
+    cells = json.loads(executed.read_text())["cells"]
+    shown = sum("image/png" in o.get("data", {}) for c in cells for o in c.get("outputs", []))
+    if shown < saved:
+        return f"{executed}: shows {shown} figures, its source {source.name} saves {saved}"
+    return None

@@ -4,6 +4,7 @@ pass over the same (already populated) results store."""
 from __future__ import annotations
 
 import json
+import os
 import re
 import subprocess
 import sys
@@ -15,7 +16,7 @@ import papermill
 import pytest
 
 from rse.configs import CONFIGS
-from rse.report import page_notebooks
+from rse.report import page_figures_missing, page_notebooks
 
 ROOT = Path(__file__).resolve().parent.parent
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -58,14 +59,22 @@ def executed(request, tmp_path_factory):
         "results_dir": str(tmp / "results"),
         "figures_dir": str(tmp / "figures"),
     }
-    papermill.execute_notebook(
-        str(src),
-        str(tmp / "out.ipynb"),
-        parameters=params,
-        kernel_name="python3",
-        cwd=str(ROOT),
-        progress_bar=False,
-    )
+    # a headless server's usual setting, which once made pages without figures
+    saved, os.environ["MPLBACKEND"] = os.environ.get("MPLBACKEND"), "Agg"
+    try:
+        papermill.execute_notebook(
+            str(src),
+            str(tmp / "out.ipynb"),
+            parameters=params,
+            kernel_name="python3",
+            cwd=str(ROOT),
+            progress_bar=False,
+        )
+    finally:
+        if saved is None:
+            os.environ.pop("MPLBACKEND")
+        else:
+            os.environ["MPLBACKEND"] = saved
     return name, tmp, params, src
 
 
@@ -83,12 +92,9 @@ def test_notebook_writes_headline_and_figures(executed):
     for fig in FIGURES[name]:
         blob = (tmp / "figures" / fig).read_bytes()
         assert blob.startswith(PNG) and len(blob) > 10_000, fig
-    # the page itself shows the figures (an image output per saved figure at least)
-    nb = json.loads((tmp / "out.ipynb").read_text())
-    images = sum(
-        "image/png" in o.get("data", {}) for c in nb["cells"] for o in c.get("outputs", [])
-    )
-    assert images >= len(FIGURES[name]), f"{name} shows {images} figures"
+    # the page itself shows the figures (an image output per saved figure at least),
+    # with MPLBACKEND=Agg in its environment
+    assert page_figures_missing(ROOT / "notebooks" / f"{name}.py", tmp / "out.ipynb") is None
     # the store holds every run, finished
     runs = list((tmp / "results").glob("*/*/*/seed-*/result.json"))
     assert len(runs) == 2 * len(config.variants)
