@@ -331,16 +331,16 @@ class AgentRewards:
     """
 
     def __init__(self, rewards: Sequence[tuple | None]) -> None:
-        from rse.rewards import _History
+        from rse.rewards import HistoryWindows
 
-        self.groups: list[tuple[np.ndarray, object, str | None, str | None, _History]] = []
+        self.groups: list[tuple[np.ndarray, object, str | None, str | None, HistoryWindows]] = []
         by_id: dict[int, list[int]] = {}
         for k, r in enumerate(rewards):
             if r is not None:
                 by_id.setdefault(id(r[0]), []).append(k)
         for idx in by_id.values():
             reward, env_term, target_key = rewards[idx[0]]
-            hist = _History(reward.history_length)
+            hist = HistoryWindows(reward.history_length)
             self.groups.append((np.array(idx), reward, env_term, target_key, hist))
 
     def reset(self, obs: np.ndarray, which: np.ndarray | None = None) -> None:

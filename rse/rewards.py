@@ -84,7 +84,7 @@ class EstimatedReward:
 # -- wrappers -------------------------------------------------------------------------
 
 
-class _History:
+class HistoryWindows:
     """Per-env windows of the last ``n`` states, padded at episode start with ``s_0``."""
 
     def __init__(self, n: int) -> None:
@@ -121,7 +121,7 @@ class EstimatedRewardWrapper(gym.Wrapper):
     ):
         super().__init__(env)
         self.reward_fn, self.env_term, self.target_key = reward, env_term, target_key
-        self._history = _History(reward.history_length)
+        self._history = HistoryWindows(reward.history_length)
 
     def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
@@ -155,7 +155,7 @@ class VecEstimatedReward(VecEnvWrapper):
     ):
         super().__init__(venv)
         self.reward_fn, self.env_term, self.target_key = reward, env_term, target_key
-        self._history = _History(reward.history_length)
+        self._history = HistoryWindows(reward.history_length)
         self._actions: np.ndarray | None = None
 
     def reset(self) -> np.ndarray:
