@@ -34,6 +34,18 @@ def check(config, profile: str, results: Path) -> dict:
     return ex.ensure_reward_check(config, store, expert), store
 
 
+def share_expert_and_demos(source, target) -> None:
+    """Copy the finished expert and demonstrations of store ``source`` into store
+    ``target`` (a config that differs only in its predictors has the same ones)."""
+    import shutil
+
+    from rse.store import DEMOS, EXPERT
+
+    for name in (EXPERT, DEMOS):
+        if source.is_done(name) and not target.is_done(name):
+            shutil.copytree(source.path(name), target.path(name))
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("experiment")
@@ -63,6 +75,9 @@ def main() -> None:
     for residual in (False, True):
         cfg = forms[residual]
         root = args.results if cfg is config else args.scratch
+        if cfg is not config:  # the expert and demonstrations do not depend on the form
+            source = ex.store_for(config, args.profile, args.results)
+            share_expert_and_demos(source, ex.store_for(cfg, args.profile, root))
         result, store = check(cfg, args.profile, root)
         for variant, cells in result["rewards"].items():
             model = next(v.model for v in cfg.variants if v.name == variant)

@@ -210,6 +210,16 @@ for k, p in peak.items():
     print(f"{k}: highest reward at {np.round(p, 3)}, {off:.3f} from the target")
 
 # %% [markdown]
+# **The reward check**, computed by the pipeline before any agent trains: each GM
+# reward per step (ψ of the model's error, without r_env) on expert episodes the models
+# never saw, on their moving phase, on a uniformly random policy and on standing still,
+# mean [95% bootstrap interval] over episodes.
+
+# %%
+check = ex.ensure_reward_check(config, store, expert)
+display(Markdown(page.reward_check_table(check)))
+
+# %% [markdown]
 # ## The agents
 #
 # One DDPG agent per reward and seed (§6.1: 400-300 actor and critic, tanh output,

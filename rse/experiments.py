@@ -146,7 +146,7 @@ def _random_measure(config: ExperimentConfig, eval_env: gym.Env) -> float:
     if isinstance(space, gym.spaces.Discrete):
         rand = lambda _: int(rng.integers(0, space.n))  # noqa: E731
     else:
-        rand = lambda _: rng.uniform(-1, 1, space.shape).astype(np.float32)  # noqa: E731
+        rand = lambda _: rng.uniform(space.low, space.high).astype(np.float32)  # noqa: E731
     return _measure(config, eval_env, rand)
 
 
@@ -372,7 +372,9 @@ def check_policies(config: ExperimentConfig, expert) -> dict[str, tuple[Any, lis
         random = lambda obs: rng.integers(0, space.n, len(obs))  # noqa: E731
         still = lambda obs: np.zeros(len(obs), dtype=np.int64)  # noqa: E731
     else:
-        random = lambda obs: rng.uniform(-1, 1, (len(obs), *space.shape)).astype(np.float32)  # noqa: E731
+        random = lambda obs: rng.uniform(space.low, space.high, (len(obs), *space.shape)).astype(  # noqa: E731
+            np.float32
+        )
         still = lambda obs: np.zeros((len(obs), *space.shape), dtype=np.float32)  # noqa: E731
     return {"expert": (expert, held_out), "random": (random, others), "still": (still, others)}
 
