@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -322,8 +323,10 @@ class BatchedDDPG:
 
 class AgentRewards:
     """Each agent's training reward: its env's own, or an estimated reward that replaces
-    it (plus an ``info`` term such as r_env). Agents that share an
-    :class:`rse.rewards.EstimatedReward` object are computed in one model call per step.
+    it (plus an ``info`` term such as r_env). Agents whose rewards share one state model
+    (the same object: several seeds of a variant, or variants that differ only in ψ)
+    get their model errors from one model call per step; each then applies its own
+    formula (:meth:`rse.rewards.EstimatedReward.of_error`).
 
     Args:
         rewards: per agent ``None`` (the env's reward) or ``(reward, env_term,
@@ -333,20 +336,23 @@ class AgentRewards:
     def __init__(self, rewards: Sequence[tuple | None]) -> None:
         from rse.rewards import HistoryWindows
 
-        self.groups: list[tuple[np.ndarray, object, str | None, str | None, HistoryWindows]] = []
-        by_id: dict[int, list[int]] = {}
+        self.rewards = list(rewards)
+        by_model: dict[int, list[int]] = {}
         for k, r in enumerate(rewards):
             if r is not None:
-                by_id.setdefault(id(r[0]), []).append(k)
-        for idx in by_id.values():
-            reward, env_term, target_key = rewards[idx[0]]
-            hist = HistoryWindows(reward.history_length)
-            self.groups.append((np.array(idx), reward, env_term, target_key, hist))
+                by_model.setdefault(id(r[0].model), []).append(k)
+        self.groups: list[tuple[np.ndarray, Any, str | None, HistoryWindows]] = []
+        for idx in by_model.values():
+            first = rewards[idx[0]]
+            if any(rewards[i][2] != first[2] for i in idx):
+                raise ValueError("agents sharing a model must compare it with the same target")
+            hist = HistoryWindows(first[0].history_length)
+            self.groups.append((np.array(idx), first[0].model, first[2], hist))
 
     def reset(self, obs: np.ndarray, which: np.ndarray | None = None) -> None:
         """Restart the history windows of all agents (``which=None``) or of the agents
         of the boolean mask ``which`` ``(K,)`` at their observations ``(K, O)``."""
-        for idx, _, _, _, hist in self.groups:
+        for idx, _, _, hist in self.groups:
             if which is None:
                 hist.reset(obs[idx])
             elif which[idx].any():
@@ -360,15 +366,17 @@ class AgentRewards:
         reward's value also goes to ``info["estimated_reward"]``, the env's to
         ``info["env_reward"]``."""
         out = np.asarray(env_rewards, np.float64).copy()
-        for idx, reward, env_term, target_key, hist in self.groups:
+        for idx, model, target_key, hist in self.groups:
             target = next_obs[idx]
             if target_key is not None:
                 target = np.stack([np.asarray(infos[i][target_key]) for i in idx])
-            est = reward(hist.buf, actions[idx], target)
+            errors = model.prediction_error(hist.buf, actions[idx], target)
             for j, i in enumerate(idx):
+                reward, env_term, _ = self.rewards[i]
+                est = float(reward.of_error(errors[j : j + 1])[0])
                 infos[i]["env_reward"] = float(env_rewards[i])
-                infos[i]["estimated_reward"] = float(est[j])
-                out[i] = est[j] + (float(infos[i][env_term]) if env_term else 0.0)
+                infos[i]["estimated_reward"] = est
+                out[i] = est + (float(infos[i][env_term]) if env_term else 0.0)
             hist.push(next_obs[idx])
         return out
 

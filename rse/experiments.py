@@ -651,14 +651,18 @@ def train_ddpg_agents(
 
     envs = [make_env(config, v) for v, _ in runs]
     eval_envs = [make_env(config) for _ in runs]
-    shared: dict[str, tuple] = {}  # one reward object per variant: one model call per step
+    models: dict[str, StateModel] = {}  # one object per model: one model call per step
+    shared: dict[str, tuple] = {}
 
     def reward_of(v: RewardVariant | None) -> tuple | None:
         if v is None or v.model is None:
             return None
         if v.name not in shared:
+            if v.model not in models:
+                models[v.model] = load_state_model(store.path(model_key(v.model)) / "model.pt")
+            reward = estimated_reward(config, store, v, model=models[v.model])
             term = "action_cost" if v.env_term else None
-            shared[v.name] = (estimated_reward(config, store, v), term, config.position_key)
+            shared[v.name] = (reward, term, config.position_key)
         return shared[v.name]
 
     seeds = [s for _, s in runs]
@@ -726,13 +730,17 @@ def run_name(variant: RewardVariant, seed: int) -> str:
 
 
 def estimated_reward(
-    config: ExperimentConfig, store: ResultsStore, variant: RewardVariant
+    config: ExperimentConfig,
+    store: ResultsStore,
+    variant: RewardVariant,
+    model: StateModel | None = None,
 ) -> EstimatedReward:
-    """A model variant's reward from its stored model (scale and offset from the config,
-    a calibrated offset from the model's stored result)."""
+    """A model variant's reward from its stored model (or ``model``, already loaded),
+    its scale and offset from the config (a calibrated offset from the model's stored
+    result)."""
     path = model_key(variant.model)
     return EstimatedReward(
-        load_state_model(store.path(path) / "model.pt"),
+        model if model is not None else load_state_model(store.path(path) / "model.pt"),
         psi=variant.psi,
         scale=config.reward_scale(variant),
         offset=config.reward_offset(variant, store.result(path)),

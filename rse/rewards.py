@@ -76,9 +76,13 @@ class EstimatedReward:
         Returns:
             ``(B,)`` float64 rewards.
         """
+        return self.of_error(self.model.prediction_error(history, action, next_state))
+
+    def of_error(self, error: np.ndarray) -> np.ndarray:
+        """The reward of model errors ``‖target − prediction‖₂`` ``(B,)``: the formula
+        alone, for rewards that share one model call (``rse.batched.AgentRewards``)."""
         psi, power = PSI[self.psi]
-        error = self.model.prediction_error(history, action, next_state).astype(np.float64)
-        return psi(self.offset - self.scale * error**power)
+        return psi(self.offset - self.scale * np.asarray(error, np.float64) ** power)
 
 
 # -- wrappers -------------------------------------------------------------------------

@@ -13,6 +13,7 @@ from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
 from rse.agents import DDPGSettings, make_ddpg
 from rse.batched import AgentRewards, Batch, BatchedDDPG, evaluate_agents, run_agents
+from rse.rewards import EstimatedReward
 
 SETTINGS = DDPGSettings(net_arch=(400, 300), buffer_size=1000)
 
@@ -121,31 +122,31 @@ def test_same_seeds_same_runs():
     assert torch.equal(c.actor.weights[0][1], a.actor.weights[0][1])
 
 
-class _Constant:
-    """An estimated reward paying ``value`` per step (``history_length`` 1)."""
+class _CountingModel:
+    """A state model whose error is 0.5 everywhere, counting its calls."""
 
     history_length = 1
 
-    def __init__(self, value: float) -> None:
-        self.value, self.calls = value, 0
+    def __init__(self) -> None:
+        self.calls: list[int] = []
 
-    def __call__(self, history, action, next_state):
-        self.calls += 1
+    def prediction_error(self, history, action, next_state):
         assert history.shape == (len(next_state), 1, 3)
-        return np.full(len(next_state), self.value)
+        self.calls.append(len(next_state))
+        return np.full(len(next_state), 0.5)
 
 
 def test_each_agent_trains_on_its_own_reward():
-    """Agents 0 and 2 share one reward object (one call per step for both), agent 1 has
-    the env's; the buffers hold what each was paid."""
-    shared = _Constant(0.25)
-    agent, _ = _train(
-        [0, 1, 2],
-        steps=60,
-        rewards=AgentRewards([(shared, None, None), None, (shared, None, None)]),
-    )
-    assert shared.calls == 60
-    assert np.all(agent.buffers.rewards[[0, 2], :60] == 0.25)
+    """Agents 0 and 2 have two rewards on one model (ψ tanh and linear): one model call
+    per step serves both; agent 1 has the env's; the buffers hold what each was paid."""
+    model = _CountingModel()
+    tanh = EstimatedReward(model, psi="tanh", scale=2.0)  # tanh(−1)
+    linear = EstimatedReward(model, psi="linear", scale=1.0, offset=1.0)  # 1 − 0.5
+    rewards = AgentRewards([(tanh, None, None), None, (linear, None, None)])
+    agent, _ = _train([0, 1, 2], steps=60, rewards=rewards)
+    assert model.calls == [2] * 60
+    np.testing.assert_allclose(agent.buffers.rewards[0, :60], np.tanh(-1.0), rtol=1e-6)
+    np.testing.assert_allclose(agent.buffers.rewards[2, :60], 0.5)
     assert np.all(agent.buffers.rewards[1, :60] < 0)  # Pendulum's own reward
 
 
