@@ -232,8 +232,9 @@ display(Markdown(page.reward_check_table(check)))
 curves = page.train(jobs)
 
 # %% [markdown]
-# **Fig. 2a**: normalized score against training episodes; mean and 95% interval over
-# seeds (the paper shows one run per curve). Dashed: hand-designed rewards and BC.
+# **Fig. 2a**: normalized score against training episodes; each seed (thin), their mean,
+# and a 95% bootstrap band of the mean over seeds (the paper shows one run per curve).
+# Dashed: hand-designed rewards and BC.
 
 # %%
 fig = page.score_figure("Reacher to a fixed point (Fig. 2a)")

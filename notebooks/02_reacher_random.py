@@ -140,8 +140,8 @@ display(Markdown(page.reward_check_table(check)))
 curves = page.train(jobs)
 
 # %% [markdown]
-# **Fig. 2b**: normalized score against training episodes; mean and 95% interval over
-# seeds. Dashed: hand-designed rewards and BC.
+# **Fig. 2b**: normalized score against training episodes; each seed (thin), their mean,
+# and a 95% bootstrap band of the mean over seeds. Dashed: hand-designed rewards and BC.
 
 # %%
 fig = page.score_figure("Reacher to a random point (Fig. 2b)")

@@ -161,8 +161,8 @@ display(Markdown(page.reward_check_table(check)))
 curves = page.train(jobs)
 
 # %% [markdown]
-# **Fig. 5**: normalized score against training episodes; mean and 95% interval over
-# seeds.
+# **Fig. 5**: normalized score against training episodes; each seed (thin), their mean,
+# and a 95% bootstrap band of the mean over seeds.
 
 # %%
 fig = page.score_figure("Mover with an obstacle (Fig. 5)")

@@ -76,7 +76,8 @@
 #    passes all 26 pipes of a 1000-frame episode); Fig. 6 below shows the pipes.
 # 8. **Behaviour cloning** uses the DQN's network with a logit per action, trained by
 #    cross-entropy on the 10 episodes (5 epochs, batch 32, Adam 1e-4).
-# 9. **5 seeds** (`book_seeds`), mean and 95% t-interval.
+# 9. **5 seeds** (`book_seeds`): figures show each seed, the mean and a 95% bootstrap
+#    band over seeds; the claims use the 95% t-interval of the paired differences.
 # 10. **The `paper` profile** keeps §6.4's replay memory of 2M transitions; SB3 stores
 #     both observations of each (2 × 25.6 kB), about 100 GB: it will not fit on a
 #     machine like ours.

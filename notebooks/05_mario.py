@@ -82,7 +82,8 @@
 #    its forward and inverse models train online, one Adam step every 5 steps of all
 #    envs, and its reward alone (η = 0.01) trains the agent, as in their "no extrinsic
 #    reward" runs.
-# 10. **3 seeds**, mean and 95% t-interval.
+# 10. **3 seeds**: figures show each seed, the mean and a 95% bootstrap band over seeds;
+#     the claims use the 95% t-interval of the paired differences.
 
 # %% tags=["parameters"]
 profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)

@@ -29,21 +29,50 @@ def mean_interval(values: np.ndarray, confidence: float = 0.95) -> tuple[np.ndar
     return mean, sem * stats.t.ppf(0.5 + confidence / 2, n - 1)
 
 
+def bootstrap_band(
+    values: np.ndarray, confidence: float = 0.95, resamples: int = 2000, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean over seeds and a percentile bootstrap interval of it, resampling seeds: the
+    band stays within the range the seeds span (a Student-t band of a few seeds reaches
+    values no run had, such as negative pipes).
+
+    Args:
+        values: ``(n_seeds, n_points)``.
+
+    Returns:
+        ``(mean, low, high)``, each ``(n_points,)``; ``low == high == mean`` for one seed.
+    """
+    values = np.asarray(values, dtype=np.float64)
+    mean = values.mean(0)
+    n = values.shape[0]
+    if n < 2:
+        return mean, mean.copy(), mean.copy()
+    rng = np.random.default_rng(seed)
+    means = values[rng.integers(0, n, (resamples, n))].mean(1)  # (resamples, n_points)
+    tail = 50 * (1 - confidence)
+    low, high = np.percentile(means, [tail, 100 - tail], axis=0)
+    return mean, low, high
+
+
 def plot_curves(
     ax: plt.Axes,
     curves: dict[str, tuple[np.ndarray, np.ndarray]],
     styles: dict[str, str] | None = None,
 ) -> None:
-    """Mean and 95% interval of each labelled curve.
+    """Each labelled curve: its seeds as thin lines, their mean, and a 95% percentile
+    bootstrap band of the mean over seeds (:func:`bootstrap_band`).
 
     Args:
         curves: label → ``(x (n_points,), y (n_seeds, n_points))``.
         styles: label → matplotlib line style (the paper dashes hand-designed rewards).
     """
     for label, (x, y) in curves.items():
-        mean, half = mean_interval(y)
+        mean, low, high = bootstrap_band(y)
         (line,) = ax.plot(x, mean, (styles or {}).get(label, "-"), label=label)
-        ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.12, lw=0)
+        color = line.get_color()
+        for run in np.atleast_2d(y):
+            ax.plot(x, run, "-", color=color, lw=0.5, alpha=0.35)
+        ax.fill_between(x, low, high, color=color, alpha=0.15, lw=0)
 
 
 def provenance_caption(

@@ -70,3 +70,18 @@ def test_claims_skip_missing_variants_and_final_uses_the_last_evaluations():
     curves = {"dense": (x, np.array([[0.0, 0.0, 0.0, 1.0]] * 3))}
     assert check_claims(config, curves) == []
     assert final_scores(curves, 1)["dense"].tolist() == [1.0, 1.0, 1.0]
+
+
+def test_bootstrap_band_stays_within_the_seeds_range():
+    """Three seeds near a floor of 0: the t-band reaches below 0, the bootstrap band
+    does not (it lies within what the seeds span) and holds the mean."""
+    from rse.plots import bootstrap_band, mean_interval
+
+    y = np.array([[0.0, 0.1], [0.0, 2.0], [0.3, 0.2]])
+    mean, low, high = bootstrap_band(y)
+    assert np.all(low >= y.min(0)) and np.all(high <= y.max(0))
+    assert np.all(low <= mean) and np.all(mean <= high)
+    t_mean, half = mean_interval(y)
+    assert np.any(t_mean - half < 0)
+    one = bootstrap_band(y[:1])
+    assert np.array_equal(one[1], one[2])
