@@ -262,7 +262,7 @@ def main() -> None:
     for group in args.only or GROUPS:
         if group == "ddpg":
             rows = ddpg_rows(args.ddpg_steps)
-            text = table(rows, " One process alone.")
+            text = table(rows, " This process alone on its core; see the load average.")
             sb3 = dict(rows)["SB3 DDPG 400-300, as it comes"]
             ratio = dict(rows)["batched DDPG 400-300, K = 7"] / sb3
             ratio64 = (
