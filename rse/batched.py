@@ -300,9 +300,9 @@ class BatchedDDPG:
             out[f"mu.{2 * i}.bias"] = b[k, 0].clone()
         return out
 
-    def load_sb3(self, k: int, model) -> None:
-        """Copy an SB3 DDPG's actor, critic and their targets into slot ``k`` (for the
-        equivalence tests), and reset the optimizers' state."""
+    def sb3_layers(self, model) -> list[tuple[torch.Tensor, torch.Tensor, torch.nn.Linear]]:
+        """``(weights, biases, SB3's nn.Linear)`` of every layer of actor, critic and their
+        targets, this learner's stacked tensors beside an SB3 DDPG's layers."""
         pol = model.policy
         pairs = (
             (self.actor, pol.actor.mu),
@@ -310,11 +310,18 @@ class BatchedDDPG:
             (self.critic, pol.critic.qf0),
             (self.critic_target, pol.critic_target.qf0),
         )
+        out = []
         for net, seq in pairs:
             linears = [m for m in seq if isinstance(m, torch.nn.Linear)]
-            for w, b, lin in zip(net.weights, net.biases, linears):
-                w[k].copy_(lin.weight.detach())
-                b[k, 0].copy_(lin.bias.detach())
+            out += list(zip(net.weights, net.biases, linears))
+        return out
+
+    def load_sb3(self, k: int, model) -> None:
+        """Copy an SB3 DDPG's actor, critic and their targets into slot ``k`` (for the
+        equivalence tests), and reset the optimizers' state."""
+        for w, b, lin in self.sb3_layers(model):
+            w[k].copy_(lin.weight.detach())
+            b[k, 0].copy_(lin.bias.detach())
         self._make_optimizers()
 
 

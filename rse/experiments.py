@@ -1,6 +1,6 @@
 """The steps of Algorithm 1 that make a figure, for any experiment config:
-expert → demonstrations → state models → agents on each reward → results store; and
-the tables and figures every experiment page shares."""
+expert → demonstrations → state models → reward check → agents on each reward →
+results store. Reading the store back (claims, tables, figures) is ``rse.report``'s."""
 
 from __future__ import annotations
 

@@ -30,18 +30,12 @@ def _random_batch(rng, k: int, n: int = 64) -> Batch:
 
 
 def _max_difference(agent: BatchedDDPG, k: int, model) -> float:
-    pol, worst = model.policy, 0.0
-    pairs = (
-        (agent.actor, pol.actor.mu),
-        (agent.actor_target, pol.actor_target.mu),
-        (agent.critic, pol.critic.qf0),
-        (agent.critic_target, pol.critic_target.qf0),
-    )
-    for net, seq in pairs:
-        linears = [m for m in seq if isinstance(m, torch.nn.Linear)]
-        for w, b, lin in zip(net.weights, net.biases, linears):
-            worst = max(worst, float((w[k] - lin.weight.detach()).abs().max()))
-            worst = max(worst, float((b[k, 0] - lin.bias.detach()).abs().max()))
+    layers = agent.sb3_layers(model)
+    assert len(layers) == 12  # 3 layers × actor, critic and their targets
+    worst = 0.0
+    for w, b, lin in layers:
+        worst = max(worst, float((w[k] - lin.weight.detach()).abs().max()))
+        worst = max(worst, float((b[k, 0] - lin.bias.detach()).abs().max()))
     return worst
 
 
