@@ -9,8 +9,10 @@ Adam updates all agents' stacked tensors (Adam is elementwise, so that is K sepa
 with the same step count), and denormal floats are flushed to zero (Adam's moments of dead
 ReLU units go subnormal and otherwise halve the speed). Each agent has its own replay
 buffer, OU noise, random generators and environment, so agent ``k``'s run does not depend
-on the other agents of its batch (tested), and one update equals SB3's on the same
-weights and batch (tested, to float32 tolerance).
+on the other agents of its batch (tested, to float32 tolerance: the batched GEMMs and a
+shared reward model's call may round differently with another batch size, and training
+amplifies that, so a curve is bitwise reproducible only in the same batch), and one
+update equals SB3's on the same weights and batch (tested, to float32 tolerance).
 
 Shapes: ``K`` agents, ``B`` the minibatch, ``O`` the observation size, ``A`` the action
 size.

@@ -25,7 +25,20 @@ def _parser() -> argparse.ArgumentParser:
         help="a count N (seeds 0 … N-1) or a list: 3,4,5 (default: the book's)",
     )
     run.add_argument("--results", type=Path, default=None, help="results store root")
-    run.add_argument("--jobs", type=int, default=1, help="agent runs in parallel processes")
+    run.add_argument(
+        "--jobs", type=int, default=1, help="local backend: agent runs in parallel processes"
+    )
+    run.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="where agent runs train: local processes (default) or a Ray cluster",
+    )
+    run.add_argument(
+        "--address",
+        default=None,
+        help="Ray backend: the cluster to join, host:port or auto (default: start a local one)",
+    )
     run.add_argument(
         "--learner",
         choices=("batched", "sb3"),
@@ -67,8 +80,16 @@ def _cmd_run(args: argparse.Namespace) -> None:
     seeds = seed_list(config.book_seeds if args.seeds is None else args.seeds)
     if args.jobs < 1:
         raise RseInputError("--jobs must be at least 1")
+    if args.address is not None and args.backend != "ray":
+        raise RseInputError("--address is for --backend ray")
     ex.run_experiment(
-        config, args.profile, seeds, args.results or ex.DEFAULT_RESULTS, jobs=args.jobs
+        config,
+        args.profile,
+        seeds,
+        args.results or ex.DEFAULT_RESULTS,
+        jobs=args.jobs,
+        backend=args.backend,
+        address=args.address,
     )
 
 

@@ -24,6 +24,7 @@ from rse.agents import make_agent, make_ddpg
 from rse.bc import fit_bc, fit_bc_classifier
 from rse.configs import ExperimentConfig, RewardVariant, StateModelSpec
 from rse.demos import Demos
+from rse.errors import RseInputError
 from rse.evaluation import EpisodeCurveCallback, EvalCurveCallback, evaluate, sb3_policy
 from rse.models import StateModel, fit_state_model, load_state_model
 from rse.rewards import EstimatedReward, VecEstimatedReward, normalized_score
@@ -708,14 +709,16 @@ def train_batch(
     are stored at the batch's end, when every run of it finishes (they share one
     budget); a batch killed mid-way leaves none of them finished, and the next call
     redoes them. The provenance's wall time is the batch's, for all its runs; the
-    result's ``batch`` says how many shared it."""
+    result's ``batch`` says how many shared it and ``batch_runs`` which (a run's curve
+    is bitwise reproducible in the same batch; batched with other runs it differs by
+    floating-point rounding, which training amplifies)."""
     runs = [(v, s) for v, s in runs if not store.is_done(run_name(v, s))]
     if not runs:
         return []
     torch.set_num_threads(1)
     expert_result = store.result(EXPERT)
     names = [run_name(v, s) for v, s in runs]
-    extras = {"learner": learner_name(config), "batch": len(runs)}
+    extras = {"learner": learner_name(config), "batch": len(runs), "batch_runs": names}
     with contextlib.ExitStack() as stack:
         tmps = [stack.enter_context(store.writing(n)) for n in names]
         _, rows = train_ddpg_agents(config, store, runs, config.agent_steps_total, progress)
@@ -780,6 +783,29 @@ def batches(
     return [list(runs[i : i + size]) for i in range(0, len(runs), size)]
 
 
+#: what a task's process needs beside its replay buffers: torch, the envs, a state model
+TASK_BASE_BYTES = 1 << 30
+
+
+def task_memory_bytes(config: ExperimentConfig, runs: Sequence[tuple[RewardVariant, int]]) -> int:
+    """The memory one task needs (to place it on a cluster): :data:`TASK_BASE_BYTES`
+    plus a full replay buffer per run of it (the agent's ``buffer_size`` transitions of
+    observation, next observation, action, reward and done), none for A2C."""
+    buffer = getattr(config.agent_settings, "buffer_size", 0)
+    if not buffer:
+        return TASK_BASE_BYTES
+    env = make_env(config)
+    obs, act = env.observation_space, env.action_space
+    env.close()
+    per_transition = (
+        2 * obs.dtype.itemsize * int(np.prod(obs.shape)) + 4 * int(np.prod(act.shape) or 1) + 8
+    )
+    return TASK_BASE_BYTES + len(runs) * buffer * per_transition
+
+
+BACKENDS = ("local", "ray")
+
+
 def run_experiment(
     config: ExperimentConfig,
     profile: str,
@@ -788,25 +814,69 @@ def run_experiment(
     jobs: int = 1,
     progress: bool = True,
     log: Callable[[str], None] = print,
+    backend: str = "local",
+    address: str | None = None,
 ) -> ResultsStore:
     """Every step of the figure; finished steps are skipped, interrupted ones redone.
 
-    DDPG runs train in batches of :class:`rse.batched.BatchedDDPG` agents when the
-    config's ``learner`` is ``"batched"`` (:func:`batches`); every other run alone.
+    The expert, demonstrations, models and reward check are made in this process; the
+    agent runs then train in ``jobs`` local processes or as tasks of a Ray cluster
+    (:mod:`rse.cluster`). DDPG runs train in batches of :class:`rse.batched.BatchedDDPG`
+    agents when the config's ``learner`` is ``"batched"`` (:func:`batches`, as many
+    batches as processes or cluster CPUs allow); every other run alone.
 
     Args:
         seeds: the seeds of the curves (e.g. ``range(5)``).
-        jobs: runs or batches trained in parallel processes (one torch thread each).
+        jobs: local backend: runs or batches trained in parallel processes (one torch
+            thread each).
+        backend: ``"local"`` or ``"ray"``.
+        address: Ray backend: the cluster to join (``"auto"``: the one this machine
+            belongs to; ``None``: start a local one).
     """
-    store = store_for(config, profile, results)
-    expert, _ = ensure_expert(config, store, progress)
-    demos = ensure_demos(config, store, expert, progress)
-    for spec in config.state_models:
-        ensure_state_model(config, store, spec, demos, progress)
-    ensure_reward_check(config, store, expert, progress)
-    # seed by seed, so that a profile cut short has every curve of its first seeds
-    todo = [(v, s) for s in seeds for v in config.variants if not store.is_done(run_name(v, s))]
-    log(f"{store.dir}: {len(todo)} of {len(config.variants) * len(seeds)} runs to train")
+    if backend not in BACKENDS:
+        raise RseInputError(f"unknown backend {backend!r}; one of {', '.join(BACKENDS)}")
+    started = False
+    if backend == "ray":
+        from rse import cluster
+
+        started = cluster.connect(address)
+    try:
+        store = store_for(config, profile, results)
+        expert, _ = ensure_expert(config, store, progress)
+        demos = ensure_demos(config, store, expert, progress)
+        for spec in config.state_models:
+            ensure_state_model(config, store, spec, demos, progress)
+        ensure_reward_check(config, store, expert, progress)
+        # seed by seed, so that a profile cut short has every curve of its first seeds
+        todo = [(v, s) for s in seeds for v in config.variants if not store.is_done(run_name(v, s))]
+        log(f"{store.dir}: {len(todo)} of {len(config.variants) * len(seeds)} runs to train")
+        workers = cluster.cluster_cpus() if backend == "ray" else jobs
+        tasks = _tasks(config, todo, workers, log)
+        if backend == "ray":
+            memory = [task_memory_bytes(config, runs) for runs, _ in tasks]
+            cluster.run_tasks(config, profile, store, tasks, memory, log, progress)
+        elif jobs <= 1:
+            for runs, batched in tasks:
+                log(f"done {', '.join(_train_task(config, store, runs, batched, progress))}")
+        else:
+            with ProcessPoolExecutor(jobs, mp_context=get_context("spawn")) as pool:
+                args = [(config, str(results), profile, runs, b) for runs, b in tasks]
+                for names in pool.map(_job, args):
+                    log(f"done {', '.join(names)}")
+    finally:
+        if started:
+            cluster.shutdown()
+    return store
+
+
+def _tasks(
+    config: ExperimentConfig,
+    todo: Sequence[tuple[RewardVariant, int]],
+    workers: int,
+    log: Callable[[str], None],
+) -> list[tuple[list[tuple[RewardVariant, int]], bool]]:
+    """The runs of ``todo`` as tasks ``(runs, batched)``: the DDPG runs of a batched
+    learner in :func:`batches` for ``workers`` processes, first; every other run alone."""
     tasks = [([r], False) for r in todo if not uses_batched_learner(config, r[0])]
     batchable = [r for r in todo if uses_batched_learner(config, r[0])]
     if batchable:
@@ -817,18 +887,10 @@ def run_experiment(
             config.ddpg.buffer_size, env.observation_space.shape[0], env.action_space.shape[0]
         )
         env.close()
-        groups = batches(batchable, jobs, config.batch_agents, per_agent)
+        groups = batches(batchable, workers, config.batch_agents, per_agent)
         log(f"  {len(batchable)} DDPG runs in {len(groups)} batches of {len(groups[0])} agents")
         tasks = [(g, True) for g in groups] + tasks
-    if jobs <= 1:
-        for runs, batched in tasks:
-            log(f"done {', '.join(_train_task(config, store, runs, batched, progress))}")
-    else:
-        with ProcessPoolExecutor(jobs, mp_context=get_context("spawn")) as pool:
-            args = [(config, str(results), profile, runs, b) for runs, b in tasks]
-            for names in pool.map(_job, args):
-                log(f"done {', '.join(names)}")
-    return store
+    return tasks
 
 
 # -- a check a page runs (Mario's, on its video demonstrations) -------------------------

@@ -75,7 +75,7 @@ COMMIT_AT_IMPORT = git_commit()
 
 
 #: the lock files ``make venv`` installs from, hashed into every run's provenance
-LOCKS = ("environment.lock", "environment-mario.lock")
+LOCKS = ("environment.lock", "environment-mario.lock", "environment-ray.lock")
 
 
 def _lock_hash(name: str = "environment.lock") -> str:
@@ -104,6 +104,7 @@ def provenance(wall_time_s: float) -> dict[str, Any]:
             "stable_baselines3": stable_baselines3.__version__,
         },
         "machine": f"{platform.machine()}, {os.cpu_count()} cores",
+        "node": platform.node(),
         "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "wall_time_s": round(wall_time_s, 2),
     }
@@ -167,6 +168,34 @@ class ResultsStore:
         signal the temporary folder is removed, and after a ``kill -9`` it is left with a
         ``.tmp-`` name that :meth:`is_done` ignores and the next call removes.
         """
+        start = time.time()
+        with self._building(name) as tmp:
+            yield tmp
+            if not (tmp / RESULT_FILE).is_file():
+                raise RuntimeError(f"run {name} finished without writing {RESULT_FILE}")
+            write_json(tmp / PROVENANCE_FILE, provenance(time.time() - start))
+
+    def adopt(self, name: str, files: dict[str, bytes]) -> None:
+        """Store a folder finished elsewhere (a worker of another machine,
+        :mod:`rse.cluster`) as ``path(name)``, with the same atomic write as
+        :meth:`writing`: ``files`` maps paths inside the folder to their bytes and must
+        hold its ``result.json`` and the ``provenance.json`` of the process that made it
+        (kept as it is)."""
+        for required in (RESULT_FILE, PROVENANCE_FILE):
+            if required not in files:
+                raise ValueError(f"run {name}: no {required} among the files to store")
+        with self._building(name) as tmp:
+            for rel, data in files.items():
+                target = (tmp / rel).resolve()
+                if tmp.resolve() not in target.parents:
+                    raise ValueError(f"run {name}: file path {rel!r} leaves its folder")
+                target.parent.mkdir(parents=True, exist_ok=True)
+                target.write_bytes(data)
+
+    @contextlib.contextmanager
+    def _building(self, name: str) -> Iterator[Path]:
+        """A temporary folder that becomes ``path(name)`` when the body returns and is
+        removed when it raises; stale ones of dead processes are removed first."""
         final = self.path(name)
         final.parent.mkdir(parents=True, exist_ok=True)
         for stale in final.parent.glob(self._tmp_prefix(name) + "*"):
@@ -174,12 +203,8 @@ class ResultsStore:
                 shutil.rmtree(stale, ignore_errors=True)
         tmp = final.parent / f"{self._tmp_prefix(name)}{os.getpid()}"
         tmp.mkdir()
-        start = time.time()
         try:
             yield tmp
-            if not (tmp / RESULT_FILE).is_file():
-                raise RuntimeError(f"run {name} finished without writing {RESULT_FILE}")
-            write_json(tmp / PROVENANCE_FILE, provenance(time.time() - start))
             if final.exists():
                 shutil.rmtree(final)
             os.rename(tmp, final)

@@ -76,7 +76,7 @@ class MarioConfig(StepBudget, ExperimentConfig):
             env_reward="zero",
             model="cnn3d",
             psi="linear",
-            scale=lambda c: c.error_scale,
+            scale="error_scale",
             offset=1.0,  # the 1 of eq. 27
         ),
         RewardVariant(
@@ -85,8 +85,8 @@ class MarioConfig(StepBudget, ExperimentConfig):
             env_reward="zero",
             model="cnn3d",
             psi="relu",
-            scale=lambda c: c.error_scale,
-            offset=lambda c, model: c.zeta_of(model),
+            scale="error_scale",
+            offset="zeta_of",
         ),
     )
     state_models = (StateModelSpec("cnn3d", "cnn3d"),)
