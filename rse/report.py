@@ -383,3 +383,68 @@ def page_figures_missing(source: Path, executed: Path) -> str | None:
     if shown < saved:
         return f"{executed}: shows {shown} figures, its source {source.name} saves {saved}"
     return None
+
+
+def measured_rate(store) -> tuple[float, int] | None:
+    """Agent steps per core-second of a store's finished agent runs, from their
+    provenance (a batch's wall time is shared by its runs), and how many runs it rests
+    on; ``None`` without any. Behaviour cloning has no agent steps and is left out."""
+    import json
+
+    from rse.store import PROVENANCE_FILE
+
+    steps = seconds = 0.0
+    runs = 0
+    for result_file in store.dir.glob("*/seed-*/result.json"):
+        result = json.loads(result_file.read_text())
+        if not result.get("timesteps") or result["timesteps"][-1] == 0:
+            continue
+        if "behaviour cloning" in str(result.get("learner", "")):
+            continue
+        prov = json.loads((result_file.parent / PROVENANCE_FILE).read_text())
+        steps += result["timesteps"][-1]
+        seconds += prov["wall_time_s"] / result.get("batch", 1)
+        runs += 1
+    return (steps / seconds, runs) if runs else None
+
+
+def profile_costs(results: Path, profiles: Sequence[str] = ("smoke", "default", "paper")) -> str:
+    """Markdown: per experiment and profile, the agent steps of its figure (every RL
+    curve at the book's seeds), the core-hours they take at the rate measured on the
+    committed ``default`` runs (:func:`measured_rate`), the hours on 32 cores (the
+    core-hours over the cores the runs can use: one run per core, at most one per run),
+    and one task's memory
+    (:func:`rse.experiments.task_memory_bytes`, the largest batch of the local pool
+    of two processes). The expert's and the models' training is not counted."""
+    from rse import experiments as ex
+    from rse.configs import CONFIGS, make_config
+
+    rows = [
+        "| experiment | profile | RL runs | agent steps | at (steps/s per core, runs measured) "
+        "| core-hours | hours on 32 cores | memory of a task |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name in sorted(CONFIGS, key=lambda n: CONFIGS[n].section):
+        measured = measured_rate(ex.store_for(make_config(name, "default"), "default", results))
+        for profile in profiles:
+            config = make_config(name, profile)
+            rl = [v for v in config.variants if not v.behaviour_cloning]
+            steps = len(rl) * config.book_seeds * config.agent_steps_total
+            runs = [(v, s) for s in range(config.book_seeds) for v in rl]
+            batch = max((len(t) for t, _ in ex._tasks(config, runs, 2, lambda _: None)), default=1)
+            try:
+                memory = f"{ex.task_memory_bytes(config, runs[:batch]) / 2**30:.1f} GiB"
+            except Exception as e:  # an env this machine cannot make (Mario without its ROM)
+                memory = f"unknown ({type(e).__name__})"
+            if measured is None:
+                rate, hours, wall = "not measured", "—", "—"
+            else:
+                rate = f"{measured[0]:.0f} ({measured[1]})"
+                core_hours = steps / measured[0] / 3600
+                hours = f"{core_hours:.1f}"
+                wall = f"{core_hours / min(32, len(runs)):.1f}"  # one run or batch per core
+            rows.append(
+                f"| {name} | {profile} | {len(runs)} | {steps:,} | {rate} | {hours} | {wall} "
+                f"| {memory} |"
+            )
+    return "\n".join(rows) + "\n"
