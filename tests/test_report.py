@@ -85,3 +85,28 @@ def test_bootstrap_band_stays_within_the_seeds_range():
     assert np.any(t_mean - half < 0)
     one = bootstrap_band(y[:1])
     assert np.array_equal(one[1], one[2])
+
+
+def test_measured_rate_shares_a_batchs_wall_time_among_its_runs(tmp_path):
+    """Two runs of one batch (100 s of wall time, 1000 steps each) and one alone (50 s,
+    500 steps): 2500 steps over 50 + 50 + 50 core-seconds; behaviour cloning left out."""
+    import json
+
+    from rse.report import measured_rate
+    from rse.store import ResultsStore
+
+    store = ResultsStore(tmp_path, "exp", "default", "abcd1234")
+    assert measured_rate(store) is None
+    runs = {
+        "a/seed-0": ({"timesteps": [0, 1000], "batch": 2}, 100.0),
+        "b/seed-0": ({"timesteps": [0, 1000], "batch": 2}, 100.0),
+        "c/seed-0": ({"timesteps": [0, 500]}, 50.0),
+        "bc/seed-0": ({"timesteps": [0, 500], "learner": "behaviour cloning (rse.bc)"}, 9.0),
+    }
+    for name, (result, wall) in runs.items():
+        path = store.path(name)
+        path.mkdir(parents=True)
+        (path / "result.json").write_text(json.dumps(result))
+        (path / "provenance.json").write_text(json.dumps({"wall_time_s": wall}))
+    rate, n = measured_rate(store)
+    assert n == 3 and rate == pytest.approx(2500 / 150)
