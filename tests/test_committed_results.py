@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from rse import experiments as ex
@@ -85,3 +86,37 @@ def test_regenerated_runs_so_far_are_from_committed_code(experiment):
     config = make_config(experiment, "default")
     store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
     _check_finished(experiment, store, _names(config, range(10)))
+
+
+@pytest.mark.parametrize("experiment", sorted(CONFIGS))
+def test_the_committed_reward_check_is_what_the_committed_models_give(experiment, tmp_path):
+    """What each page says of its rewards (the reward check's table: which policy each
+    estimated reward pays most, and whether the held-out expert comes first) is
+    recomputed here from the committed expert and models, in a fresh store: the same
+    per-episode rewards, so the same intervals and the same verdicts."""
+    import shutil
+
+    from rse.store import EXPERT, REWARD_CHECK, model_key
+
+    config = make_config(experiment, "default")
+    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+    if not store.is_done(REWARD_CHECK):
+        pytest.skip(f"{experiment}: no committed reward check")
+    fresh = ex.store_for(config, "default", tmp_path)
+    for name in (EXPERT, *(model_key(m.name) for m in config.state_models)):
+        shutil.copytree(store.path(name), fresh.path(name))
+    expert, _ = ex.ensure_expert(config, fresh, progress=False)
+    again = ex.ensure_reward_check(config, fresh, expert, progress=False)
+    stored = store.result(REWARD_CHECK)
+    assert again["seeds"] == stored["seeds"]
+    assert set(again["rewards"]) == set(stored["rewards"])
+    for reward, cells in stored["rewards"].items():
+        assert again["rewards"][reward]["expert_first"] == cells["expert_first"], reward
+        for policy in ("expert", "expert_moving", "random", "still"):
+            np.testing.assert_allclose(
+                again["rewards"][reward][policy]["per_episode"],
+                cells[policy]["per_episode"],
+                rtol=1e-5,
+                atol=1e-7,
+                err_msg=f"{experiment} {reward} {policy}",
+            )
