@@ -252,13 +252,16 @@ headline = page.report()
 # %% [markdown]
 # ## What reproduced and what did not
 #
-# *Withdrawn, to be rewritten from the regenerated runs.* The verdicts this section gave
-# until 2026-12-15 rested on demonstrations recorded with a bug (each episode's first
-# state was its last; see the reproducibility page) and on budgets at which the dense
-# reward had not learned; they were withdrawn with their results. The tables above
-# (final scores, the paper's claims tested, wall times) are computed from whatever runs
-# the store holds each time this page runs; the written verdicts return when the
-# `default` runs at their new budget and 5 seeds are all in.
+# Generated from the store each time this page runs (`page.findings()`): the budget, the
+# level the hand-designed baseline reached (this book counts the task learned when the
+# 95% interval of its final score is at or above `config.learned_level`), and each
+# claim's verdict by the rule of the reproducibility page. Every run here was trained
+# after the demonstrations recorder was fixed (recorder version 2, in the store's config
+# hash); the verdicts this page gave before were withdrawn with their runs. While the
+# store lacks runs (regeneration is under way), the claims they decide are not listed.
+
+# %%
+display(Markdown(page.findings()))
 
 # %% [markdown]
 # ## Recording your own demonstrations

@@ -104,6 +104,15 @@ class Page:
         """Markdown of the stored reward check (``rse.experiments.ensure_reward_check``)."""
         return report.stored_reward_check_table(self.config, check)
 
+    def findings(self) -> str:
+        """Markdown of the budget, the baseline's level and every claim's verdict, all
+        from the store (:func:`rse.report.findings`)."""
+        from rse.store import REWARD_CHECK
+
+        check = self.store.result(REWARD_CHECK) if self.store.is_done(REWARD_CHECK) else None
+        claims = report.check_claims(self.config, self.curves())
+        return report.findings(self.config, self.store, self.seeds, claims, check)
+
     def episode_table(self) -> str:
         """Markdown of the training episodes' late measures (curves from training)."""
         return report.episode_table(self.config, self.store, self.seeds)

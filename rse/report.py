@@ -127,6 +127,65 @@ def check_claims(
     return out
 
 
+def findings(
+    config: ExperimentConfig,
+    store: ResultsStore,
+    seeds: Sequence[int],
+    claims: Sequence[dict[str, Any]],
+    check: dict[str, Any] | None,
+) -> str:
+    """Markdown, every number from the store: the budget against the paper's, whether
+    the hand-designed baseline learned the task at it (``config.learned_level``), and
+    each claim's verdict with its difference, with a warning where a reward in it failed
+    its reward check (then a failure is the reward's, not the agent's)."""
+    from rse.configs import make_config
+    from rse.experiments import bootstrap_interval
+
+    paper = make_config(config.experiment, "paper")
+    share = config.agent_steps_total / paper.agent_steps_total
+    lines = [
+        f"- **Budget**: {config.agent_steps_total:,} agent steps per curve, "
+        f"{share:.1%} of the paper's {paper.agent_steps_total:,}; {len(seeds)} seeds."
+    ]
+    labels = {v.name: v.label for v in config.variants}
+    key = config.learned_on
+    base = load_curves(config, store, seeds, key).get(config.baseline)
+    if base is None:
+        lines.append(f"- **Baseline**: {labels[config.baseline]} has no finished curve yet.")
+        learned = None
+    else:
+        values = final_scores({config.baseline: base}, config.final_evaluations)[config.baseline]
+        low, high = bootstrap_interval(values)
+        learned = low >= config.learned_level
+        unit = "normalized score" if key == "score" else key
+        lines.append(
+            f"- **Baseline**: {labels[config.baseline]} ends at {values.mean():.2f} "
+            f"[{low:.2f}, {high:.2f}] ({unit}, 95% bootstrap interval over seeds): "
+            + (
+                f"at or above {config.learned_level:g}, the task is learned at this budget."
+                if learned
+                else f"not clearly at or above {config.learned_level:g}: the task is not "
+                "learned at this budget, so a claim against it tests less than the paper's."
+            )
+        )
+    failed = set()
+    if check is not None:
+        failed = {name for name, cells in check["rewards"].items() if not cells["expert_first"]}
+    for c in claims:
+        note = ""
+        bad = [labels[x] for x in (c["a"], c["b"]) if x in failed]
+        if bad:
+            note = (
+                f" The reward check found {', '.join(bad)} paying another policy at least "
+                "as much as the held-out expert: this is the reward's result, not the agent's."
+            )
+        lines.append(
+            f"- {c['claim']}: **{c['verdict']}** ({c['window']} scores, A − B = "
+            f"{c['difference']:+.2f} ± {c['interval']:.2f}).{note}"
+        )
+    return "\n".join(lines) + "\n"
+
+
 # -- tables for the book ----------------------------------------------------------------
 
 

@@ -110,3 +110,58 @@ def test_measured_rate_shares_a_batchs_wall_time_among_its_runs(tmp_path):
         (path / "provenance.json").write_text(json.dumps({"wall_time_s": wall}))
     rate, n = measured_rate(store)
     assert n == 3 and rate == pytest.approx(2500 / 150)
+
+
+def _store_with_dense(tmp_path, final: list[float]):
+    import json
+
+    from rse.store import ResultsStore
+
+    config = make_config("mover", "default")
+    store = ResultsStore(tmp_path, "mover", "default", config.hash())
+    for seed, value in enumerate(final):
+        path = store.path(f"dense/seed-{seed}")
+        path.mkdir(parents=True)
+        curve = {"episode": [0, 1, 2, 3, 4], "score": [0.0, 0.2, value, value, value]}
+        (path / "result.json").write_text(json.dumps(curve))
+    return config, store
+
+
+@pytest.mark.parametrize(
+    "final, learned", [([0.9, 0.8, 0.85], True), ([0.9, 0.4, 0.6], False), ([0.6] * 3, False)]
+)
+def test_findings_say_whether_the_baseline_learned_by_its_interval(tmp_path, final, learned):
+    """Learned when the bootstrap interval of the baseline's final scores clears the
+    config's level (0.7 on the mover): a mean above it with a wide interval does not."""
+    from rse.report import findings
+
+    config, store = _store_with_dense(tmp_path, final)
+    text = findings(config, store, range(3), [], None)
+    assert f"{np.mean(final):.2f}" in text
+    assert ("the task is learned at this budget" in text) == learned
+    assert ("the task is not learned at this budget" in text) == (not learned)
+    assert "100,000 agent steps per curve, 20.0% of the paper's 500,000; 3 seeds" in text
+
+
+def test_findings_flag_a_claim_on_a_reward_that_failed_its_check(tmp_path):
+    from rse.report import findings
+
+    config, store = _store_with_dense(tmp_path, [0.9] * 3)
+    claim = {
+        "claim": "LSTM (s') (20) is above dense (18)",
+        "a": "lstm_selected",
+        "b": "dense",
+        "window": "final",
+        "difference": 0.1,
+        "interval": 0.05,
+        "verdict": "reproduced",
+    }
+    check = {"rewards": {"lstm_selected": {"expert_first": False}, "lstm": {"expert_first": True}}}
+    text = findings(config, store, range(3), [claim], check)
+    line = text.strip().splitlines()[-1]
+    assert "**reproduced** (final scores, A − B = +0.10 ± 0.05)" in line
+    assert "LSTM (s') (20) paying another policy" in line and "the reward's result" in line
+    ok = findings(
+        config, store, range(3), [claim], {"rewards": {"lstm_selected": {"expert_first": True}}}
+    )
+    assert "reward's result" not in ok

@@ -158,6 +158,13 @@ class ExperimentConfig:
     calibrates_zeta: ClassVar[bool] = False
     #: the seeds (0 … n−1) of the curves the book shows
     book_seeds: ClassVar[int] = 5
+    #: the hand-designed reward whose curve shows whether a budget lets the task be
+    #: learned at all (issue 13), and the level its final value must clear: the 95%
+    #: interval over seeds at or above ``learned_level`` on ``learned_on`` (``"score"``,
+    #: normalized: 0 random policy, 1 expert; or the measure)
+    baseline: ClassVar[str] = "dense"
+    learned_level: ClassVar[float] = 0.7
+    learned_on: ClassVar[str] = "score"
     #: episodes of each policy in :func:`rse.experiments.ensure_reward_check`
     reward_check_episodes: ClassVar[int] = 20
     #: a transition whose state changes by at most this (max-norm) is "standing still"

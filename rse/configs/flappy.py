@@ -47,6 +47,8 @@ class FlappyConfig(StepBudget, ExperimentConfig):
     expert_kind = "scripted"
     expert_description = "look-ahead planner (rse.experts.FlappyPlanner)"
     measure = "pipes"
+    learned_level = 20.0  # of the 26 pipes of an episode (issue 13)
+    learned_on = "pipes"
     measure_reduce = "last"
     measure_label = "pipes passed per episode"
     position_key = "bird_position"

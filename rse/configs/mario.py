@@ -60,6 +60,8 @@ class MarioConfig(StepBudget, ExperimentConfig):
     book_seeds = 3  # the committed default runs (before 5 seeds at a longer budget)
     reward_check_episodes = 3  # the game has no randomness: standing still is one episode
     measure = "x_pos"
+    baseline = "distance"
+    learned_level = 0.0  # clearly past a random policy's farthest x (normalized score 0)
     measure_reduce = "max"
     measure_label = "distance travelled (Mario's farthest x)"
     stuck_below = 100  # Mario starts at x = 40: an episode never past 100 stayed put
