@@ -76,7 +76,7 @@ def main() -> None:
         ("one more task, round trip", f"{warm * 1e3:.1f} ms"),
         ("stop the local Ray", f"{stop:.1f} s"),
         (f"`smoke` agent runs ({n_runs}), local pool, 2 processes", f"{local:.1f} s"),
-        (f"the same on Ray, 2 CPUs (cluster already up)", f"{on_ray:.1f} s"),
+        ("the same on Ray, 2 CPUs (cluster already up)", f"{on_ray:.1f} s"),
     ]
     text = "\n".join(
         [
