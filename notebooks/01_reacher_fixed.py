@@ -97,6 +97,14 @@ page = Page.open("reacher_fixed", profile, seeds, results_dir, figures_dir)
 config, store = page.config, page.store
 
 # %% [markdown]
+# **This experiment's rows of the scoreboard** (the introduction has all of them), from
+# the runs in the store at the seeds above; the rest of the page shows how they were
+# obtained and the verdict rule is on the reproducibility page.
+
+# %%
+display(Markdown(page.scoreboard()))
+
+# %% [markdown]
 # The config of this profile. Every field names the part of the paper it comes from
 # (`rse/configs.py`); fields marked "not in the paper" are our choices.
 

@@ -90,6 +90,14 @@ from rse.pages import Page
 page = Page.open("mover", profile, seeds, results_dir, figures_dir)
 config, store = page.config, page.store
 
+# %% [markdown]
+# **This experiment's rows of the scoreboard** (the introduction has all of them), from
+# the runs in the store at the seeds above; the rest of the page shows how they were
+# obtained and the verdict rule is on the reproducibility page.
+
+# %%
+display(Markdown(page.scoreboard()))
+
 # %%
 display(Markdown(page.config_table()))
 

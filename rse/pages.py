@@ -104,6 +104,11 @@ class Page:
         """Markdown of the stored reward check (``rse.experiments.ensure_reward_check``)."""
         return report.stored_reward_check_table(self.config, check)
 
+    def scoreboard(self) -> str:
+        """Markdown: this experiment's rows of the book's scoreboard."""
+        rows = report.scoreboard_rows(self.config, self.store, self.seeds)
+        return report.SCOREBOARD_HEADER + "\n" + rows + "\n"
+
     def findings(self) -> str:
         """Markdown of the budget, the baseline's level and every claim's verdict, all
         from the store (:func:`rse.report.findings`)."""

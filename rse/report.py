@@ -186,6 +186,52 @@ def findings(
     return "\n".join(lines) + "\n"
 
 
+SCOREBOARD_HEADER = (
+    "| § | the paper's claim | figure | ours: A − B (95% interval) | seeds "
+    "| budget (of the paper's) | verdict |\n|---|---|---|---|---|---|---|"
+)
+
+
+def scoreboard_rows(config: ExperimentConfig, store: ResultsStore, seeds: Sequence[int]) -> str:
+    """Markdown rows of the scoreboard for one experiment: each claim of
+    ``config.claims``, tested on the store's runs of ``seeds`` (:func:`check_claims`), or
+    how many of its runs are still missing."""
+    from rse.configs import make_config
+
+    share = config.agent_steps_total / make_config(config.experiment, "paper").agent_steps_total
+    tested = {c["claim"]: c for c in check_claims(config, load_curves(config, store, seeds))}
+    rows = []
+    for claim in config.claims:
+        c = tested.get(claim.text)
+        if c is None:
+            names = [run_key(v, s) for v in (claim.a, claim.b) for s in seeds]
+            done = sum(store.is_done(n) for n in names)
+            ours, verdict = f"pending: {done} of {len(names)} runs", "—"
+        else:
+            low, high = c["difference"] - c["interval"], c["difference"] + c["interval"]
+            ours = f"{c['difference']:+.2f} ({low:+.2f}, {high:+.2f}), {c['window']}"
+            verdict = f"**{c['verdict']}**"
+        rows.append(
+            f"| {config.section} | {claim.text} | {config.paper_figure} | {ours} | "
+            f"{len(seeds)} | {share:.1%} | {verdict} |"
+        )
+    return "\n".join(rows)
+
+
+def scoreboard(results: Path, profile: str = "default") -> str:
+    """The book's scoreboard: :func:`scoreboard_rows` of every registered experiment
+    at its book seeds, in the paper's order."""
+    from rse import experiments as ex
+    from rse.configs import CONFIGS, make_config
+
+    rows = [SCOREBOARD_HEADER]
+    for name in sorted(CONFIGS, key=lambda n: CONFIGS[n].section):
+        config = make_config(name, profile)
+        store = ex.store_for(config, profile, results)
+        rows.append(scoreboard_rows(config, store, range(config.book_seeds)))
+    return "\n".join(rows) + "\n"
+
+
 # -- tables for the book ----------------------------------------------------------------
 
 

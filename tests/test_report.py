@@ -165,3 +165,25 @@ def test_findings_flag_a_claim_on_a_reward_that_failed_its_check(tmp_path):
         config, store, range(3), [claim], {"rewards": {"lstm_selected": {"expert_first": True}}}
     )
     assert "reward's result" not in ok
+
+
+def test_scoreboard_rows_test_each_claim_or_count_its_missing_runs(tmp_path):
+    """The mover's three claims: with only the dense curves stored, each row says how
+    many of its runs are done; with both rewards of a claim stored, its verdict."""
+    import json
+
+    from rse.report import scoreboard_rows
+
+    config, store = _store_with_dense(tmp_path, [0.6, 0.5, 0.55])
+    rows = scoreboard_rows(config, store, range(3)).splitlines()
+    assert len(rows) == len(config.claims) == 3
+    assert "pending: 3 of 6 runs" in rows[0] and "pending: 0 of 6 runs" in rows[1]
+    for seed in range(3):
+        path = store.path(f"lstm_selected/seed-{seed}")
+        path.mkdir(parents=True)
+        curve = {"episode": [0, 1, 2, 3, 4], "score": [0.0, 0.5, 0.9, 0.9, 0.9 + 0.01 * seed]}
+        (path / "result.json").write_text(json.dumps(curve))
+    rows = scoreboard_rows(config, store, range(3)).splitlines()
+    assert "| 4.2 | LSTM (s') (20) is above dense (18) | Fig. 5 |" in rows[2]
+    assert "**reproduced**" in rows[2] and "final" in rows[2] and "| 20.0% |" in rows[2]
+    assert "pending: 3 of 6 runs" in rows[1]  # LSTM (19) still missing

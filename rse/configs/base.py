@@ -125,6 +125,8 @@ class ExperimentConfig:
     experiment: ClassVar[str]
     #: the paper's section and a few words for the book's table of experiments
     section: ClassVar[str] = ""
+    #: the paper's figure whose curves the experiment redraws
+    paper_figure: ClassVar[str] = ""
     title: ClassVar[str] = ""
     #: "ddpg": an agent trained on the dense reward; "scripted": the policy of
     #: :meth:`scripted_expert` (the mover's guide, Flappy's planner); "video": recorded

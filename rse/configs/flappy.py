@@ -43,6 +43,7 @@ class FlappyConfig(StepBudget, ExperimentConfig):
 
     experiment = "flappy"
     section = "4.3"
+    paper_figure = "Fig. 6"
     title = "Flappy Bird from pixels"
     expert_kind = "scripted"
     expert_description = "look-ahead planner (rse.experts.FlappyPlanner)"

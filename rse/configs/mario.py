@@ -54,6 +54,7 @@ class MarioConfig(StepBudget, ExperimentConfig):
 
     experiment = "mario"
     section = "4.4"
+    paper_figure = "Fig. 7"
     title = "Super Mario Bros 1-1 from gameplay video"
     expert_kind = "video"
     calibrates_zeta = True

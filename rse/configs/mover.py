@@ -54,6 +54,7 @@ class MoverConfig(DDPGExperimentConfig):
 
     experiment = "mover"
     section = "4.2"
+    paper_figure = "Fig. 5"
     title = "mover avoiding an obstacle"
     expert_kind = "scripted"
     expert_description = "scripted guide (rse.experts.MoverGuide)"

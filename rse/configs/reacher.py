@@ -75,6 +75,7 @@ class ReacherFixedConfig(ReacherConfig):
 
     experiment = "reacher_fixed"
     section = "4.1.1"
+    paper_figure = "Fig. 2a"
     title = "reacher to a fixed point"
     variants = (
         RewardVariant("dense", "Dense (6)", env_reward="dense"),
@@ -168,6 +169,7 @@ class ReacherRandomConfig(ReacherConfig):
 
     experiment = "reacher_random"
     section = "4.1.2"
+    paper_figure = "Fig. 2b"
     title = "reacher to a random point"
     variants = (
         RewardVariant("dense", "Dense (12)", env_reward="dense"),
