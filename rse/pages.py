@@ -65,7 +65,18 @@ class Page:
         provenance_caption(fig, self.profile, n_seeds, self.store.commits(names), self.commit)
 
     def save(self, fig, name: str) -> None:
+        """Write the figure to ``figures/name``, show it on the page with its caption as
+        text (profile, seeds, commits: :meth:`caption`, or the drawing commit alone),
+        and close it (so a later ``plt.show()`` does not show it twice)."""
+        import matplotlib.pyplot as plt
+        from IPython.display import Markdown, display
+
+        if getattr(fig, "rse_caption", None) is None:
+            self.caption(fig, [])
         fig.savefig(self.figures / name, dpi=120, bbox_inches="tight")
+        display(fig)
+        display(Markdown(f"*{fig.rse_caption}*"))
+        plt.close(fig)
 
     def train(self, jobs: int = 1) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Train the runs the store lacks; return the normalized-score curves."""

@@ -77,9 +77,12 @@ def plot_curves(
 
 def provenance_caption(
     fig: plt.Figure, profile: str, n_seeds: int, run_commits: Sequence[str], drawn_at: str
-) -> None:
+) -> str:
     """Every figure says which profile, how many seeds and which commit(s) produced its
-    runs (from their provenance), and the commit that drew it."""
+    runs (from their provenance), and the commit that drew it: in small print under the
+    figure (for the saved file) and as the returned sentence (for the page's text
+    caption, also kept as ``fig.rse_caption``), which says in words when code was not
+    committed."""
     runs = ", ".join(c[:12] + ("-dirty" if c.endswith("-dirty") else "") for c in run_commits)
     runs = runs or "none"
     fig.text(
@@ -91,6 +94,23 @@ def provenance_caption(
         ha="left",
         va="top",
     )
+
+    def commit_words(c: str) -> str:
+        if c.endswith("-dirty"):
+            return f"commit {c[:12]} with uncommitted changes"
+        return "an unrecorded commit" if c == "unknown" else f"commit {c[:12]}"
+
+    made = (
+        "from runs made at " + ", ".join(commit_words(c) for c in run_commits)
+        if run_commits
+        else "from no stored run"
+    )
+    text = (
+        f"Profile `{profile}`, {n_seeds} seed{'s' if n_seeds != 1 else ''}, {made}; "
+        f"drawn at {commit_words(drawn_at)}."
+    )
+    fig.rse_caption = text
+    return text
 
 
 def reward_map(

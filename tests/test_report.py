@@ -187,3 +187,22 @@ def test_scoreboard_rows_test_each_claim_or_count_its_missing_runs(tmp_path):
     assert "| 4.2 | LSTM (s') (20) is above dense (18) | Fig. 5 |" in rows[2]
     assert "**reproduced**" in rows[2] and "final" in rows[2] and "| 20.0% |" in rows[2]
     assert "pending: 3 of 6 runs" in rows[1]  # LSTM (19) still missing
+
+
+def test_figure_captions_say_profile_seeds_and_commits_in_words():
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from rse.plots import provenance_caption
+
+    fig = plt.figure()
+    clean, dirty = "a" * 40, "b" * 40 + "-dirty"
+    text = provenance_caption(fig, "default", 5, [clean, dirty], "unknown")
+    assert text == fig.rse_caption == (
+        f"Profile `default`, 5 seeds, from runs made at commit {'a' * 12}, "
+        f"commit {'b' * 12} with uncommitted changes; drawn at an unrecorded commit."
+    )
+    assert "from no stored run" in provenance_caption(fig, "smoke", 1, [], clean)
+    plt.close(fig)
