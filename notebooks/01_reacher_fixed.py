@@ -80,7 +80,7 @@ results_dir = None  # the results store; None: data/results
 figures_dir = "figures/reacher_fixed"  # figures and headline.json go here
 jobs = 1  # agent runs trained in parallel processes
 
-# %%
+# %% tags=["hide-input"]
 # %matplotlib inline
 import matplotlib.pyplot as plt
 import numpy as np
@@ -101,14 +101,14 @@ config, store = page.config, page.store
 # the runs in the store at the seeds above; the rest of the page shows how they were
 # obtained and the verdict rule is on the reproducibility page.
 
-# %%
+# %% tags=["hide-input"]
 display(Markdown(page.scoreboard()))
 
 # %% [markdown]
 # The config of this profile. Every field names the part of the paper it comes from
 # (`rse/configs.py`); fields marked "not in the paper" are our choices.
 
-# %%
+# %% tags=["hide-input"]
 display(Markdown(page.config_table()))
 
 # %% [markdown]
@@ -120,7 +120,7 @@ display(Markdown(page.config_table()))
 # Fig. 2a maps the mean end-effector distance of a uniformly random policy to 0 and the
 # expert's to 1, both measured on the same evaluation episodes.
 
-# %%
+# %% tags=["hide-input"]
 expert, expert_result = ex.ensure_expert(config, store)
 demos = ex.ensure_demos(config, store, expert)
 demos_1k = ex.demo_subset(config, demos)
@@ -136,7 +136,7 @@ print(
 # steps and stays for the rest of the 500.
 
 
-# %%
+# %% tags=["hide-input"]
 def end_effector(d):
     s = d.all_states()
     return s[:, 7:9] + s[:, 5:7]
@@ -164,7 +164,7 @@ plt.show()
 # Three autoencoders 400-300-400 (eq. 2), each fit by mean squared error: on τ^2k (for
 # eq. 8 and 9), on τ^1k (eq. 10), and on `[s_{t+1}, a_t]` of τ^2k (eq. 11).
 
-# %%
+# %% tags=["hide-input"]
 models = {
     spec.name: ex.ensure_state_model(config, store, spec, demos) for spec in config.state_models
 }
@@ -177,7 +177,7 @@ plt.show()
 # demonstrations), as the paper averages over 1000 states. Panels (b)-(d) share one
 # colour scale.
 
-# %%
+# %% tags=["hide-input"]
 grid = np.linspace(-0.22, 0.22, config.map_grid)
 reach = sum(LINK_LENGTHS)
 
@@ -223,7 +223,7 @@ for k, p in peak.items():
 # never saw, on their moving phase, on a uniformly random policy and on standing still,
 # mean [95% bootstrap interval] over episodes.
 
-# %%
+# %% tags=["hide-input"]
 check = ex.ensure_reward_check(config, store, expert)
 display(Markdown(page.reward_check_table(check)))
 
@@ -236,7 +236,7 @@ display(Markdown(page.reward_check_table(check)))
 # by its mean end-effector distance, whatever reward it learns from. Finished runs are
 # read from the store; missing ones are trained here.
 
-# %%
+# %% tags=["hide-input"]
 curves = page.train(jobs)
 
 # %% [markdown]
@@ -244,7 +244,7 @@ curves = page.train(jobs)
 # and a 95% bootstrap band of the mean over seeds (the paper shows one run per curve).
 # Dashed: hand-designed rewards and BC.
 
-# %%
+# %% tags=["hide-input"]
 fig = page.score_figure("Reacher to a fixed point (Fig. 2a)")
 page.save(fig, "fig2a_scores.png")
 plt.show()
@@ -254,7 +254,7 @@ plt.show()
 # it, `−‖a‖`, beside the dense reward with ours, `−0.05‖a‖`; y-axis: mean end-effector
 # distance over the evaluation episodes (lower is better).
 
-# %%
+# %% tags=["hide-input"]
 distance_curves = page.curves("distance")
 ablation = ["dense", *(v.name for v in config.variants if v.ablation)]
 fig, ax = plt.subplots(figsize=(6, 3.5))
@@ -265,7 +265,7 @@ page.caption(fig, [run_key(k, s) for k in ablation for s in page.seeds], len(pag
 page.save(fig, "ablation_action_cost.png")
 plt.show()
 
-# %%
+# %% tags=["hide-input"]
 headline = page.report()
 
 # %% [markdown]
@@ -279,5 +279,5 @@ headline = page.report()
 # hash); the verdicts this page gave before were withdrawn with their runs. While the
 # store lacks runs (regeneration is under way), the claims they decide are not listed.
 
-# %%
+# %% tags=["hide-input"]
 display(Markdown(page.findings()))

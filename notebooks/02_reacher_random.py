@@ -57,7 +57,7 @@ results_dir = None  # the results store; None: data/results
 figures_dir = "figures/reacher_random"  # figures and headline.json go here
 jobs = 1  # agent runs trained in parallel processes
 
-# %%
+# %% tags=["hide-input"]
 # %matplotlib inline
 import matplotlib.pyplot as plt
 import numpy as np
@@ -75,16 +75,16 @@ config, store = page.config, page.store
 # the runs in the store at the seeds above; the rest of the page shows how they were
 # obtained and the verdict rule is on the reproducibility page.
 
-# %%
+# %% tags=["hide-input"]
 display(Markdown(page.scoreboard()))
 
-# %%
+# %% tags=["hide-input"]
 display(Markdown(page.config_table()))
 
 # %% [markdown]
 # ## The expert and its demonstrations
 
-# %%
+# %% tags=["hide-input"]
 expert, expert_result = ex.ensure_expert(config, store)
 demos = ex.ensure_demos(config, store, expert)
 print(demos)
@@ -98,7 +98,7 @@ print(
 # each episode's target (grey lines join them). Targets beyond the arm's reach (circle)
 # cannot be reached; the expert should stop on the rim in their direction.
 
-# %%
+# %% tags=["hide-input"]
 last = np.stack([s[-1] for s in demos.states])
 theta1 = np.arctan2(last[:, 1], last[:, 0])
 _, p_ee = forward_kinematics(theta1, last[:, 2])
@@ -124,7 +124,7 @@ plt.show()
 # next state: two LSTM layers of 128 units, 30% dropout, a 40-unit ReLU layer) and FM
 # ((state, action) → next state, 400-300-400), all fit by squared error to τ.
 
-# %%
+# %% tags=["hide-input"]
 models = {s.name: ex.ensure_state_model(config, store, s, demos) for s in config.state_models}
 page.loss_figure()
 plt.show()
@@ -134,7 +134,7 @@ plt.show()
 # a uniformly random policy's and on standing still: a reward that teaches the task pays
 # the demonstrations most.
 
-# %%
+# %% tags=["hide-input"]
 check = ex.ensure_reward_check(config, store, expert)
 display(Markdown(page.reward_check_table(check)))
 
@@ -144,19 +144,19 @@ display(Markdown(page.reward_check_table(check)))
 # DDPG as §6.1 on each reward, evaluated every `eval_every_episodes` episodes by the
 # mean end-effector distance over fixed evaluation episodes (their targets included).
 
-# %%
+# %% tags=["hide-input"]
 curves = page.train(jobs)
 
 # %% [markdown]
 # **Fig. 2b**: normalized score against training episodes; each seed (thin), their mean,
 # and a 95% bootstrap band of the mean over seeds. Dashed: hand-designed rewards and BC.
 
-# %%
+# %% tags=["hide-input"]
 fig = page.score_figure("Reacher to a random point (Fig. 2b)")
 page.save(fig, "fig2b_scores.png")
 plt.show()
 
-# %%
+# %% tags=["hide-input"]
 headline = page.report()
 
 # %% [markdown]
@@ -170,5 +170,5 @@ headline = page.report()
 # hash); the verdicts this page gave before were withdrawn with their runs. While the
 # store lacks runs (regeneration is under way), the claims they decide are not listed.
 
-# %%
+# %% tags=["hide-input"]
 display(Markdown(page.findings()))

@@ -78,7 +78,7 @@ results_dir = None  # the results store; None: data/results
 figures_dir = "figures/obstacle"  # figures and headline.json go here
 jobs = 1  # agent runs trained in parallel processes
 
-# %%
+# %% tags=["hide-input"]
 # %matplotlib inline
 import gymnasium as gym
 import matplotlib.pyplot as plt
@@ -95,17 +95,17 @@ config, store = page.config, page.store
 # the runs in the store at the seeds above; the rest of the page shows how they were
 # obtained and the verdict rule is on the reproducibility page.
 
-# %%
+# %% tags=["hide-input"]
 display(Markdown(page.scoreboard()))
 
-# %%
+# %% tags=["hide-input"]
 display(Markdown(page.config_table()))
 
 # %% [markdown]
 # **Fig. 4**: the environment. The agent (green) moves to the target (red) around the
 # obstacle (pink).
 
-# %%
+# %% tags=["hide-input"]
 env = gym.make(config.env_id, render_mode="rgb_array")
 fig, axes = plt.subplots(1, 3, figsize=(9, 3))
 for ax, seed in zip(axes, range(3)):
@@ -119,7 +119,7 @@ plt.show()
 # %% [markdown]
 # ## The demonstrations
 
-# %%
+# %% tags=["hide-input"]
 guide, expert_result = ex.ensure_expert(config, store)
 demos = ex.ensure_demos(config, store, guide)
 print(demos)
@@ -132,7 +132,7 @@ print(
 # A few demonstrated paths (agent positions, green) with their targets (red) and
 # obstacles (pink circles).
 
-# %%
+# %% tags=["hide-input"]
 fig, axes = plt.subplots(1, 4, figsize=(12, 3.2))
 for ax, s in zip(axes, demos.states):
     ax.plot(s[:, 0], s[:, 1], color="tab:green", lw=1)
@@ -149,7 +149,7 @@ plt.show()
 # Two LSTMs on the guide's transitions: one predicts the whole next state (eq. 19), one
 # only its velocity ṗ (eq. 20).
 
-# %%
+# %% tags=["hide-input"]
 models = {s.name: ex.ensure_state_model(config, store, s, demos) for s in config.state_models}
 page.loss_figure()
 plt.show()
@@ -158,26 +158,26 @@ plt.show()
 # How the rewards look on the guide's own transitions (the best an agent can hope to
 # match) and on a random policy's: mean and range per reward.
 
-# %%
+# %% tags=["hide-input"]
 check = ex.ensure_reward_check(config, store, guide)
 display(Markdown(page.reward_check_table(check)))
 
 # %% [markdown]
 # ## The agents
 
-# %%
+# %% tags=["hide-input"]
 curves = page.train(jobs)
 
 # %% [markdown]
 # **Fig. 5**: normalized score against training episodes; each seed (thin), their mean,
 # and a 95% bootstrap band of the mean over seeds.
 
-# %%
+# %% tags=["hide-input"]
 fig = page.score_figure("Mover with an obstacle (Fig. 5)")
 page.save(fig, "fig5_scores.png")
 plt.show()
 
-# %%
+# %% tags=["hide-input"]
 headline = page.report()
 
 # %% [markdown]
@@ -190,7 +190,7 @@ headline = page.report()
 # after the demonstrations recorder was fixed (recorder version 2, in the store's config
 # hash); the verdicts this page gave before were withdrawn with their runs.
 
-# %%
+# %% tags=["hide-input"]
 display(Markdown(page.findings()))
 
 # %% [markdown]

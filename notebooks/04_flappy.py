@@ -89,7 +89,7 @@ results_dir = None  # the results store; None: data/results
 figures_dir = "figures/flappy"  # figures and headline.json go here
 jobs = 1  # agent runs trained in parallel processes
 
-# %%
+# %% tags=["hide-input"]
 # %matplotlib inline
 import gymnasium as gym
 import matplotlib.pyplot as plt
@@ -110,10 +110,10 @@ config, store = page.config, page.store
 # the runs in the store at the seeds above; the rest of the page shows how they were
 # obtained and the verdict rule is on the reproducibility page.
 
-# %%
+# %% tags=["hide-input"]
 display(Markdown(page.scoreboard()))
 
-# %%
+# %% tags=["hide-input"]
 display(Markdown(page.config_table()))
 
 # %% [markdown]
@@ -122,7 +122,7 @@ display(Markdown(page.config_table()))
 # The screen as `render()` draws it, and the observation the agent gets at the same
 # moment: the last four 80×80 frames, oldest first.
 
-# %%
+# %% tags=["hide-input"]
 expert, expert_result = ex.ensure_expert(config, store)
 env = gym.make(config.env_id, render_mode="rgb_array")
 obs, info = env.reset(seed=config.eval_seed)
@@ -141,7 +141,7 @@ plt.show()
 # %% [markdown]
 # ## The expert's demonstrations
 
-# %%
+# %% tags=["hide-input"]
 demos = ex.ensure_demos(config, store, expert)
 print(demos)
 print(
@@ -155,7 +155,7 @@ print(
 # The CNN-LSTM's training loss (squared error of the position, as fractions of the
 # screen).
 
-# %%
+# %% tags=["hide-input"]
 models = {s.name: ex.ensure_state_model(config, store, s, demos) for s in config.state_models}
 model = models["lstm"]
 page.loss_figure()
@@ -165,7 +165,7 @@ plt.show()
 # Predicted against true next height of the bird on an episode the model has not seen
 # (the expert's, from an evaluation seed), and on a uniformly random policy's.
 
-# %%
+# %% tags=["hide-input"]
 rng = np.random.default_rng(0)
 held_out = {
     "expert (held-out episode)": ex.rollout(config, expert, [config.eval_seed], progress=False),
@@ -193,7 +193,7 @@ plt.show()
 # What the estimated reward pays on the demonstrations' transitions, on a uniformly
 # random policy's and on never flapping (the bird falls to the ground).
 
-# %%
+# %% tags=["hide-input"]
 check = ex.ensure_reward_check(config, store, expert)
 display(Markdown(page.reward_check_table(check)))
 
@@ -204,7 +204,7 @@ display(Markdown(page.reward_check_table(check)))
 # the episode, over the evaluation seeds.
 
 
-# %%
+# %% tags=["hide-input"]
 class Hover:
     """Flap whenever the bird is below ``y`` pixels and not rising (reads ``info``)."""
 
@@ -242,19 +242,19 @@ display(Markdown("\n".join(rows)))
 # Each is evaluated every `eval_every_steps` training frames by the pipes its greedy
 # policy passes in the same `eval_episodes` games.
 
-# %%
+# %% tags=["hide-input"]
 curves = page.train(jobs)
 
 # %% [markdown]
 # **Fig. 6**: pipes passed per evaluation episode against training frames; mean and 95%
 # interval over seeds. Dashed: the hand-designed reward and BC.
 
-# %%
+# %% tags=["hide-input"]
 fig = page.score_figure("Flappy Bird (Fig. 6)", key=config.measure)
 page.save(fig, "fig6_pipes.png")
 plt.show()
 
-# %%
+# %% tags=["hide-input"]
 headline = page.report()
 
 # %% [markdown]
@@ -268,7 +268,7 @@ headline = page.report()
 # hash); the verdicts this page gave before were withdrawn with their runs. While the
 # store lacks runs (regeneration is under way), the claims they decide are not listed.
 
-# %%
+# %% tags=["hide-input"]
 display(Markdown(page.findings()))
 
 # %% [markdown]

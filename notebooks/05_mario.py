@@ -92,7 +92,7 @@ results_dir = None  # the results store; None: data/results
 figures_dir = "figures/mario"  # figures and headline.json go here
 jobs = 1  # agent runs trained in parallel processes
 
-# %%
+# %% tags=["hide-input"]
 # %matplotlib inline
 import tempfile
 
@@ -115,10 +115,10 @@ config, store = page.config, page.store
 # the runs in the store at the seeds above; the rest of the page shows how they were
 # obtained and the verdict rule is on the reproducibility page.
 
-# %%
+# %% tags=["hide-input"]
 display(Markdown(page.scoreboard()))
 
-# %%
+# %% tags=["hide-input"]
 display(Markdown(page.config_table()))
 
 # %% [markdown]
@@ -128,7 +128,7 @@ display(Markdown(page.config_table()))
 # observation the agent gets at the same moment: the last four 42×42 frames, oldest
 # first.
 
-# %%
+# %% tags=["hide-input"]
 env = gym.make(config.env_id, render_mode="rgb_array")
 obs, info = env.reset(seed=0)
 for _ in range(14):  # right + B: the screen scrolls; a 17th step meets the first goomba
@@ -151,7 +151,7 @@ plt.show()
 # the flag are kept as mp4 files, and the demonstrations are read back from them: every
 # `video_frame_skip`-th frame, gray 42×42, in stacks of four.
 
-# %%
+# %% tags=["hide-input"]
 videos, expert_result = ex.ensure_expert(config, store)
 demos = ex.ensure_demos(config, store, videos)
 games = expert_result["games"]
@@ -163,7 +163,7 @@ print(
 )
 print(demos)
 
-# %%
+# %% tags=["hide-input"]
 states = demos.states[0]
 shown = np.linspace(0, len(states) - 1, 8).astype(int)
 fig, axes = plt.subplots(1, 8, figsize=(12, 1.9))
@@ -181,7 +181,7 @@ plt.show()
 # The 3D-CNN's training loss (squared error of the next frame, in [0, 1] units, summed
 # over its 1764 pixels).
 
-# %%
+# %% tags=["hide-input"]
 models = {s.name: ex.ensure_state_model(config, store, s, demos) for s in config.state_models}
 model = models["cnn3d"]
 zeta = store.result(model_key("cnn3d"))["zeta"]
@@ -195,7 +195,7 @@ plt.show()
 # Each row: the newest input frame, the true next frame, the prediction, and the
 # absolute error.
 
-# %%
+# %% tags=["hide-input"]
 held_out_seed, held_out_dir = max(expert_result["seeds"]) + 1, tempfile.mkdtemp()
 while True:
     held_out_video = f"{held_out_dir}/runner-{held_out_seed}.mp4"
@@ -227,7 +227,7 @@ plt.show()
 # prediction) on the held-out game. The thresholded reward pays only transitions with
 # an error below ζ.
 
-# %%
+# %% tags=["hide-input"]
 rng = np.random.default_rng(0)
 
 
@@ -283,7 +283,7 @@ display(Markdown("\n".join(rows)))
 # What the two estimated rewards pay on the demonstrations' transitions, on a random
 # policy's and on standing still.
 
-# %%
+# %% tags=["hide-input"]
 display(Markdown(ex.reward_check_table(config, demos, store)))
 
 # %% [markdown]
@@ -292,7 +292,7 @@ display(Markdown(ex.reward_check_table(config, demos, store)))
 # A2C on each of the six rewards; the curve of each run is the farthest x of its own
 # training episodes.
 
-# %%
+# %% tags=["hide-input"]
 curves = page.train(jobs)
 
 # %% [markdown]
@@ -301,12 +301,12 @@ curves = page.train(jobs)
 # (zero, distance, score, curiosity). Mario starts at x = 40; the first pipe is at
 # about x = 450 and the flag at 3161.
 
-# %%
+# %% tags=["hide-input"]
 fig = page.score_figure("Super Mario Bros 1-1 (Fig. 7)", key=config.measure)
 page.save(fig, "fig7_distance.png")
 plt.show()
 
-# %%
+# %% tags=["hide-input"]
 headline = page.report()
 
 # %% [markdown]
@@ -314,7 +314,7 @@ headline = page.report()
 # training episodes: their mean farthest x, the share that never got past x = 100, and
 # their mean length in agent steps.
 
-# %%
+# %% tags=["hide-input"]
 display(Markdown(page.episode_table()))
 
 # %% [markdown]
