@@ -126,7 +126,8 @@ def train_remote(
     config, profile: str, artifacts: dict[str, bytes], runs: list, batched: bool, commit: str
 ) -> dict[str, dict[str, bytes]]:
     """The body of one Ray task: rebuild the store's artifacts in a scratch folder, train
-    ``runs`` there (:func:`rse.experiments._train_task`), and return each finished run's
+    ``runs`` (``(variant name, seed)``, as the local pool's: a variant's functions do not
+    pickle) there (:func:`rse.experiments._train_task`), and return each finished run's
     files by its store name. The scratch folder is removed, whatever happens, unless
     the process is killed (then it is left under the temporary directory)."""
     import platform
@@ -139,6 +140,8 @@ def train_remote(
             f"node {platform.node()} runs commit {COMMIT_AT_IMPORT}, the driver {commit}: "
             "check out the driver's commit on every node"
         )
+    variants = {v.name: v for v in config.variants}
+    runs = [(variants[name], seed) for name, seed in runs]
     scratch = Path(tempfile.mkdtemp(prefix=f"{SCRATCH_PREFIX}{config.hash()}-{os.getpid()}-"))
     try:
         store = ex.store_for(config, profile, scratch)
@@ -190,7 +193,7 @@ def run_tasks(
     pending = {}
     for (runs, batched), need in zip(tasks, memory):
         ref = remote.options(num_cpus=1, memory=need, max_retries=MAX_RETRIES).remote(
-            config, profile, artifacts, list(runs), batched, COMMIT_AT_IMPORT
+            config, profile, artifacts, [(v.name, s) for v, s in runs], batched, COMMIT_AT_IMPORT
         )
         pending[ref] = [ex.run_name(v, s) for v, s in runs]
     total = sum(len(n) for n in pending.values())

@@ -762,7 +762,11 @@ def _train_task(
 
 
 def _job(args: tuple) -> list[str]:
-    config, root, profile, runs, batched = args
+    """A local pool's task: runs come by variant name (a variant may hold functions,
+    which do not pickle) and are looked up in the config."""
+    config, root, profile, named, batched = args
+    variants = {v.name: v for v in config.variants}
+    runs = [(variants[name], seed) for name, seed in named]
     return _train_task(config, store_for(config, profile, root), runs, batched, progress=False)
 
 
@@ -860,7 +864,10 @@ def run_experiment(
                 log(f"done {', '.join(_train_task(config, store, runs, batched, progress))}")
         else:
             with ProcessPoolExecutor(jobs, mp_context=get_context("spawn")) as pool:
-                args = [(config, str(results), profile, runs, b) for runs, b in tasks]
+                args = [
+                    (config, str(results), profile, [(v.name, s) for v, s in runs], b)
+                    for runs, b in tasks
+                ]
                 for names in pool.map(_job, args):
                     log(f"done {', '.join(names)}")
     finally:

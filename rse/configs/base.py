@@ -5,6 +5,7 @@ config class and its profiles together; ``rse.configs`` collects them."""
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal
 
@@ -19,12 +20,11 @@ from rse.store import config_hash
 #: reusing them. Mario's demonstrations are read from video, not recorded this way.
 RECORDER_VERSION = 2
 
-#: A reward's scale (β, γ, 1/(2σ²)): a number, or the name of the config field that
-#: holds it (a name, not a function, so that a config pickles to worker processes).
-Scale = float | str
-#: A reward's offset (1 of eq. 27, ζ of eq. 28): a number, or the name of a config
-#: method of the stored result of the variant's state model (ζ calibrated at fit time).
-Offset = float | str
+#: A reward's scale (β, γ, 1/(2σ²)): a number, or a function of the config.
+Scale = float | Callable[[Any], float]
+#: A reward's offset (1 of eq. 27, ζ of eq. 28): a number, or a function of the config
+#: and the stored result of the variant's state model (ζ calibrated at fit time).
+Offset = float | Callable[[Any, dict[str, Any]], float]
 
 
 @dataclass(frozen=True)
@@ -42,9 +42,10 @@ class RewardVariant:
         action_cost_weight: overrides the config's r_env weight for this variant.
         ablation: not a curve of the paper's figure (drawn apart).
         psi: ψ of the estimated reward (a key of ``rse.rewards.PSI``).
-        scale: the reward's scale (β, γ, 1/(2σ²)): a number or a config field's name.
-        offset: the reward's offset (1 of eq. 27, ζ of eq. 28): a number or the name
-            of a config method, called with the model's stored result.
+        scale: the reward's scale (β, γ, 1/(2σ²)): a number or ``f(config)``.
+        offset: the reward's offset (1 of eq. 27, ζ of eq. 28): a number or
+            ``f(config, model_result)``. (Functions make a variant unpicklable: worker
+            processes get variants by name, :func:`rse.experiments.run_experiment`.)
         curiosity: the curiosity baseline (eq. 26): ICM's reward, trained online.
     """
 
@@ -212,12 +213,12 @@ class ExperimentConfig:
     def reward_scale(self, variant: RewardVariant) -> float:
         """The scale of a variant's estimated reward."""
         s = variant.scale
-        return float(getattr(self, s) if isinstance(s, str) else s)
+        return float(s(self) if callable(s) else s)
 
     def reward_offset(self, variant: RewardVariant, model_result: dict[str, Any]) -> float:
         """The offset of a variant's estimated reward, given its model's stored result."""
         o = variant.offset
-        return float(getattr(self, o)(model_result) if isinstance(o, str) else o)
+        return float(o(self, model_result) if callable(o) else o)
 
     def scripted_expert(self, seed: int) -> Any:  # pragma: no cover
         """A scripted expert's policy (``expert_kind == "scripted"``), drawing its

@@ -79,7 +79,7 @@ class MarioConfig(StepBudget, ExperimentConfig):
             env_reward="zero",
             model="cnn3d",
             psi="linear",
-            scale="error_scale",
+            scale=lambda c: c.error_scale,
             offset=1.0,  # the 1 of eq. 27
         ),
         RewardVariant(
@@ -88,8 +88,8 @@ class MarioConfig(StepBudget, ExperimentConfig):
             env_reward="zero",
             model="cnn3d",
             psi="relu",
-            scale="error_scale",
-            offset="zeta_of",
+            scale=lambda c: c.error_scale,
+            offset=lambda c, model: c.zeta_of(model),
         ),
     )
     state_models = (StateModelSpec("cnn3d", "cnn3d"),)

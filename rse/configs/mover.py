@@ -61,21 +61,21 @@ class MoverConfig(DDPGExperimentConfig):
     variants = (
         RewardVariant("dense", "Dense (18)", env_reward="dense"),
         RewardVariant(
-            "lstm", "LSTM (19)", model="lstm", psi="gaussian", scale="lstm_scale"
+            "lstm", "LSTM (19)", model="lstm", psi="gaussian", scale=lambda c: c.lstm_scale
         ),
         RewardVariant(
             "lstm_selected",
             "LSTM (s') (20)",
             model="lstm_selected",
             psi="gaussian",
-            scale="lstm_selected_scale",
+            scale=lambda c: c.lstm_selected_scale,
         ),
         RewardVariant(
             "lstm_unsquared",
             "LSTM (19), ‖e‖ unsquared as printed",
             model="lstm",
             psi="gaussian_unsquared",
-            scale="lstm_scale",
+            scale=lambda c: c.lstm_scale,
             ablation=True,
         ),
     )
