@@ -153,6 +153,8 @@ for ax, (title, d) in zip(axes, [("τ^2k", demos), ("τ^1k", demos_1k)]):
         ylim=(-reach, reach),
         aspect="equal",
         title=f"{title} ({d.n_episodes} episodes)",
+        xlabel="end effector x (m)",
+        ylabel="end effector y (m)",
     )
 page.caption(fig, ["expert", "demos"])
 page.save(fig, "fig8_demonstrations.png")

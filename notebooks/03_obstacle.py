@@ -106,12 +106,14 @@ display(Markdown(page.config_table()))
 # obstacle (pink).
 
 # %% tags=["hide-input"]
+from rse.envs.mover import ARENA
+
 env = gym.make(config.env_id, render_mode="rgb_array")
-fig, axes = plt.subplots(1, 3, figsize=(9, 3))
+fig, axes = plt.subplots(1, 3, figsize=(9, 3.2), layout="constrained")
 for ax, seed in zip(axes, range(3)):
     env.reset(seed=seed)
-    ax.imshow(env.render())
-    ax.set(xticks=[], yticks=[], title=f"reset(seed={seed})")
+    ax.imshow(env.render(), extent=(-ARENA, ARENA, -ARENA, ARENA))
+    ax.set(xlabel="x (arena units)", ylabel="y (arena units)", title=f"reset(seed={seed})")
 page.caption(fig, [])
 page.save(fig, "fig4_environment.png")
 plt.show()
