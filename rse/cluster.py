@@ -12,7 +12,9 @@ leaves nothing in it, and Ray runs its task again (``max_retries``); a driver ki
 restarted skips what finished.
 
 Every node must run the driver's code: a task refuses to run (and the driver stops with
-one error line) when its node's commit differs from the driver's. Ray is imported only
+one error line) when its node's package or locks differ from the driver's
+(:func:`rse.store.code_version`: the git tree of ``rse/`` and the lock hashes, so a
+commit that changes only the book does not count). Ray is imported only
 here, and only when the backend is used.
 """
 
@@ -123,7 +125,7 @@ class CommitMismatch(RuntimeError):
 
 
 def train_remote(
-    config, profile: str, artifacts: dict[str, bytes], runs: list, batched: bool, commit: str
+    config, profile: str, artifacts: dict[str, bytes], runs: list, batched: bool, code: str
 ) -> dict[str, dict[str, bytes]]:
     """The body of one Ray task: rebuild the store's artifacts in a scratch folder, train
     ``runs`` (``(variant name, seed)``, as the local pool's: a variant's functions do not
@@ -133,12 +135,13 @@ def train_remote(
     import platform
 
     from rse import experiments as ex
-    from rse.store import COMMIT_AT_IMPORT
+    from rse.store import CODE_AT_IMPORT, COMMIT_AT_IMPORT
 
-    if COMMIT_AT_IMPORT != commit:
+    if CODE_AT_IMPORT != code:
         raise CommitMismatch(
-            f"node {platform.node()} runs commit {COMMIT_AT_IMPORT}, the driver {commit}: "
-            "check out the driver's commit on every node"
+            f"node {platform.node()} runs other code ({CODE_AT_IMPORT}, commit "
+            f"{COMMIT_AT_IMPORT[:12]}) than the driver ({code}): check out the driver's "
+            "commit on every node"
         )
     variants = {v.name: v for v in config.variants}
     runs = [(variants[name], seed) for name, seed in runs]
@@ -175,7 +178,7 @@ def run_tasks(
     from tqdm.auto import tqdm
 
     from rse import experiments as ex
-    from rse.store import COMMIT_AT_IMPORT
+    from rse.store import CODE_AT_IMPORT
 
     ray = _import_ray()
     nodes = [n for n in ray.nodes() if n.get("Alive")]
@@ -193,7 +196,7 @@ def run_tasks(
     pending = {}
     for (runs, batched), need in zip(tasks, memory):
         ref = remote.options(num_cpus=1, memory=need, max_retries=MAX_RETRIES).remote(
-            config, profile, artifacts, [(v.name, s) for v, s in runs], batched, COMMIT_AT_IMPORT
+            config, profile, artifacts, [(v.name, s) for v, s in runs], batched, CODE_AT_IMPORT
         )
         pending[ref] = [ex.run_name(v, s) for v, s in runs]
     total = sum(len(n) for n in pending.values())

@@ -74,6 +74,25 @@ def git_commit() -> str:
 COMMIT_AT_IMPORT = git_commit()
 
 
+def code_version() -> str:
+    """What decides whether two processes run the same code: the git tree of ``rse/``
+    (``-dirty`` with uncommitted changes there) and the hashes of the lock files. Two
+    commits that differ only in the book, tests or benchmarks give the same version."""
+    try:
+        tree = subprocess.run(
+            ["git", "rev-parse", "HEAD:rse"],
+            cwd=REPO_ROOT,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        tree = "unknown"
+    dirty = "-dirty" if COMMIT_AT_IMPORT.endswith("-dirty") else ""
+    locks = ",".join(_lock_hash(name) for name in LOCKS)
+    return f"rse tree {tree[:12]}{dirty}, locks {locks}"
+
+
 #: the lock files ``make venv`` installs from, hashed into every run's provenance
 LOCKS = ("environment.lock", "environment-mario.lock", "environment-ray.lock")
 
@@ -83,6 +102,10 @@ def _lock_hash(name: str = "environment.lock") -> str:
     if not lock.is_file():
         return "unknown"
     return hashlib.sha256(lock.read_bytes()).hexdigest()[:16]
+
+
+#: :func:`code_version` of the code this process imported
+CODE_AT_IMPORT = code_version()
 
 
 def provenance(wall_time_s: float) -> dict[str, Any]:

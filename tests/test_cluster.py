@@ -244,3 +244,10 @@ def test_without_ray_installed_the_backend_is_one_error_line(tmp_path, capsys, m
 def test_import_rse_does_not_import_ray():
     code = "import sys, rse, rse.experiments, rse.cli; sys.exit('ray' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+def test_a_task_on_other_code_refuses_to_run(tmp_path):
+    """The check a worker makes before training (here in this process): another
+    package version than the driver's is refused, naming both."""
+    with pytest.raises(cluster.CommitMismatch, match="runs other code .* than the driver"):
+        cluster.train_remote(_config(), "smoke", {}, [("dense", 0)], True, "rse tree 0000")
