@@ -13,13 +13,11 @@ from rse import experiments as ex
 from rse.configs import CONFIGS, make_config
 
 #: Experiments whose `default` runs are committed (the book shows them), and their seeds.
-COMMITTED = {"mario": range(3)}
+COMMITTED = {"mario": range(3), "reacher_fixed": range(5), "mover": range(5)}
 #: Experiments whose `default` results are being regenerated, and why: their store may
 #: hold some finished runs (checked as the others), or none yet.
 REGENERATING = {
-    "reacher_fixed": "demonstrations recorder fixed (rse.configs.RECORDER_VERSION 2)",
     "reacher_random": "demonstrations recorder fixed (rse.configs.RECORDER_VERSION 2)",
-    "mover": "demonstrations recorder fixed (rse.configs.RECORDER_VERSION 2)",
     "flappy": "demonstrations recorder fixed (rse.configs.RECORDER_VERSION 2)",
 }
 
