@@ -200,9 +200,13 @@ def test_figure_captions_say_profile_seeds_and_commits_in_words():
     fig = plt.figure()
     clean, dirty = "a" * 40, "b" * 40 + "-dirty"
     text = provenance_caption(fig, "default", 5, [clean, dirty], "unknown")
-    assert text == fig.rse_caption == (
-        f"Profile `default`, 5 seeds, from runs made at commit {'a' * 12}, "
-        f"commit {'b' * 12} with uncommitted changes; drawn at an unrecorded commit."
+    assert (
+        text
+        == fig.rse_caption
+        == (
+            f"Profile `default`, 5 seeds, from runs made at commit {'a' * 12}, "
+            f"commit {'b' * 12} with uncommitted changes; drawn at an unrecorded commit."
+        )
     )
     assert "from no stored run" in provenance_caption(fig, "smoke", 1, [], clean)
     plt.close(fig)
