@@ -855,7 +855,7 @@ def run_experiment(
         todo = [(v, s) for s in seeds for v in config.variants if not store.is_done(run_name(v, s))]
         log(f"{store.dir}: {len(todo)} of {len(config.variants) * len(seeds)} runs to train")
         workers = cluster.cluster_cpus() if backend == "ray" else jobs
-        tasks = _tasks(config, todo, workers, log)
+        tasks = plan_tasks(config, todo, workers, log)
         if backend == "ray":
             memory = [task_memory_bytes(config, runs) for runs, _ in tasks]
             cluster.run_tasks(config, profile, store, tasks, memory, log, progress)
@@ -876,7 +876,7 @@ def run_experiment(
     return store
 
 
-def _tasks(
+def plan_tasks(
     config: ExperimentConfig,
     todo: Sequence[tuple[RewardVariant, int]],
     workers: int,

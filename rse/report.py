@@ -536,7 +536,8 @@ def profile_costs(results: Path, profiles: Sequence[str] = ("smoke", "default", 
             rl = [v for v in config.variants if not v.behaviour_cloning]
             steps = len(rl) * config.book_seeds * config.agent_steps_total
             runs = [(v, s) for s in range(config.book_seeds) for v in rl]
-            batch = max((len(t) for t, _ in ex._tasks(config, runs, 2, lambda _: None)), default=1)
+            planned = ex.plan_tasks(config, runs, 2, lambda _: None)
+            batch = max((len(t) for t, _ in planned), default=1)
             try:
                 memory = f"{ex.task_memory_bytes(config, runs[:batch]) / 2**30:.1f} GiB"
             except Exception as e:  # an env this machine cannot make (Mario without its ROM)
