@@ -27,11 +27,7 @@ COLUMNS = ("expert", "expert_moving", "random", "still")
 
 def check(config, profile: str, results: Path) -> dict:
     store = ex.store_for(config, profile, results)
-    expert, _ = ex.ensure_expert(config, store)
-    demos = ex.ensure_demos(config, store, expert)
-    for spec in config.state_models:
-        ex.ensure_state_model(config, store, spec, demos)
-    return ex.ensure_reward_check(config, store, expert), store
+    return ex.prepare(config, store), store
 
 
 def share_expert_and_demos(source, target) -> None:

@@ -24,12 +24,7 @@ from rse.configs import make_config
 
 def _prepared(root: Path):
     config = make_config("reacher_fixed", "smoke")
-    store = ex.store_for(config, "smoke", root)
-    expert, _ = ex.ensure_expert(config, store, progress=False)
-    demos = ex.ensure_demos(config, store, expert, progress=False)
-    for spec in config.state_models:
-        ex.ensure_state_model(config, store, spec, demos, progress=False)
-    ex.ensure_reward_check(config, store, expert, progress=False)
+    ex.prepare(config, ex.store_for(config, "smoke", root), progress=False)
     return config
 
 

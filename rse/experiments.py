@@ -810,6 +810,16 @@ def task_memory_bytes(config: ExperimentConfig, runs: Sequence[tuple[RewardVaria
 BACKENDS = ("local", "ray")
 
 
+def prepare(config: ExperimentConfig, store: ResultsStore, progress: bool = True) -> dict:
+    """Every step before the agents, each skipped when stored: the expert, the
+    demonstrations, the state models and the reward check. Returns the check."""
+    expert, _ = ensure_expert(config, store, progress)
+    demos = ensure_demos(config, store, expert, progress)
+    for spec in config.state_models:
+        ensure_state_model(config, store, spec, demos, progress)
+    return ensure_reward_check(config, store, expert, progress)
+
+
 def run_experiment(
     config: ExperimentConfig,
     profile: str,
@@ -846,11 +856,7 @@ def run_experiment(
         started = cluster.connect(address)
     try:
         store = store_for(config, profile, results)
-        expert, _ = ensure_expert(config, store, progress)
-        demos = ensure_demos(config, store, expert, progress)
-        for spec in config.state_models:
-            ensure_state_model(config, store, spec, demos, progress)
-        ensure_reward_check(config, store, expert, progress)
+        prepare(config, store, progress)
         # seed by seed, so that a profile cut short has every curve of its first seeds
         todo = [(v, s) for s in seeds for v in config.variants if not store.is_done(run_name(v, s))]
         log(f"{store.dir}: {len(todo)} of {len(config.variants) * len(seeds)} runs to train")

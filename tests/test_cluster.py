@@ -51,12 +51,7 @@ def prepared(tmp_path_factory):
     batches are those of a 2-CPU Ray, so its curves must be the same to the bit)."""
     root = tmp_path_factory.mktemp("prepared")
     config = _config()
-    store = ex.store_for(config, "smoke", root)
-    expert, _ = ex.ensure_expert(config, store, progress=False)
-    demos = ex.ensure_demos(config, store, expert, progress=False)
-    for spec in config.state_models:
-        ex.ensure_state_model(config, store, spec, demos, progress=False)
-    ex.ensure_reward_check(config, store, expert, progress=False)
+    ex.prepare(config, ex.store_for(config, "smoke", root), progress=False)
     local = tmp_path_factory.mktemp("local")
     shutil.copytree(root, local, dirs_exist_ok=True)
     ex.run_experiment(config, "smoke", SEEDS, local, jobs=2, progress=False, log=lambda _: None)
