@@ -17,8 +17,13 @@ launch_buttons:
   colab_url: ""
   thebe: false
 sphinx:
+  # MathJax from the book's own _static folder: the pages render math offline
+  extra_extensions:
+    - sphinx-mathjax-offline
   config:
     html_show_copyright: true
+    html_static_path: [_static]
+    html_css_files: [rse.css]
     nb_merge_streams: true
     # markdown outputs (the notebooks' tables) are parsed as MyST, which has tables
     nb_render_markdown_format: myst

@@ -22,58 +22,9 @@
 # `−tanh(β‖s_{t+1} − g(s_{t+1})‖)` alone. This page trains every curve of Fig. 2a,
 # draws the reward maps of Fig. 3 and the demonstrations of Fig. 8, and checks the
 # paper's claims against the numbers.
-#
-# **The exact commands** behind this page (from the repository root; `make book` runs
-# both for every notebook):
-#
-# ```
-# python -m rse run reacher_fixed --profile default --jobs 2
-# jupytext --to ipynb --output /tmp/01.ipynb notebooks/01_reacher_fixed.py
-# papermill -k python3 --cwd . /tmp/01.ipynb book/_executed/01_reacher_fixed.ipynb \
-#     -p profile default -p figures_dir book/figures/01_reacher_fixed
-# ```
-#
-# The first trains whatever the results store lacks (it is resumable); the second only
-# reads the store and draws, unless runs are missing.
-#
-# ## Deviations from the paper
-#
-# 1. **Action cost.** The paper's r_env is `−‖a_t‖` with `a ∈ [-1, 1]²`. With it, moving
-#    at full speed costs about what it gains in distance over DDPG's 100-step horizon
-#    (γ = 0.99), and DDPG on the dense reward barely learns (the ablation curve below,
-#    `dense_paper_cost`, measures it) with the printed form; we use
-#    `r_env = −0.05‖a‖ = −‖dθ‖`, the norm of the commanded angle change in radians
-#    (`action_cost_weight`; the env takes `action_cost_weight=1.0` for the printed form).
-# 2. **Scale of the `default` profile.** Expert: 80 episodes of DDPG instead of 1000.
-#    Agents: 50 episodes per curve (the paper does not give its axis). GM: 5 epochs at
-#    batch 256 instead of 50 at batch 16. Replay buffer 1M as §6.1. The `paper` profile
-#    restores every value the paper gives; nobody has run it here.
-# 3. **Normalized score.** The paper normalizes "to a minimum (0) and a maximum (1)".
-#    We map the mean end-effector distance of a uniformly random policy to 0 and that of
-#    our expert to 1, both over the same fixed evaluation episodes; above 1 is better
-#    than the expert. The raw mean distances are reported too.
-# 4. **Seeds.** Each curve is the mean of several seeds with a 95% Student-t interval;
-#    the paper shows one run per curve.
-# 5. **Simulator.** pybullet's `mjcf/reacher.xml` (the roboschool model) instead of
-#    roboschool, whose pybullet port no longer imports. Position control (gain 1) puts
-#    each joint at θ + 0.05·a within one 0.01 s physics step. The elbow stops at
-#    ±3.0 rad (the model's limit; the paper writes [-π, π]).
-# 6. **DDPG details the paper leaves open** take stable-baselines3's defaults: learning
-#    rate 1e-3 for actor and critic, τ = 0.005, γ = 0.99; batch 64; the first 1000 steps
-#    act uniformly at random (SB3's `learning_starts`); SB3's OU process has dt = 0.01.
-# 7. **GM training.** Inputs are standardized with the demonstrations' statistics
-#    (saved with the model); the loss is the squared error in the environment's units
-#    (eq. 2), and the reward's norm is taken in those units too. Adam, learning rate 1e-3.
-# 8. **Behaviour cloning.** The DDPG actor's shape (400-300, tanh) regressed by mean
-#    squared error on τ^2k's (state, action) pairs for 3 epochs; evaluated once, so its
-#    curve is flat, as in the paper.
-# 9. **Fig. 3.** The paper averages over "1000 different states" per end-effector
-#    position without saying how they are drawn. We take either elbow solution and joint
-#    velocities drawn from the demonstrations' own. (With velocities uniform over the
-#    action's range instead, almost every such state is far from the expert's, which
-#    mostly rests at the target, and both GM maps are −1 nearly everywhere.)
 
-# %% tags=["parameters"]
+
+# %% tags=["parameters", "hide-input"]
 profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
 seeds = None  # None: the seeds the book shows; or a count (0 … n-1), or a list: [3, 4, 5]
 results_dir = None  # the results store; None: data/results
@@ -103,6 +54,62 @@ config, store = page.config, page.store
 
 # %% tags=["hide-input"]
 display(Markdown(page.scoreboard()))
+
+# %% [markdown]
+# **The exact commands** that make this page at another profile (here `paper`; `smoke`
+# and `default` take the same form), from the repository root: the first trains what
+# the results store lacks and is resumable; the second reads the store and draws this
+# page into `/tmp`. `make book` does the same for every page at `default`.
+
+# %% tags=["hide-input"]
+display(Markdown(page.rerun("paper")))
+
+# %% [markdown]
+# ## Deviations from the paper
+#
+# 1. **Action cost.** The paper's $r^{env}$ is `−‖a_t‖` with `a ∈ [-1, 1]²`. With it, moving
+#    at full speed costs about what it gains in distance over DDPG's 100-step horizon
+#    (γ = 0.99), and DDPG on the dense reward barely learns (the ablation curve below,
+#    `dense_paper_cost`, measures it) with the printed form; we use
+#    $r^{env} = −0.05‖a‖ = −‖d\theta‖$, the norm of the commanded angle change in radians
+#    (`action_cost_weight`; the env takes `action_cost_weight=1.0` for the printed form).
+# 2. **Scale of the profile.** The table after this list gives every field in which
+#    this profile departs from the `paper` profile, which restores every value the paper
+#    gives (the paper does not give the length of Fig. 2a's axis: the `paper` profile's
+#    agent episodes are our guess). Replay buffer as §6.1.
+# 3. **Normalized score.** The paper normalizes "to a minimum (0) and a maximum (1)".
+#    We map the mean end-effector distance of a uniformly random policy to 0 and that of
+#    our expert to 1, both over the same fixed evaluation episodes; above 1 is better
+#    than the expert. The raw mean distances are reported too.
+# 4. **Seeds.** Each curve is drawn per seed with their mean and a 95% bootstrap band
+#    over seeds; the claims use the 95% t-interval of the paired differences. The paper
+#    shows one run per curve.
+# 5. **Simulator.** pybullet's `mjcf/reacher.xml` (the roboschool model) instead of
+#    roboschool, whose pybullet port no longer imports. Position control (gain 1) puts
+#    each joint at θ + 0.05·a within one 0.01 s physics step. The elbow stops at
+#    ±3.0 rad (the model's limit; the paper writes [-π, π]).
+# 6. **DDPG details the paper leaves open** take stable-baselines3's defaults (the
+#    config table's `ddpg` row): the learning rate of actor and critic, τ, γ, the batch,
+#    and `learning_starts`, the first steps, which act uniformly at random; SB3's OU
+#    process has dt = 0.01.
+# 7. **GM training.** Inputs are standardized with the demonstrations' statistics
+#    (saved with the model); the loss is the squared error in the environment's units
+#    (eq. 2), and the reward's norm is taken in those units too. Adam, learning rate 1e-3.
+# 8. **Behaviour cloning.** The DDPG actor's shape (400-300, tanh) regressed by mean
+#    squared error on τ^2k's (state, action) pairs for `bc_epochs` epochs (the config
+#    table); evaluated once, so its
+#    curve is flat, as in the paper.
+# 9. **Fig. 3.** The paper averages over "1000 different states" per end-effector
+#    position without saying how they are drawn. We take either elbow solution and joint
+#    velocities drawn from the demonstrations' own. (With velocities uniform over the
+#    action's range instead, almost every such state is far from the expert's, which
+#    mostly rests at the target, and both GM maps are −1 nearly everywhere.)
+
+# %% [markdown]
+# **Scale of this profile**: every field where it departs from the `paper` profile.
+
+# %% tags=["hide-input"]
+display(Markdown(page.scale_table()))
 
 # %% [markdown]
 # The config of this profile. Every field names the part of the paper it comes from
@@ -177,7 +184,8 @@ plt.show()
 # **Fig. 3**: reward per end-effector position, averaged over `map_states` states with
 # the end effector there (either elbow solution, joint velocities drawn from the
 # demonstrations), as the paper averages over 1000 states. Panels (b)-(d) share one
-# colour scale.
+# colour scale, as the paper's; it is logarithmic in the distance from the lowest
+# reward, so that values just above −1 are told apart.
 
 # %% tags=["hide-input"]
 grid = np.linspace(-0.22, 0.22, config.map_grid)
@@ -221,7 +229,7 @@ for k, p in peak.items():
 
 # %% [markdown]
 # **The reward check**, computed by the pipeline before any agent trains: each GM
-# reward per step (ψ of the model's error, without r_env) on expert episodes the models
+# reward per step (ψ of the model's error, without $r^{env}$) on expert episodes the models
 # never saw, on their moving phase, on a uniformly random policy and on standing still,
 # mean [95% bootstrap interval] over episodes.
 
@@ -242,13 +250,24 @@ display(Markdown(page.reward_check_table(check)))
 curves = page.train(jobs)
 
 # %% [markdown]
-# **Fig. 2a**: normalized score against training episodes; each seed (thin), their mean,
-# and a 95% bootstrap band of the mean over seeds (the paper shows one run per curve).
-# Dashed: hand-designed rewards and BC.
+# **Fig. 2a**: normalized score against training episodes; one panel per estimated
+# reward, each with the hand-designed rewards and BC dashed behind it, sharing axes; the
+# estimated reward's seeds thin, every curve's mean and 95% bootstrap band over seeds;
+# dotted: a random policy's and the expert's level.
 
 # %% tags=["hide-input"]
 fig = page.score_figure("Reacher to a fixed point (Fig. 2a)")
 page.save(fig, "fig2a_scores.png")
+plt.show()
+
+# %% [markdown]
+# **Final scores** of every curve, ablations included: each seed, the mean and its 95%
+# bootstrap interval, against what the paper's text says of each curve of Fig. 2a
+# (grey; `rse/paper_reference.toml` says how that was read).
+
+# %% tags=["hide-input"]
+fig = page.forest_figure()
+page.save(fig, "final_scores.png")
 plt.show()
 
 # %% [markdown]

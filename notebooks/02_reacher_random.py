@@ -22,35 +22,10 @@
 # expert's states lie depends on the target; the paper turns to **temporal sequence
 # prediction**: predict the expert's next state from the current one (NS, eq. 15), from a
 # finite history (LSTM, eq. 16), or from the state and the action (FM, eq. 17), and
-# reward the agent by `tanh(−γ‖s_{t+1} − prediction‖) + r_env`.
-#
-# **The exact commands** behind this page (from the repository root):
-#
-# ```
-# python -m rse run reacher_random --profile default --jobs 2
-# jupytext --to ipynb --output /tmp/02.ipynb notebooks/02_reacher_random.py
-# papermill -k python3 --cwd . /tmp/02.ipynb book/_executed/02_reacher_random.ipynb \
-#     -p profile default -p figures_dir book/figures/02_reacher_random
-# ```
-#
-# ## Deviations from the paper
-#
-# 1. **Action cost, simulator, DDPG details, normalized score, seeds, BC**: as on the
-#    fixed-target page (its deviations 1 and 3-8): r_env = −0.05‖a‖; pybullet's
-#    reacher; SB3's defaults where the paper is silent; 0 = random policy and 1 = our
-#    expert on the same evaluation episodes; mean and 95% interval over seeds.
-# 2. **Scale of the `default` profile**: expert 200 episodes (the paper: "an agent
-#    trained with the dense reward", 1000 episodes in §4.1.1), agents 300 episodes per
-#    curve (our expert needed about 130), state models 5 epochs at batch 256 (the
-#    paper gives batch and epochs only for the GM: 16 and 50).
-# 3. **LSTM history.** The paper feeds "a finite state history" without its length; we
-#    use the last 5 states (`lstm_history`), padded with s_0 at the start of an episode.
-#    The LSTM's cells use tanh (PyTorch's); dropout 0.3 between the two layers.
-# 4. **All estimated rewards add r_env**, as eq. 14-17 write.
-# 5. **The predictors are the paper's**: NS, LSTM and FM output s_{t+1} directly; a
-#    residual form (s_t plus a predicted change) is an ablation (`predictor_residual`).
+# reward the agent by $\tanh(−γ‖s_{t+1} − \text{prediction}‖) + r^{env}$.
 
-# %% tags=["parameters"]
+
+# %% tags=["parameters", "hide-input"]
 profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
 seeds = None  # None: the seeds the book shows; or a count (0 … n-1), or a list: [3, 4, 5]
 results_dir = None  # the results store; None: data/results
@@ -77,6 +52,39 @@ config, store = page.config, page.store
 
 # %% tags=["hide-input"]
 display(Markdown(page.scoreboard()))
+
+# %% [markdown]
+# **The exact commands** that make this page at another profile (here `paper`; `smoke`
+# and `default` take the same form), from the repository root: the first trains what
+# the results store lacks and is resumable; the second reads the store and draws this
+# page into `/tmp`. `make book` does the same for every page at `default`.
+
+# %% tags=["hide-input"]
+display(Markdown(page.rerun("paper")))
+
+# %% [markdown]
+# ## Deviations from the paper
+#
+# 1. **Action cost, simulator, DDPG details, normalized score, seeds, BC**: as on the
+#    fixed-target page (its deviations 1 and 3-8): $r^{env}$ = −0.05‖a‖; pybullet's
+#    reacher; SB3's defaults where the paper is silent; 0 = random policy and 1 = our
+#    expert on the same evaluation episodes; mean and 95% interval over seeds.
+# 2. **Scale of the profile**: the table after this list gives every field in which
+#    this profile departs from the `paper` profile (the paper's expert is "an agent
+#    trained with the dense reward", 1000 episodes in §4.1.1; the paper gives batch and
+#    epochs only for the GM, 16 and 50, and we use them for every state model there).
+# 3. **LSTM history.** The paper feeds "a finite state history" without its length; we
+#    use the last 5 states (`lstm_history`), padded with s_0 at the start of an episode.
+#    The LSTM's cells use tanh (PyTorch's); dropout 0.3 between the two layers.
+# 4. **All estimated rewards add $r^{env}$**, as eq. 14-17 write.
+# 5. **The predictors are the paper's**: NS, LSTM and FM output s_{t+1} directly; a
+#    residual form (s_t plus a predicted change) is an ablation (`predictor_residual`).
+
+# %% [markdown]
+# **Scale of this profile**: every field where it departs from the `paper` profile.
+
+# %% tags=["hide-input"]
+display(Markdown(page.scale_table()))
 
 # %% tags=["hide-input"]
 display(Markdown(page.config_table()))
@@ -130,7 +138,7 @@ page.loss_figure()
 plt.show()
 
 # %% [markdown]
-# What each estimated reward (without r_env) pays on the demonstrations' transitions, on
+# What each estimated reward (without $r^{env}$) pays on the demonstrations' transitions, on
 # a uniformly random policy's and on standing still: a reward that teaches the task pays
 # the demonstrations most.
 
@@ -148,12 +156,24 @@ display(Markdown(page.reward_check_table(check)))
 curves = page.train(jobs)
 
 # %% [markdown]
-# **Fig. 2b**: normalized score against training episodes; each seed (thin), their mean,
-# and a 95% bootstrap band of the mean over seeds. Dashed: hand-designed rewards and BC.
+# **Fig. 2b**: normalized score against training episodes; one panel per estimated
+# reward, each with the hand-designed rewards and BC dashed behind it, sharing axes; the
+# estimated reward's seeds thin, every curve's mean and 95% bootstrap band over seeds;
+# dotted: a random policy's and the expert's level.
 
 # %% tags=["hide-input"]
 fig = page.score_figure("Reacher to a random point (Fig. 2b)")
 page.save(fig, "fig2b_scores.png")
+plt.show()
+
+# %% [markdown]
+# **Final scores** of every curve, ablations included: each seed, the mean and its 95%
+# bootstrap interval, against what the paper's text says of each curve of Fig. 2b
+# (grey; `rse/paper_reference.toml` says how that was read).
+
+# %% tags=["hide-input"]
+fig = page.forest_figure()
+page.save(fig, "final_scores.png")
 plt.show()
 
 # %% tags=["hide-input"]

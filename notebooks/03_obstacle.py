@@ -21,57 +21,9 @@
 # trajectories of a guide, and an LSTM predicts the next state from the last few; the
 # agent is rewarded by a Gaussian of the prediction error, on the whole state (eq. 19)
 # or on a selected part of it (eq. 20).
-#
-# **The exact commands** behind this page (from the repository root):
-#
-# ```
-# python -m rse run mover --profile default --jobs 2
-# jupytext --to ipynb --output /tmp/03.ipynb notebooks/03_obstacle.py
-# papermill -k python3 --cwd . /tmp/03.ipynb book/_executed/03_obstacle.ipynb \
-#     -p profile default -p figures_dir book/figures/03_obstacle
-# ```
-#
-# ## Deviations from the paper
-#
-# 1. **Scripted, not human, demonstrations.** The paper used 800 "human-guided"
-#    episodes. The figures here use 800 episodes of a scripted guide
-#    (`rse.experts.MoverGuide`) that heads for the target, detours around the obstacle on
-#    whichever side it happens to be, and plays imperfectly: a wandering heading and a
-#    speed of its own each episode. Each demonstration ends when the mover reaches the
-#    target (distance < 0.05), as the paper's guide the mover *to* it; the guide does not
-#    pause. (Until 2026-12-15 it paused 5-20 steps at a rate of 0.01 per step and rested
-#    at the target to step 500, so that about 80% of its states stood still:
-#    `guide_pause_rate` and `demos_end_at_target` keep that as an ablation.)
-#    `python -m rse.recorders mover` lets a person record their own (see the end of this
-#    page).
-# 2. **The environment's geometry is ours**: the paper gives none. Arena [-1, 1]², steps
-#    of 0.02·a, an obstacle disc of radius 0.15 the point cannot enter (it stops on the
-#    rim), starts at least 0.8 apart, the obstacle on the way half of the time.
-# 3. **s' of eq. 20 is the velocity ṗ** (state indices 2-3), the part of the state an
-#    action sets directly; the paper does not say which part it predicted.
-# 4. **LSTM**: two layers of 256 units as §4.2, but with PyTorch's tanh cells (the paper
-#    says ReLU), no dropout, a history of 5 states.
-# 5. **Scale of the `default` profile**: agents 200 episodes per curve (the config table
-#    above has every value); LSTMs 2 epochs at batch 256; replay 500k (§6.3). DDPG as
-#    §6.3 otherwise (64-64, U(-0.003, 0.003) last layers, OU θ = 0.15, σ = 0.01), SB3's
-#    defaults where the paper is silent.
-# 6. **Score**: mean distance to the target over fixed evaluation episodes, normalized so
-#    that a uniformly random policy scores 0 and the guide 1.
-# 7. **The Gaussian reward squares the error.** Eq. 19 and 20 print
-#    `exp(−‖s_{t+1} − h‖₂ / 2σ²)`. With σ1 = 0.005 that is `exp(−20000·‖e‖)`: an error
-#    of 0.001 already gives e^-20, so the reward is zero for every transition, the
-#    guide's own included (the table below measures it). We read it as the usual Gaussian
-#    `exp(−‖e‖² / 2σ²)`, for which σ is on the scale of the errors. The printed form runs
-#    as an ablation (`LSTM (19), ‖e‖ unsquared as printed`), in the tables, not in Fig. 5.
-# 8. **Step size against σ.** A full action moves the point 0.02 per step; σ1 = 0.005
-#    and σ2 = 0.002 of eq. 19-20 are a quarter and a tenth of that: the rewards are
-#    sharp on the scale of one step.
-# 9. **The predictors are the paper's**: the LSTMs output s_{t+1} (or s'_{t+1})
-#    directly. A residual form (s_t plus a predicted change) let standing still outrank
-#    the guide on eq. 20's reward in the reward check (reproducibility page); it is an
-#    ablation (`predictor_residual`).
 
-# %% tags=["parameters"]
+
+# %% tags=["parameters", "hide-input"]
 profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
 seeds = None  # None: the seeds the book shows; or a count (0 … n-1), or a list: [3, 4, 5]
 results_dir = None  # the results store; None: data/results
@@ -97,6 +49,62 @@ config, store = page.config, page.store
 
 # %% tags=["hide-input"]
 display(Markdown(page.scoreboard()))
+
+# %% [markdown]
+# **The exact commands** that make this page at another profile (here `paper`; `smoke`
+# and `default` take the same form), from the repository root: the first trains what
+# the results store lacks and is resumable; the second reads the store and draws this
+# page into `/tmp`. `make book` does the same for every page at `default`.
+
+# %% tags=["hide-input"]
+display(Markdown(page.rerun("paper")))
+
+# %% [markdown]
+# ## Deviations from the paper
+#
+# 1. **Scripted, not human, demonstrations.** The paper used 800 "human-guided"
+#    episodes. The figures here use as many (`demo_episodes`) of a scripted guide
+#    (`rse.experts.MoverGuide`) that heads for the target, detours around the obstacle on
+#    whichever side it happens to be, and plays imperfectly: a wandering heading and a
+#    speed of its own each episode. Each demonstration ends when the mover reaches the
+#    target (distance < 0.05), as the paper's guide the mover *to* it; the guide does not
+#    pause. (Until 2026-12-15 it paused at random and rested at the target to the
+#    episode's end, so that about 80% of its states stood still:
+#    `guide_pause_rate` and `demos_end_at_target` keep that as an ablation.)
+#    `python -m rse.recorders mover` lets a person record their own (see the end of this
+#    page).
+# 2. **The environment's geometry is ours**: the paper gives none. Arena [-1, 1]², steps
+#    of 0.02·a, an obstacle disc of radius 0.15 the point cannot enter (it stops on the
+#    rim), starts at least 0.8 apart, the obstacle on the way half of the time.
+# 3. **s' of eq. 20 is the velocity ṗ** (state indices 2-3), the part of the state an
+#    action sets directly; the paper does not say which part it predicted.
+# 4. **LSTM**: two layers of 256 units as §4.2, but with PyTorch's tanh cells (the paper
+#    says ReLU), no dropout, a history of 5 states.
+# 5. **Scale of the profile**: the table after this list gives every field in which
+#    this profile departs from the `paper` profile; replay as §6.3. DDPG as §6.3
+#    otherwise (64-64, U(-0.003, 0.003) last layers, OU θ = 0.15, σ = 0.01), SB3's
+#    defaults where the paper is silent.
+# 6. **Score**: mean distance to the target over fixed evaluation episodes, normalized so
+#    that a uniformly random policy scores 0 and the guide 1.
+# 7. **The Gaussian reward squares the error.** Eq. 19 and 20 print
+#    `exp(−‖s_{t+1} − h‖₂ / 2σ²)`. With σ1 = 0.005 that is `exp(−20000·‖e‖)`: an error
+#    of 0.001 already gives e^-20, so the reward is zero for every transition, the
+#    guide's own included (the table below measures it). We read it as the usual Gaussian
+#    `exp(−‖e‖² / 2σ²)`, for which σ is on the scale of the errors. The printed form runs
+#    as an ablation (`LSTM (19), ‖e‖ unsquared as printed`), in the tables, not in Fig. 5.
+# 8. **Step size against σ.** A full action moves the point 0.02 per step; σ1 = 0.005
+#    and σ2 = 0.002 of eq. 19-20 are a quarter and a tenth of that: the rewards are
+#    sharp on the scale of one step.
+# 9. **The predictors are the paper's**: the LSTMs output s_{t+1} (or s'_{t+1})
+#    directly. A residual form (s_t plus a predicted change) let standing still outrank
+#    the guide on eq. 20's reward in the reward check (reproducibility page); it is an
+#    ablation (`predictor_residual`).
+
+# %% [markdown]
+# **Scale of this profile**: every field where it departs from the `paper` profile.
+
+# %% tags=["hide-input"]
+display(Markdown(page.scale_table()))
 
 # %% tags=["hide-input"]
 display(Markdown(page.config_table()))
@@ -171,12 +179,24 @@ display(Markdown(page.reward_check_table(check)))
 curves = page.train(jobs)
 
 # %% [markdown]
-# **Fig. 5**: normalized score against training episodes; each seed (thin), their mean,
-# and a 95% bootstrap band of the mean over seeds.
+# **Fig. 5**: normalized score against training episodes; one panel per estimated
+# reward, each with the hand-designed rewards dashed behind it, sharing axes; the
+# estimated reward's seeds thin, every curve's mean and 95% bootstrap band over seeds;
+# dotted: a random policy's and the expert's level.
 
 # %% tags=["hide-input"]
 fig = page.score_figure("Mover with an obstacle (Fig. 5)")
 page.save(fig, "fig5_scores.png")
+plt.show()
+
+# %% [markdown]
+# **Final scores** of every curve, ablations included: each seed, the mean and its 95%
+# bootstrap interval, against what the paper's text says of each curve of Fig. 5
+# (grey; `rse/paper_reference.toml` says how that was read).
+
+# %% tags=["hide-input"]
+fig = page.forest_figure()
+page.save(fig, "final_scores.png")
 plt.show()
 
 # %% tags=["hide-input"]

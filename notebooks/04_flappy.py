@@ -17,72 +17,16 @@
 # # Flappy Bird from pixels (§4.3, Fig. 6)
 #
 # The agent sees four stacked 80×80 gray frames and decides every frame whether to flap.
-# The demonstrations are 10 episodes of an expert's frames together with the bird's
+# The demonstrations are, as the paper's, 10 episodes of an expert's frames together with the bird's
 # absolute position; a CNN-LSTM learns to predict, from the frames, where the expert's
 # bird will be next, and the agent is rewarded by a Gaussian of the distance between
 # where its bird really is and that prediction (eq. 22):
 # `r_t = exp(−‖s'_{t+1} − h'(s_t)‖² / 2σ²)`, σ = 0.02 on positions as fractions of the
 # screen. DQN learns from that reward, from the game's own reward (eq. 21), and
 # behaviour cloning learns from the expert's actions.
-#
-# **The exact commands** behind this page (from the repository root):
-#
-# ```
-# python -m rse run flappy --profile default --jobs 2
-# jupytext --to ipynb --output /tmp/04.ipynb notebooks/04_flappy.py
-# papermill -k python3 --cwd . /tmp/04.ipynb book/_executed/04_flappy.ipynb \
-#     -p profile default -p figures_dir book/figures/04_flappy
-# ```
-#
-# ## Deviations from the paper
-#
-# 1. **The game is ours, written to Lau (2017)'s rules.** `rse/FlappyBird-v0` follows
-#    the physics and constants of yenchenlin/DeepLearningFlappyBird's game (screen
-#    288×512 at 30 fps, gap 100, pipe speed −4, flap −9, gravity 1, fall speed at most
-#    10, the same pipe heights, scoring and ground), but draws no sprites: the bird is an
-#    ellipse in the sprite's 34×24 box (also its hit mask, where Lau uses the sprite's
-#    alpha), pipes and ground are solid, on black. That is what Lau's preprocessing (gray,
-#    then a threshold at 1) makes of the sprites anyway, except the wing animation and
-#    the ground's texture, which are gone. Frames are sampled at 80×80 pixel centres with
-#    rows as y (Lau resizes the transposed screen).
-# 2. **A scripted expert.** The paper's τ is 10 episodes of the trained agent of Lau's
-#    repository. Ours come from `rse.experts.FlappyPlanner`, which searches the next 40
-#    frames of flap / no-flap with the game's own physics and the pipes on screen; it
-#    passes every pipe within the episode limit. It reads the game state, not the
-#    pixels; the reward model sees only the frames and the bird's position, as in the
-#    paper.
-# 3. **The CNN-LSTM is ours.** The paper calls its model an LSTM that predicts the
-#    bird's absolute position from images and gives no sizes. Here each of the four
-#    frames goes through a small CNN (16 filters 8×8 stride 4, 32 filters 4×4 stride 2,
-#    128 ReLU features), the four feature vectors through an LSTM of 64 units, then a
-#    linear layer gives the next position (x/288, y/512; x never changes). 5 epochs,
-#    batch 32, Adam 1e-3.
-# 4. **The Gaussian squares the error**, as on the mover page (its deviation 7): eq. 22
-#    prints `exp(−‖e‖₂ / 2σ²)`, which with σ = 0.02 is `exp(−1250‖e‖)`, zero for any
-#    error of more than a few pixels.
-# 5. **DQN at the `default` scale.** §6.4's network exactly (SB3's `CnnPolicy`: 8×8/4,
-#    4×4/2, 3×3/1 convolutions of 32/64/64 filters, 512 units, ReLU), the target network
-#    updated every 100 steps, Adam. But 100k frames per curve (the paper does not say how
-#    many; Lau trains for millions), replay 50k (paper 2M; Lau 50k), batch 32 every 4
-#    frames (paper 256; Lau 32 every frame), learning rate 1e-4 (Lau 1e-6), 5k frames
-#    before learning (Lau 100k), ε from 0.1 (Lau) to 10⁻⁴ over the first half. SB3's DQN
-#    minimizes the Huber loss, not the mean squared error of §6.4: the two have the same
-#    gradient direction (half the size) for TD errors below 1 and differ above it; the
-#    findings below say why this may matter more for the LSTM reward.
-# 6. **Episodes end after 1000 frames** (about 26 pipes) in training and evaluation;
-#    the paper gives no limit.
-# 7. **Score.** Pipes passed per evaluation episode (greedy policy, 5 fixed seeds),
-#    normalized so that a uniformly random policy scores 0 and the expert 1 (the expert
-#    passes all 26 pipes of a 1000-frame episode); Fig. 6 below shows the pipes.
-# 8. **Behaviour cloning** uses the DQN's network with a logit per action, trained by
-#    cross-entropy on the 10 episodes (5 epochs, batch 32, Adam 1e-4).
-# 9. **5 seeds** (`book_seeds`): figures show each seed, the mean and a 95% bootstrap
-#    band over seeds; the claims use the 95% t-interval of the paired differences.
-# 10. **The `paper` profile** keeps §6.4's replay memory of 2M transitions; SB3 stores
-#     both observations of each (2 × 25.6 kB), about 100 GB: it will not fit on a
-#     machine like ours.
 
-# %% tags=["parameters"]
+
+# %% tags=["parameters", "hide-input"]
 profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
 seeds = None  # None: the seeds the book shows; or a count (0 … n-1), or a list: [3, 4, 5]
 results_dir = None  # the results store; None: data/results
@@ -112,6 +56,70 @@ config, store = page.config, page.store
 
 # %% tags=["hide-input"]
 display(Markdown(page.scoreboard()))
+
+# %% [markdown]
+# **The exact commands** that make this page at another profile (here `paper`; `smoke`
+# and `default` take the same form), from the repository root: the first trains what
+# the results store lacks and is resumable; the second reads the store and draws this
+# page into `/tmp`. `make book` does the same for every page at `default`.
+
+# %% tags=["hide-input"]
+display(Markdown(page.rerun("paper")))
+
+# %% [markdown]
+# ## Deviations from the paper
+#
+# 1. **The game is ours, written to Lau (2017)'s rules.** `rse/FlappyBird-v0` follows
+#    the physics and constants of yenchenlin/DeepLearningFlappyBird's game (screen
+#    288×512 at 30 fps, gap 100, pipe speed −4, flap −9, gravity 1, fall speed at most
+#    10, the same pipe heights, scoring and ground), but draws no sprites: the bird is an
+#    ellipse in the sprite's 34×24 box (also its hit mask, where Lau uses the sprite's
+#    alpha), pipes and ground are solid, on black. That is what Lau's preprocessing (gray,
+#    then a threshold at 1) makes of the sprites anyway, except the wing animation and
+#    the ground's texture, which are gone. Frames are sampled at 80×80 pixel centres with
+#    rows as y (Lau resizes the transposed screen).
+# 2. **A scripted expert.** The paper's τ is 10 episodes of the trained agent of Lau's
+#    repository. Ours come from `rse.experts.FlappyPlanner`, which searches the next
+#    `FlappyPlanner.horizon` frames of flap / no-flap with the game's own physics and
+#    the pipes on screen; it passes every pipe within the episode limit. It reads the
+#    game state, not the pixels; the reward model sees only the frames and the bird's
+#    position, as in the paper.
+# 3. **The CNN-LSTM is ours.** The paper calls its model an LSTM that predicts the
+#    bird's absolute position from images and gives no sizes. Here each of the four
+#    frames goes through a small CNN (16 filters 8×8 stride 4, 32 filters 4×4 stride 2,
+#    128 ReLU features), the four feature vectors through an LSTM of 64 units, then a
+#    linear layer gives the next position (x/288, y/512; x never changes); epochs and
+#    batch in the config table, Adam 1e-3.
+# 4. **The Gaussian squares the error**, as on the mover page (its deviation 7): eq. 22
+#    prints `exp(−‖e‖₂ / 2σ²)`, which with σ = 0.02 is `exp(−1250‖e‖)`, zero for any
+#    error of more than a few pixels.
+# 5. **DQN at the `default` scale.** §6.4's network exactly (SB3's `CnnPolicy`: 8×8/4,
+#    4×4/2, 3×3/1 convolutions of 32/64/64 filters, 512 units, ReLU), the target network
+#    updated every 100 steps as §6.4 says, Adam, ε from 0.1 (Lau) to 10⁻⁴ over the first half. The
+#    frames per curve (the paper does not say how many; Lau trains for millions), the
+#    replay memory (paper 2M; Lau 50k), batch and update frequency (paper 256; Lau 32
+#    every frame), learning rate (Lau 1e-6) and frames before learning (Lau 100k) of
+#    this profile are in the table after this list. The loss is §6.4's mean squared
+#    error (`dqn.loss`; `"huber"` gives SB3's own Huber loss; no curve here uses it).
+# 6. **Episodes end after `episode_steps` frames** (the config table) in training and
+#    evaluation; the paper gives no limit.
+# 7. **Score.** Pipes passed per evaluation episode (greedy policy, fixed seeds),
+#    normalized so that a uniformly random policy scores 0 and the expert 1 (the expert
+#    passes every pipe of an episode); Fig. 6 below shows the pipes.
+# 8. **Behaviour cloning** uses the DQN's network with a logit per action, trained by
+#    cross-entropy on the demonstrations (`bc_epochs`, `bc_batch_size`, Adam 1e-4).
+# 9. **Seeds** (`book_seeds`; the scoreboard says how many): figures show each seed,
+#    the mean and a 95% bootstrap band over seeds; the claims use the 95% t-interval of
+#    the paired differences.
+# 10. **The `paper` profile** keeps §6.4's replay memory of 2M transitions; SB3 stores
+#     both observations of each (2 × 25.6 kB), about 100 GB: it will not fit on a
+#     machine like ours.
+
+# %% [markdown]
+# **Scale of this profile**: every field where it departs from the `paper` profile.
+
+# %% tags=["hide-input"]
+display(Markdown(page.scale_table()))
 
 # %% tags=["hide-input"]
 display(Markdown(page.config_table()))
@@ -246,12 +254,24 @@ display(Markdown("\n".join(rows)))
 curves = page.train(jobs)
 
 # %% [markdown]
-# **Fig. 6**: pipes passed per evaluation episode against training frames; mean and 95%
-# interval over seeds. Dashed: the hand-designed reward and BC.
+# **Fig. 6**: pipes passed per evaluation episode against agent steps (one per frame);
+# one panel per estimated reward, each with the hand-designed rewards and BC dashed
+# behind it, sharing axes; the estimated reward's seeds thin, every curve's mean and 95%
+# bootstrap band over seeds; dotted: a random policy's and the expert's level.
 
 # %% tags=["hide-input"]
 fig = page.score_figure("Flappy Bird (Fig. 6)", key=config.measure)
 page.save(fig, "fig6_pipes.png")
+plt.show()
+
+# %% [markdown]
+# **Final scores** of every curve, ablations included: each seed, the mean and its 95%
+# bootstrap interval, against what the paper's text says of each curve of Fig. 6
+# (grey; `rse/paper_reference.toml` says how that was read).
+
+# %% tags=["hide-input"]
+fig = page.forest_figure(config.measure)
+page.save(fig, "final_scores.png")
 plt.show()
 
 # %% tags=["hide-input"]

@@ -24,68 +24,9 @@
 # (eq. 28), with ζ the error of standing still at the start. A2C learns from these, from
 # no reward (eq. 23), from the distance moved (eq. 24), from the score (eq. 25) and from
 # the curiosity of Pathak et al. (2017) (eq. 26).
-#
-# **The exact commands** behind this page (from the repository root):
-#
-# ```
-# python -m rse run mario --profile default --seeds 3 --jobs 2
-# jupytext --to ipynb --output /tmp/05.ipynb notebooks/05_mario.py
-# papermill -k python3 --cwd . /tmp/05.ipynb book/_executed/05_mario.ipynb \
-#     -p profile default -p seeds 3 -p figures_dir book/figures/05_mario
-# ```
-#
-# ## Deviations from the paper
-#
-# 1. **The videos are a rule-based player's, not people's.** The paper used 15 videos
-#    of cleared games by five people (25,000 frames). Ours are 15 games of
-#    `rse.experts.MarioRunner`, which reads the game's RAM every frame, runs right and
-#    jumps for enemies, walls and 1-1's three pits, with per-game imperfections (jump
-#    length and timing, short pauses); games that do not clear the stage are left out,
-#    as the paper's were. Each game is encoded to an ordinary H.264 mp4 and the
-#    demonstrations are read back from the files (`rse.video.demos_from_videos`), the
-#    route a person's gameplay video takes (see the end of this page). The videos are not
-#    committed; they are re-recorded from their seeds (the game and the player are
-#    deterministic) and the demonstrations' checksum is checked.
-# 2. **A2C, not A3C.** stable-baselines3 has A3C's synchronous form: 20 environments
-#    (Pathak's 20 workers) step together in subprocesses, 20-step rollouts, Adam at
-#    1e-4, entropy 0.01, gradient norm 40 (Pathak et al.'s settings; the paper gives
-#    none). Pathak's network has an LSTM of 256 after its four convolutions; SB3's A2C is
-#    not recurrent, so a 256-unit ELU layer stands there.
-# 3. **At the `default` profile the model learns from frames 6 apart**, the agent's own
-#    spacing; the paper's are 36 apart "as humans cannot play as fast as an RL agent",
-#    with the agent's left at 6. We measured that choice
-#    (`benchmarks/mario_frame_skip.py`, results in `benchmarks/mario_frame_skip.md`):
-#    trained on frames 36 apart and read on the agent's, the model predicts a jump six
-#    times too large and ranks a random policy's play above the expert's (error 2.08
-#    against 2.72); trained on frames 6 apart it ranks them the other way (1.13 against
-#    1.03). 8 epochs of the 3,858 transitions that spacing gives are as many samples as
-#    the paper's 50 epochs of the 636 at 36. The `paper` profile keeps 36 and 50.
-# 4. **‖e‖ is the per-pixel RMS error**, `‖s_{t+1} − h(s_t)‖₂ / 42`. With ζ = 0.025 the
-#    paper's norm cannot be the plain 2-norm of a 42×42 frame in [0, 1] units (standing
-#    still costs about 0.5 on that scale); per pixel it is about the paper's number.
-# 5. **ζ is calibrated, not copied.** §4.4 takes ζ = 0.025 as "the reward value obtained
-#    by just staying fixed at the initial position"; we compute the same thing on our
-#    model: the mean error of 100 steps of NOOP at the start (the value is printed
-#    below). Standing still then earns about 0.
-# 6. **The curves are training episodes**, as A3C curves are drawn: every
-#    `eval_every_steps` steps, the mean over the episodes that ended since the last
-#    point of the farthest x Mario reached in each (an episode still running counts at
-#    its farthest x so far when none ended). The score maps a random policy's farthest x
-#    to 0 and the videos' (the flag, x = 3161) to 1.
-# 7. **Episodes last at most 1000 agent steps** (100 s of game time); Mario's death or
-#    the flag end them earlier. The paper gives no limit.
-# 8. **The `default` budget is tiny**: 40k agent steps per curve (`agent_steps` in the
-#    table below), against the paper's millions (footnote 14: 3.0M steps reach x ≈
-#    600-700 with the distance reward). The `paper` profile has 3M steps per curve,
-#    about 7 core-hours each here.
-# 9. **Curiosity is ours**, written to Pathak et al.'s published sizes (`rse.curiosity`):
-#    its forward and inverse models train online, one Adam step every 5 steps of all
-#    envs, and its reward alone (η = 0.01) trains the agent, as in their "no extrinsic
-#    reward" runs.
-# 10. **3 seeds**: figures show each seed, the mean and a 95% bootstrap band over seeds;
-#     the claims use the 95% t-interval of the paired differences.
 
-# %% tags=["parameters"]
+
+# %% tags=["parameters", "hide-input"]
 profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
 seeds = None  # None: the seeds the book shows; or a count (0 … n-1), or a list: [3, 4, 5]
 results_dir = None  # the results store; None: data/results
@@ -118,13 +59,81 @@ config, store = page.config, page.store
 # %% tags=["hide-input"]
 display(Markdown(page.scoreboard()))
 
+# %% [markdown]
+# **The exact commands** that make this page at another profile (here `paper`; `smoke`
+# and `default` take the same form), from the repository root: the first trains what
+# the results store lacks and is resumable; the second reads the store and draws this
+# page into `/tmp`. `make book` does the same for every page at `default`.
+
+# %% tags=["hide-input"]
+display(Markdown(page.rerun("paper")))
+
+# %% [markdown]
+# ## Deviations from the paper
+#
+# 1. **The videos are a rule-based player's, not people's.** The paper used 15 videos
+#    of cleared games by five people (the paper's 25,000 frames). Ours are as many games of
+#    `rse.experts.MarioRunner`, which reads the game's RAM every frame, runs right and
+#    jumps for enemies, walls and 1-1's three pits, with per-game imperfections (jump
+#    length and timing, short pauses); games that do not clear the stage are left out,
+#    as the paper's were. Each game is encoded to an ordinary H.264 mp4 and the
+#    demonstrations are read back from the files (`rse.video.demos_from_videos`), the
+#    route a person's gameplay video takes (see the end of this page). The videos are not
+#    committed; they are re-recorded from their seeds (the game and the player are
+#    deterministic) and the demonstrations' checksum is checked.
+# 2. **A2C, not A3C.** stable-baselines3 has A3C's synchronous form: 20 environments
+#    (Pathak's 20 workers) step together in subprocesses, 20-step rollouts, Adam at
+#    1e-4, entropy 0.01, gradient norm 40 (Pathak et al.'s settings; the paper gives
+#    none). Pathak's network has an LSTM of 256 after its four convolutions; SB3's A2C is
+#    not recurrent, so a 256-unit ELU layer stands there.
+# 3. **At the `default` profile the model learns from frames 6 apart**, the agent's own
+#    spacing; the paper's are 36 apart "as humans cannot play as fast as an RL agent",
+#    with the agent's left at 6. We measured that choice
+#    (`benchmarks/mario_frame_skip.py`, results in `benchmarks/mario_frame_skip.md`):
+#    trained on frames 36 apart and read on the agent's, the model predicts a jump six
+#    times too large and ranks a random policy's play above the expert's (error 2.08
+#    against 2.72); trained on frames 6 apart it ranks them the other way (1.13 against
+#    1.03). 8 epochs of the 3,858 transitions that spacing gives are as many samples as
+#    the paper's 50 epochs of the 636 at 36. The `paper` profile keeps 36 and 50.
+# 4. **‖e‖ is the per-pixel RMS error**, `‖s_{t+1} − h(s_t)‖₂ / 42`. With ζ = 0.025 the
+#    paper's norm cannot be the plain 2-norm of a 42×42 frame in [0, 1] units (standing
+#    still costs about 0.5 on that scale); per pixel it is about the paper's number.
+# 5. **ζ is calibrated, not copied.** §4.4 takes ζ = 0.025 as "the reward value obtained
+#    by just staying fixed at the initial position"; we compute the same thing on our
+#    model: the mean error of `zeta_steps` steps of NOOP at the start (the value is printed
+#    below). Standing still then earns about 0.
+# 6. **The curves are training episodes**, as A3C curves are drawn: every
+#    `eval_every_steps` steps, the mean over the episodes that ended since the last
+#    point of the farthest x Mario reached in each (an episode still running counts at
+#    its farthest x so far when none ended). The score maps a random policy's farthest x
+#    to 0 and the videos' (the flag, x = 3161) to 1.
+# 7. **Episodes last at most `episode_steps` agent steps** (the config table); Mario's death or
+#    the flag end them earlier. The paper gives no limit.
+# 8. **The budget is a small share of the paper's**: the table after this list gives
+#    every field in which this profile departs from the `paper` profile (whose agent
+#    steps per curve are the paper's: footnote 14 says 3.0M steps reach x ≈ 600-700
+#    with the distance reward); the reproducibility page gives what the `paper` profile costs here.
+# 9. **Curiosity is ours**, written to Pathak et al.'s published sizes (`rse.curiosity`):
+#    its forward and inverse models train online, one Adam step every `update_every` steps of all
+#    envs, and its reward alone (η = 0.01) trains the agent, as in their "no extrinsic
+#    reward" runs.
+# 10. **Seeds** (`book_seeds`; the scoreboard says how many): figures show each seed,
+#     the mean and a 95% bootstrap band over seeds; the claims use the 95% t-interval of
+#     the paired differences.
+
+# %% [markdown]
+# **Scale of this profile**: every field where it departs from the `paper` profile.
+
+# %% tags=["hide-input"]
+display(Markdown(page.scale_table()))
+
 # %% tags=["hide-input"]
 display(Markdown(page.config_table()))
 
 # %% [markdown]
 # ## The game
 #
-# The screen as `render()` draws it after 14 agent steps running right, and the
+# The screen as `render()` draws it after a few agent steps running right, and the
 # observation the agent gets at the same moment: the last four 42×42 frames, oldest
 # first.
 
@@ -296,14 +305,27 @@ display(Markdown(ex.reward_check_table(config, demos, store)))
 curves = page.train(jobs)
 
 # %% [markdown]
-# **Fig. 7**: distance travelled (Mario's farthest x per training episode) against
-# training steps; mean and 95% interval over seeds. Dashed: the rewards without a model
-# (zero, distance, score, curiosity). Mario starts at x = 40; the first pipe is at
-# about x = 450 and the flag at 3161.
+# **Fig. 7**: distance travelled (Mario's farthest x per training episode) against agent
+# steps (each six frames); one panel per estimated reward, each with the hand-designed
+# rewards and the model-free baselines (zero, distance, score, curiosity) dashed behind
+# it, sharing axes; the estimated reward's seeds thin, every curve's mean and 95%
+# bootstrap band over seeds; dotted: a random policy's and the expert's level. Mario
+# starts at x = 40; the first pipe is at about x = 450; the grey bar is the paper's
+# footnote 14.
 
 # %% tags=["hide-input"]
 fig = page.score_figure("Super Mario Bros 1-1 (Fig. 7)", key=config.measure)
 page.save(fig, "fig7_distance.png")
+plt.show()
+
+# %% [markdown]
+# **Final scores** of every curve, ablations included: each seed, the mean and its 95%
+# bootstrap interval, against what the paper's text says of each curve of Fig. 7
+# (grey; `rse/paper_reference.toml` says how that was read).
+
+# %% tags=["hide-input"]
+fig = page.forest_figure(config.measure)
+page.save(fig, "final_scores.png")
 plt.show()
 
 # %% tags=["hide-input"]
@@ -320,37 +342,26 @@ display(Markdown(page.episode_table()))
 # %% [markdown]
 # ## What reproduced and what did not
 #
-# Written from the `default` runs the book shows (3 seeds, 40k agent steps per curve,
-# 15 runner videos); the tables above are recomputed from the store whenever this page
-# runs.
-#
-# **Neither claim of §4.4 is shown at this budget.** Farthest x per training episode at
-# the end (mean of the last 3 curve points, ± 95% interval over seeds; a random policy
-# reaches 552, the flag is at 3161): zero 656 ± 153, distance 754 ± 51, score
-# 599 ± 264, curiosity 616 ± 162, 3D-CNN naïve 593 ± 243, 3D-CNN 697 ± 186.
-# "3D-CNN (28) learns faster than curiosity (26)": +0.021 ± 0.027 in normalized score
-# over the first third, not significant; at the end +0.031 ± 0.085. Only the distance
-# reward (24) is clearly past a random policy (per seed 731, 763, 770); every other
-# interval includes the zero reward's. 40k steps are 1.3% of the 3M after which the
-# paper's distance agent reached x ≈ 600-700 (footnote 14).
-#
-# **The naïve reward (27) did not settle on standing still in 40k steps**: none of its
-# late episodes stayed below x = 100 (the table above). Its reward does favour it,
-# though (0.988 per step standing still against 0.975 for the expert's transitions):
-# the trivial solution is in the reward, the agent had not found it yet.
-#
-# **What the reward model does**, measured above (these tables do not depend on the
-# agents): the 3D-CNN predicts the next frame of a game it has not seen to a per-pixel
-# RMS error of about 0.025, well below copying the last frame (the table's second row;
-# the tests also check that it predicts a game played forward far better than
-# backward). But standing still at the start is predicted about twice as well (0.012:
-# that is ζ here), and a random policy's play nearly as well as the expert's (0.027
-# against 0.025). So the naïve reward pays every kind of play about the same and
-# standing still the most. The thresholded reward (28) pays only the transitions
-# predicted better than standing still: 8% of the held-out game's, 1% of a random
-# policy's; per step it pays the demonstrations about 8 times what it pays a random
-# policy or standing still, but only 0.00025 on average, so an agent on it learns
-# from a reward that is zero almost everywhere, as the zero reward's agent does.
+# Generated from the store each time this page runs (`page.findings()`): the budget, the
+# level the distance reward reached (this book counts the task learned when the 95%
+# interval of its normalized final score is above a random policy's), and each claim's
+# verdict by the rule of the reproducibility page.
+
+# %% tags=["hide-input"]
+display(Markdown(page.findings()))
+
+# %% [markdown]
+# **What the reward model does**, in the tables above (they do not depend on the
+# agents): the 3D-CNN predicts the next frame of a game it has not seen better than
+# copying the last frame, and a game played forward far better than backward (a test
+# checks it). But it predicts standing still at the start better still (that error is
+# ζ), and a random policy's play nearly as well as the expert's. So the naïve reward
+# (27) pays every kind of play about the same and standing still the most, and the
+# thresholded reward (28) pays only the few transitions predicted better than standing
+# still: an agent on it learns from a reward that is zero almost everywhere, as the zero
+# reward's agent does. Whether the naïve reward's agents settled on standing still is
+# in the episode table above (the share of late episodes that never passed
+# `stuck_below`).
 
 # %% [markdown]
 # ## Your own gameplay videos

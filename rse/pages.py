@@ -101,11 +101,45 @@ class Page:
             self.commit,
             title,
             ylabel=ylabel,
+            key=key,
+        )
+
+    def forest_figure(self, key: str = "score"):
+        """Final scores per reward with intervals and what the paper says of each
+        (:func:`rse.report.forest_figure`), of normalized scores or the measure ``key``."""
+        xlabel = "final normalized score" if key == "score" else self.config.measure_label
+        return report.forest_figure(
+            self.config,
+            self.store,
+            self.curves(key),
+            self.profile,
+            self.seeds,
+            self.commit,
+            key=key,
+            xlabel=xlabel,
         )
 
     def config_table(self) -> str:
-        """Markdown: every config field, its value and its source."""
-        return report.config_table(self.config)
+        """Markdown, collapsed (one click opens it): every config field, its value and
+        its source."""
+        table = report.config_table(self.config)
+        return (
+            f"<details><summary>The config of this profile: {table.count(chr(10)) - 1} "
+            f"fields, each with its source (click to open)</summary>\n\n{table}\n\n"
+            "</details>\n"
+        )
+
+    def scale_table(self, against: str = "paper") -> str:
+        """Markdown: the fields where this profile departs from ``against``
+        (:func:`rse.report.profile_difference_table`)."""
+        return report.profile_difference_table(self.config, self.profile, against)
+
+    def rerun(self, profile: str = "paper") -> str:
+        """Markdown: the commands that train and draw this page at ``profile`` with this
+        page's seeds (:func:`rse.report.rerun_commands`)."""
+        seeds = None if self.seeds == list(range(self.config.book_seeds)) else self.seeds
+        commands = report.rerun_commands(self.config.experiment, profile, seeds)
+        return f"```\n{commands}```\n"
 
     def loss_figure(self):
         """Training loss per epoch of every state model."""

@@ -58,6 +58,8 @@ def plot_curves(
     ax: plt.Axes,
     curves: dict[str, tuple[np.ndarray, np.ndarray]],
     styles: dict[str, str] | None = None,
+    colors: dict[str, str] | None = None,
+    seed_lines: Sequence[str] | None = None,
 ) -> None:
     """Each labelled curve: its seeds as thin lines, their mean, and a 95% percentile
     bootstrap band of the mean over seeds (:func:`bootstrap_band`).
@@ -65,12 +67,16 @@ def plot_curves(
     Args:
         curves: label → ``(x (n_points,), y (n_seeds, n_points))``.
         styles: label → matplotlib line style (the paper dashes hand-designed rewards).
+        colors: label → colour (the same reward in the same colour on every panel).
+        seed_lines: the labels whose seeds are drawn (``None``: all).
     """
     for label, (x, y) in curves.items():
         mean, low, high = bootstrap_band(y)
-        (line,) = ax.plot(x, mean, (styles or {}).get(label, "-"), label=label)
+        style = (styles or {}).get(label, "-")
+        color = (colors or {}).get(label)
+        (line,) = ax.plot(x, mean, style, label=label, color=color)
         color = line.get_color()
-        for run in np.atleast_2d(y):
+        for run in np.atleast_2d(y) if seed_lines is None or label in seed_lines else []:
             ax.plot(x, run, "-", color=color, lw=0.5, alpha=0.35)
         ax.fill_between(x, low, high, color=color, alpha=0.15, lw=0)
 
@@ -144,19 +150,33 @@ def reward_map(
 def show_reward_maps(
     maps: dict[str, np.ndarray], grid: np.ndarray, target: Sequence[float], shared: Sequence[str]
 ) -> plt.Figure:
-    """Panels of Fig. 3; the maps named in ``shared`` share one colour scale."""
+    """Panels of Fig. 3; the maps named in ``shared`` share one colour scale, logarithmic
+    in the distance from their lowest value (a bounded reward such as ``−tanh`` is near
+    its floor over most of the plane, and a linear scale shows that floor alone; here
+    values just above it are told apart, and the colour bar keeps the reward's units)."""
+    from matplotlib.colors import FuncNorm
+
     fig, axes = plt.subplots(
         1, len(maps), figsize=(3.3 * len(maps), 3.3), squeeze=False, layout="constrained"
     )
     ext = (grid[0], grid[-1], grid[0], grid[-1])
-    lo = min(np.nanmin(maps[k]) for k in shared) if shared else None
-    hi = max(np.nanmax(maps[k]) for k in shared) if shared else None
+    norm = None
+    if shared:
+        lo = min(np.nanmin(maps[k]) for k in shared)
+        hi = max(np.nanmax(maps[k]) for k in shared)
+        eps = 1e-3 * max(hi - lo, 1e-12)
+        norm = FuncNorm(
+            (lambda x: np.log10(x - lo + eps), lambda y: 10.0**y + lo - eps), vmin=lo, vmax=hi
+        )
     for ax, (title, m) in zip(axes[0], maps.items()):
-        kw = {"vmin": lo, "vmax": hi} if title in shared else {}
+        kw = {"norm": norm} if title in shared else {}
         im = ax.imshow(m, origin="lower", extent=ext, cmap="Blues", **kw)
         ax.plot(*target, "o", color="red", ms=5)
         ax.set_title(title, fontsize=9)
         ax.set_xticks([-0.2, 0, 0.2])
         ax.set_yticks([-0.2, 0, 0.2])
-        fig.colorbar(im, ax=ax, shrink=0.8)
+        bar = fig.colorbar(im, ax=ax, shrink=0.8)
+        if title in shared:
+            bar.set_ticks(lo + (hi - lo) * np.array([0.0, 0.01, 0.1, 1.0]))
+            bar.ax.tick_params(labelsize=7)
     return fig

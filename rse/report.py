@@ -5,6 +5,7 @@ paper's claims checked, tables and figures. Pure functions of a config and a sto
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -16,6 +17,28 @@ from rse.store import DEMOS, EXPERT, ResultsStore, model_key, run_key
 
 #: Two normalized scores within this of each other count as "near" in the claim checks.
 NEAR = 0.1
+
+#: what the paper's text says of each curve of its figures (:func:`paper_reference`)
+PAPER_REFERENCE = Path(__file__).with_name("paper_reference.toml")
+
+
+@dataclasses.dataclass(frozen=True)
+class PaperSays:
+    """What the paper's text says of one curve of its figure.
+
+    Attributes:
+        says: a few words, close to the paper's. source: where the paper says it.
+        unit, value_low, value_high, at_steps: a value the text gives, in the figure's
+            unit (a key of the curves), at that many agent steps; ``None`` where it
+            gives none.
+    """
+
+    says: str
+    source: str
+    unit: str | None = None
+    value_low: float | None = None
+    value_high: float | None = None
+    at_steps: int | None = None
 
 
 def load_curves(
@@ -246,6 +269,32 @@ def config_table(config: ExperimentConfig) -> str:
     return "\n".join(rows)
 
 
+def profile_difference_table(config: ExperimentConfig, profile: str, against: str = "paper") -> str:
+    """Markdown: every field (and field of a nested settings dataclass) where the
+    config of ``profile`` differs from that of ``against``, both values and the field's
+    source; a page states its scale deviations with it, not with typed numbers."""
+    from rse.configs import make_config
+
+    other = make_config(config.experiment, against)
+    rows = [
+        f"| field | `{profile}` | `{against}` | source |",
+        "|---|---|---|---|",
+    ]
+    for f in dataclasses.fields(config):
+        mine, theirs = getattr(config, f.name), getattr(other, f.name)
+        source = f.metadata.get("source", "")
+        if dataclasses.is_dataclass(mine):
+            for sub in dataclasses.fields(mine):
+                a, b = getattr(mine, sub.name), getattr(theirs, sub.name)
+                if a != b:
+                    rows.append(f"| `{f.name}.{sub.name}` | {a:,} | {b:,} | {source} |")
+        elif mine != theirs:
+            rows.append(f"| `{f.name}` | {mine:,} | {theirs:,} | {source} |")
+    if len(rows) == 2:
+        return f"The `{profile}` profile has the `{against}` profile's values.\n"
+    return "\n".join(rows) + "\n"
+
+
 def score_table(
     final: dict[str, np.ndarray],
     measure: dict[str, np.ndarray],
@@ -315,6 +364,78 @@ def loss_figure(config: ExperimentConfig, store: ResultsStore):
     return fig
 
 
+def paper_reference(
+    config: ExperimentConfig, path: Path = PAPER_REFERENCE
+) -> tuple[str, dict[str, PaperSays]]:
+    """The paper's figure for ``config`` and what its text says of each curve
+    (``rse/paper_reference.toml``; no value there is read off a plot): ``(figure,
+    variant name → PaperSays)``. Raises :class:`RseInputError` naming the file for an
+    experiment it lacks, a curve the config does not have, or a malformed entry."""
+    import tomllib
+
+    from rse.errors import RseInputError
+
+    try:
+        table = tomllib.loads(path.read_text())[config.experiment]
+    except (OSError, tomllib.TOMLDecodeError, KeyError) as e:
+        raise RseInputError(f"{path}: no entry for {config.experiment!r} ({e})") from None
+    figure = table.pop("figure", None)
+    if figure != config.paper_figure:
+        raise RseInputError(
+            f"{path}: [{config.experiment}] figure = {figure!r}, the config's is "
+            f"{config.paper_figure!r}"
+        )
+    known = {v.name for v in config.variants}
+    fields = {f.name for f in dataclasses.fields(PaperSays)}
+    out = {}
+    for name, entry in table.items():
+        if name not in known:
+            raise RseInputError(
+                f"{path}: [{config.experiment}] names {name!r}, not a curve of the config "
+                f"(curves: {', '.join(sorted(known))})"
+            )
+        if (
+            not isinstance(entry, dict)
+            or set(entry) - fields
+            or not {"says", "source"} <= set(entry)
+        ):
+            raise RseInputError(
+                f"{path}: [{config.experiment}.{name}] needs says and source, and only "
+                f"{', '.join(sorted(fields))}"
+            )
+        out[name] = PaperSays(**entry)
+    return figure, out
+
+
+def reference_levels(
+    config: ExperimentConfig, store: ResultsStore, key: str
+) -> list[tuple[float, str]]:
+    """The levels a figure of ``key`` is read against: a random policy's and the
+    expert's (0 and 1 of the normalized score, or their measure from the stored expert)."""
+    if key == "score":
+        return [(0.0, "random policy"), (1.0, "expert")]
+    expert = store.result(EXPERT) if store.is_done(EXPERT) else {}
+    names = {f"random_{key}": "random policy", f"expert_{key}": "expert"}
+    return [(float(expert[k]), label) for k, label in names.items() if k in expert]
+
+
+def _colours(config: ExperimentConfig) -> dict[str, str]:
+    """One colour per curve of the config, the same on every figure of a page."""
+    import matplotlib.pyplot as plt
+
+    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    return {v.name: cycle[i % len(cycle)] for i, v in enumerate(config.variants)}
+
+
+def _draw_levels(ax, levels: list[tuple[float, str]]) -> None:
+    import matplotlib.transforms as mtransforms
+
+    across = mtransforms.blended_transform_factory(ax.transAxes, ax.transData)
+    for value, label in levels:
+        ax.axhline(value, color="0.5", lw=0.8, ls=":", zorder=0)
+        ax.text(0.01, value, label, transform=across, fontsize=6, color="0.4", va="bottom")
+
+
 def score_figure(
     config: ExperimentConfig,
     store: ResultsStore,
@@ -324,31 +445,168 @@ def score_figure(
     commit: str,
     title: str,
     ylabel: str = "normalized score",
+    key: str = "score",
 ):
-    """The paper's score figure: ``curves`` (normalized scores, or the raw measure)
-    against training episodes or frames, mean and 95% interval over seeds;
-    hand-designed rewards and BC dashed, ablations left out."""
+    """The paper's score figure as small multiples: one panel per estimated reward of
+    ``curves`` (normalized scores, or the raw measure ``key``), every panel with the
+    hand-designed rewards, BC and model-free baselines dashed behind it, sharing axes;
+    each seed thin, the mean, a 95% bootstrap band over seeds; dotted lines at the
+    random policy's and the expert's level; where the paper's text gives a number for a
+    curve (``rse/paper_reference.toml``) it is drawn as a grey bar at the right edge.
+    Ablations are left out."""
     import matplotlib.pyplot as plt
 
     from rse.plots import plot_curves, provenance_caption
 
     labels = {v.name: v.label for v in config.variants}
-    dashed = {labels[v.name] for v in config.variants if v.model is None}
-    fig, ax = plt.subplots(figsize=(7, 4.2))
-    plot_curves(
-        ax,
-        {labels[k]: v for k, v in curves.items() if not _variant(config, k).ablation},
-        styles={label: "--" for label in dashed},
+    shown = [k for k in curves if not _variant(config, k).ablation]
+    estimated = [k for k in shown if _variant(config, k).model is not None]
+    behind = [k for k in shown if k not in estimated]
+    panels = estimated or [None]
+    cols = 2 if len(panels) == 4 else min(3, len(panels))
+    rows = -(-len(panels) // cols)
+    fig, axes = plt.subplots(
+        rows,
+        cols,
+        figsize=(3.5 * cols + 0.4, 2.7 * rows + 0.9),
+        sharex=True,
+        sharey=True,
+        squeeze=False,
     )
-    xlabel = "training episode" if config.curve_x == "episode" else "training frames"
-    ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
-    ax.legend(fontsize=8, loc="lower right")
+    colours = {labels[k]: c for k, c in _colours(config).items()}
+    _, says = paper_reference(config)
+    levels = reference_levels(config, store, key)
+    for ax, main in zip(axes.flat, panels):
+        drawn = behind + ([main] if main else [])
+        plot_curves(
+            ax,
+            {labels[k]: curves[k] for k in drawn},
+            styles={labels[k]: "--" for k in behind},
+            colors=colours,
+            seed_lines=[labels[main]] if main else None,
+        )
+        _draw_levels(ax, levels)
+        for name in drawn:
+            s = says.get(name)
+            if s is not None and s.value_low is not None and s.unit == key:
+                x = curves[name][0][-1]
+                ax.errorbar(
+                    [x],
+                    [(s.value_low + s.value_high) / 2],
+                    yerr=[[(s.value_high - s.value_low) / 2]],
+                    fmt="s",
+                    color="0.45",
+                    ms=4,
+                    capsize=3,
+                    label=f"paper, {s.at_steps:,} steps",
+                )
+        ax.set_title(labels[main] if main else "no estimated reward finished yet", fontsize=9)
+    xlabel = "training episode" if config.curve_x == "episode" else "agent steps"
+    for i, ax in enumerate(axes.flat):
+        if i >= len(panels):
+            ax.axis("off")
+        elif i + cols >= len(panels):  # nothing below it: it carries the x-axis
+            ax.set_xlabel(xlabel)
+            ax.xaxis.set_tick_params(labelbottom=True)
+    for ax in axes[:, 0]:
+        ax.set_ylabel(ylabel)
+    handles = {}
+    for ax in axes.flat:
+        for h, label in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(label, h)
+    fig.tight_layout()
+    fig.legend(
+        handles.values(),
+        handles.keys(),
+        fontsize=8,
+        loc="lower center",
+        ncol=4,
+        bbox_to_anchor=(0.5, 1.0),
+        frameon=False,
+        title=title,
+    )
     provenance_caption(
         fig,
         profile,
         len(seeds),
         store.commits([run_key(v.name, s) for v in config.variants for s in seeds]),
         commit,
+    )
+    return fig
+
+
+def forest_figure(
+    config: ExperimentConfig,
+    store: ResultsStore,
+    curves: dict[str, tuple[np.ndarray, np.ndarray]],
+    profile: str,
+    seeds: Sequence[int],
+    commit: str,
+    key: str = "score",
+    xlabel: str = "final normalized score",
+):
+    """Final scores, one row per curve of ``curves`` (ablations last): each seed, the
+    mean and its 95% bootstrap interval over seeds, dotted lines at the random policy's
+    and the expert's level, and at the right what the paper's text says of the curve
+    (``rse/paper_reference.toml``), grey."""
+    import matplotlib.pyplot as plt
+    import matplotlib.transforms as mtransforms
+
+    from rse.experiments import bootstrap_interval
+    from rse.plots import provenance_caption
+
+    names = sorted(curves, key=lambda k: _variant(config, k).ablation)
+    final = final_scores({k: curves[k] for k in names}, config.final_evaluations)
+    figure, says = paper_reference(config)
+    colours = _colours(config)
+    fig, ax = plt.subplots(figsize=(9, 0.42 * max(len(names), 1) + 1.3))
+    for i, name in enumerate(names):
+        values = final[name]
+        low, high = bootstrap_interval(values)
+        c = colours[name]
+        ax.plot(values, np.full(len(values), i), "o", color=c, ms=3, alpha=0.45)
+        ax.plot([low, high], [i, i], "-", color=c, lw=2.5, solid_capstyle="butt")
+        ax.plot([values.mean()], [i], "|", color="k", ms=12, mew=2)
+    for value, label in reference_levels(config, store, key):
+        ax.axvline(value, color="0.5", lw=0.8, ls=":", zorder=0)
+        ax.text(
+            value,
+            0.0,
+            f" {label}",
+            transform=mtransforms.blended_transform_factory(ax.transData, ax.transAxes),
+            fontsize=7,
+            color="0.4",
+            va="bottom",
+        )
+    right = mtransforms.blended_transform_factory(ax.transAxes, ax.transData)
+    for i, name in enumerate(names):
+        s = says.get(name)
+        text = (
+            f"paper: {s.says}"
+            if s
+            else ("ablation (not in the paper)" if _variant(config, name).ablation else "")
+        )
+        ax.text(1.02, i, text, transform=right, fontsize=7, color="0.35", va="center")
+    labels = {v.name: v.label for v in config.variants}
+    ax.set_yticks(range(len(names)), [labels[k] for k in names], fontsize=8)
+    ax.set_ylim(len(names) - 0.5, -0.5)
+    ax.set_xlabel(
+        f"{xlabel} (mean of the last {config.final_evaluations} evaluations per seed; "
+        "dots: seeds, bar: 95% bootstrap interval, tick: mean)",
+        fontsize=8,
+    )
+    ax.set_title(f"Final scores and what the paper says of {figure}", fontsize=10)
+    provenance_caption(
+        fig,
+        profile,
+        len(seeds),
+        store.commits([run_key(k, s) for k in names for s in seeds]),
+        commit,
+    )
+    fig.rse_caption += (
+        " Grey, right: what the paper's text says of each curve of its figure, with its "
+        "source in `rse/paper_reference.toml`; our copy of the paper has no figure "
+        "images, so these are words, not values read off its plots."
     )
     return fig
 
@@ -440,6 +698,31 @@ def episode_table(config: ExperimentConfig, store: ResultsStore, seeds: Sequence
     return "\n".join(rows)
 
 
+#: a count of what a profile sets (its budgets and training sizes), as prose states it
+_BUDGET_NUMBER = (
+    r"(?<![×\d,.])\b\d[\d,.]*\s*[kM]?\s+(?:agent\s+|training\s+|evaluation\s+)?"
+    r"(?:epochs?|episodes?|steps|frames|seeds|transitions|games|core-hours)\b"
+    r"|\bbatch(?:\s+size)?\s+(?:of\s+)?\d+"
+)
+#: words that say a clause reports the paper's (or a cited work's) number, not ours
+_CITED = re.compile(r"paper|§|Lau|Pathak|footnote|eq\.|Fig\.|Lillicrap|Mnih|human", re.I)
+
+
+def untied_numbers(markdown: str) -> list[str]:
+    """The clauses of ``markdown`` (a page's prose) that state a budget or training size
+    (``50 episodes``, ``batch 256``, ``3 seeds``) typed by hand: not in code (backticks),
+    not a glued value, and not attributed to the paper or a cited work in the same
+    clause. A page states its own such numbers from the config (the config and scale
+    tables, ``page.findings()``), so prose and tables cannot disagree."""
+    text = re.sub(r"`[^`]*`", "", markdown)
+    text = re.sub(r"\{glue:[a-z]*\}", "", text)
+    out = []
+    for clause in re.split(r"[.;]\s|[()]", text.replace("\n", " ")):
+        if re.search(_BUDGET_NUMBER, clause) and not _CITED.search(clause):
+            out.append(clause.strip())
+    return out
+
+
 def page_notebooks(notebooks: Path) -> dict[Path, str]:
     """Every page ``notebooks/NN_*.py`` and the experiment it opens (its one
     ``Page.open("…")``); a page that opens none or several is an error."""
@@ -452,6 +735,34 @@ def page_notebooks(notebooks: Path) -> dict[Path, str]:
             raise ValueError(f"{path}: opens {opened}; a page opens one experiment")
         out[path] = opened[0]
     return out
+
+
+def rerun_commands(
+    experiment: str,
+    profile: str = "paper",
+    seeds: int | Sequence[int] | None = None,
+    jobs: int = 2,
+    notebooks: Path | None = None,
+) -> str:
+    """The shell commands, from the repository root, that train ``experiment``'s runs
+    at ``profile`` (and ``seeds``: a count, a list, or ``None`` for the book's) and draw
+    its page from them with papermill, into ``/tmp``: a page shows them as written.
+    ``notebooks``: the pages' folder (default: the repository's ``notebooks/``, found
+    from this package's location, whatever the working directory)."""
+    notebooks = notebooks or Path(__file__).resolve().parent.parent / "notebooks"
+    page = next(p for p, e in page_notebooks(notebooks).items() if e == experiment)
+    if seeds is None:
+        seed_arg, seed_param = "", ""
+    else:
+        text = str(seeds) if isinstance(seeds, int) else ",".join(map(str, seeds))
+        seed_arg, seed_param = f" --seeds {text}", f' -p seeds "{text}"'
+    out = f"/tmp/{page.stem}-{profile}"
+    return (
+        "export SDL_VIDEODRIVER=dummy PYTHONHASHSEED=0   # headless; hashing as `make book`\n"
+        f"python -m rse run {experiment} --profile {profile}{seed_arg} --jobs {jobs}\n"
+        f"papermill -k python3 --cwd . notebooks/{page.stem}.ipynb {out}.ipynb \\\n"
+        f"    -p profile {profile}{seed_param} -p figures_dir {out}-figures\n"
+    )
 
 
 #: the agent each settings type trains, as the book names it
@@ -518,16 +829,18 @@ def profile_costs(results: Path, profiles: Sequence[str] = ("smoke", "default", 
     curve at the book's seeds), the core-hours they take at the rate measured on the
     committed ``default`` runs (:func:`measured_rate`), the hours on 32 cores (the
     core-hours over the cores the runs can use: one run per core, at most one per run),
-    and one task's memory
+    one task's memory
     (:func:`rse.experiments.task_memory_bytes`, the largest batch of the local pool
-    of two processes). The expert's and the models' training is not counted."""
+    of two processes), and the disk its results store takes where one is in
+    ``results`` (measured; "no store" otherwise). The expert's and the models' training
+    is not counted in the hours."""
     from rse import experiments as ex
     from rse.configs import CONFIGS, make_config
 
     rows = [
         "| experiment | profile | RL runs | agent steps | at (steps/s per core, runs measured) "
-        "| core-hours | hours on 32 cores | memory of a task |",
-        "|---|---|---|---|---|---|---|---|",
+        "| core-hours | hours on 32 cores | memory of a task | disk of its store |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for name in sorted(CONFIGS, key=lambda n: CONFIGS[n].section):
         measured = measured_rate(ex.store_for(make_config(name, "default"), "default", results))
@@ -549,8 +862,14 @@ def profile_costs(results: Path, profiles: Sequence[str] = ("smoke", "default", 
                 core_hours = steps / measured[0] / 3600
                 hours = f"{core_hours:.1f}"
                 wall = f"{core_hours / min(32, len(runs)):.1f}"  # one run or batch per core
+            store = ex.store_for(config, profile, results).dir
+            disk = (
+                f"{sum(f.stat().st_size for f in store.rglob('*') if f.is_file()) / 2**20:.1f} MiB"
+                if store.is_dir()
+                else "no store"
+            )
             rows.append(
                 f"| {name} | {profile} | {len(runs)} | {steps:,} | {rate} | {hours} | {wall} "
-                f"| {memory} |"
+                f"| {memory} | {disk} |"
             )
     return "\n".join(rows) + "\n"

@@ -210,3 +210,156 @@ def test_figure_captions_say_profile_seeds_and_commits_in_words():
     )
     assert "from no stored run" in provenance_caption(fig, "smoke", 1, [], clean)
     plt.close(fig)
+
+
+# -- the paper beside us, the figures, numbers in prose, rerun commands -------------------
+
+
+def test_paper_reference_names_only_curves_the_configs_have():
+    """Every experiment has an entry whose figure is its config's, and every curve it
+    names is one of the config's (``paper_reference`` raises otherwise)."""
+    from rse.configs import CONFIGS
+    from rse.report import paper_reference
+
+    for name in CONFIGS:
+        config = make_config(name, "default")
+        figure, says = paper_reference(config)
+        assert figure == config.paper_figure
+        assert says and set(says) <= {v.name for v in config.variants}
+        assert all(s.says and s.source for s in says.values())
+    mario = paper_reference(make_config("mario", "default"))[1]["distance"]
+    assert (mario.value_low, mario.value_high, mario.at_steps) == (600, 700, 3_000_000)
+
+
+@pytest.mark.parametrize(
+    "body, words",
+    [
+        ('figure = "Fig. 5"\nlsmt = { says = "best", source = "§4.2" }', "'lsmt', not a curve"),
+        ('figure = "Fig. 9"', "figure = 'Fig. 9'"),
+        ('figure = "Fig. 5"\nlstm = { says = "best" }', "needs says and source"),
+    ],
+)
+def test_paper_reference_rejects_a_bad_file_in_one_line_naming_it(tmp_path, body, words):
+    from rse.errors import RseInputError
+    from rse.report import paper_reference
+
+    path = tmp_path / "ref.toml"
+    path.write_text("[mover]\n" + body + "\n")
+    with pytest.raises(RseInputError, match=str(path)) as e:
+        paper_reference(make_config("mover", "default"), path)
+    assert words in str(e.value) and "\n" not in str(e.value)
+
+
+def test_forest_and_score_figures_show_every_curve_and_what_the_paper_says(tmp_path):
+    """The mover with dense and both LSTMs stored: the score figure has one panel per
+    estimated reward (2), the forest plot a row per curve with the paper's words."""
+    import json
+
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from rse.report import forest_figure, load_curves, score_figure
+
+    config, store = _store_with_dense(tmp_path, [0.6, 0.5, 0.55])
+    for name in ("lstm", "lstm_selected"):
+        for seed in range(3):
+            path = store.path(f"{name}/seed-{seed}")
+            path.mkdir(parents=True)
+            curve = {"episode": [0, 1, 2, 3, 4], "score": [0.0, 0.3, 0.7, 0.8, 0.8 + seed / 100]}
+            (path / "result.json").write_text(json.dumps(curve))
+    for path in store.dir.glob("*/seed-*"):
+        (path / "provenance.json").write_text(json.dumps({"git_commit": "abc"}))
+    curves = load_curves(config, store, range(3))
+    fig = score_figure(config, store, curves, "default", range(3), "abc", "t")
+    titles = [ax.get_title() for ax in fig.axes if ax.axison]
+    assert titles == ["LSTM (19)", "LSTM (s') (20)"]
+    fig = forest_figure(config, store, curves, "default", range(3), "abc")
+    texts = [t.get_text() for t in fig.axes[0].texts]
+    assert "paper: the best overall" in texts and "paper: slower than LSTM" in texts
+    assert [t.get_text() for t in fig.axes[0].get_yticklabels()] == [
+        "Dense (18)",
+        "LSTM (19)",
+        "LSTM (s') (20)",
+    ]
+    assert "no figure images" in fig.rse_caption
+    plt.close("all")
+
+
+def test_untied_numbers_flags_budgets_typed_in_prose_but_not_the_papers():
+    from rse.report import untied_numbers
+
+    assert untied_numbers("LSTMs train 5 epochs at batch 256.") == [
+        "LSTMs train 5 epochs at batch 256."
+    ]
+    assert untied_numbers("the paper's expert trained for 1000 episodes.") == []
+    assert untied_numbers("expert 80 episodes (the paper: 1000 episodes).") == [
+        "expert 80 episodes"
+    ]
+    assert untied_numbers("four 42×42 frames; `agent_steps` steps; §6.4's 2M transitions") == []
+
+
+def test_no_page_types_a_budget_or_training_size_in_its_prose():
+    """Every budget or training size a page's prose states is the paper's (attributed in
+    its clause) or comes from code (the config and scale tables, generated findings)."""
+    from pathlib import Path
+
+    import jupytext
+
+    from rse.report import page_notebooks, untied_numbers
+
+    root = Path(__file__).resolve().parent.parent / "notebooks"
+    typed = {
+        path.name: [
+            u
+            for c in jupytext.read(path).cells
+            if c.cell_type == "markdown"
+            for u in untied_numbers(c.source)
+        ]
+        for path in page_notebooks(root)
+    }
+    assert not any(typed.values()), typed
+
+
+def test_profile_difference_table_lists_each_departure_with_both_values():
+    from rse.report import profile_difference_table
+
+    config = make_config("flappy", "default")
+    table = profile_difference_table(config, "default")
+    assert "| `agent_steps` | 100,000 | 1,000,000 |" in table
+    assert "| `dqn.buffer_size` | 50,000 | 2,000,000 |" in table
+    assert "dqn.gamma" not in table  # equal in both
+    paper = make_config("flappy", "paper")
+    assert "has the `paper` profile's values" in profile_difference_table(paper, "paper")
+
+
+def test_rerun_commands_are_valid_as_written():
+    """The page's commands: ``rse run`` parses with the CLI's own parser, the notebook
+    papermill runs exists, and every ``-p`` it passes is a parameter of that notebook."""
+    import shlex
+    from pathlib import Path
+
+    import jupytext
+
+    from rse.cli import _parser
+    from rse.configs import CONFIGS
+    from rse.report import rerun_commands
+
+    root = Path(__file__).resolve().parent.parent
+    for name in CONFIGS:
+        text = rerun_commands(name, "paper", [3, 4], notebooks=root / "notebooks")
+        lines = text.replace("\\\n", " ").splitlines()
+        run = shlex.split(lines[1])
+        assert run[:3] == ["python", "-m", "rse"]
+        args = _parser().parse_args(run[3:])
+        assert (args.experiment, args.profile, args.seeds) == (name, "paper", "3,4")
+        pm = shlex.split(lines[2])
+        assert pm[:4] == ["papermill", "-k", "python3", "--cwd"]
+        notebook = root / pm[5]
+        assert notebook.exists(), notebook
+        cells = jupytext.read(notebook).cells
+        source = next(c.source for c in cells if "parameters" in c.metadata.get("tags", []))
+        passed = [pm[i + 1] for i, a in enumerate(pm) if a == "-p"]
+        assert passed == ["profile", "seeds", "figures_dir"]
+        assert all(f"{p} = " in source for p in passed)

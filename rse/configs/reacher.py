@@ -25,7 +25,7 @@ class ReacherConfig(DDPGExperimentConfig):
     env_id: str = param("rse/ReacherFixed-v0", "§4.1.1")
     episode_steps: int = param(500, "§4.1.1: 500 steps per episode")
     action_cost_weight: float = param(
-        0.05, "§4.1.1 writes r_env = −‖a‖ (w = 1); with it DDPG learns nothing (deviation 1)"
+        0.05, "§4.1.1 writes $r^{env}$ = −‖a‖ (w = 1); with it DDPG learns nothing (deviation 1)"
     )
     expert_episodes: int = param(
         1000, "§4.1.1: expert trained with the dense reward for 1k episodes"
@@ -97,7 +97,7 @@ class ReacherFixedConfig(ReacherConfig):
         RewardVariant("bc", "Behaviour cloning", behaviour_cloning=True),
         RewardVariant(
             "dense_paper_cost",
-            "Dense (6), r_env = −‖a‖ as written",
+            "Dense (6), $r^{env}$ = −‖a‖ as written",
             action_cost_weight=1.0,
             ablation=True,
         ),
@@ -109,14 +109,14 @@ class ReacherFixedConfig(ReacherConfig):
     )
     claims = (
         Claim(
-            "GM with r_env (9) reaches a score near the dense reward (6)",
+            "GM with $r^{env}$ (9) reaches a score near the dense reward (6)",
             "gm_env",
             "dense",
             "near",
             "final",
         ),
         Claim(
-            "GM with r_env (9) is far above the sparse reward (7)",
+            "GM with $r^{env}$ (9) is far above the sparse reward (7)",
             "gm_env",
             "sparse",
             "above",
@@ -124,14 +124,14 @@ class ReacherFixedConfig(ReacherConfig):
         ),
         Claim("GM on τ^2k (9) is above GM on τ^1k (10)", "gm_env", "gm_1k", "above", "final"),
         Claim(
-            "GM with r_env (9) is above GM [state, action] (11)",
+            "GM with $r^{env}$ (9) is above GM [state, action] (11)",
             "gm_env",
             "gm_action",
             "above",
             "final",
         ),
         Claim(
-            "GM with r_env (9) learns faster than GM without it (8)",
+            "GM with $r^{env}$ (9) learns faster than GM without it (8)",
             "gm_env",
             "gm",
             "above",
