@@ -2,7 +2,8 @@
 SHELL := /bin/bash
 PY := .venv/bin/python
 JOBS ?= 2
-SEEDS ?= 5
+# empty: each experiment's own `book_seeds`; or a count (SEEDS=7) or a list (SEEDS=5,6)
+SEEDS ?=
 # experiments whose pages the book shows (notebooks/NN_*.py, in the same order)
 EXPERIMENTS := reacher_fixed reacher_random mover flappy mario
 BOOK_NOTEBOOKS := notebooks/01_reacher_fixed.py notebooks/02_reacher_random.py notebooks/03_obstacle.py notebooks/04_flappy.py notebooks/05_mario.py

@@ -205,12 +205,7 @@ plt.show()
 # absolute error.
 
 # %% tags=["hide-input"]
-held_out_seed, held_out_dir = max(expert_result["seeds"]) + 1, tempfile.mkdtemp()
-while True:
-    held_out_video = f"{held_out_dir}/runner-{held_out_seed}.mp4"
-    if ex.record_runner(held_out_seed, held_out_video)["flag_get"]:
-        break
-    held_out_seed += 1
+(held_out_video,), _ = ex.held_out_games(config, expert_result, 1, tempfile.mkdtemp())
 held_out = demos_from_videos([held_out_video], frame_skip=config.video_frame_skip)
 windows, nexts, _ = held_out.transitions(history=1)
 picks = np.linspace(5, len(windows) - 5, 4).astype(int)
@@ -289,11 +284,14 @@ for name, e in errors.items():
 display(Markdown("\n".join(rows)))
 
 # %% [markdown]
-# What the two estimated rewards pay on the demonstrations' transitions, on a random
-# policy's and on standing still.
+# **The reward check**, computed by the pipeline before any agent trains, as on every
+# page: each estimated reward per step on the runner's held-out games (read from their
+# videos at the agent's frame spacing), on their moving phase, on a uniformly random
+# policy and on standing still, mean [95% bootstrap interval] over episodes.
 
 # %% tags=["hide-input"]
-display(Markdown(ex.reward_check_table(config, demos, store)))
+check = ex.ensure_reward_check(config, store, videos)
+display(Markdown(page.reward_check_table(check)))
 
 # %% [markdown]
 # ## The agents

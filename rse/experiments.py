@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import os
+import shutil
 import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -44,10 +45,9 @@ def run_names(config: ExperimentConfig, seeds: Sequence[int]) -> list[str]:
 
 def step_names(config: ExperimentConfig, seeds: Sequence[int]) -> list[str]:
     """Every step of the pipeline in the store, in order: expert, demonstrations, state
-    models, the reward check (where there is one), the curves."""
-    check = [] if config.expert_kind == "video" else [REWARD_CHECK]
+    models, the reward check, the curves."""
     models = [model_key(m.name) for m in config.state_models]
-    return [EXPERT, DEMOS, *models, *check, *run_names(config, seeds)]
+    return [EXPERT, DEMOS, *models, REWARD_CHECK, *run_names(config, seeds)]
 
 
 def state_shape(config: ExperimentConfig) -> tuple[int, ...]:
@@ -356,6 +356,24 @@ def ensure_state_model(
 # -- the reward check -------------------------------------------------------------------
 
 
+def held_out_games(
+    config: ExperimentConfig, expert_result: dict, n: int, folder: str | os.PathLike
+) -> tuple[list[Path], list[int]]:
+    """The runner's next ``n`` cleared games after the demonstrations' (a video
+    expert's held-out episodes), recorded to ``folder``: ``(video paths, their seeds)``."""
+    folder = Path(folder)
+    paths, seeds, seed = [], [], max(expert_result["seeds"]) + 1
+    while len(seeds) < n:
+        path = folder / f"runner-{seed}.mp4"
+        if record_runner(seed, path)["flag_get"]:
+            paths.append(path)
+            seeds.append(seed)
+        else:
+            path.unlink()
+        seed += 1
+    return paths, seeds
+
+
 def check_policies(config: ExperimentConfig, expert) -> dict[str, tuple[Any, list[int]]]:
     """The policies every estimated reward is checked on, with their reset seeds: the
     expert on episodes it did not demonstrate (seeds after the demonstrations'), a
@@ -425,18 +443,28 @@ def ensure_reward_check(
     (:func:`check_policies`), each the mean over episodes with a 95% bootstrap interval.
     ``expert_first`` says whether the held-out expert earns more than both random play
     and standing still, by intervals that do not overlap; where it does not, an agent
-    that fails on that reward fails on the reward, not as an agent. ``None`` for
-    experiments whose expert is recorded video (Mario's page checks its model on a
-    held-out game)."""
+    that fails on that reward fails on the reward, not as an agent. For a video expert
+    (Mario) the held-out expert episodes are the runner's next cleared games, read from
+    their videos at the agent's frame spacing (what the agent's reward reads), and the
+    seeds stored for them are the runner's."""
     name = REWARD_CHECK
-    if config.expert_kind == "video":
-        return None
     if not store.is_done(name):
         with store.writing(name) as tmp:
+            policies = check_policies(config, expert)
             rollouts = {
                 k: rollout(config, policy, seeds, progress=False)
-                for k, (policy, seeds) in check_policies(config, expert).items()
+                for k, (policy, seeds) in policies.items()
+                if not (k == "expert" and config.expert_kind == "video")
             }
+            if config.expert_kind == "video":
+                from rse.envs.mario import FRAME_SKIP
+                from rse.video import demos_from_videos
+
+                n = config.reward_check_episodes
+                videos, seeds = held_out_games(config, store.result(EXPERT), n, tmp / "videos")
+                rollouts = {"expert": demos_from_videos(videos, frame_skip=FRAME_SKIP)} | rollouts
+                policies["expert"] = (None, seeds)
+                shutil.rmtree(tmp / "videos")
             rows: dict[str, Any] = {}
             for v in config.variants:
                 if v.model is None:
@@ -461,7 +489,7 @@ def ensure_reward_check(
                     e["low"] > cells["random"]["high"] and e["low"] > cells["still"]["high"]
                 )
                 rows[v.name] = cells
-            seeds = {k: s for k, (_, s) in check_policies(config, expert).items()}
+            seeds = {k: s for k, (_, s) in policies.items()}
             store.finish(tmp, {"seeds": seeds, "still_below": config.still_below, "rewards": rows})
     return store.result(name)
 
@@ -904,43 +932,3 @@ def plan_tasks(
         log(f"  {len(batchable)} DDPG runs in {len(groups)} batches of {len(groups[0])} agents")
         tasks = [(g, True) for g in groups] + tasks
     return tasks
-
-
-# -- a check a page runs (Mario's, on its video demonstrations) -------------------------
-
-
-def reward_check_table(config: ExperimentConfig, demos: Demos, store: ResultsStore) -> str:
-    """Markdown: every estimated reward of ``config.variants`` on the demonstrations'
-    transitions, on a uniformly random policy's and on standing still (action 0; in
-    Flappy Bird: never flapping; in Mario: NOOP), each over as many episodes as the
-    demonstrations, up to ``config.reward_check_episodes``."""
-    rng = np.random.default_rng(0)
-    n = min(config.reward_check_episodes, demos.n_episodes)
-    seeds = range(config.eval_seed, config.eval_seed + n)
-    space = make_env(config).action_space
-    if isinstance(space, gym.spaces.Discrete):
-        policies = {
-            "random": lambda obs: rng.integers(0, space.n, len(obs)),
-            "still": lambda obs: np.zeros(len(obs), dtype=np.int64),
-        }
-    else:
-        policies = {
-            "random": lambda obs: rng.uniform(-1, 1, (len(obs), *space.shape)).astype(np.float32),
-            "still": lambda obs: np.zeros((len(obs), *space.shape), dtype=np.float32),
-        }
-    others = {k: rollout(config, p, seeds, progress=False) for k, p in policies.items()}
-    rows = [
-        "| reward | on the demonstrations | on a random policy | standing still (action 0) |",
-        "|---|---|---|---|",
-    ]
-    for v in config.variants:
-        if v.model is None:
-            continue
-        reward = estimated_reward(config, store, v)
-        cells = []
-        for d in (demos.subset(n, seed=0), others["random"], others["still"]):
-            w, nxt, a = d.transitions(history=max(reward.history_length, 1))
-            r = reward(w, a, d.next_positions() if config.position_key else nxt)
-            cells.append(f"{r.mean():.3g} (min {r.min():.3g}, max {r.max():.3g})")
-        rows.append(f"| {v.label} | " + " | ".join(cells) + " |")
-    return "\n".join(rows)

@@ -275,6 +275,9 @@ def profile_difference_table(config: ExperimentConfig, profile: str, against: st
     source; a page states its scale deviations with it, not with typed numbers."""
     from rse.configs import make_config
 
+    def fmt(v: Any) -> str:
+        return f"{v:,}" if isinstance(v, int | float) and not isinstance(v, bool) else str(v)
+
     other = make_config(config.experiment, against)
     rows = [
         f"| field | `{profile}` | `{against}` | source |",
@@ -287,9 +290,9 @@ def profile_difference_table(config: ExperimentConfig, profile: str, against: st
             for sub in dataclasses.fields(mine):
                 a, b = getattr(mine, sub.name), getattr(theirs, sub.name)
                 if a != b:
-                    rows.append(f"| `{f.name}.{sub.name}` | {a:,} | {b:,} | {source} |")
+                    rows.append(f"| `{f.name}.{sub.name}` | {fmt(a)} | {fmt(b)} | {source} |")
         elif mine != theirs:
-            rows.append(f"| `{f.name}` | {mine:,} | {theirs:,} | {source} |")
+            rows.append(f"| `{f.name}` | {fmt(mine)} | {fmt(theirs)} | {source} |")
     if len(rows) == 2:
         return f"The `{profile}` profile has the `{against}` profile's values.\n"
     return "\n".join(rows) + "\n"

@@ -44,6 +44,7 @@ def _names(config, seeds):
         "expert",
         "demos",
         *(f"models/{m.name}" for m in config.state_models),
+        "checks/rewards",
         *ex.run_names(config, seeds),
     ]
 
