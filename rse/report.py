@@ -202,11 +202,56 @@ def findings(
                 f" The reward check found {', '.join(bad)} paying another policy at least "
                 "as much as the held-out expert: this is the reward's result, not the agent's."
             )
+        if c["verdict"] == "inconclusive":
+            n = seeds_to_decide(c["test"], c["difference"], c["interval"], len(seeds))
+            note += (
+                f" At the spread of these seeds, about {n} seeds would decide it, were the "
+                "mean difference to stay where it is."
+                if n is not None
+                else " The mean difference sits at the claim's boundary: more seeds at "
+                "this spread would not decide it."
+            )
         lines.append(
             f"- {c['claim']}: **{c['verdict']}** ({c['window']} scores, A − B = "
             f"{c['difference']:+.2f} ± {c['interval']:.2f}).{note}"
         )
     return "\n".join(lines) + "\n"
+
+
+def seeds_to_decide(
+    test: str,
+    difference: float,
+    half_width: float,
+    n: int,
+    margin: float = NEAR,
+    most: int = 200,
+) -> int | None:
+    """The fewest seeds whose 95% t-interval of a paired difference would be narrow
+    enough for :func:`verdict` to decide the claim (either way), were the mean
+    ``difference`` and the seeds' spread (from the ``half_width`` of the interval over
+    ``n`` seeds) to stay as measured; ``None`` beyond ``most`` seeds (a mean at the
+    boundary of the claim) or with no spread to go on."""
+    from scipy import stats
+
+    boundary = {"above": 0.0, "at least": -margin}
+    if test == "near":
+        room = abs(margin - abs(difference))
+    elif test in boundary:
+        room = abs(difference - boundary[test])
+    else:
+        raise ValueError(f"unknown claim test {test!r}; known: above, near, at least")
+    if n < 2 or half_width <= 0:
+        return None
+    sd = half_width * np.sqrt(n) / stats.t.ppf(0.975, n - 1)
+    for k in range(max(n, 2), most + 1):
+        if stats.t.ppf(0.975, k - 1) * sd / np.sqrt(k) < room:
+            return k
+    return None
+    sd = half_width * np.sqrt(n) / stats.t.ppf(0.975, n - 1)
+    for k in range(max(n, 2), most + 1):
+        if stats.t.ppf(0.975, k - 1) * sd / np.sqrt(k) < abs(difference):
+            return k
+    return None
 
 
 SCOREBOARD_HEADER = (

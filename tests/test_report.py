@@ -363,3 +363,31 @@ def test_rerun_commands_are_valid_as_written():
         passed = [pm[i + 1] for i, a in enumerate(pm) if a == "-p"]
         assert passed == ["profile", "seeds", "figures_dir"]
         assert all(f"{p} = " in source for p in passed)
+
+
+def test_seeds_to_decide_inverts_the_t_interval():
+    """With the spread of 5 seeds, the answer's interval is just narrow enough for a
+    verdict and one seed fewer is not; a mean on the claim's boundary is never decided."""
+    from scipy import stats
+
+    from rse.report import seeds_to_decide
+
+    sd = 0.3
+    half = stats.t.ppf(0.975, 4) * sd / np.sqrt(5)
+
+    def width(k):
+        return stats.t.ppf(0.975, k - 1) * sd / np.sqrt(k)
+
+    for test, diff, room in (
+        ("above", 0.1, 0.1),
+        ("near", 0.03, NEAR - 0.03),
+        ("at least", -0.05, NEAR - 0.05),
+    ):
+        k = seeds_to_decide(test, diff, half, 5)
+        assert width(k) < room <= width(k - 1), test
+        m = diff
+        v = verdict(test, m - width(k), m + width(k))
+        assert v != "inconclusive", (test, v)
+    assert seeds_to_decide("above", 0.0, half, 5) is None
+    assert seeds_to_decide("near", NEAR, half, 5) is None
+    assert seeds_to_decide("above", 0.1, 0.0, 5) is None
