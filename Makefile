@@ -43,8 +43,9 @@ book: results
 	  $(PY) -m papermill -k python3 --cwd . book/_executed/$$name.src.ipynb book/_executed/$$name.ipynb \
 	    -p profile default $(if $(SEEDS),-p seeds "$(SEEDS)") -p figures_dir book/figures/$$name || exit 1; \
 	  rm book/_executed/$$name.src.ipynb; \
-	  $(PY) -c "import sys; from pathlib import Path; from rse.report import page_figures_missing; \
-	    m = page_figures_missing(Path('$$nb'), Path('book/_executed/$$name.ipynb')); \
+	  $(PY) -c "import sys; from pathlib import Path; from rse import report; \
+	    out = Path('book/_executed/$$name.ipynb'); report.hide_injected_parameters(out); \
+	    m = report.page_figures_missing(Path('$$nb'), out); \
 	    sys.exit(m and 'error: ' + m)" || exit 1; \
 	done
 	@mkdir -p book/_generated

@@ -113,7 +113,7 @@ display(Markdown(page.scale_table()))
 
 # %% [markdown]
 # The config of this profile. Every field names the part of the paper it comes from
-# (`rse/configs.py`); fields marked "not in the paper" are our choices.
+# (`rse/configs/`); fields marked "not in the paper" are our choices.
 
 # %% tags=["hide-input"]
 display(Markdown(page.config_table()))

@@ -849,6 +849,20 @@ def page_figures_missing(source: Path, executed: Path) -> str | None:
     return None
 
 
+def hide_injected_parameters(executed: Path) -> None:
+    """Collapse the parameters cell papermill injects into an executed page (tag
+    ``hide-input``, one click opens it), as the page's own code cells are: the page's
+    first output already says the profile, seeds, store and commit."""
+    import json
+
+    nb = json.loads(executed.read_text())
+    for cell in nb["cells"]:
+        tags = cell.get("metadata", {}).get("tags", [])
+        if "injected-parameters" in tags and "hide-input" not in tags:
+            cell["metadata"]["tags"] = [*tags, "hide-input"]
+    executed.write_text(json.dumps(nb, indent=1, ensure_ascii=False) + "\n")
+
+
 def measured_rate(store) -> tuple[float, int] | None:
     """Agent steps per core-second of a store's finished agent runs, from their
     provenance (a batch's wall time is shared by its runs), and how many runs it rests

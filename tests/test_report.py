@@ -391,3 +391,20 @@ def test_seeds_to_decide_inverts_the_t_interval():
     assert seeds_to_decide("above", 0.0, half, 5) is None
     assert seeds_to_decide("near", NEAR, half, 5) is None
     assert seeds_to_decide("above", 0.1, 0.0, 5) is None
+
+
+def test_hide_injected_parameters_collapses_only_papermills_cell(tmp_path):
+    import json
+
+    from rse.report import hide_injected_parameters
+
+    path = tmp_path / "page.ipynb"
+    cells = [
+        {"cell_type": "code", "metadata": {"tags": ["parameters", "hide-input"]}, "source": "a"},
+        {"cell_type": "code", "metadata": {"tags": ["injected-parameters"]}, "source": "b"},
+        {"cell_type": "code", "metadata": {}, "source": "c"},
+    ]
+    path.write_text(json.dumps({"cells": cells, "metadata": {}, "nbformat": 4}))
+    hide_injected_parameters(path)
+    tags = [c["metadata"].get("tags", []) for c in json.loads(path.read_text())["cells"]]
+    assert tags == [["parameters", "hide-input"], ["injected-parameters", "hide-input"], []]
