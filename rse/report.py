@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -185,7 +186,7 @@ def findings(
             f"- **Baseline**: {labels[config.baseline]} ends at {values.mean():.2f} "
             f"[{low:.2f}, {high:.2f}] ({unit}, 95% bootstrap interval over seeds): "
             + (
-                f"at or above {config.learned_level:g}, the task is learned at this budget."
+                f"at or above {config.learned_level:g}: {config.learned_means}."
                 if learned
                 else f"not clearly at or above {config.learned_level:g}: the task is not "
                 "learned at this budget, so a claim against it tests less than the paper's."
@@ -607,7 +608,8 @@ def forest_figure(
     final = final_scores({k: curves[k] for k in names}, config.final_evaluations)
     figure, says = paper_reference(config)
     colours = _colours(config)
-    fig, ax = plt.subplots(figsize=(9, 0.42 * max(len(names), 1) + 1.3))
+    fig, ax = plt.subplots(figsize=(9, 0.5 * max(len(names), 1) + 1.4))
+    fig.subplots_adjust(left=0.25, right=0.66)  # the paper's words sit right of the axes
     for i, name in enumerate(names):
         values = final[name]
         low, high = bootstrap_interval(values)
@@ -634,7 +636,15 @@ def forest_figure(
             if s
             else ("ablation (not in the paper)" if _variant(config, name).ablation else "")
         )
-        ax.text(1.02, i, text, transform=right, fontsize=7, color="0.35", va="center")
+        ax.text(
+            1.03,
+            i,
+            textwrap.fill(text, 38),
+            transform=right,
+            fontsize=8,
+            color="0.35",
+            va="center",
+        )
     labels = {v.name: v.label for v in config.variants}
     ax.set_yticks(range(len(names)), [labels[k] for k in names], fontsize=8)
     ax.set_ylim(len(names) - 0.5, -0.5)

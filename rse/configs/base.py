@@ -168,6 +168,8 @@ class ExperimentConfig:
     baseline: ClassVar[str] = "dense"
     learned_level: ClassVar[float] = 0.7
     learned_on: ClassVar[str] = "score"
+    #: what clearing ``learned_level`` means, as the findings say it
+    learned_means: ClassVar[str] = "the task is learned at this budget"
     #: episodes of each policy in :func:`rse.experiments.ensure_reward_check`
     reward_check_episodes: ClassVar[int] = 20
     #: a transition whose state changes by at most this (max-norm) is "standing still"

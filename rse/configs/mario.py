@@ -63,6 +63,10 @@ class MarioConfig(StepBudget, ExperimentConfig):
     measure = "x_pos"
     baseline = "distance"
     learned_level = 0.0  # clearly past a random policy's farthest x (normalized score 0)
+    learned_means = (
+        "the agents clearly get farther than a random policy at this budget (the level "
+        "asked of Mario here; the flag is at 1)"
+    )
     measure_reduce = "max"
     measure_label = "distance travelled (Mario's farthest x)"
     stuck_below = 100  # Mario starts at x = 40: an episode never past 100 stayed put
