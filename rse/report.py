@@ -256,8 +256,8 @@ def seeds_to_decide(
 
 
 SCOREBOARD_HEADER = (
-    "| § | the paper's claim | figure | ours: A − B (95% interval) | seeds "
-    "| budget (of the paper's) | verdict |\n|---|---|---|---|---|---|---|"
+    "| the paper's claim (§, figure) | the paper's text on A and B | ours: A − B (95% interval) "
+    "| seeds | budget (of the paper's) | verdict |\n|---|---|---|---|---|---|"
 )
 
 
@@ -269,6 +269,7 @@ def scoreboard_rows(config: ExperimentConfig, store: ResultsStore, seeds: Sequen
 
     share = config.agent_steps_total / make_config(config.experiment, "paper").agent_steps_total
     tested = {c["claim"]: c for c in check_claims(config, load_curves(config, store, seeds))}
+    _, paper = paper_reference(config)
     rows = []
     for claim in config.claims:
         c = tested.get(claim.text)
@@ -280,8 +281,12 @@ def scoreboard_rows(config: ExperimentConfig, store: ResultsStore, seeds: Sequen
             low, high = c["difference"] - c["interval"], c["difference"] + c["interval"]
             ours = f"{c['difference']:+.2f} ({low:+.2f}, {high:+.2f}), {c['window']}"
             verdict = f"**{c['verdict']}**"
+        says = " · ".join(
+            f"{x}: {paper[name].says if name in paper else '—'}"
+            for x, name in (("A", claim.a), ("B", claim.b))
+        )
         rows.append(
-            f"| {config.section} | {claim.text} | {config.paper_figure} | {ours} | "
+            f"| {claim.text} (§{config.section}, {config.paper_figure}) | {says} | {ours} | "
             f"{len(seeds)} | {share:.1%} | {verdict} |"
         )
     return "\n".join(rows)

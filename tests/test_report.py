@@ -184,7 +184,10 @@ def test_scoreboard_rows_test_each_claim_or_count_its_missing_runs(tmp_path):
         curve = {"episode": [0, 1, 2, 3, 4], "score": [0.0, 0.5, 0.9, 0.9, 0.9 + 0.01 * seed]}
         (path / "result.json").write_text(json.dumps(curve))
     rows = scoreboard_rows(config, store, range(3)).splitlines()
-    assert "| 4.2 | LSTM (s') (20) is above dense (18) | Fig. 5 |" in rows[2]
+    assert (
+        "| LSTM (s') (20) is above dense (18) (§4.2, Fig. 5) | A: the best overall · "
+        "B: slower than LSTM |" in rows[2]
+    )
     assert "**reproduced**" in rows[2] and "final" in rows[2] and "| 20.0% |" in rows[2]
     assert "pending: 3 of 6 runs" in rows[1]  # LSTM (19) still missing
 
