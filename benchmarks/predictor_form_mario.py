@@ -34,17 +34,6 @@ from rse.video import demos_from_videos
 HELD_OUT_GAMES = 3
 
 
-def held_out_videos(after_seed: int, n: int, folder: Path) -> list[Path]:
-    """The runner's next ``n`` cleared games after the demonstrations' seeds."""
-    videos, seed = [], after_seed + 1
-    while len(videos) < n:
-        path = folder / f"runner-{seed}.mp4"
-        if ex.record_runner(seed, path)["flag_get"]:
-            videos.append(path)
-        seed += 1
-    return videos
-
-
 def measure(config, model, policies: dict) -> dict:
     zeta = ex.calibrate_zeta(config, model)
     naive = EstimatedReward(model, psi="linear", scale=config.error_scale, offset=1.0)
@@ -71,7 +60,7 @@ def main() -> None:
     expert, expert_result = ex.ensure_expert(config, store)
     demos = ex.ensure_demos(config, store, expert)
     folder = Path(tempfile.mkdtemp(prefix="rse-mario-form-"))
-    held = held_out_videos(max(expert_result["seeds"]), HELD_OUT_GAMES, folder)
+    held, _ = ex.held_out_games(config, expert_result, HELD_OUT_GAMES, folder)
     rng = np.random.default_rng(0)
     seeds = range(config.eval_seed, config.eval_seed + HELD_OUT_GAMES)
     policies = {
