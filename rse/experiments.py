@@ -399,13 +399,14 @@ def check_policies(config: ExperimentConfig, expert) -> dict[str, tuple[Any, lis
 
 
 def per_episode_reward(
-    config: ExperimentConfig, reward: EstimatedReward, demos: Demos, moving: bool = False
-) -> np.ndarray:
-    """The mean estimated reward of each episode's transitions ``(n_episodes,)`` (ψ of
-    the model's error alone, without an r_env term). ``moving``: only transitions where
-    the state changed by more than ``config.still_below`` (max-norm), the moving phase of
-    an expert that rests (episodes without one are left out)."""
-    out = []
+    config: ExperimentConfig, reward: EstimatedReward, demos: Demos
+) -> tuple[np.ndarray, np.ndarray]:
+    """The mean estimated reward of each episode's transitions (ψ of the model's error
+    alone, without an r_env term), ``(n_episodes,)``, and the same over its moving phase
+    alone: the transitions where the state changed by more than ``config.still_below``
+    (max-norm), the moving phase of an expert that rests (episodes without one are left
+    out). One model call per episode serves both."""
+    every, moving = [], []
     for i in range(demos.n_episodes):
         one = Demos.from_trajectories(
             demos.states[i : i + 1],
@@ -414,13 +415,11 @@ def per_episode_reward(
         )
         w, nxt, a = one.transitions(history=max(reward.history_length, 1))
         r = reward(w, a, one.next_positions() if config.position_key else nxt)
-        if moving:
-            change = np.abs(nxt.astype(np.float64) - w[:, -1]).reshape(len(nxt), -1).max(1)
-            r = r[change > config.still_below]
-            if len(r) == 0:
-                continue
-        out.append(float(r.mean()))
-    return np.array(out)
+        every.append(float(r.mean()))
+        change = np.abs(nxt.astype(np.float64) - w[:, -1]).reshape(len(nxt), -1).max(1)
+        if (change > config.still_below).any():
+            moving.append(float(r[change > config.still_below].mean()))
+    return np.array(every), np.array(moving)
 
 
 def bootstrap_interval(values: np.ndarray, seed: int = 0, n: int = 2000) -> tuple[float, float]:
@@ -472,10 +471,10 @@ def ensure_reward_check(
                 reward = estimated_reward(config, store, v)
                 cells = {}
                 for k, demos in rollouts.items():
-                    for label, moving in ((k, False), ("expert_moving", True)):
-                        if moving and k != "expert":
+                    every, moving = per_episode_reward(config, reward, demos)
+                    for label, values in ((k, every), ("expert_moving", moving)):
+                        if label == "expert_moving" and k != "expert":
                             continue
-                        values = per_episode_reward(config, reward, demos, moving)
                         low, high = bootstrap_interval(values)
                         cells[label] = {
                             "mean": float(values.mean()),
