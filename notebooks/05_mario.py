@@ -120,6 +120,15 @@ display(Markdown(page.rerun("paper")))
 # 10. **Seeds** (`book_seeds`; the scoreboard says how many): figures show each seed,
 #     the mean and a 95% bootstrap band over seeds; the claims use the 95% t-interval of
 #     the paired differences.
+# 11. **The 3D-CNN is residual**: it predicts the next frame as the last input frame
+#     plus a change, where the paper's "final layer" reconstructs the image outright.
+#     Measured both ways by the reward check (`benchmarks/predictor_form_mario.py`,
+#     results on the reproducibility page): the paper's direct form, at our frame
+#     spacing or at the paper's settings (the paper's frames 36 apart, 50 epochs,
+#     batch 8), predicts the held-out games no better than a random policy's play and
+#     pays them with eq. 28 no more than standing still; the residual form ranks the
+#     held-out games first. So the residual form stays, unlike on the other pages, where
+#     the paper's form won.
 
 # %% [markdown]
 # **Scale of this profile**: every field where it departs from the `paper` profile.
