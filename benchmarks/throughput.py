@@ -114,6 +114,102 @@ def ddpg_rows(steps: int) -> list[tuple[str, float]]:
     return rows
 
 
+def update_flop(obs_dim: int, act_dim: int, net_arch: tuple[int, ...], batch: int) -> int:
+    """FLOPs of one agent's DDPG update (2 per multiply-add; GEMMs only): the target
+    actor and critic, the critic and its backward (weights, and inputs past the first
+    layer), then the actor, the updated critic, its backward to the action, and the
+    actor's backward: per sample ``4A + 6C − A₀ − C₀`` multiply-adds for actor and critic
+    layer sums ``A``, ``C`` and first layers ``A₀``, ``C₀``."""
+
+    def macs(sizes):
+        return [a * b for a, b in zip(sizes[:-1], sizes[1:])]
+
+    actor = macs([obs_dim, *net_arch, act_dim])
+    critic = macs([obs_dim + act_dim, *net_arch, 1])
+    per_sample = 4 * sum(actor) + 6 * sum(critic) - actor[0] - critic[0]
+    return 2 * batch * per_sample
+
+
+def gemm_gflops(k: int, m: int, n: int, p: int, dtype: torch.dtype, repeats: int = 300) -> float:
+    """GFLOP/s of ``torch.bmm`` on ``(k, m, n) @ (k, n, p)`` in ``dtype``."""
+    a, b = torch.randn(k, m, n).to(dtype), torch.randn(k, n, p).to(dtype)
+    for _ in range(30):
+        torch.bmm(a, b)
+    start = time.perf_counter()
+    for _ in range(repeats):
+        torch.bmm(a, b)
+    return 2 * k * m * n * p * repeats / (time.perf_counter() - start) / 1e9
+
+
+#: the profiler's ops of the batched update, by what they do
+OP_GROUPS = {
+    "aten::bmm": "GEMMs",
+    "aten::baddbmm": "GEMMs",
+    "aten::_fused_adam_": "Adam",
+    "Optimizer.step#Adam.step": "Adam",
+    "aten::lerp_": "Polyak averaging",
+}
+
+
+def batched_update_profile(k: int = 7, updates: int = 100) -> tuple[float, dict[str, float]]:
+    """One batched update of ``k`` 400-300 agents, batch 64, past Adam's first 800 steps
+    (its moments' denormals have set in): ms per update and each op group's share of
+    the profiled self time."""
+    from torch.profiler import profile
+
+    from rse.batched import BatchedDDPG
+
+    settings = DDPGSettings(net_arch=(400, 300), buffer_size=5000, learning_starts=0)
+    agent = BatchedDDPG(9, 2, settings, seeds=range(k))
+    rng = np.random.default_rng(0)
+    for _ in range(3000):
+        agent.buffers.add(
+            rng.normal(size=(k, 9)),
+            rng.uniform(-1, 1, (k, 2)),
+            rng.normal(size=(k, 9)),
+            rng.normal(size=k),
+            np.zeros(k),
+        )
+    for _ in range(800):
+        agent.train_step()
+    start = time.perf_counter()
+    for _ in range(updates):
+        agent.train_step()
+    ms = 1000 * (time.perf_counter() - start) / updates
+    with profile() as prof:
+        for _ in range(updates):
+            agent.train_step()
+    groups: dict[str, float] = {}
+    for e in prof.key_averages():
+        name = OP_GROUPS.get(e.key, "other")
+        groups[name] = groups.get(name, 0.0) + e.self_cpu_time_total
+    total = sum(groups.values())
+    return ms, {g: t / total for g, t in sorted(groups.items(), key=lambda x: -x[1])}
+
+
+def ddpg_ceiling(rows: dict[str, float]) -> str:
+    """Markdown: the update's FLOPs, this core's GEMM rates, the FLOP limit they put on
+    the learners, and where a batched update's time goes (K = 7, 400-300)."""
+    flop = update_flop(9, 2, (400, 300), 64)
+    f32 = gemm_gflops(7, 64, 400, 300, torch.float32)
+    bf16 = gemm_gflops(7, 64, 400, 300, torch.bfloat16)
+    limit = f32 * 1e9 / flop
+    ms, shares = batched_update_profile()
+    gemm_bound = 7 / (ms * shares["GEMMs"] / 1000)
+    sb3, k7 = rows["SB3 DDPG 400-300, as it comes"], rows["batched DDPG 400-300, K = 7"]
+    split = ", ".join(f"{g} {share:.0%}" for g, share in shares.items())
+    return (
+        f"\nThe ceiling (same run). One agent's update, 400-300 networks, batch 64: "
+        f"{flop / 1e6:.0f} MFLOP in GEMMs. `torch.bmm` of K = 7 × (64×400 @ 400×300) runs at "
+        f"{f32:.0f} GFLOP/s in float32 and {bf16:.0f} GFLOP/s in bfloat16 on this core, so "
+        f"the float32 FLOP limit is {limit:,.0f} env steps/s per core: the batched "
+        f"learner at K = 7 reaches {k7 / limit:.0%} of it, SB3 as it comes {sb3 / limit:.0%}. "
+        f"One batched update at K = 7 takes {ms:.1f} ms ({split} of the profiled time); its "
+        f"GEMMs alone, at their speed inside the update, would allow {gemm_bound:,.0f} env "
+        f"steps/s ({gemm_bound / sb3:.1f}× SB3 as it comes) if everything else took no time.\n"
+    )
+
+
 def flappy_steps_per_s(steps: int, planner: bool = False) -> float:
     """Flappy Bird frames per second under random actions (10% flaps, so that games
     last), or with the planner deciding every frame."""
@@ -268,6 +364,7 @@ def main() -> None:
             ratio64 = (
                 dict(rows)["batched DDPG 64-64, K = 21"] / dict(rows)["SB3 DDPG 64-64, as it comes"]
             )
+            text += ddpg_ceiling(dict(rows))
             text += (
                 f"\nbatched over SB3 as it comes: {ratio64:.2f}× (K=21, 64-64)\n"
                 f"ddpg speedup over stable-baselines3: {ratio:.2f}× (K=7, 400-300)\n"

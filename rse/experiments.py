@@ -29,6 +29,7 @@ from rse.errors import RseInputError
 from rse.evaluation import EpisodeCurveCallback, EvalCurveCallback, evaluate, sb3_policy
 from rse.models import StateModel, fit_state_model, load_state_model
 from rse.rewards import EstimatedReward, VecEstimatedReward, normalized_score
+from rse.stats import bootstrap_mean
 from rse.store import DEMOS, DEMOS_FILE, EXPERT, REWARD_CHECK, ResultsStore, model_key, run_key
 
 DEFAULT_RESULTS = Path(__file__).resolve().parent.parent / "data" / "results"
@@ -423,13 +424,8 @@ def per_episode_reward(
 
 
 def bootstrap_interval(values: np.ndarray, seed: int = 0, n: int = 2000) -> tuple[float, float]:
-    """95% percentile bootstrap interval of the mean of ``values``."""
-    values = np.asarray(values, dtype=np.float64)
-    if len(values) < 2:
-        return float(values.mean()), float(values.mean())
-    rng = np.random.default_rng(seed)
-    means = values[rng.integers(0, len(values), (n, len(values)))].mean(1)
-    low, high = np.percentile(means, [2.5, 97.5])
+    """95% percentile bootstrap interval of the mean of ``values`` ``(n_values,)``."""
+    _, low, high = bootstrap_mean(values, resamples=n, seed=seed)
     return float(low), float(high)
 
 

@@ -10,6 +10,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from scipy import stats
 
+from rse.stats import bootstrap_mean
+
 
 def mean_interval(values: np.ndarray, confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
     """Mean over seeds and the half-width of its Student-t interval.
@@ -42,16 +44,7 @@ def bootstrap_band(
     Returns:
         ``(mean, low, high)``, each ``(n_points,)``; ``low == high == mean`` for one seed.
     """
-    values = np.asarray(values, dtype=np.float64)
-    mean = values.mean(0)
-    n = values.shape[0]
-    if n < 2:
-        return mean, mean.copy(), mean.copy()
-    rng = np.random.default_rng(seed)
-    means = values[rng.integers(0, n, (resamples, n))].mean(1)  # (resamples, n_points)
-    tail = 50 * (1 - confidence)
-    low, high = np.percentile(means, [tail, 100 - tail], axis=0)
-    return mean, low, high
+    return bootstrap_mean(values, confidence, resamples, seed)
 
 
 def plot_curves(

@@ -109,6 +109,31 @@ def test_3d_cnn_fits_saves_loads_and_checks_shapes(tmp_path):
         model.prediction_error(x[:, None], None, x[:, :2])
 
 
+def test_3d_cnn_predicts_in_bfloat16_when_asked_and_close_to_float32(tmp_path):
+    """``inference_dtype="bfloat16"`` changes only ``predict``'s arithmetic: the outputs
+    are float32, differ from the float32 model's (bfloat16 is really used) by bfloat16's
+    rounding, and the setting survives save/load; an unknown dtype is one clear error."""
+    from rse.demos import Demos
+    from rse.errors import RseInputError
+    from rse.models import fit_state_model, load_state_model
+
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 255, (2, 12, 4, 42, 42), dtype=np.uint8)
+    demos = Demos.from_trajectories(list(frames))
+    f32 = fit_state_model("cnn3d", demos, seed=0, progress=False, epochs=1, filters=8)
+    bf16 = fit_state_model(
+        "cnn3d", demos, seed=0, progress=False, epochs=1, filters=8, inference_dtype="bfloat16"
+    )
+    x = frames[0][:5]
+    a, b = f32.predict(x), bf16.predict(x)
+    assert b.dtype == np.float32 and not np.array_equal(a, b)
+    np.testing.assert_allclose(b, a, rtol=0, atol=2e-2 * np.abs(a).max())
+    bf16.save(tmp_path / "m.pt")
+    np.testing.assert_array_equal(load_state_model(tmp_path / "m.pt").predict(x), b)
+    with pytest.raises(RseInputError, match="inference_dtype must be one of"):
+        fit_state_model("cnn3d", demos, progress=False, epochs=1, inference_dtype="float16")
+
+
 def test_recorder_saves_video_and_demos_headless(tmp_path, monkeypatch):
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     from rse.demos import Demos

@@ -81,9 +81,12 @@ STATE_MODELS: dict[str, tuple[type[StateModel], dict[str, Any]]] = {
             "batch_size": 8,  # §4.4
             "epochs": 50,  # §4.4
             "learning_rate": 1e-3,  # not in the paper
-            # §4.4 has "a final layer to reconstruct the image"; the committed Mario model
-            # predicts the last frame plus a change (True) and is not yet remeasured
+            # §4.4 has "a final layer to reconstruct the image"; ours predicts the last
+            # frame plus a change, better by the reward check (benchmarks/predictor_form-mario.md)
             "residual": True,
+            # not in the paper: "bfloat16" runs predict()'s convolutions in bfloat16 (3×
+            # faster here; benchmarks/reward_precision-mario.md), training stays float32
+            "inference_dtype": "float32",
         },
     ),
 }

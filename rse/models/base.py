@@ -13,6 +13,11 @@ from tqdm.auto import tqdm
 
 from rse.errors import RseInputError
 
+#: ``hyper["inference_dtype"]``: what :meth:`StateModel.predict` computes in (``None``:
+#: float32; ``torch.bfloat16``: autocast, so GEMMs and convolutions take bfloat16 inputs
+#: and accumulate in float32, the weights staying float32). Training is always float32.
+INFERENCE_DTYPES: dict[str, torch.dtype | None] = {"float32": None, "bfloat16": torch.bfloat16}
+
 
 class StateModel(nn.Module):
     """A model of expert states whose error on an agent's transition gives the reward.
@@ -36,6 +41,11 @@ class StateModel(nn.Module):
         super().__init__()
         self.state_dim, self.in_dim, self.out_dim = state_dim, in_dim, out_dim
         self.hyper = dict(hyper)
+        if self.hyper.get("inference_dtype", "float32") not in INFERENCE_DTYPES:
+            raise RseInputError(
+                f"inference_dtype must be one of {', '.join(INFERENCE_DTYPES)}, "
+                f"got {self.hyper['inference_dtype']!r}"
+            )
         self.register_buffer("in_mean", torch.zeros(in_dim))
         self.register_buffer("in_std", torch.ones(in_dim))
         self.register_buffer("out_mean", torch.zeros(out_dim))
@@ -86,7 +96,8 @@ class StateModel(nn.Module):
 
     @torch.no_grad()
     def predict(self, x: np.ndarray) -> np.ndarray:
-        """Eval-mode, no-grad prediction: ``(B, *input_shape)`` → ``(B, out_dim)``."""
+        """Eval-mode, no-grad prediction: ``(B, *input_shape)`` → ``(B, out_dim)``
+        float32, computed in ``hyper["inference_dtype"]`` (:data:`INFERENCE_DTYPES`)."""
         x = np.asarray(x, dtype=np.float32)
         if x.shape[1:] != self.input_shape:
             raise ValueError(
@@ -94,7 +105,9 @@ class StateModel(nn.Module):
             )
         was_training = self.training
         self.eval()
-        out = self(torch.from_numpy(x)).numpy()
+        dtype = INFERENCE_DTYPES[self.hyper.get("inference_dtype", "float32")]
+        with torch.autocast("cpu", dtype=dtype, enabled=dtype is not None):
+            out = self(torch.from_numpy(x)).float().numpy()
         self.train(was_training)
         return out
 
