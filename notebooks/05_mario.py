@@ -109,10 +109,15 @@ display(Markdown(page.rerun("paper")))
 #    to 0 and the videos' (the flag, x = 3161) to 1.
 # 7. **Episodes last at most `episode_steps` agent steps** (the config table); Mario's death or
 #    the flag end them earlier. The paper gives no limit.
-# 8. **The budget is a small share of the paper's**: the table after this list gives
-#    every field in which this profile departs from the `paper` profile (whose agent
-#    steps per curve are the paper's: footnote 14 says 3.0M steps reach x ≈ 600-700
-#    with the distance reward); the reproducibility page gives what the `paper` profile costs here.
+# 8. **The budget is a small share of the paper's, and not the same for every
+#    reward**: the rewards the two claims compare (3D-CNN, naïve 3D-CNN, curiosity)
+#    train for `claim_agent_steps`, the others (distance, score, zero) for the smaller
+#    `agent_steps`, so that the claims get the larger share of what this machine can
+#    give; the findings below state both against the paper's. The table after this list
+#    gives every field in which this profile departs from the `paper` profile (whose
+#    agent steps per curve are the paper's: footnote 14 says 3.0M steps reach x ≈
+#    600-700 with the distance reward); the reproducibility page gives what the `paper`
+#    profile costs here.
 # 9. **Curiosity is ours**, written to Pathak et al.'s published sizes (`rse.curiosity`):
 #    its forward and inverse models train online, one Adam step every `update_every` steps of all
 #    envs, and its reward alone (η = 0.01) trains the agent, as in their "no extrinsic
@@ -129,6 +134,13 @@ display(Markdown(page.rerun("paper")))
 #     pays them with eq. 28 no more than standing still; the residual form ranks the
 #     held-out games first. So the residual form stays, unlike on the other pages, where
 #     the paper's form won.
+# 12. **The 3D-CNN's reward is computed in bfloat16** (`model_inference_dtype`): its
+#     convolutions take bfloat16 inputs and accumulate in float32 (the weights and their
+#     training stay float32), several times faster on this machine's CPU (AMX), where
+#     the 3D-CNN's forward pass was half the cost of a run. Measured against float32 on
+#     the reward check's transitions (`benchmarks/reward_precision_mario.py`, its table
+#     on the reproducibility page): ζ and the mean errors agree to the precision the
+#     check reports, and eq. 28 pays the same held-out expert transitions.
 
 # %% [markdown]
 # **Scale of this profile**: every field where it departs from the `paper` profile.

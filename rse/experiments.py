@@ -564,8 +564,8 @@ def train_variant(
         if variant.behaviour_cloning:
             learner = "behaviour cloning (rse.bc)"
             value = _measure(config, eval_env, _behaviour_cloning(config, store, seed, progress))
-            episodes = config.agent_steps_total // config.episode_steps
-            rows = [(0, 0, value), (episodes, config.agent_steps_total, value)]
+            steps = config.agent_steps_of(variant.name)
+            rows = [(0, 0, value), (steps // config.episode_steps, steps, value)]
         else:
             venv = make_vec_env(
                 lambda: make_env(config, variant),
@@ -598,7 +598,7 @@ def train_variant(
                     progress=progress,
                 )
             try:
-                agent.learn(config.agent_steps_total, callback=cb)
+                agent.learn(config.agent_steps_of(variant.name), callback=cb)
             finally:
                 venv.close()
             rows = cb.rows
@@ -738,13 +738,16 @@ def train_batch(
     runs = [(v, s) for v, s in runs if not store.is_done(run_name(v, s))]
     if not runs:
         return []
+    budgets = {config.agent_steps_of(v.name) for v, _ in runs}
+    if len(budgets) > 1:
+        raise ValueError(f"the runs of one batch must share a budget, got {sorted(budgets)}")
     torch.set_num_threads(1)
     expert_result = store.result(EXPERT)
     names = [run_name(v, s) for v, s in runs]
     extras = {"learner": learner_name(config), "batch": len(runs), "batch_runs": names}
     with contextlib.ExitStack() as stack:
         tmps = [stack.enter_context(store.writing(n)) for n in names]
-        _, rows = train_ddpg_agents(config, store, runs, config.agent_steps_total, progress)
+        _, rows = train_ddpg_agents(config, store, runs, budgets.pop(), progress)
         for (v, s), tmp, r in zip(runs, tmps, rows):
             store.finish(tmp, run_result(config, expert_result, v, s, r, extras))
     return names
@@ -923,7 +926,14 @@ def plan_tasks(
             config.ddpg.buffer_size, env.observation_space.shape[0], env.action_space.shape[0]
         )
         env.close()
-        groups = batches(batchable, workers, config.batch_agents, per_agent)
+        by_budget: dict[int, list[tuple[RewardVariant, int]]] = {}
+        for r in batchable:  # a batch's agents train for the same steps
+            by_budget.setdefault(config.agent_steps_of(r[0].name), []).append(r)
+        groups = [
+            g
+            for same in by_budget.values()
+            for g in batches(same, workers, config.batch_agents, per_agent)
+        ]
         log(f"  {len(batchable)} DDPG runs in {len(groups)} batches of {len(groups[0])} agents")
         tasks = [(g, True) for g in groups] + tasks
     return tasks

@@ -151,6 +151,25 @@ def check_claims(
     return out
 
 
+def budget_text(config: ExperimentConfig) -> str:
+    """The agent steps per curve against the paper's, per group of rewards that share a
+    budget (:meth:`rse.configs.ExperimentConfig.agent_steps_of`), e.g. "40,000 agent
+    steps per curve, 1.3% of the paper's 3,000,000"."""
+    from rse.configs import make_config
+
+    paper = make_config(config.experiment, "paper")
+    labels = {v.name: v.label for v in config.variants}
+    groups: dict[tuple[int, int], list[str]] = {}
+    for name, steps in config.budgets.items():
+        groups.setdefault((steps, paper.agent_steps_of(name)), []).append(labels[name])
+    parts = [
+        f"{steps:,} agent steps per curve, {steps / theirs:.1%} of the paper's {theirs:,}"
+        + (f" ({', '.join(names)})" if len(groups) > 1 else "")
+        for (steps, theirs), names in sorted(groups.items(), reverse=True)
+    ]
+    return "; ".join(parts)
+
+
 def findings(
     config: ExperimentConfig,
     store: ResultsStore,
@@ -162,15 +181,9 @@ def findings(
     the hand-designed baseline learned the task at it (``config.learned_level``), and
     each claim's verdict with its difference, with a warning where a reward in it failed
     its reward check (then a failure is the reward's, not the agent's)."""
-    from rse.configs import make_config
     from rse.experiments import bootstrap_interval
 
-    paper = make_config(config.experiment, "paper")
-    share = config.agent_steps_total / paper.agent_steps_total
-    lines = [
-        f"- **Budget**: {config.agent_steps_total:,} agent steps per curve, "
-        f"{share:.1%} of the paper's {paper.agent_steps_total:,}; {len(seeds)} seeds."
-    ]
+    lines = [f"- **Budget**: {budget_text(config)}; {len(seeds)} seeds."]
     labels = {v.name: v.label for v in config.variants}
     key = config.learned_on
     base = load_curves(config, store, seeds, key).get(config.baseline)
@@ -267,7 +280,7 @@ def scoreboard_rows(config: ExperimentConfig, store: ResultsStore, seeds: Sequen
     how many of its runs are still missing."""
     from rse.configs import make_config
 
-    share = config.agent_steps_total / make_config(config.experiment, "paper").agent_steps_total
+    paper_config = make_config(config.experiment, "paper")
     tested = {c["claim"]: c for c in check_claims(config, load_curves(config, store, seeds))}
     _, paper = paper_reference(config)
     rows = []
@@ -285,6 +298,7 @@ def scoreboard_rows(config: ExperimentConfig, store: ResultsStore, seeds: Sequen
             f"{x}: {paper[name].says if name in paper else '—'}"
             for x, name in (("A", claim.a), ("B", claim.b))
         )
+        share = config.agent_steps_of(claim.a) / paper_config.agent_steps_of(claim.a)
         rows.append(
             f"| {claim.text} (§{config.section}, {config.paper_figure}) | {says} | {ours} | "
             f"{len(seeds)} | {share:.1%} | {verdict} |"
@@ -750,7 +764,7 @@ def episode_table(config: ExperimentConfig, store: ResultsStore, seeds: Sequence
             continue
         values, lengths = [], []
         for r in map(store.result, names):
-            late = np.asarray(r["episode_timesteps"]) > config.agent_steps_total * 2 / 3
+            late = np.asarray(r["episode_timesteps"]) > config.agent_steps_of(v.name) * 2 / 3
             values += list(np.asarray(r["episode_values"])[late])
             lengths += list(np.asarray(r["episode_lengths"])[late])
         values = np.array(values)
@@ -924,7 +938,7 @@ def profile_costs(results: Path, profiles: Sequence[str] = ("smoke", "default", 
         for profile in profiles:
             config = make_config(name, profile)
             rl = [v for v in config.variants if not v.behaviour_cloning]
-            steps = len(rl) * config.book_seeds * config.agent_steps_total
+            steps = config.book_seeds * sum(config.agent_steps_of(v.name) for v in rl)
             runs = [(v, s) for s in range(config.book_seeds) for v in rl]
             planned = ex.plan_tasks(config, runs, 2, lambda _: None)
             batch = max((len(t) for t, _ in planned), default=1)

@@ -13,12 +13,13 @@ from rse import experiments as ex
 from rse.configs import CONFIGS, make_config
 
 #: Experiments whose `default` runs are committed (the book shows them), and their seeds.
-COMMITTED = {"mario": range(3), "reacher_fixed": range(5), "mover": range(5)}
+COMMITTED = {"reacher_fixed": range(5), "mover": range(5)}
 #: Experiments whose `default` results are being regenerated, and why: their store may
 #: hold some finished runs (checked as the others), or none yet.
 REGENERATING = {
     "reacher_random": "demonstrations recorder fixed (rse.configs.RECORDER_VERSION 2)",
     "flappy": "demonstrations recorder fixed (rse.configs.RECORDER_VERSION 2)",
+    "mario": "5 seeds, the claims' rewards at 300k steps, the 3D-CNN's reward in bfloat16",
 }
 
 
@@ -74,10 +75,11 @@ def test_default_results_are_complete(experiment):
     missing = [n for n in names if not store.is_done(n)]
     assert not missing, f"{store.dir}: not finished: {missing}"
     _check_finished(experiment, store, names)
-    for name in ex.run_names(config, seeds):
-        result = store.result(name)
-        assert len(result["score"]) == len(result["episode"]) >= 2
-        assert result["timesteps"][-1] == config.agent_steps_total
+    for v in config.variants:
+        for s in seeds:
+            result = store.result(ex.run_name(v, s))
+            assert len(result["score"]) == len(result["episode"]) >= 2
+            assert result["timesteps"][-1] == config.agent_steps_of(v.name)
 
 
 @pytest.mark.parametrize("experiment", sorted(REGENERATING))

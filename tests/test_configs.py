@@ -17,7 +17,7 @@ DEFAULT_HASHES = {
     "reacher_random": "82a411e6",
     "mover": "da77fd5e",
     "flappy": "83697cb4",
-    "mario": "4a51b239",
+    "mario": "dfbf01a9",
 }
 
 
@@ -77,6 +77,26 @@ def test_claims_and_scales_are_values():
     assert mario.reward_offset(by["cnn3d_naive"], {}) == 1.0
     assert mario.reward_offset(by["cnn3d"], {"zeta": 0.02}) == 0.02
     assert dataclasses.replace(mario, zeta=0.03).reward_offset(by["cnn3d"], {"zeta": 0.02}) == 0.03
+
+
+@pytest.mark.parametrize("experiment", sorted(CONFIGS))
+def test_each_reward_has_a_budget_and_only_mario_gives_its_claims_more(experiment):
+    """Mario's `default` trains the rewards its claims compare for `claim_agent_steps`
+    and the others for `agent_steps`; every other experiment gives every reward
+    `agent_steps_total`. The `paper` profile gives every reward the paper's budget."""
+    for profile in ("smoke", "default", "paper"):
+        config = make_config(experiment, profile)
+        budgets = config.budgets
+        assert set(budgets) == {v.name for v in config.variants}
+        if experiment != "mario":
+            assert set(budgets.values()) == {config.agent_steps_total}, profile
+    mario = make_config("mario", "default")
+    claimed = {x for c in mario.claims for x in (c.a, c.b)}
+    assert claimed == {"cnn3d", "cnn3d_naive", "curiosity"}
+    budgets = mario.budgets
+    assert {budgets[v] for v in claimed} == {mario.claim_agent_steps} == {300_000}
+    assert {b for v, b in budgets.items() if v not in claimed} == {mario.agent_steps}
+    assert set(make_config("mario", "paper").budgets.values()) == {3_000_000}
 
 
 def test_seeds_are_a_count_or_a_list():

@@ -139,4 +139,30 @@ def test_a_batch_that_fails_leaves_no_finished_run(tmp_path, monkeypatch):
     for v, s in runs:
         result = store.result(ex.run_name(v, s))
         assert result["batch"] == len(runs) and result["learner"] == rse.batched.LEARNER
-        assert result["timesteps"][-1] == config.agent_steps_total
+        assert result["timesteps"][-1] == config.agent_steps_of(v.name)
+
+
+def test_a_batch_shares_one_budget(tmp_path, monkeypatch):
+    """Where a config gives some rewards a budget of their own, the DDPG runs are
+    batched only with runs of the same budget, and a batch that mixes budgets is refused
+    before anything is written."""
+    from rse import experiments as ex
+    from rse.configs import make_config
+    from rse.configs.reacher import ReacherConfig
+
+    config = make_config("reacher_fixed", "smoke")
+    monkeypatch.setattr(
+        ReacherConfig, "agent_steps_of", lambda self, v: 200 if v in ("gm", "dense") else 400
+    )
+    todo = [(v, s) for s in range(3) for v in config.variants if not v.behaviour_cloning]
+    tasks = ex.plan_tasks(config, todo, 2, lambda _: None)
+    batched = [runs for runs, b in tasks if b]
+    names = sorted(ex.run_name(v, s) for runs in batched for v, s in runs)
+    assert names == sorted(ex.run_name(v, s) for v, s in todo if ex.uses_batched_learner(config, v))
+    for runs in batched:
+        assert len({config.agent_steps_of(v.name) for v, _ in runs}) == 1
+    store = ex.store_for(config, "smoke", tmp_path)
+    by = {v.name: v for v in config.variants}
+    with pytest.raises(ValueError, match="must share a budget"):
+        ex.train_batch(config, store, [(by["gm"], 0), (by["sparse"], 0)], progress=False)
+    assert not store.dir.exists() or not list(store.dir.rglob("*"))

@@ -204,8 +204,19 @@ class ExperimentConfig:
 
     @property
     def agent_steps_total(self) -> int:  # pragma: no cover
-        """Environment steps of one training run."""
+        """Environment steps of one training run (of every reward, unless
+        :meth:`agent_steps_of` gives some rewards a budget of their own)."""
         raise NotImplementedError
+
+    def agent_steps_of(self, variant: str) -> int:
+        """Environment steps of one training run on the reward ``variant`` (its name):
+        :attr:`agent_steps_total`, in a config that gives every reward the same budget."""
+        return self.agent_steps_total
+
+    @property
+    def budgets(self) -> dict[str, int]:
+        """Each reward's (variant name's) agent steps per run, :meth:`agent_steps_of`."""
+        return {v.name: self.agent_steps_of(v.name) for v in self.variants}
 
     @property
     def eval_every(self) -> dict[str, int | None]:  # pragma: no cover

@@ -43,7 +43,17 @@ class MarioConfig(StepBudget, ExperimentConfig):
     )
     zeta_steps: int = param(100, "not in the paper: agent steps standing still that calibrate ζ")
     a2c: A2CSettings = param(A2CSettings(), "§4.4 (A3C) and Pathak et al. 2017 (see A2CSettings)")
-    agent_steps: int = param(3_000_000, "footnote 14: 3.0M steps")
+    agent_steps: int = param(
+        3_000_000, "footnote 14: 3.0M steps (here: the curves of rewards no claim compares)"
+    )
+    claim_agent_steps: int = param(
+        3_000_000, "footnote 14: 3.0M steps (here: the curves of the claims' rewards)"
+    )
+    model_inference_dtype: str = param(
+        "bfloat16",
+        "not in the paper: the 3D-CNN's reward computed with bfloat16 convolutions, 3-4× "
+        "faster, paying the same held-out transitions (benchmarks/reward_precision-mario.md)",
+    )
     eval_every_steps: int = param(20_000, "not in the paper: a curve point per this many steps")
     eval_episodes: int = param(5, "not in the paper: random-policy episodes of the score's 0")
     subprocess_envs: bool = param(
@@ -58,7 +68,6 @@ class MarioConfig(StepBudget, ExperimentConfig):
     title = "Super Mario Bros 1-1 from gameplay video"
     expert_kind = "video"
     calibrates_zeta = True
-    book_seeds = 3  # the committed default runs (before 5 seeds at a longer budget)
     reward_check_episodes = 3  # the game has no randomness: standing still is one episode
     measure = "x_pos"
     baseline = "distance"
@@ -111,6 +120,12 @@ class MarioConfig(StepBudget, ExperimentConfig):
         ),
     )
 
+    def agent_steps_of(self, variant: str) -> int:
+        """The claims' rewards (3D-CNN, naïve 3D-CNN, curiosity) train for
+        ``claim_agent_steps``, the others (distance, score, zero) for ``agent_steps``."""
+        claimed = {x for c in self.claims for x in (c.a, c.b)}
+        return self.claim_agent_steps if variant in claimed else self.agent_steps
+
     @property
     def n_envs(self) -> int:  # type: ignore[override]
         return self.a2c.n_envs
@@ -138,15 +153,16 @@ class MarioConfig(StepBudget, ExperimentConfig):
             "epochs": self.model_epochs,
             "batch_size": self.model_batch_size,
             "learning_rate": self.model_learning_rate,
+            "inference_dtype": self.model_inference_dtype,
         }
 
     def env_kwargs(self, variant: RewardVariant | None = None) -> dict[str, Any]:
         return {"reward": "distance" if variant is None else variant.env_reward}
 
 
-# Mario: A2C with 20 envs runs about 120 agent steps/s in one process on an idle core
-# (benchmarks/results.md), less with the 3D-CNN's reward or the ICM; the default profile
-# trains each curve for 40k steps, 18 curves in about 80 minutes of both cores.
+# Mario's default: the rewards of the two claims (3D-CNN against curiosity, the naïve
+# 3D-CNN collapsing) at 300k steps per curve, a tenth of the paper's (issue 13 asked for
+# at least that), the others at 40k; measured costs are on the reproducibility page.
 PROFILES: dict[str, dict[str, dict[str, Any]]] = {}
 PROFILES["mario"] = {
     "smoke": {
@@ -155,6 +171,7 @@ PROFILES["mario"] = {
         "zeta_steps": 10,
         "episode_steps": 100,
         "agent_steps": 480,
+        "claim_agent_steps": 720,
         "eval_every_steps": 240,
         "eval_episodes": 1,
         "final_evaluations": 1,
@@ -168,6 +185,7 @@ PROFILES["mario"] = {
         "video_frame_skip": 6,
         "model_epochs": 8,
         "agent_steps": 40_000,
+        "claim_agent_steps": 300_000,
         "eval_every_steps": 2_000,
     },
     "paper": {},
