@@ -24,6 +24,11 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="a count N (seeds 0 … N-1) or a list: 3,4,5 (default: the book's)",
     )
+    run.add_argument(
+        "--rewards",
+        default=None,
+        help="train only these rewards' curves, a list: cnn3d,curiosity (default: all)",
+    )
     run.add_argument("--results", type=Path, default=None, help="results store root")
     run.add_argument(
         "--jobs", type=int, default=1, help="local backend: agent runs in parallel processes"
@@ -82,6 +87,7 @@ def _cmd_run(args: argparse.Namespace) -> None:
         raise RseInputError("--jobs must be at least 1")
     if args.address is not None and args.backend != "ray":
         raise RseInputError("--address is for --backend ray")
+    rewards = None if args.rewards is None else [r for r in args.rewards.split(",") if r]
     ex.run_experiment(
         config,
         args.profile,
@@ -90,6 +96,7 @@ def _cmd_run(args: argparse.Namespace) -> None:
         jobs=args.jobs,
         backend=args.backend,
         address=args.address,
+        rewards=rewards,
     )
 
 

@@ -856,6 +856,7 @@ def run_experiment(
     log: Callable[[str], None] = print,
     backend: str = "local",
     address: str | None = None,
+    rewards: Sequence[str] | None = None,
 ) -> ResultsStore:
     """Every step of the figure; finished steps are skipped, interrupted ones redone.
 
@@ -872,9 +873,19 @@ def run_experiment(
         backend: ``"local"`` or ``"ray"``.
         address: Ray backend: the cluster to join (``"auto"``: the one this machine
             belongs to; ``None``: start a local one).
+        rewards: train only the curves of these variants (names); ``None``: all. The
+            steps before the agents are made in any case.
     """
     if backend not in BACKENDS:
         raise RseInputError(f"unknown backend {backend!r}; one of {', '.join(BACKENDS)}")
+    known = [v.name for v in config.variants]
+    unknown = sorted(set(rewards or ()) - set(known))
+    if unknown:
+        raise RseInputError(
+            f"unknown reward(s) {', '.join(unknown)} for {config.experiment}; known: "
+            f"{', '.join(known)}"
+        )
+    chosen = [v for v in config.variants if rewards is None or v.name in rewards]
     started = False
     if backend == "ray":
         from rse import cluster
@@ -884,8 +895,8 @@ def run_experiment(
         store = store_for(config, profile, results)
         prepare(config, store, progress)
         # seed by seed, so that a profile cut short has every curve of its first seeds
-        todo = [(v, s) for s in seeds for v in config.variants if not store.is_done(run_name(v, s))]
-        log(f"{store.dir}: {len(todo)} of {len(config.variants) * len(seeds)} runs to train")
+        todo = [(v, s) for s in seeds for v in chosen if not store.is_done(run_name(v, s))]
+        log(f"{store.dir}: {len(todo)} of {len(chosen) * len(seeds)} runs to train")
         workers = cluster.cluster_cpus() if backend == "ray" else jobs
         tasks = plan_tasks(config, todo, workers, log)
         if backend == "ray":

@@ -119,6 +119,7 @@ def test_fit_writes_a_loadable_model(tmp_path, expert_demos):
         (["run", "reacher_moon", "--profile", "smoke"], "reacher_moon"),
         (["run", "reacher_fixed", "--profile", "huge"], "huge"),
         (["run", "reacher_fixed", "--profile", "smoke", "--seeds", "0"], "--seeds"),
+        (["run", "reacher_fixed", "--profile", "smoke", "--rewards", "dense,gmm"], "gmm"),
         (["fit", "vae", "--demos", "x.npz", "--out", "y.pt"], "x.npz"),
         (["status", "reacher_moon"], "reacher_moon"),
     ],
@@ -147,3 +148,34 @@ def test_status_lists_pending_runs(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "pending      dense/seed-1" in proc.stdout
     assert "0/" in proc.stdout
+
+
+def test_run_trains_only_the_rewards_asked(tmp_path):
+    """``--rewards`` trains the curves of the rewards named (after the steps every curve
+    needs) and leaves the others pending."""
+    from rse import experiments as ex
+    from rse.configs import make_config
+
+    code = main(
+        [
+            "run",
+            "reacher_fixed",
+            "--profile",
+            "smoke",
+            "--seeds",
+            "1",
+            "--rewards",
+            "sparse",
+            "--results",
+            str(tmp_path),
+        ]
+    )
+    assert code == 0
+    store = ex.store_for(make_config("reacher_fixed", "smoke"), "smoke", tmp_path)
+    done = {
+        v.name
+        for v in make_config("reacher_fixed", "smoke").variants
+        if store.is_done(ex.run_name(v, 0))
+    }
+    assert done == {"sparse"}
+    assert store.is_done("checks/rewards")
