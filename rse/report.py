@@ -892,17 +892,18 @@ def hide_injected_parameters(executed: Path) -> None:
     executed.write_text(json.dumps(nb, indent=1, ensure_ascii=False) + "\n")
 
 
-def measured_rate(store) -> tuple[float, int] | None:
-    """Agent steps per core-second of a store's finished agent runs, from their
-    provenance (a batch's wall time is shared by its runs), and how many runs it rests
-    on; ``None`` without any. Behaviour cloning has no agent steps and is left out."""
+def measured_rate(store, variant: str = "*") -> tuple[float, int] | None:
+    """Agent steps per core-second of a store's finished agent runs (of one reward, or
+    of all: ``"*"``), from their provenance (a batch's wall time is shared by its runs),
+    and how many runs it rests on; ``None`` without any. Behaviour cloning has no agent
+    steps and is left out."""
     import json
 
     from rse.store import PROVENANCE_FILE
 
     steps = seconds = 0.0
     runs = 0
-    for result_file in store.dir.glob("*/seed-*/result.json"):
+    for result_file in store.dir.glob(f"{variant}/seed-*/result.json"):
         result = json.loads(result_file.read_text())
         if not result.get("timesteps") or result["timesteps"][-1] == 0:
             continue
@@ -918,7 +919,8 @@ def measured_rate(store) -> tuple[float, int] | None:
 def profile_costs(results: Path, profiles: Sequence[str] = ("smoke", "default", "paper")) -> str:
     """Markdown: per experiment and profile, the agent steps of its figure (every RL
     curve at the book's seeds), the core-hours they take at the rate measured on the
-    committed ``default`` runs (:func:`measured_rate`), the hours on 32 cores (the
+    committed ``default`` runs (:func:`measured_rate`: each reward's where its runs
+    are measured, else the store's over all rewards), the hours on 32 cores (the
     core-hours over the cores the runs can use: one run per core, at most one per run),
     one task's memory
     (:func:`rse.experiments.task_memory_bytes`, the largest batch of the local pool
@@ -934,7 +936,8 @@ def profile_costs(results: Path, profiles: Sequence[str] = ("smoke", "default", 
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for name in sorted(CONFIGS, key=lambda n: CONFIGS[n].section):
-        measured = measured_rate(ex.store_for(make_config(name, "default"), "default", results))
+        default_store = ex.store_for(make_config(name, "default"), "default", results)
+        measured = measured_rate(default_store)
         for profile in profiles:
             config = make_config(name, profile)
             rl = [v for v in config.variants if not v.behaviour_cloning]
@@ -950,7 +953,11 @@ def profile_costs(results: Path, profiles: Sequence[str] = ("smoke", "default", 
                 rate, hours, wall = "not measured", "—", "—"
             else:
                 rate = f"{measured[0]:.0f} ({measured[1]})"
-                core_hours = steps / measured[0] / 3600
+                core_seconds = 0.0
+                for v in rl:
+                    own = measured_rate(default_store, v.name) or measured
+                    core_seconds += config.book_seeds * config.agent_steps_of(v.name) / own[0]
+                core_hours = core_seconds / 3600
                 hours = f"{core_hours:.1f}"
                 wall = f"{core_hours / min(32, len(runs)):.1f}"  # one run or batch per core
             store = ex.store_for(config, profile, results).dir

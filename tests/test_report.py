@@ -110,6 +110,8 @@ def test_measured_rate_shares_a_batchs_wall_time_among_its_runs(tmp_path):
         (path / "provenance.json").write_text(json.dumps({"wall_time_s": wall}))
     rate, n = measured_rate(store)
     assert n == 3 and rate == pytest.approx(2500 / 150)
+    assert measured_rate(store, "c") == (pytest.approx(500 / 50), 1)  # one reward's runs
+    assert measured_rate(store, "bc") is None and measured_rate(store, "d") is None
 
 
 def _store_with_dense(tmp_path, final: list[float]):
