@@ -10,7 +10,7 @@ BOOK_NOTEBOOKS := notebooks/01_reacher_fixed.py notebooks/02_reacher_random.py n
 export SDL_VIDEODRIVER := dummy
 export PYTHONHASHSEED := 0
 
-.PHONY: venv book results test lint format lock benchmark clean-book
+.PHONY: venv book pages results test lint format lock benchmark clean-book
 
 venv: .venv/.installed
 
@@ -34,13 +34,18 @@ results: venv
 	  $(PY) -m rse run $$e --profile default $(if $(SEEDS),--seeds $(SEEDS)) --jobs $(JOBS) || exit 1; \
 	done
 
-# Execute every notebook at the default profile, then build the HTML book offline.
-book: results
+# Train what the default profile is missing, then draw every page from it.
+book: results pages
+
+# Execute every notebook at the default profile from the results store as it is (nothing
+# is trained: rewards with missing runs are left out, their claims pending), then build
+# the HTML book offline.
+pages: venv
 	@mkdir -p book/_executed
 	@for nb in $(BOOK_NOTEBOOKS); do \
 	  name=$$(basename $$nb .py); \
 	  .venv/bin/jupytext --quiet --to ipynb --output book/_executed/$$name.src.ipynb $$nb && \
-	  $(PY) -m papermill -k python3 --cwd . book/_executed/$$name.src.ipynb book/_executed/$$name.ipynb \
+	  RSE_TRAIN=0 $(PY) -m papermill -k python3 --cwd . book/_executed/$$name.src.ipynb book/_executed/$$name.ipynb \
 	    -p profile default $(if $(SEEDS),-p seeds "$(SEEDS)") -p figures_dir book/figures/$$name || exit 1; \
 	  rm book/_executed/$$name.src.ipynb; \
 	  $(PY) -c "import sys; from pathlib import Path; from rse import report; \

@@ -666,7 +666,9 @@ def forest_figure(
         )
     labels = {v.name: v.label for v in config.variants}
     ax.set_yticks(range(len(names)), [labels[k] for k in names], fontsize=8)
-    ax.set_ylim(len(names) - 0.5, -0.5)
+    ax.set_ylim(max(len(names), 1) - 0.5, -0.5)
+    if not names:
+        ax.text(0.5, 0.5, "no reward has all its runs yet", ha="center", transform=ax.transAxes)
     ax.set_xlabel(
         f"{xlabel} (mean of the last {config.final_evaluations} evaluations per seed; "
         "dots: seeds, bar: 95% bootstrap interval, tick: mean)",

@@ -413,3 +413,14 @@ def test_hide_injected_parameters_collapses_only_papermills_cell(tmp_path):
     hide_injected_parameters(path)
     tags = [c["metadata"].get("tags", []) for c in json.loads(path.read_text())["cells"]]
     assert tags == [["parameters", "hide-input"], ["injected-parameters", "hide-input"], []]
+
+
+def test_a_page_drawn_without_training_trains_nothing(tmp_path, monkeypatch):
+    """``RSE_TRAIN=0`` (``make pages``): ``Page.train`` leaves an empty store empty and
+    gives no curves, so the page draws what is there."""
+    from rse.pages import Page
+
+    monkeypatch.setenv("RSE_TRAIN", "0")
+    page = Page.open("reacher_fixed", "smoke", 1, tmp_path / "results", tmp_path / "figures")
+    assert page.train() == {}
+    assert not (tmp_path / "results").exists()
