@@ -81,7 +81,7 @@ class Page:
     def train(self, jobs: int = 1) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Train the runs the store lacks; return the normalized-score curves of the
         rewards whose runs are all done. With ``RSE_TRAIN=0`` in the environment (``make
-        book``) nothing is trained: the page is drawn from the store as it is, a reward
+        pages``) nothing is trained: the page is drawn from the store as it is, a reward
         with missing runs left out and its claims pending."""
         if os.environ.get("RSE_TRAIN", "1") != "0":
             ex.run_experiment(
