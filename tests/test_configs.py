@@ -102,6 +102,7 @@ def test_each_reward_has_a_budget_and_only_mario_gives_its_claims_more(experimen
 def test_seeds_are_a_count_or_a_list():
     assert seed_list(3) == [0, 1, 2] and seed_list("3,4,5") == [3, 4, 5]
     assert seed_list([7]) == [7] and seed_list("2") == [0, 1]
-    for bad in (0, "x", [1, 1], [-1]):
+    assert seed_list("3,") == [3]  # one seed: "3" alone is the count
+    for bad in (0, "x", [1, 1], [-1], ",", "3,,", "0"):
         with pytest.raises(RseInputError, match="--seeds"):
             seed_list(bad)

@@ -84,16 +84,24 @@ def make_config(experiment: str, profile: str, **overrides: Any) -> ExperimentCo
     return cls(**values)
 
 
-_SEEDS = "seeds must be a count ≥ 1 or distinct seeds ≥ 0 (--seeds 5, or --seeds 3,4,5)"
+_SEEDS = (
+    "seeds must be a count ≥ 1 or distinct seeds ≥ 0 (--seeds 5; --seeds 3,4,5; one seed: --seeds 3,)"
+)
 
 
 def seed_list(seeds: int | str | Sequence[int]) -> list[int]:
-    """Seeds as a count (``5``: 0 … 4), a comma-separated string (``"3,4,5"``) or a
-    sequence; a bad value is an :class:`RseInputError`."""
+    """Seeds as a count (``5``: 0 … 4), a comma-separated string (``"3,4,5"``; one seed
+    with a trailing comma, ``"3,"``) or a sequence; a bad value is an :class:`RseInputError`."""
     try:
         if isinstance(seeds, str):
             s = seeds.strip().strip("[]")
-            out = [int(x) for x in s.split(",")] if "," in s else list(range(int(s)))
+            if "," in s:
+                items = s.split(",")
+                if items[-1].strip() == "":  # "3,": the one seed 3
+                    items = items[:-1]
+                out = [int(x) for x in items]
+            else:
+                out = list(range(int(s)))
         elif isinstance(seeds, int):
             out = list(range(seeds))
         else:
