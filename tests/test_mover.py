@@ -21,6 +21,26 @@ def test_state_layout_and_dense_reward():
     assert r == pytest.approx(-info["distance"] + info["obstacle_distance"])  # eq. 18
 
 
+def test_eq18_is_flat_behind_the_target_and_the_target_reward_is_not():
+    """Eq. 18 pays the same at the target and anywhere on the ray from the obstacle through
+    it (why its agents overshoot, page of §4.2); ``reward="target"`` pays the target most."""
+    rewards = {}
+    for kind in ("dense", "target"):
+        env = gym.make("rse/MoverObstacle-v0", reward=kind)
+        env.reset(seed=0)
+        u = env.unwrapped
+        ray = (u.target - u.obstacle) / np.linalg.norm(u.target - u.obstacle)
+        rewards[kind] = []
+        for behind in (0.0, 0.05, 0.1):  # inside the arena at seed 0
+            u.p = u.target + behind * ray
+            _, r, _, _, _ = env.step(np.zeros(2, dtype=np.float32))
+            rewards[kind].append(r)
+    np.testing.assert_allclose(rewards["dense"], np.linalg.norm(u.target - u.obstacle))
+    np.testing.assert_allclose(rewards["target"], [0.0, -0.05, -0.1], atol=1e-9)
+    with pytest.raises(ValueError, match="reward must be"):
+        gym.make("rse/MoverObstacle-v0", reward="sparse")
+
+
 def test_point_cannot_enter_the_obstacle():
     env = gym.make("rse/MoverObstacle-v0")
     env.reset(seed=1)

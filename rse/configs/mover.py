@@ -78,6 +78,12 @@ class MoverConfig(DDPGExperimentConfig):
             scale=lambda c: c.lstm_scale,
             ablation=True,
         ),
+        RewardVariant(
+            "dense_target",
+            "Dense (18) without the obstacle term",
+            env_reward="target",
+            ablation=True,
+        ),
     )
     state_models = (StateModelSpec("lstm", "lstm"), StateModelSpec("lstm_selected", "lstm"))
     claims = (
@@ -92,6 +98,9 @@ class MoverConfig(DDPGExperimentConfig):
         from rse.experts import MoverGuide
 
         return MoverGuide(seed=seed, pause_rate=self.guide_pause_rate)
+
+    def env_kwargs(self, variant: RewardVariant | None = None) -> dict[str, Any]:
+        return {"reward": "dense" if variant is None else variant.env_reward}
 
     def demo_ends(self, info: dict[str, Any]) -> bool:
         return self.demos_end_at_target and bool(info["reached"])

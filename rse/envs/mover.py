@@ -36,7 +36,11 @@ class MoverObstacleEnv(gym.Env):
     p_t − p_tgt (2), p_t − p_obs (2)]`` with ``ṗ_t = p_t − p_{t−1}``.
 
     ## Rewards
-    The dense reward of eq. 18: ``−‖p_t − p_tgt‖ + ‖p_t − p_obs‖``. ``info`` has
+    ``reward="dense"``: the dense reward of eq. 18, ``−‖p_t − p_tgt‖ + ‖p_t − p_obs‖``.
+    By the triangle inequality it is at most ``‖p_tgt − p_obs‖``, with equality on the
+    whole ray from the obstacle through the target and beyond it: eq. 18 does not prefer
+    the target to any point behind it. ``reward="target"``: ``−‖p_t − p_tgt‖`` alone
+    (eq. 18 without the obstacle term; an ablation), maximal at the target only. ``info`` has
     ``distance`` (to the target), ``obstacle_distance``, ``collided`` (this step hit the
     obstacle) and ``reached`` (within 0.05 of the target).
 
@@ -48,13 +52,17 @@ class MoverObstacleEnv(gym.Env):
     Never terminates; truncated after 500 steps by the registration.
 
     ## Arguments
-    ``render_mode``: ``None`` or ``"rgb_array"`` (agent green, target red, obstacle pink).
+    ``reward``: ``"dense"`` (eq. 18) or ``"target"`` (above). ``render_mode``: ``None``
+    or ``"rgb_array"`` (agent green, target red, obstacle pink).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
     state_dim = 12
 
-    def __init__(self, render_mode: str | None = None) -> None:
+    def __init__(self, reward: str = "dense", render_mode: str | None = None) -> None:
+        if reward not in ("dense", "target"):
+            raise ValueError(f"reward must be 'dense' or 'target', got {reward!r}")
+        self.reward_kind = reward
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
@@ -127,7 +135,9 @@ class MoverObstacleEnv(gym.Env):
         self.velocity = new - self.p
         self.p = new
         info = self._info(collided)
-        reward = -info["distance"] + info["obstacle_distance"]  # eq. 18
+        reward = -info["distance"]
+        if self.reward_kind == "dense":
+            reward += info["obstacle_distance"]  # eq. 18
         return self._state(), float(reward), False, False, info
 
     def render(self, size: int = 200) -> np.ndarray | None:
