@@ -111,8 +111,11 @@ def main() -> None:
                 f"{r['final']:.3f} | {r['mean']:.3f} | {r['along']:+.3f} | "
                 f"{r['across']:.3f} | {'yes' if r['wall'] else 'no'} | {r['return18']:.1f} |"
             )
-    lines += ["", "| policy | score | mean final distance | ends at the wall | mean eq. 18 return |",
-              "|---|---|---|---|---|"]
+    lines += [
+        "",
+        "| policy | score | mean final distance | ends at the wall | mean eq. 18 return |",
+        "|---|---|---|---|---|",
+    ]
     for name, per in rows.items():
         mean = np.mean([r["mean"] for r in per])
         score = normalized_score(mean, refs["random_distance"], refs["expert_distance"])

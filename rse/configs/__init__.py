@@ -85,7 +85,8 @@ def make_config(experiment: str, profile: str, **overrides: Any) -> ExperimentCo
 
 
 _SEEDS = (
-    "seeds must be a count ≥ 1 or distinct seeds ≥ 0 (--seeds 5; --seeds 3,4,5; one seed: --seeds 3,)"
+    "seeds must be a count ≥ 1 or distinct seeds ≥ 0 "
+    "(--seeds 5; --seeds 3,4,5; one seed: --seeds 3,)"
 )
 
 
