@@ -99,6 +99,10 @@ display(Markdown(page.rerun("paper")))
 #    directly. A residual form (s_t plus a predicted change) let standing still outrank
 #    the guide on eq. 20's reward in the reward check (reproducibility page); it is an
 #    ablation (`predictor_residual`).
+# 10. **The dense reward is eq. 18 as printed**, which is maximal on the whole ray behind
+#    the target, not at the target (section "Why the dense baseline stops short" below).
+#    The ablation `Dense (18) without the obstacle term` (`−‖p − p_tgt‖`, the env's
+#    `reward="target"`) is the control that tells a short budget from that.
 
 # %% [markdown]
 # **Scale of this profile**: every field where it departs from the `paper` profile.
@@ -198,6 +202,64 @@ plt.show()
 fig = page.forest_figure()
 page.save(fig, "final_scores.png")
 plt.show()
+
+# %% [markdown]
+# ## Why the dense baseline stops short of the guide
+#
+# Eq. 18, `−‖p − p_tgt‖ + ‖p − p_obs‖`, is at most `‖p_tgt − p_obs‖` (the triangle
+# inequality), and equal to it on the whole ray from the obstacle through the target and
+# beyond: an agent that runs past the target, away from the obstacle, loses nothing
+# (`tests/test_mover.py` checks it on the env). The map below is eq. 18 over the arena of
+# one start: the brightest band is that ray. Our score, the mean distance *to the
+# target*, does count the overshoot; so the dense curve can level off below the guide
+# however long it trains. Two measurements tell that from a budget too short:
+# `benchmarks/mover_paths.py` trains one agent on eq. 18 and one on the target term
+# alone (`dense_target`, the ablation `Dense (18) without the obstacle term`: maximal at
+# the target only) and follows their evaluation episodes (table after the map: where
+# each comes closest, where it ends, how far behind the target); and the `dense_target`
+# curves of the store, at the same budget and seeds as dense (the forest plot above, and
+# the **Control** line of the findings below).
+
+# %% tags=["hide-input"]
+import numpy as np
+
+env = gym.make(config.env_id, render_mode="rgb_array")
+obs, _ = env.reset(seed=0)
+target, obstacle = obs[4:6], obs[6:8]
+xs = np.linspace(-ARENA, ARENA, 241)
+px, py = np.meshgrid(xs, xs)
+eq18 = -np.hypot(px - target[0], py - target[1]) + np.hypot(px - obstacle[0], py - obstacle[1])
+eq18[np.hypot(px - obstacle[0], py - obstacle[1]) < 0.15] = np.nan  # inside the obstacle
+fig, ax = plt.subplots(figsize=(4.6, 3.8), layout="constrained")
+im = ax.imshow(eq18, origin="lower", extent=(-ARENA, ARENA, -ARENA, ARENA), cmap="viridis")
+ax.plot(*target, "o", color="red", label="target")
+ax.add_patch(plt.Circle(obstacle, 0.15, color="hotpink", label="obstacle"))
+ray = (target - obstacle) / np.linalg.norm(target - obstacle)
+ax.plot(*np.stack([target, target + 3 * ray]).T, "w--", lw=1, label="eq. 18's maximum")
+ax.set(
+    xlim=(-ARENA, ARENA),
+    ylim=(-ARENA, ARENA),
+    xlabel="x",
+    ylabel="y",
+    title="eq. 18 over the arena, reset(seed=0)",
+)
+ax.legend(loc="lower left", fontsize=7)
+fig.colorbar(im, ax=ax, label="r_t of eq. 18")
+page.caption(fig, [])
+page.save(fig, "eq18_map.png")
+plt.show()
+
+# %% tags=["hide-input"]
+from pathlib import Path
+
+paths_md = Path(ex.__file__).parents[1] / "benchmarks" / "mover_paths.md"
+display(
+    Markdown(
+        paths_md.read_text()
+        if paths_md.exists()
+        else "(`benchmarks/mover_paths.md` not found: run `python benchmarks/mover_paths.py`)"
+    )
+)
 
 # %% tags=["hide-input"]
 headline = page.report()

@@ -178,33 +178,60 @@ def findings(
     check: dict[str, Any] | None,
 ) -> str:
     """Markdown, every number from the store: the budget against the paper's, whether
-    the hand-designed baseline learned the task at it (``config.learned_level``), and
-    each claim's verdict with its difference, with a warning where a reward in it failed
+    the hand-designed baseline learned the task at it (``config.learned_level``), where
+    it did not and the config has a control (``config.control``) whether the control did,
+    and each claim's verdict with its difference, with a warning where a reward in it failed
     its reward check (then a failure is the reward's, not the agent's)."""
     from rse.experiments import bootstrap_interval
 
     lines = [f"- **Budget**: {budget_text(config)}; {len(seeds)} seeds."]
     labels = {v.name: v.label for v in config.variants}
     key = config.learned_on
-    base = load_curves(config, store, seeds, key).get(config.baseline)
+    unit = "normalized score" if key == "score" else key
+    curves = load_curves(config, store, seeds, key)
+
+    def level(name: str) -> tuple[str, bool] | None:
+        """``name``'s final value with its interval, and whether it clears the level."""
+        if name not in curves:
+            return None
+        values = final_scores({name: curves[name]}, config.final_evaluations)[name]
+        low, high = bootstrap_interval(values)
+        text = (
+            f"{labels[name]} ends at {values.mean():.2f} [{low:.2f}, {high:.2f}] ({unit}, "
+            "95% bootstrap interval over seeds)"
+        )
+        return text, bool(low >= config.learned_level)
+
+    base = level(config.baseline)
     if base is None:
         lines.append(f"- **Baseline**: {labels[config.baseline]} has no finished curve yet.")
-        learned = None
     else:
-        values = final_scores({config.baseline: base}, config.final_evaluations)[config.baseline]
-        low, high = bootstrap_interval(values)
-        learned = low >= config.learned_level
-        unit = "normalized score" if key == "score" else key
-        lines.append(
-            f"- **Baseline**: {labels[config.baseline]} ends at {values.mean():.2f} "
-            f"[{low:.2f}, {high:.2f}] ({unit}, 95% bootstrap interval over seeds): "
-            + (
-                f"at or above {config.learned_level:g}: {config.learned_means}."
-                if learned
-                else f"not clearly at or above {config.learned_level:g}: the task is not "
-                "learned at this budget, so a claim against it tests less than the paper's."
+        text, learned = base
+        control = None if learned or config.control is None else level(config.control)
+        if learned:
+            verdict = f"at or above {config.learned_level:g}: {config.learned_means}."
+        elif control is None:
+            verdict = (
+                f"not clearly at or above {config.learned_level:g}: the task is not learned "
+                "at this budget, so a claim against it tests less than the paper's."
             )
-        )
+        else:
+            verdict = f"not clearly at or above {config.learned_level:g}."
+        lines.append(f"- **Baseline**: {text}: {verdict}")
+        if control is not None:
+            text, control_learned = control
+            lines.append(
+                f"- **Control** (an ablation: the same agent and budget on a reward maximal "
+                f"at the goal only): {text}: "
+                + (
+                    f"at or above {config.learned_level:g}, so the budget learns the task "
+                    "and the baseline's shortfall is its reward's, not the budget's."
+                    if control_learned
+                    else f"not clearly at or above {config.learned_level:g} either: the "
+                    "budget is too short for the task, so a claim against the baseline "
+                    "tests less than the paper's."
+                )
+            )
     failed = set()
     if check is not None:
         failed = {name for name, cells in check["rewards"].items() if not cells["expert_first"]}
@@ -834,6 +861,8 @@ def rerun_commands(
         seed_arg, seed_param = "", ""
     else:
         text = str(seeds) if isinstance(seeds, int) else ",".join(map(str, seeds))
+        if not isinstance(seeds, int) and len(seeds) == 1:
+            text += ","  # "3" alone would be the count (rse.configs.seed_list)
         seed_arg, seed_param = f" --seeds {text}", f' -p seeds "{text}"'
     out = f"/tmp/{page.stem}-{profile}"
     return (

@@ -114,7 +114,7 @@ def test_measured_rate_shares_a_batchs_wall_time_among_its_runs(tmp_path):
     assert measured_rate(store, "bc") is None and measured_rate(store, "d") is None
 
 
-def _store_with_dense(tmp_path, final: list[float]):
+def _store_with_dense(tmp_path, final: list[float], variant: str = "dense"):
     import json
 
     from rse.store import ResultsStore
@@ -122,7 +122,7 @@ def _store_with_dense(tmp_path, final: list[float]):
     config = make_config("mover", "default")
     store = ResultsStore(tmp_path, "mover", "default", config.hash())
     for seed, value in enumerate(final):
-        path = store.path(f"dense/seed-{seed}")
+        path = store.path(f"{variant}/seed-{seed}")
         path.mkdir(parents=True)
         curve = {"episode": [0, 1, 2, 3, 4], "score": [0.0, 0.2, value, value, value]}
         (path / "result.json").write_text(json.dumps(curve))
@@ -143,6 +143,26 @@ def test_findings_say_whether_the_baseline_learned_by_its_interval(tmp_path, fin
     assert ("the task is learned at this budget" in text) == learned
     assert ("the task is not learned at this budget" in text) == (not learned)
     assert "100,000 agent steps per curve, 20.0% of the paper's 500,000; 3 seeds" in text
+
+
+@pytest.mark.parametrize("control_final, reward_to_blame", [([0.9] * 3, True), ([0.5] * 3, False)])
+def test_findings_tell_a_short_budget_from_a_baseline_reward_by_the_control(
+    tmp_path, control_final, reward_to_blame
+):
+    """The mover's baseline below its level: the control (eq. 18 without the obstacle term,
+    maximal at the target) clearing the level blames eq. 18; missing it, the budget."""
+    from rse.report import findings
+
+    config, store = _store_with_dense(tmp_path, [0.6] * 3)
+    _store_with_dense(tmp_path, control_final, variant=config.control)
+    text = findings(config, store, range(3), [], None)
+    control = next(line for line in text.splitlines() if line.startswith("- **Control**"))
+    assert f"{np.mean(control_final):.2f}" in control and "without the obstacle term" in control
+    assert ("the baseline's shortfall is its reward's" in control) == reward_to_blame
+    assert ("the budget is too short" in control) == (not reward_to_blame)
+    _, learned = _store_with_dense(tmp_path / "learned", [0.9] * 3)  # the baseline learned:
+    _store_with_dense(tmp_path / "learned", control_final, variant=config.control)
+    assert "**Control**" not in findings(config, learned, range(3), [], None)  # no control
 
 
 def test_findings_flag_a_claim_on_a_reward_that_failed_its_check(tmp_path):
@@ -348,7 +368,7 @@ def test_rerun_commands_are_valid_as_written():
     import jupytext
 
     from rse.cli import _parser
-    from rse.configs import CONFIGS
+    from rse.configs import CONFIGS, seed_list
     from rse.report import rerun_commands
 
     root = Path(__file__).resolve().parent.parent
@@ -359,6 +379,8 @@ def test_rerun_commands_are_valid_as_written():
         assert run[:3] == ["python", "-m", "rse"]
         args = _parser().parse_args(run[3:])
         assert (args.experiment, args.profile, args.seeds) == (name, "paper", "3,4")
+        one = rerun_commands(name, "paper", [3], notebooks=root / "notebooks").splitlines()[1]
+        assert seed_list(_parser().parse_args(shlex.split(one)[3:]).seeds) == [3]
         pm = shlex.split(lines[2])
         assert pm[:4] == ["papermill", "-k", "python3", "--cwd"]
         notebook = root / pm[5]

@@ -170,6 +170,11 @@ class ExperimentConfig:
     learned_on: ClassVar[str] = "score"
     #: what clearing ``learned_level`` means, as the findings say it
     learned_means: ClassVar[str] = "the task is learned at this budget"
+    #: a hand-designed reward (an ablation variant) that is maximal at the goal only,
+    #: trained at the baseline's budget, or ``None``: where the baseline misses
+    #: ``learned_level``, it tells a budget too short from a baseline reward that does not
+    #: hold the agent at the goal (the mover's eq. 18)
+    control: ClassVar[str | None] = None
     #: episodes of each policy in :func:`rse.experiments.ensure_reward_check`
     reward_check_episodes: ClassVar[int] = 20
     #: a transition whose state changes by at most this (max-norm) is "standing still"

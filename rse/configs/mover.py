@@ -57,6 +57,7 @@ class MoverConfig(DDPGExperimentConfig):
     paper_figure = "Fig. 5"
     title = "mover avoiding an obstacle"
     expert_kind = "scripted"
+    control = "dense_target"  # eq. 18 is flat behind the target (rse.envs.mover)
     expert_description = "scripted guide (rse.experts.MoverGuide)"
     variants = (
         RewardVariant("dense", "Dense (18)", env_reward="dense"),
