@@ -68,6 +68,9 @@ def paths(env, act, seeds, reset=None) -> list[dict[str, float]]:
 
 def main() -> None:
     torch.set_num_threads(1)
+    commit = subprocess.run(  # the code that trains, read before it does
+        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True
+    ).stdout.strip()
     config = make_config("mover", "default")
     store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
     refs = store.result("expert")
@@ -85,9 +88,6 @@ def main() -> None:
         rows[name] = paths(env, act, config.eval_seeds)
     guide = MoverGuide(seed=0, pause_rate=config.guide_pause_rate)
     rows["guide"] = paths(env, lambda o: guide(o), config.eval_seeds, reset=lambda: guide.reset(1))
-    commit = subprocess.run(
-        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True
-    ).stdout.strip()
     lines = [
         "# Where the mover's agents go (`python benchmarks/mover_paths.py`)",
         "",
