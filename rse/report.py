@@ -217,6 +217,9 @@ def findings(
             )
         else:
             verdict = f"not clearly at or above {config.learned_level:g}."
+        if not learned:
+            x, y = curves[config.baseline]
+            verdict += " " + _budget_sentence(config, x, y)
         lines.append(f"- **Baseline**: {text}: {verdict}")
         if control is not None:
             text, control_learned = control
@@ -232,6 +235,7 @@ def findings(
                     "tests less than the paper's."
                 )
             )
+    scores = curves if key == "score" else load_curves(config, store, seeds, "score")
     failed = set()
     if check is not None:
         failed = {name for name, cells in check["rewards"].items() if not cells["expert_first"]}
@@ -244,6 +248,8 @@ def findings(
                 "as much as the held-out expert: this is the reward's result, not the agent's."
             )
         if c["verdict"] == "inconclusive":
+            if c["window"] == "final":
+                note += _difference_trend_sentence(config, scores, c["a"], c["b"])
             n = seeds_to_decide(c["test"], c["difference"], c["interval"], len(seeds))
             note += (
                 f" At the spread of these seeds, about {n} seeds would decide it, were the "
@@ -257,6 +263,90 @@ def findings(
             f"{c['difference']:+.2f} ± {c['interval']:.2f}).{note}"
         )
     return "\n".join(lines) + "\n"
+
+
+def _x_unit(config: ExperimentConfig) -> str:
+    return "episodes" if config.curve_x == "episode" else "agent steps"
+
+
+def _budget_sentence(config: ExperimentConfig, x: np.ndarray, y: np.ndarray) -> str:
+    """What a longer budget would do to the baseline, from its late trend."""
+    slope, half = late_trend(x, y)
+    moved = f"{slope * x[-1] / 2:+.2f} ± {half * x[-1] / 2:.2f}"
+    trend, reach = budget_to_level(x, y, config.learned_level)
+    if trend == "rising":
+        return (
+            f"It still rises over the second half of its budget ({moved} per seed, least "
+            f"squares, 95% interval over seeds); at that rate it would reach "
+            f"{config.learned_level:g} at about {reach:,.0f} {_x_unit(config)} "
+            f"({reach / x[-1]:.1f}× this budget)."
+        )
+    return (
+        f"It is {trend} over the second half of its budget ({moved} per seed, least squares, "
+        "95% interval over seeds): a longer budget alone would not lift it."
+    )
+
+
+def _difference_trend_sentence(
+    config: ExperimentConfig, scores: dict[str, tuple[np.ndarray, np.ndarray]], a: str, b: str
+) -> str:
+    """Whether a longer budget could move an undecided final difference A − B."""
+    (xa, ya), (xb, yb) = scores[a], scores[b]
+    if ya.shape != yb.shape or not np.array_equal(xa, xb):
+        return ""
+    slope, half = late_trend(xa, ya - yb)
+    moved = f"{slope * xa[-1] / 2:+.2f} ± {half * xa[-1] / 2:.2f}"
+    if abs(slope) > half:
+        return (
+            f" Over the second half of the budget A − B still moved ({moved}, least squares "
+            "per seed, 95% interval over seeds): a longer budget could decide it."
+        )
+    return (
+        f" Over the second half of the budget A − B did not clearly move ({moved}, least "
+        "squares per seed, 95% interval over seeds): a longer budget alone is unlikely to "
+        "decide it."
+    )
+
+
+def _late_fits(x: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Each seed's least-squares line over the second half of the budget (``x`` at or
+    past half its last value; the last three evaluations if fewer): ``(2, n_seeds)``,
+    slopes then values at ``x[-1]``."""
+    x, values = np.asarray(x, dtype=np.float64), np.asarray(values, dtype=np.float64)
+    late = x >= x[-1] / 2
+    if late.sum() < 3:
+        late = np.arange(len(x)) >= len(x) - 3
+    slope, intercept = np.polyfit(x[late], values[:, late].T, 1)
+    return np.stack([slope, intercept + slope * x[-1]])
+
+
+def late_trend(x: np.ndarray, values: np.ndarray) -> tuple[float, float]:
+    """How a curve still moves at the end of its budget: the mean over seeds of each
+    seed's least-squares slope over the second half of the budget, and its 95% t
+    half-width.
+
+    Args:
+        x: ``(n_points,)`` episodes or timesteps. values: ``(n_seeds, n_points)``.
+
+    Returns:
+        ``(slope, half_width)`` per unit of ``x``.
+    """
+    from rse.plots import mean_interval
+
+    mean, half = mean_interval(_late_fits(x, values)[0][:, None])
+    return float(mean[0]), float(half[0])
+
+
+def budget_to_level(x: np.ndarray, values: np.ndarray, level: float) -> tuple[str, float | None]:
+    """Whether a curve below ``level`` would reach it with a longer budget, from its
+    :func:`late_trend`: ``("rising", x_at_level)`` (where the seeds' mean late line,
+    extended, reaches ``level``), ``("flat", None)`` when the slope's 95% interval holds
+    0, or ``("falling", None)``."""
+    slope, half = late_trend(x, values)
+    if slope - half > 0:
+        end = float(_late_fits(x, values)[1].mean())
+        return "rising", float(x[-1] + max(level - end, 0.0) / slope)
+    return ("flat" if slope + half >= 0 else "falling"), None
 
 
 def seeds_to_decide(
@@ -286,11 +376,6 @@ def seeds_to_decide(
     sd = half_width * np.sqrt(n) / stats.t.ppf(0.975, n - 1)
     for k in range(max(n, 2), most + 1):
         if stats.t.ppf(0.975, k - 1) * sd / np.sqrt(k) < room:
-            return k
-    return None
-    sd = half_width * np.sqrt(n) / stats.t.ppf(0.975, n - 1)
-    for k in range(max(n, 2), most + 1):
-        if stats.t.ppf(0.975, k - 1) * sd / np.sqrt(k) < abs(difference):
             return k
     return None
 

@@ -446,3 +446,39 @@ def test_a_page_drawn_without_training_trains_nothing(tmp_path, monkeypatch):
     page = Page.open("reacher_fixed", "smoke", 1, tmp_path / "results", tmp_path / "figures")
     assert page.train() == {}
     assert not (tmp_path / "results").exists()
+
+
+def test_budget_to_level_extrapolates_a_rising_curve_and_not_a_flat_one():
+    """A baseline rising by 0.1 per 100 episodes at the end, at 0.5 after 400, would reach
+    0.7 at about 600; one that is flat over its second half would not reach it."""
+    from rse.report import budget_to_level, late_trend
+
+    x = np.arange(0, 401, 20.0)
+    rng = np.random.default_rng(0)
+    rising = 0.1 + 0.001 * x + rng.normal(0, 0.002, (5, len(x)))
+    slope, half = late_trend(x, rising)
+    assert slope == pytest.approx(0.001, rel=0.05) and 0 < half < 2e-4
+    trend, reach = budget_to_level(x, rising, 0.7)
+    assert trend == "rising" and reach == pytest.approx(600, rel=0.03)
+    flat = np.minimum(0.5, 0.005 * x) + rng.normal(0, 0.02, (5, len(x)))
+    assert budget_to_level(x, flat, 0.7) == ("flat", None)
+    assert budget_to_level(x, 1 - 0.001 * x + 0 * rising, 0.7) == ("falling", None)
+
+
+def test_findings_say_whether_a_longer_budget_would_lift_the_baseline(tmp_path):
+    import json
+
+    from rse.report import findings
+    from rse.store import ResultsStore
+
+    config = make_config("mover", "default")
+    store = ResultsStore(tmp_path, "mover", "default", config.hash())
+    for seed in range(3):
+        path = store.path(f"dense/seed-{seed}")
+        path.mkdir(parents=True)
+        episode = list(range(0, 101, 10))
+        score = [0.005 * e + 0.01 * seed for e in episode]  # 0.5 at 100 episodes, rising
+        (path / "result.json").write_text(json.dumps({"episode": episode, "score": score}))
+    text = findings(config, store, range(3), [], None)
+    assert "It still rises over the second half of its budget (+0.25 ± 0.00" in text
+    assert "would reach 0.7 at about 138 episodes (1.4× this budget)" in text  # 0.51 at 100
