@@ -210,7 +210,7 @@ plt.show()
 # inequality), and equal to it on the whole ray from the obstacle through the target and
 # beyond: an agent that runs past the target, away from the obstacle, loses nothing
 # (`tests/test_mover.py` checks it on the env). The map below is eq. 18 over the arena of
-# one start: the brightest band is that ray. Our score, the mean distance *to the
+# one start: its maximum is that ray (dashed). Our score, the mean distance *to the
 # target*, does count the overshoot; so the dense curve can level off below the guide
 # however long it trains. Two measurements tell that from a budget too short:
 # `benchmarks/mover_paths.py` trains one agent on eq. 18 and one on the target term
@@ -224,14 +224,16 @@ plt.show()
 import numpy as np
 
 env = gym.make(config.env_id, render_mode="rgb_array")
-obs, _ = env.reset(seed=0)
-target, obstacle = obs[4:6], obs[6:8]
+MAP_SEED = 5  # a start with the obstacle between agent and target
+obs, _ = env.reset(seed=MAP_SEED)
+start, target, obstacle = obs[0:2], obs[4:6], obs[6:8]
 xs = np.linspace(-ARENA, ARENA, 241)
 px, py = np.meshgrid(xs, xs)
 eq18 = -np.hypot(px - target[0], py - target[1]) + np.hypot(px - obstacle[0], py - obstacle[1])
 eq18[np.hypot(px - obstacle[0], py - obstacle[1]) < 0.15] = np.nan  # inside the obstacle
 fig, ax = plt.subplots(figsize=(4.6, 3.8), layout="constrained")
 im = ax.imshow(eq18, origin="lower", extent=(-ARENA, ARENA, -ARENA, ARENA), cmap="viridis")
+ax.plot(*start, "o", color="tab:green", label="start")
 ax.plot(*target, "o", color="red", label="target")
 ax.add_patch(plt.Circle(obstacle, 0.15, color="hotpink", label="obstacle"))
 ray = (target - obstacle) / np.linalg.norm(target - obstacle)
@@ -241,9 +243,9 @@ ax.set(
     ylim=(-ARENA, ARENA),
     xlabel="x",
     ylabel="y",
-    title="eq. 18 over the arena, reset(seed=0)",
+    title=f"eq. 18 over the arena, reset(seed={MAP_SEED})",
 )
-ax.legend(loc="lower left", fontsize=7)
+ax.legend(loc="upper left", fontsize=7)
 fig.colorbar(im, ax=ax, label="r_t of eq. 18")
 page.caption(fig, [])
 page.save(fig, "eq18_map.png")
