@@ -249,7 +249,7 @@ def findings(
             )
         if c["verdict"] == "inconclusive":
             if c["window"] == "final":
-                note += _difference_trend_sentence(config, scores, c["a"], c["b"])
+                note += _difference_trend_sentence(scores, c["a"], c["b"])
             n = seeds_to_decide(c["test"], c["difference"], c["interval"], len(seeds))
             note += (
                 f" At the spread of these seeds, about {n} seeds would decide it, were the "
@@ -288,7 +288,7 @@ def _budget_sentence(config: ExperimentConfig, x: np.ndarray, y: np.ndarray) -> 
 
 
 def _difference_trend_sentence(
-    config: ExperimentConfig, scores: dict[str, tuple[np.ndarray, np.ndarray]], a: str, b: str
+    scores: dict[str, tuple[np.ndarray, np.ndarray]], a: str, b: str
 ) -> str:
     """Whether a longer budget could move an undecided final difference A − B."""
     (xa, ya), (xb, yb) = scores[a], scores[b]
