@@ -57,6 +57,7 @@ def main() -> None:
     torch.set_num_threads(1)
     config = make_config("mario", "default")
     store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+    store_path = store.dir.relative_to(ex.DEFAULT_RESULTS.parents[1])  # repo-relative
     expert, expert_result = ex.ensure_expert(config, store)
     demos = ex.ensure_demos(config, store, expert)
     folder = Path(tempfile.mkdtemp(prefix="rse-mario-form-"))
@@ -93,7 +94,7 @@ def main() -> None:
         "",
         "`python benchmarks/predictor_form_mario.py` (one core, under load from two "
         "training runs). Store: "
-        f"`{store.dir}` ({EXPERT}: {len(expert_result['games'])} games, frames "
+        f"`{store_path}` ({EXPERT}: {len(expert_result['games'])} games, frames "
         f"{config.video_frame_skip} apart at the default). Errors are per-pixel RMS "
         "(the ‖e‖ of eq. 27-28 here) on the agent's transitions, frames 6 apart; mean "
         "[95% bootstrap interval over transitions]. Eq. 27: 1 − ‖e‖; eq. 28: "

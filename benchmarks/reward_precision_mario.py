@@ -55,6 +55,7 @@ def main() -> None:
     torch.set_num_threads(1)
     config = make_config("mario", "default")
     store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+    store_path = store.dir.relative_to(ex.DEFAULT_RESULTS.parents[1])  # repo-relative
     spec = config.state_models[0]
     model = load_state_model(store.path(ex.model_key(spec.name)) / "model.pt")
     policies = ex.check_policies(config, None)  # the expert's are the held-out videos
@@ -84,7 +85,7 @@ def main() -> None:
         "",
         f"`python benchmarks/reward_precision_mario.py`, {time.strftime('%Y-%m-%d')}, "
         f"{platform.machine()}, torch {torch.__version__}, one thread, load average "
-        f"{os.getloadavg()[0]:.2f} (two training runs beside it). Store `{store.dir}`, its "
+        f"{os.getloadavg()[0]:.2f} (two training runs beside it). Store `{store_path}`, its "
         f"committed `{ex.model_key(spec.name)}`; the reward check's transitions "
         f"({config.reward_check_episodes} episodes each), frames {FRAME_SKIP} apart. ‖e‖: "
         "per-pixel RMS error, the scale of eq. 27-28. Eq. 27: 1 − ‖e‖; eq. 28: "
