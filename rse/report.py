@@ -274,6 +274,14 @@ def _budget_sentence(config: ExperimentConfig, x: np.ndarray, y: np.ndarray) -> 
     slope, half = late_trend(x, y)
     moved = f"{slope * x[-1] / 2:+.2f} ± {half * x[-1] / 2:.2f}"
     trend, reach = budget_to_level(x, y, config.learned_level)
+    if trend == "rising" and reach <= x[-1]:
+        return (
+            f"It still rises over the second half of its budget ({moved} per seed, least "
+            f"squares, 95% interval over seeds), and the seeds' mean line already ends at "
+            f"or above {config.learned_level:g}: what falls short is the lower end of the "
+            "interval, the spread of the seeds' final scores, which a longer budget (the "
+            "curve still rising) or more seeds could narrow."
+        )
     if trend == "rising":
         return (
             f"It still rises over the second half of its budget ({moved} per seed, least "

@@ -482,3 +482,13 @@ def test_findings_say_whether_a_longer_budget_would_lift_the_baseline(tmp_path):
     text = findings(config, store, range(3), [], None)
     assert "It still rises over the second half of its budget (+0.25 ± 0.00" in text
     assert "would reach 0.7 at about 138 episodes (1.4× this budget)" in text  # 0.51 at 100
+    wide = make_config("mover", "default")
+    store = ResultsStore(tmp_path / "wide", "mover", "default", wide.hash())
+    for seed, top in enumerate((0.95, 0.6, 0.9)):  # mean line ends above 0.7, seeds spread
+        path = store.path(f"dense/seed-{seed}")
+        path.mkdir(parents=True)
+        score = [top * e / 100 for e in episode]
+        (path / "result.json").write_text(json.dumps({"episode": episode, "score": score}))
+    text = findings(wide, store, range(3), [], None)
+    assert "not clearly at or above 0.7" in text
+    assert "the seeds' mean line already ends at or above 0.7" in text and "× this" not in text
