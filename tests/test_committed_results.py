@@ -13,11 +13,15 @@ from rse import experiments as ex
 from rse.configs import CONFIGS, make_config
 
 #: Experiments whose `default` runs are committed (the book shows them), and their seeds.
-COMMITTED = {"reacher_fixed": range(5), "reacher_random": range(5), "mover": range(5)}
+COMMITTED = {
+    "reacher_fixed": range(5),
+    "reacher_random": range(5),
+    "mover": range(5),
+    "flappy": range(5),
+}
 #: Experiments whose `default` results are being regenerated, and why: their store may
 #: hold some finished runs (checked as the others), or none yet.
 REGENERATING = {
-    "flappy": "demonstrations recorder fixed (rse.configs.RECORDER_VERSION 2)",
     "mario": "5 seeds, the claims' rewards at 300k steps, the 3D-CNN's reward in bfloat16",
 }
 
