@@ -223,6 +223,8 @@ plt.show()
 # %% tags=["hide-input"]
 import numpy as np
 
+from rse.envs.mover import OBSTACLE_RADIUS
+
 env = gym.make(config.env_id, render_mode="rgb_array")
 MAP_SEED = 5  # a start with the obstacle between agent and target
 obs, _ = env.reset(seed=MAP_SEED)
@@ -230,12 +232,12 @@ start, target, obstacle = obs[0:2], obs[4:6], obs[6:8]
 xs = np.linspace(-ARENA, ARENA, 241)
 px, py = np.meshgrid(xs, xs)
 eq18 = -np.hypot(px - target[0], py - target[1]) + np.hypot(px - obstacle[0], py - obstacle[1])
-eq18[np.hypot(px - obstacle[0], py - obstacle[1]) < 0.15] = np.nan  # inside the obstacle
+eq18[np.hypot(px - obstacle[0], py - obstacle[1]) < OBSTACLE_RADIUS] = np.nan  # inside it
 fig, ax = plt.subplots(figsize=(4.6, 3.8), layout="constrained")
 im = ax.imshow(eq18, origin="lower", extent=(-ARENA, ARENA, -ARENA, ARENA), cmap="viridis")
 ax.plot(*start, "o", color="tab:green", label="start")
 ax.plot(*target, "o", color="red", label="target")
-ax.add_patch(plt.Circle(obstacle, 0.15, color="hotpink", label="obstacle"))
+ax.add_patch(plt.Circle(obstacle, OBSTACLE_RADIUS, color="hotpink", label="obstacle"))
 ray = (target - obstacle) / np.linalg.norm(target - obstacle)
 ax.plot(*np.stack([target, target + 3 * ray]).T, "w--", lw=1, label="eq. 18's maximum")
 ax.set(
@@ -255,13 +257,11 @@ plt.show()
 from pathlib import Path
 
 paths_md = Path(ex.__file__).parents[1] / "benchmarks" / "mover_paths.md"
-display(
-    Markdown(
-        paths_md.read_text()
-        if paths_md.exists()
-        else "(`benchmarks/mover_paths.md` not found: run `python benchmarks/mover_paths.py`)"
-    )
-)
+if paths_md.exists():  # its title as bold text, not a heading of this page
+    title, body = paths_md.read_text().split("\n", 1)
+    display(Markdown(f"**{title.lstrip('# ')}**\n{body}"))
+else:
+    display(Markdown("(`benchmarks/mover_paths.md` not found: `python benchmarks/mover_paths.py`)"))
 
 # %% tags=["hide-input"]
 headline = page.report()
