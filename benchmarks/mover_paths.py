@@ -45,10 +45,10 @@ def paths(env, act, seeds, reset=None) -> list[dict[str, float]]:
         ray = (target - obstacle) / np.linalg.norm(target - obstacle)
         dist, ret, p = [], 0.0, obs[0:2]
         for _ in range(env.spec.max_episode_steps):
-            obs, _, _, _, info = env.step(act(obs))
+            obs, reward, _, _, info = env.step(act(obs))  # the evaluation env: eq. 18
             p = obs[0:2].astype(float)
             dist.append(info["distance"])
-            ret += -info["distance"] + info["obstacle_distance"]  # eq. 18
+            ret += reward
         off = p - target
         out.append(
             {
