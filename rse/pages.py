@@ -199,7 +199,12 @@ class Page:
             )
         )
         display(Markdown(report.claims_table(headline["claims"])))
-        display(Markdown("**Wall time** of every step, from the runs' provenance:"))
+        display(
+            Markdown(
+                "**Core time** of every step, from the runs' provenance "
+                "(runs trained in one batch share its wall time):"
+            )
+        )
         display(Markdown(report.wall_time_table(self.config, self.store, self.seeds)))
         (self.figures / "headline.json").write_text(json.dumps(headline, indent=1))
         return headline

@@ -158,12 +158,17 @@ def budget_text(config: ExperimentConfig) -> str:
     from rse.configs import make_config
 
     paper = make_config(config.experiment, "paper")
+    theirs_text = (
+        "the paper's"
+        if paper.paper_gives_budget
+        else "the `paper` profile's (our guess: the paper does not give its budget)"
+    )
     labels = {v.name: v.label for v in config.variants}
     groups: dict[tuple[int, int], list[str]] = {}
     for name, steps in config.budgets.items():
         groups.setdefault((steps, paper.agent_steps_of(name)), []).append(labels[name])
     parts = [
-        f"{steps:,} agent steps per curve, {steps / theirs:.1%} of the paper's {theirs:,}"
+        f"{steps:,} agent steps per curve, {steps / theirs:.1%} of {theirs_text} {theirs:,}"
         + (f" ({', '.join(names)})" if len(groups) > 1 else "")
         for (steps, theirs), names in sorted(groups.items(), reverse=True)
     ]
@@ -244,17 +249,18 @@ def findings(
         bad = [labels[x] for x in (c["a"], c["b"]) if x in failed]
         if bad:
             note = (
-                f" The reward check found {', '.join(bad)} paying another policy at least "
-                "as much as the held-out expert: this is the reward's result, not the agent's."
+                f" The reward check found {', '.join(bad)} not clearly paying the held-out "
+                "expert more than random play and standing still (their intervals overlap "
+                "or are above it): this is the reward's result, not the agent's."
             )
         if c["verdict"] == "inconclusive":
             if c["window"] == "final":
                 note += _difference_trend_sentence(scores, c["a"], c["b"])
-            n = seeds_to_decide(c["test"], c["difference"], c["interval"], len(seeds))
+            decided = seeds_to_decide(c["test"], c["difference"], c["interval"], len(seeds))
             note += (
-                f" At the spread of these seeds, about {n} seeds would decide it, were the "
-                "mean difference to stay where it is."
-                if n is not None
+                f" At the spread of these seeds, about {decided[0]} seeds would decide it "
+                f"(as {decided[1]}), were the mean difference to stay where it is."
+                if decided is not None
                 else " The mean difference sits at the claim's boundary: more seeds at "
                 "this spread would not decide it."
             )
@@ -273,25 +279,31 @@ def _budget_sentence(config: ExperimentConfig, x: np.ndarray, y: np.ndarray) -> 
     """What a longer budget would do to the baseline, from its late trend."""
     slope, half = late_trend(x, y)
     moved = f"{slope * x[-1] / 2:+.2f} ± {half * x[-1] / 2:.2f}"
+    how = "its change over that half: each seed's least-squares line, 95% interval over seeds"
     trend, reach = budget_to_level(x, y, config.learned_level)
     if trend == "rising" and reach <= x[-1]:
         return (
-            f"It still rises over the second half of its budget ({moved} per seed, least "
-            f"squares, 95% interval over seeds), and the seeds' mean line already ends at "
+            f"It still rises over the second half of its budget ({moved}, {how}), and the "
+            f"seeds' mean line already ends at "
             f"or above {config.learned_level:g}: what falls short is the lower end of the "
             "interval, the spread of the seeds' final scores, which a longer budget (the "
             "curve still rising) or more seeds could narrow."
         )
     if trend == "rising":
         return (
-            f"It still rises over the second half of its budget ({moved} per seed, least "
-            f"squares, 95% interval over seeds); at that rate it would reach "
+            f"It still rises over the second half of its budget ({moved}, {how}); at that "
+            f"rate it would reach "
             f"{config.learned_level:g} at about {reach:,.0f} {_x_unit(config)} "
             f"({reach / x[-1]:.1f}× this budget)."
         )
+    if trend == "falling":
+        return (
+            f"It falls over the second half of its budget ({moved}, {how}): a longer "
+            "budget alone would not lift it."
+        )
     return (
-        f"It is {trend} over the second half of its budget ({moved} per seed, least squares, "
-        "95% interval over seeds): a longer budget alone would not lift it."
+        f"It does not clearly rise over the second half of its budget ({moved}, {how}): "
+        "these curves do not show that a longer budget would lift it."
     )
 
 
@@ -304,15 +316,15 @@ def _difference_trend_sentence(
         return ""
     slope, half = late_trend(xa, ya - yb)
     moved = f"{slope * xa[-1] / 2:+.2f} ± {half * xa[-1] / 2:.2f}"
+    how = "its change over that half: each seed's least-squares line, 95% interval over seeds"
     if abs(slope) > half:
         return (
-            f" Over the second half of the budget A − B still moved ({moved}, least squares "
-            "per seed, 95% interval over seeds): a longer budget could decide it."
+            f" Over the second half of the budget A − B still moved ({moved}, {how}): a "
+            "longer budget could decide it."
         )
     return (
-        f" Over the second half of the budget A − B did not clearly move ({moved}, least "
-        "squares per seed, 95% interval over seeds): a longer budget alone is unlikely to "
-        "decide it."
+        f" Over the second half of the budget A − B did not clearly move ({moved}, {how}): "
+        "these curves do not show that a longer budget would decide it."
     )
 
 
@@ -364,33 +376,30 @@ def seeds_to_decide(
     n: int,
     margin: float = NEAR,
     most: int = 200,
-) -> int | None:
-    """The fewest seeds whose 95% t-interval of a paired difference would be narrow
-    enough for :func:`verdict` to decide the claim (either way), were the mean
-    ``difference`` and the seeds' spread (from the ``half_width`` of the interval over
-    ``n`` seeds) to stay as measured; ``None`` beyond ``most`` seeds (a mean at the
-    boundary of the claim) or with no spread to go on."""
+) -> tuple[int, str] | None:
+    """The fewest seeds whose 95% t-interval of a paired difference would let
+    :func:`verdict` decide the claim, and the verdict it would reach ("not reproduced"
+    as well as "reproduced" or "contradicted"), were the mean ``difference`` and the
+    seeds' spread (from the ``half_width`` of the interval over ``n`` seeds) to stay as
+    measured; ``None`` beyond ``most`` seeds (a mean at a boundary of the claim) or with
+    no spread to go on."""
     from scipy import stats
 
-    boundary = {"above": 0.0, "at least": -margin}
-    if test == "near":
-        room = abs(margin - abs(difference))
-    elif test in boundary:
-        room = abs(difference - boundary[test])
-    else:
-        raise ValueError(f"unknown claim test {test!r}; known: above, near, at least")
+    verdict(test, difference, difference, margin)  # an unknown test fails here
     if n < 2 or half_width <= 0:
         return None
     sd = half_width * np.sqrt(n) / stats.t.ppf(0.975, n - 1)
     for k in range(max(n, 2), most + 1):
-        if stats.t.ppf(0.975, k - 1) * sd / np.sqrt(k) < room:
-            return k
+        half = stats.t.ppf(0.975, k - 1) * sd / np.sqrt(k)
+        v = verdict(test, difference - half, difference + half, margin)
+        if v != "inconclusive":
+            return k, v
     return None
 
 
 SCOREBOARD_HEADER = (
     "| the paper's claim (§, figure) | the paper's text on A and B | ours: A − B (95% interval) "
-    "| seeds | budget (of the paper's) | verdict |\n|---|---|---|---|---|---|"
+    "| seeds | budget (share of the paper's) | verdict |\n|---|---|---|---|---|---|"
 )
 
 
@@ -409,7 +418,7 @@ def scoreboard_rows(config: ExperimentConfig, store: ResultsStore, seeds: Sequen
         if c is None:
             names = [run_key(v, s) for v in (claim.a, claim.b) for s in seeds]
             done = sum(store.is_done(n) for n in names)
-            ours, verdict = f"pending: {done} of {len(names)} runs", "—"
+            ours, verdict = f"pending: {done} of {len(names)} runs done", "—"
         else:
             low, high = c["difference"] - c["interval"], c["difference"] + c["interval"]
             ours = f"{c['difference']:+.2f} ({low:+.2f}, {high:+.2f}), {c['window']}"
@@ -419,9 +428,10 @@ def scoreboard_rows(config: ExperimentConfig, store: ResultsStore, seeds: Sequen
             for x, name in (("A", claim.a), ("B", claim.b))
         )
         share = config.agent_steps_of(claim.a) / paper_config.agent_steps_of(claim.a)
+        of_guess = "" if paper_config.paper_gives_budget else " of our guess"
         rows.append(
             f"| {claim.text} (§{config.section}, {config.paper_figure}) | {says} | {ours} | "
-            f"{len(seeds)} | {share:.1%} | {verdict} |"
+            f"{len(seeds)} | {share:.1%}{of_guess} | {verdict} |"
         )
     return "\n".join(rows)
 
@@ -518,18 +528,20 @@ def claims_table(claims: list[dict[str, Any]]) -> str:
 
 
 def wall_time_table(config: ExperimentConfig, store: ResultsStore, seeds: Sequence[int]) -> str:
-    """Markdown: wall time of each step of the pipeline, read from the runs' provenance."""
+    """Markdown: core time of each step of the pipeline, from the runs' provenance: a
+    run's wall time on its core, or its share of a batch's (the batch's wall time over
+    the runs trained in it), so the total counts each core-second once."""
     groups = {
         "expert": [EXPERT],
         "demonstrations": [DEMOS],
         "state models": [model_key(m.name) for m in config.state_models],
         **{f"agents: {v.name}": [run_key(v.name, s) for s in seeds] for v in config.variants},
     }
-    rows = ["| step | runs done | wall time (s, one core each) |", "|---|---|---|"]
+    rows = ["| step | runs done | core time (s) |", "|---|---|---|"]
     total = 0.0
     for title, names in groups.items():
         status = store.status(names)
-        t = sum(r.wall_time_s or 0.0 for r in status)
+        t = sum(r.core_seconds for r in status)
         total += t
         done = sum(r.state == "done" for r in status)
         rows.append(f"| {title} | {done}/{len(names)} | {t:,.0f} |")

@@ -154,9 +154,18 @@ def _pid_alive(tmp: Path) -> bool:
 
 @dataclass(frozen=True)
 class RunStatus:
+    """A step's state, with a finished run's wall time (its provenance's: for a run
+    trained in a batch, the batch's) and how many runs shared that time."""
+
     name: str
     state: str  # "done", "running", "interrupted" (redone on the next run) or "pending"
     wall_time_s: float | None = None
+    batch: int = 1
+
+    @property
+    def core_seconds(self) -> float:
+        """This run's share of the core time it was trained in (0 if not finished)."""
+        return (self.wall_time_s or 0.0) / self.batch
 
 
 class ResultsStore:
@@ -254,7 +263,8 @@ class ResultsStore:
             p = self.path(name)
             if self.is_done(name):
                 prov = json.loads((p / PROVENANCE_FILE).read_text())
-                out.append(RunStatus(name, "done", prov.get("wall_time_s")))
+                batch = int(self.result(name).get("batch", 1))
+                out.append(RunStatus(name, "done", prov.get("wall_time_s"), batch))
             elif tmps := list(p.parent.glob(self._tmp_prefix(name) + "*")):
                 running = any(_pid_alive(t) for t in tmps)
                 out.append(RunStatus(name, "running" if running else "interrupted"))

@@ -106,3 +106,12 @@ def test_seeds_are_a_count_or_a_list():
     for bad in (0, "x", [1, 1], [-1], ",", "3,,", "0"):
         with pytest.raises(RseInputError, match="--seeds"):
             seed_list(bad)
+
+
+def test_only_marios_budget_is_the_papers():
+    """The paper gives a budget only for Mario (footnote 14: 3.0M steps); the other
+    experiments' `paper` budgets are ours, and the pages must say so."""
+    from rse.configs import CONFIGS
+
+    gives = {name: make_config(name, "paper").paper_gives_budget for name in CONFIGS}
+    assert gives == {name: name == "mario" for name in CONFIGS}

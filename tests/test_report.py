@@ -114,6 +114,28 @@ def test_measured_rate_shares_a_batchs_wall_time_among_its_runs(tmp_path):
     assert measured_rate(store, "bc") is None and measured_rate(store, "d") is None
 
 
+def test_wall_time_table_counts_a_batchs_wall_time_once(tmp_path):
+    """The runs trained in one batch of 700 s cost 700 core-seconds in all, not 700
+    each."""
+    import json
+
+    from rse.report import wall_time_table
+    from rse.store import ResultsStore
+
+    config = make_config("mover", "default")
+    store = ResultsStore(tmp_path, "mover", "default", config.hash())
+    batch = [(v.name, 0) for v in config.variants]
+    for name, seed in batch:
+        path = store.path(f"{name}/seed-{seed}")
+        path.mkdir(parents=True)
+        (path / "result.json").write_text(json.dumps({"batch": len(batch)}))
+        (path / "provenance.json").write_text(json.dumps({"wall_time_s": 700.0}))
+    table = wall_time_table(config, store, [0])
+    assert "| **total** | | **700** |" in table
+    assert len(batch) > 1
+    assert f"| agents: {batch[0][0]} | 1/1 | {700 / len(batch):,.0f} |" in table
+
+
 def _store_with_dense(tmp_path, final: list[float], variant: str = "dense"):
     import json
 
@@ -142,7 +164,10 @@ def test_findings_say_whether_the_baseline_learned_by_its_interval(tmp_path, fin
     assert f"{np.mean(final):.2f}" in text
     assert ("the task is learned at this budget" in text) == learned
     assert ("the task is not learned at this budget" in text) == (not learned)
-    assert "100,000 agent steps per curve, 20.0% of the paper's 500,000; 3 seeds" in text
+    assert (
+        "100,000 agent steps per curve, 20.0% of the `paper` profile's (our guess: the paper "
+        "does not give its budget) 500,000; 3 seeds" in text
+    )
 
 
 @pytest.mark.parametrize("control_final, reward_to_blame", [([0.9] * 3, True), ([0.5] * 3, False)])
@@ -182,7 +207,8 @@ def test_findings_flag_a_claim_on_a_reward_that_failed_its_check(tmp_path):
     text = findings(config, store, range(3), [claim], check)
     line = text.strip().splitlines()[-1]
     assert "**reproduced** (final scores, A − B = +0.10 ± 0.05)" in line
-    assert "LSTM (s') (20) paying another policy" in line and "the reward's result" in line
+    assert "LSTM (s') (20) not clearly paying the held-out expert more" in line
+    assert "the reward's result" in line
     ok = findings(
         config, store, range(3), [claim], {"rewards": {"lstm_selected": {"expert_first": True}}}
     )
@@ -199,7 +225,7 @@ def test_scoreboard_rows_test_each_claim_or_count_its_missing_runs(tmp_path):
     config, store = _store_with_dense(tmp_path, [0.6, 0.5, 0.55])
     rows = scoreboard_rows(config, store, range(3)).splitlines()
     assert len(rows) == len(config.claims) == 3
-    assert "pending: 3 of 6 runs" in rows[0] and "pending: 0 of 6 runs" in rows[1]
+    assert "pending: 3 of 6 runs done" in rows[0] and "pending: 0 of 6 runs done" in rows[1]
     for seed in range(3):
         path = store.path(f"lstm_selected/seed-{seed}")
         path.mkdir(parents=True)
@@ -210,8 +236,8 @@ def test_scoreboard_rows_test_each_claim_or_count_its_missing_runs(tmp_path):
         "| LSTM (s') (20) is above dense (18) (§4.2, Fig. 5) | A: the best overall · "
         "B: slower than LSTM |" in rows[2]
     )
-    assert "**reproduced**" in rows[2] and "final" in rows[2] and "| 20.0% |" in rows[2]
-    assert "pending: 3 of 6 runs" in rows[1]  # LSTM (19) still missing
+    assert "**reproduced**" in rows[2] and "final" in rows[2] and "| 20.0% of our guess |" in rows[2]
+    assert "pending: 3 of 6 runs done" in rows[1]  # LSTM (19) still missing
 
 
 def test_figure_captions_say_profile_seeds_and_commits_in_words():
@@ -394,7 +420,8 @@ def test_rerun_commands_are_valid_as_written():
 
 def test_seeds_to_decide_inverts_the_t_interval():
     """With the spread of 5 seeds, the answer's interval is just narrow enough for a
-    verdict and one seed fewer is not; a mean on the claim's boundary is never decided."""
+    verdict and one seed fewer is not, in whichever direction the mean points ("not
+    reproduced" too); a mean on the claim's boundary is never decided."""
     from scipy import stats
 
     from rse.report import seeds_to_decide
@@ -405,19 +432,22 @@ def test_seeds_to_decide_inverts_the_t_interval():
     def width(k):
         return stats.t.ppf(0.975, k - 1) * sd / np.sqrt(k)
 
-    for test, diff, room in (
-        ("above", 0.1, 0.1),
-        ("near", 0.03, NEAR - 0.03),
-        ("at least", -0.05, NEAR - 0.05),
+    for test, diff, expected in (
+        ("above", 0.15, "reproduced"),
+        ("above", -0.2, "contradicted"),
+        ("above", 0.02, "not reproduced"),  # inside ±0.1 long before it clears 0
+        ("near", 0.03, "reproduced"),
+        ("at least", -0.05, "reproduced"),
+        ("at least", -0.3, "contradicted"),
     ):
-        k = seeds_to_decide(test, diff, half, 5)
-        assert width(k) < room <= width(k - 1), test
-        m = diff
-        v = verdict(test, m - width(k), m + width(k))
-        assert v != "inconclusive", (test, v)
-    assert seeds_to_decide("above", 0.0, half, 5) is None
+        k, v = seeds_to_decide(test, diff, half, 5)
+        assert v == expected, (test, diff, v)
+        assert verdict(test, diff - width(k), diff + width(k)) == expected
+        assert verdict(test, diff - width(k - 1), diff + width(k - 1)) == "inconclusive"
     assert seeds_to_decide("near", NEAR, half, 5) is None
-    assert seeds_to_decide("above", 0.1, 0.0, 5) is None
+    assert seeds_to_decide("above", 0.1, 0.0, 5) is None  # no spread to go on
+    with pytest.raises(ValueError, match="unknown claim test"):
+        seeds_to_decide("below", 0.1, half, 5)
 
 
 def test_hide_injected_parameters_collapses_only_papermills_cell(tmp_path):
@@ -492,3 +522,12 @@ def test_findings_say_whether_a_longer_budget_would_lift_the_baseline(tmp_path):
     text = findings(wide, store, range(3), [], None)
     assert "not clearly at or above 0.7" in text
     assert "the seeds' mean line already ends at or above 0.7" in text and "× this" not in text
+    flat = ResultsStore(tmp_path / "flat", "mover", "default", wide.hash())
+    for seed, wobble in enumerate((0.02, -0.03, 0.01)):  # at 0.5 from episode 50 on
+        path = flat.path(f"dense/seed-{seed}")
+        path.mkdir(parents=True)
+        score = [min(0.5, 0.01 * e) + (wobble if e % 20 else -wobble) for e in episode]
+        (path / "result.json").write_text(json.dumps({"episode": episode, "score": score}))
+    text = findings(wide, flat, range(3), [], None)
+    assert "It does not clearly rise over the second half of its budget" in text
+    assert "do not show that a longer budget would lift it" in text and "× this" not in text

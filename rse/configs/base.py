@@ -175,6 +175,9 @@ class ExperimentConfig:
     #: ``learned_level``, it tells a budget too short from a baseline reward that does not
     #: hold the agent at the goal (the mover's eq. 18)
     control: ClassVar[str | None] = None
+    #: the fields that set the agents' budget (:meth:`agent_steps_of`); whether the
+    #: paper gives it is read from their sources (:attr:`paper_gives_budget`)
+    budget_fields: ClassVar[tuple[str, ...]] = ("agent_episodes",)
     #: episodes of each policy in :func:`rse.experiments.ensure_reward_check`
     reward_check_episodes: ClassVar[int] = 20
     #: a transition whose state changes by at most this (max-norm) is "standing still"
@@ -217,6 +220,14 @@ class ExperimentConfig:
         """Environment steps of one training run on the reward ``variant`` (its name):
         :attr:`agent_steps_total`, in a config that gives every reward the same budget."""
         return self.agent_steps_total
+
+    @property
+    def paper_gives_budget(self) -> bool:
+        """Whether the paper states the budget of its curves: no field of
+        :attr:`budget_fields` has a source "not in the paper" (then the `paper`
+        profile's budget is our guess, and a share of it is a share of that guess)."""
+        sources = {f.name: f.metadata.get("source", "") for f in dataclasses.fields(self)}
+        return not any(sources[name].startswith("not in the paper") for name in self.budget_fields)
 
     @property
     def budgets(self) -> dict[str, int]:

@@ -42,6 +42,7 @@ class FlappyConfig(StepBudget, ExperimentConfig):
     bc_learning_rate: float = param(1e-4, "not in the paper")
 
     experiment = "flappy"
+    budget_fields = ("agent_steps",)
     section = "4.3"
     paper_figure = "Fig. 6"
     title = "Flappy Bird from pixels"

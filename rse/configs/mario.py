@@ -63,6 +63,7 @@ class MarioConfig(StepBudget, ExperimentConfig):
     )
 
     experiment = "mario"
+    budget_fields = ("agent_steps", "claim_agent_steps")
     section = "4.4"
     paper_figure = "Fig. 7"
     title = "Super Mario Bros 1-1 from gameplay video"
@@ -110,7 +111,6 @@ class MarioConfig(StepBudget, ExperimentConfig):
         Claim(
             "3D-CNN (28) learns faster than curiosity (26)", "cnn3d", "curiosity", "above", "early"
         ),
-        Claim("3D-CNN (28) is above curiosity (26)", "cnn3d", "curiosity", "above", "final"),
         Claim(
             "3D-CNN (28) is above 3D-CNN naïve (27), which stays at the start",
             "cnn3d",

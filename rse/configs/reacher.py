@@ -138,7 +138,7 @@ class ReacherFixedConfig(ReacherConfig):
             "early",
         ),
         Claim(
-            "Behaviour cloning does at least as well as the dense reward",
+            "Behaviour cloning achieves good performance: at least near the dense reward (6)",
             "bc",
             "dense",
             "at least",
@@ -201,10 +201,10 @@ class ReacherRandomConfig(ReacherConfig):
         ),
         Claim("LSTM (16) is above FM (17), which performs poorly", "lstm", "fm", "above", "final"),
         Claim(
-            "Behaviour cloning does at least as well as the dense reward",
+            "Behaviour cloning is above LSTM (16), the best estimated reward",
             "bc",
-            "dense",
-            "at least",
+            "lstm",
+            "above",
             "final",
         ),
     )
