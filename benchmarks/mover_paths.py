@@ -93,15 +93,17 @@ def main() -> None:
         "",
         f"Commit `{commit}`, profile `default` "
         f"({config.agent_steps_of('dense'):,} agent steps per agent), seed 0 of each "
-        f"reward trained together in {wall:.0f} s; the {len(config.eval_seeds)} evaluation "
-        "episodes of the store's curves. Distances in arena units (the arena is "
-        f"[−{ARENA:g}, {ARENA:g}]², the target counts as reached within 0.05); *along* and "
-        "*across*: the final position relative to the target, on the ray from the obstacle "
+        f"reward trained together in {wall:.0f} s (retrained here, not the store's seed-0 "
+        "runs: another batch rounds differently, so their scores differ); the "
+        f"{len(config.eval_seeds)} evaluation episodes of the store's curves. Distances in "
+        f"arena units (the arena is [−{ARENA:g}, {ARENA:g}]², the target counts as reached "
+        "within 0.05); *along* and *across*: the final position relative to the target, on "
+        "the ray from the obstacle "
         "through the target (along > 0: behind the target, away from the obstacle); "
         "score: the mean distance normalized as the curves are (random policy 0, guide 1).",
         "",
-        "| policy | seed | closest (step) | final | mean | along | across | at the wall "
-        "| eq. 18 return |",
+        "| policy | episode (reset seed) | closest (step) | final | mean | along | across "
+        "| at the wall | eq. 18 return |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for name, per in rows.items():

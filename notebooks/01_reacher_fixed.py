@@ -69,8 +69,8 @@ display(Markdown(page.rerun("paper")))
 #
 # 1. **Action cost.** The paper's $r^{env}$ is `−‖a_t‖` with `a ∈ [-1, 1]²`. With it, moving
 #    at full speed costs about what it gains in distance over DDPG's 100-step horizon
-#    (γ = 0.99), and DDPG on the dense reward barely learns (the ablation curve below,
-#    `dense_paper_cost`, measures it) with the printed form; we use
+#    (γ = 0.99), and DDPG on the dense reward learns far less with the printed form (the
+#    ablation curve below, `dense_paper_cost`, measures how much); we use
 #    $r^{env} = −0.05‖a‖ = −‖d\theta‖$, the norm of the commanded angle change in radians
 #    (`action_cost_weight`; the env takes `action_cost_weight=1.0` for the printed form).
 # 2. **Scale of the profile.** The table after this list gives every field in which
@@ -297,8 +297,8 @@ headline = page.report()
 # 95% interval of its final score is at or above `config.learned_level`), and each
 # claim's verdict by the rule of the reproducibility page. Every run here was trained
 # after the demonstrations recorder was fixed (recorder version 2, in the store's config
-# hash); the verdicts this page gave before were withdrawn with their runs. While the
-# store lacks runs (regeneration is under way), the claims they decide are not listed.
+# hash); the verdicts this page gave before were withdrawn with their runs. A claim
+# whose runs the store lacks (at other seeds or profiles) is not listed.
 
 # %% tags=["hide-input"]
 display(Markdown(page.findings()))

@@ -39,6 +39,7 @@ import numpy as np
 from IPython.display import Markdown, display
 
 from rse import experiments as ex
+from rse.configs import make_config
 from rse.envs.reacher import LINK_LENGTHS, RANDOM_TARGET_RANGE, forward_kinematics
 from rse.pages import Page
 
@@ -138,9 +139,9 @@ page.loss_figure()
 plt.show()
 
 # %% [markdown]
-# What each estimated reward (without $r^{env}$) pays on the demonstrations' transitions, on
-# a uniformly random policy's and on standing still: a reward that teaches the task pays
-# the demonstrations most.
+# What each estimated reward (without $r^{env}$) pays on the expert's held-out episodes
+# (not among the demonstrations), on a uniformly random policy's and on standing still: a
+# reward that teaches the task pays the expert most.
 
 # %% tags=["hide-input"]
 check = ex.ensure_reward_check(config, store, expert)
@@ -187,8 +188,21 @@ headline = page.report()
 # 95% interval of its final score is at or above `config.learned_level`), and each
 # claim's verdict by the rule of the reproducibility page. Every run here was trained
 # after the demonstrations recorder was fixed (recorder version 2, in the store's config
-# hash); the verdicts this page gave before were withdrawn with their runs. While the
-# store lacks runs (regeneration is under way), the claims they decide are not listed.
+# hash); the verdicts this page gave before were withdrawn with their runs. A claim
+# whose runs the store lacks (at other seeds or profiles) is not listed.
 
 # %% tags=["hide-input"]
 display(Markdown(page.findings()))
+dense_final = headline["final_score"][config.baseline]["mean"]
+if dense_final > 1:
+    display(
+        Markdown(
+            f"**The expert is weaker than the baseline.** The dense reward's agents end at "
+            f"{dense_final:.2f} on a scale where our expert (DDPG on the same reward, "
+            f"{config.expert_episodes:,} episodes; the paper's "
+            f"{make_config(config.experiment, 'paper').expert_episodes:,}) is 1. The estimated "
+            "rewards learn from demonstrations of a policy worse than the baseline they are "
+            'compared with, so "near the dense reward" asks more of them here than it '
+            "would with the paper's expert; behaviour cloning copies the same weaker policy."
+        )
+    )

@@ -67,8 +67,8 @@ display(Markdown(page.rerun("paper")))
 #    (`rse.experts.MoverGuide`) that heads for the target, detours around the obstacle on
 #    whichever side it happens to be, and plays imperfectly: a wandering heading and a
 #    speed of its own each episode. Each demonstration ends when the mover reaches the
-#    target (distance < 0.05), as the paper's guide the mover *to* it; the guide does not
-#    pause. (Until 2026-12-15 it paused at random and rested at the target to the
+#    target (distance < 0.05), as the paper's demonstrations guide the mover *to* it; the
+#    guide does not pause. (Until 2026-12-15 it paused at random and rested at the target to the
 #    episode's end, so that about 80% of its states stood still:
 #    `guide_pause_rate` and `demos_end_at_target` keep that as an ablation.)
 #    `python -m rse.recorders mover` lets a person record their own (see the end of this
@@ -169,8 +169,9 @@ page.loss_figure()
 plt.show()
 
 # %% [markdown]
-# How the rewards look on the guide's own transitions (the best an agent can hope to
-# match) and on a random policy's: mean and range per reward.
+# How the rewards look on the guide's held-out episodes (not among the demonstrations:
+# the best an agent can hope to match), on a random policy's and on standing still: mean
+# and 95% bootstrap interval over episodes, per reward.
 
 # %% tags=["hide-input"]
 check = ex.ensure_reward_check(config, store, guide)
@@ -216,7 +217,9 @@ plt.show()
 # `benchmarks/mover_paths.py` trains one agent on eq. 18 and one on the target term
 # alone (`dense_target`, the ablation `Dense (18) without the obstacle term`: maximal at
 # the target only) and follows their evaluation episodes (table after the map: where
-# each comes closest, where it ends, how far behind the target); and the `dense_target`
+# each comes closest, where it ends, how far behind the target; its agents are trained
+# for the table, not the store's seed-0 runs, so their scores are not the forest plot's,
+# see the reproducibility page on batches); and the `dense_target`
 # curves of the store, at the same budget and seeds as dense (the forest plot above, and
 # the **Control** line of the findings below).
 

@@ -95,7 +95,8 @@ display(Markdown(page.rerun("paper")))
 #    error of more than a few pixels.
 # 5. **DQN at the `default` scale.** §6.4's network exactly (SB3's `CnnPolicy`: 8×8/4,
 #    4×4/2, 3×3/1 convolutions of 32/64/64 filters, 512 units, ReLU), the target network
-#    updated every 100 steps as §6.4 says, Adam, ε from 0.1 (Lau) to 10⁻⁴ over the first half. The
+#    updated every 100 steps, our reading of §4.3's "the update frequency of deep network
+#    is 100 steps", Adam, ε from 0.1 (Lau) to 10⁻⁴ over the first half. The
 #    frames per curve (the paper does not say how many; Lau trains for millions), the
 #    replay memory (paper 2M; Lau 50k), batch and update frequency (paper 256; Lau 32
 #    every frame), learning rate (Lau 1e-6) and frames before learning (Lau 100k) of
@@ -198,8 +199,9 @@ page.save(fig, "predicted_positions.png")
 plt.show()
 
 # %% [markdown]
-# What the estimated reward pays on the demonstrations' transitions, on a uniformly
-# random policy's and on never flapping (the bird falls to the ground).
+# What the estimated reward pays on the planner's held-out episodes (not among the
+# demonstrations; the bird always moves, so their "moving phase" is the whole episode),
+# on a uniformly random policy's and on never flapping (the bird falls to the ground).
 
 # %% tags=["hide-input"]
 check = ex.ensure_reward_check(config, store, expert)
@@ -285,8 +287,8 @@ headline = page.report()
 # 95% interval of its final score is at or above `config.learned_level`), and each
 # claim's verdict by the rule of the reproducibility page. Every run here was trained
 # after the demonstrations recorder was fixed (recorder version 2, in the store's config
-# hash); the verdicts this page gave before were withdrawn with their runs. While the
-# store lacks runs (regeneration is under way), the claims they decide are not listed.
+# hash); the verdicts this page gave before were withdrawn with their runs. A claim
+# whose runs the store lacks (at other seeds or profiles) is not listed.
 
 # %% tags=["hide-input"]
 display(Markdown(page.findings()))

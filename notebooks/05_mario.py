@@ -91,10 +91,11 @@ display(Markdown(page.rerun("paper")))
 #    with the agent's left at 6. We measured that choice
 #    (`benchmarks/mario_frame_skip.py`, results in `benchmarks/mario_frame_skip.md`):
 #    trained on frames 36 apart and read on the agent's, the model predicts a jump six
-#    times too large and ranks a random policy's play above the expert's (error 2.08
-#    against 2.72); trained on frames 6 apart it ranks them the other way (1.13 against
-#    1.03). 8 epochs of the 3,858 transitions that spacing gives are as many samples as
-#    the paper's 50 epochs of the 636 at 36. The `paper` profile keeps 36 and 50.
+#    times too large and predicts a random policy's play better than the expert's (the
+#    benchmark's summed error, 42 times the per-pixel ‖e‖ of deviation 4: 2.08 against
+#    2.72); trained on frames 6 apart, the expert's better (1.03 against 1.13). 8 epochs
+#    of the 3,858 transitions that spacing gives are as many samples as the paper's 50
+#    epochs of the 636 at 36. The `paper` profile keeps 36 and 50.
 # 4. **‖e‖ is the per-pixel RMS error**, `‖s_{t+1} − h(s_t)‖₂ / 42`. With ζ = 0.025 the
 #    paper's norm cannot be the plain 2-norm of a 42×42 frame in [0, 1] units (standing
 #    still costs about 0.5 on that scale); per pixel it is about the paper's number.
@@ -131,9 +132,9 @@ display(Markdown(page.rerun("paper")))
 #     results on the reproducibility page): the paper's direct form, at our frame
 #     spacing or at the paper's settings (the paper's frames 36 apart, 50 epochs,
 #     batch 8), predicts the held-out games no better than a random policy's play and
-#     pays them with eq. 28 no more than standing still; the residual form ranks the
-#     held-out games first. So the residual form stays, unlike on the other pages, where
-#     the paper's form won.
+#     pays them with eq. 28 no more than standing still; with the residual form eq. 28
+#     pays the held-out games first (eq. 27 fails the check in either form). So the
+#     residual form stays, unlike on the other pages, where the paper's form won.
 # 12. **The 3D-CNN's reward is computed in bfloat16** (`model_inference_dtype`): its
 #     convolutions take bfloat16 inputs and accumulate in float32 (the weights and their
 #     training stay float32), several times faster on this machine's CPU (AMX), where
@@ -247,10 +248,10 @@ plt.show()
 # %% [markdown]
 # The model's error (per-pixel RMS, the ‖e‖ of eq. 27-28 here) on the held-out game at
 # the model's frame spacing and at the agent's (every 6th frame), on a random policy's
-# play, on standing still at the start (what ζ is), and on running right without
-# jumping; and, for scale, the error of no model at all (the last frame as the
-# prediction) on the held-out game. The thresholded reward pays only transitions with
-# an error below ζ.
+# first steps from the start (`steps` of `play` below), on standing still at the start (what ζ is), and on
+# running right without jumping; and, for scale, the error of no model at all (the last
+# frame as the prediction) on the held-out game. The thresholded reward pays only
+# transitions with an error below ζ.
 
 # %% tags=["hide-input"]
 rng = np.random.default_rng(0)
@@ -308,7 +309,11 @@ display(Markdown("\n".join(rows)))
 # **The reward check**, computed by the pipeline before any agent trains, as on every
 # page: each estimated reward per step on the runner's held-out games (read from their
 # videos at the agent's frame spacing), on their moving phase, on a uniformly random
-# policy and on standing still, mean [95% bootstrap interval] over episodes.
+# policy and on standing still, mean [95% bootstrap interval] over episodes. Its random
+# policy plays whole episodes (up to `episode_steps`), most of them pressed against the
+# first pipe, where the screen barely changes: those transitions are easier to predict
+# than the first steps of the table above, so random play is predicted better here
+# than there.
 
 # %% tags=["hide-input"]
 check = ex.ensure_reward_check(config, store, videos)
@@ -330,7 +335,9 @@ curves = page.train(jobs)
 # it, sharing axes; the estimated reward's seeds thin, every curve's mean and 95%
 # bootstrap band over seeds; dotted: a random policy's and the expert's level. Mario
 # starts at x = 40; the first pipe is at about x = 450; the grey bar is the paper's
-# footnote 14.
+# footnote 14 (the distance reward's x after the paper's 3.0M steps, drawn at the axis'
+# right end: our curves stop far short of the paper's budget). The rewards no claim compares (zero,
+# distance, score) stop at `agent_steps`, the claims' at `claim_agent_steps`.
 
 # %% tags=["hide-input"]
 fig = page.score_figure("Super Mario Bros 1-1 (Fig. 7)", key=config.measure)
@@ -374,13 +381,14 @@ display(Markdown(page.findings()))
 # agents): the 3D-CNN predicts the next frame of a game it has not seen better than
 # copying the last frame, and a game played forward far better than backward (a test
 # checks it). But it predicts standing still at the start better still (that error is
-# ζ), and a random policy's play nearly as well as the expert's. So the naïve reward
-# (27) pays every kind of play about the same and standing still the most, and the
-# thresholded reward (28) pays only the few transitions predicted better than standing
-# still: an agent on it learns from a reward that is zero almost everywhere, as the zero
-# reward's agent does. Whether the naïve reward's agents settled on standing still is
-# in the episode table above (the share of late episodes that never passed
-# `stuck_below`).
+# ζ), a random policy's first steps about as well as the expert's, and its whole
+# episodes (stuck at the first pipe) better. So the naïve reward (27) pays every kind
+# of play about the same, the expert's least and standing still the most (the reward
+# check's "no"), and the thresholded reward (28) pays only the few transitions predicted
+# better than standing still: it ranks the expert first, but an agent on it learns from
+# a reward that is zero almost everywhere, as the zero reward's agent does. Whether the
+# naïve reward's agents settled on standing still is in the episode table above (its
+# "share ≤" column).
 
 # %% [markdown]
 # ## Your own gameplay videos

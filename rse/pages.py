@@ -145,9 +145,14 @@ class Page:
         commands = report.rerun_commands(self.config.experiment, profile, seeds)
         return f"```\n{commands}```\n"
 
-    def loss_figure(self):
-        """Training loss per epoch of every state model."""
-        return report.loss_figure(self.config, self.store)
+    def loss_figure(self) -> None:
+        """Show the training loss per epoch of every state model, with its caption, and
+        save it as ``losses.png``."""
+        from rse.store import model_key
+
+        fig = report.loss_figure(self.config, self.store)
+        self.caption(fig, [model_key(spec.name) for spec in self.config.state_models])
+        self.save(fig, "losses.png")
 
     def reward_check_table(self, check: dict[str, Any]) -> str:
         """Markdown of the stored reward check (``rse.experiments.ensure_reward_check``)."""
@@ -185,7 +190,7 @@ class Page:
         display(
             Markdown(
                 "**Final scores** (mean of the last `final_evaluations` evaluations "
-                "of each seed; mean ± 95% interval over seeds):"
+                "of each seed; mean ± 95% Student-t interval over seeds):"
             )
         )
         display(Markdown(report.score_table(final, measure, self.labels, self.config.measure)))

@@ -158,17 +158,17 @@ def budget_text(config: ExperimentConfig) -> str:
     from rse.configs import make_config
 
     paper = make_config(config.experiment, "paper")
-    theirs_text = (
-        "the paper's"
+    owner, guess = (
+        ("the paper's", "")
         if paper.paper_gives_budget
-        else "the `paper` profile's (our guess: the paper does not give its budget)"
+        else ("the `paper` profile's", " (our guess: the paper does not give its budget)")
     )
     labels = {v.name: v.label for v in config.variants}
     groups: dict[tuple[int, int], list[str]] = {}
     for name, steps in config.budgets.items():
         groups.setdefault((steps, paper.agent_steps_of(name)), []).append(labels[name])
     parts = [
-        f"{steps:,} agent steps per curve, {steps / theirs:.1%} of {theirs_text} {theirs:,}"
+        f"{steps:,} agent steps per curve, {steps / theirs:.1%} of {owner} {theirs:,}{guess}"
         + (f" ({', '.join(names)})" if len(groups) > 1 else "")
         for (steps, theirs), names in sorted(groups.items(), reverse=True)
     ]
@@ -250,8 +250,8 @@ def findings(
         if bad:
             note = (
                 f" The reward check found {', '.join(bad)} not clearly paying the held-out "
-                "expert more than random play and standing still (their intervals overlap "
-                "or are above it): this is the reward's result, not the agent's."
+                f"expert more than random play and {config.still_label} (their intervals "
+                "overlap or are above it): this is the reward's result, not the agent's."
             )
         if c["verdict"] == "inconclusive":
             if c["window"] == "final":
@@ -518,6 +518,8 @@ def score_table(
 
 def claims_table(claims: list[dict[str, Any]]) -> str:
     """Markdown: each claim, its window, A − B with its 95% interval, the verdict."""
+    if not claims:
+        return "*No claim has all its runs in the store yet (the scoreboard rows count them).*"
     rows = ["| claim of the paper | scores | A − B | verdict |", "|---|---|---|---|"]
     for c in claims:
         v = c["verdict"] if c["verdict"] == "reproduced" else f"**{c['verdict']}**"
@@ -652,7 +654,8 @@ def score_figure(
     hand-designed rewards, BC and model-free baselines dashed behind it, sharing axes;
     each seed thin, the mean, a 95% bootstrap band over seeds; dotted lines at the
     random policy's and the expert's level; where the paper's text gives a number for a
-    curve (``rse/paper_reference.toml``) it is drawn as a grey bar at the right edge.
+    curve (``rse/paper_reference.toml``) it is drawn as a grey bar at its step count, or
+    at the axis' right end when that is beyond it.
     Ablations are left out."""
     import matplotlib.pyplot as plt
 
@@ -676,6 +679,7 @@ def score_figure(
     colours = {labels[k]: c for k, c in _colours(config).items()}
     _, says = paper_reference(config)
     levels = reference_levels(config, store, key)
+    edge = max((curves[k][0][-1] for k in shown), default=0)  # the shared x-axis' end
     for ax, main in zip(axes.flat, panels):
         drawn = behind + ([main] if main else [])
         plot_curves(
@@ -689,7 +693,7 @@ def score_figure(
         for name in drawn:
             s = says.get(name)
             if s is not None and s.value_low is not None and s.unit == key:
-                x = curves[name][0][-1]
+                x = edge if s.at_steps is None else min(edge, s.at_steps)
                 ax.errorbar(
                     [x],
                     [(s.value_low + s.value_high) / 2],
@@ -698,7 +702,10 @@ def score_figure(
                     color="0.45",
                     ms=4,
                     capsize=3,
-                    label=f"paper, {s.at_steps:,} steps",
+                    label=(
+                        f"paper, {s.at_steps:,} steps"
+                        + (" (at the axis' end)" if s.at_steps and s.at_steps > edge else "")
+                    ),
                 )
         ax.set_title(labels[main] if main else "no estimated reward finished yet", fontsize=9)
     xlabel = "training episode" if config.curve_x == "episode" else "agent steps"
@@ -865,7 +872,7 @@ def stored_reward_check_table(config: ExperimentConfig, check: dict[str, Any]) -
     n = {k: len(v) for k, v in seeds.items()}
     rows = [
         f"| reward | held-out expert ({n['expert']} episodes) | its moving phase | "
-        f"random policy ({n['random']}) | standing still ({n['still']}) | expert first? |",
+        f"random policy ({n['random']}) | {config.still_label} ({n['still']}) | expert first? |",
         "|---|---|---|---|---|---|",
     ]
     for v in config.variants:
@@ -894,7 +901,9 @@ def episode_table(config: ExperimentConfig, store: ResultsStore, seeds: Sequence
     ]
     for v in config.variants:
         names = [run_key(v.name, s) for s in seeds]
-        if not all(store.is_done(n) for n in names):
+        done = sum(map(store.is_done, names))
+        if done < len(names):
+            rows.append(f"| {v.label} | pending: {done} of {len(names)} runs done | | | |")
             continue
         values, lengths = [], []
         for r in map(store.result, names):

@@ -165,8 +165,8 @@ def test_findings_say_whether_the_baseline_learned_by_its_interval(tmp_path, fin
     assert ("the task is learned at this budget" in text) == learned
     assert ("the task is not learned at this budget" in text) == (not learned)
     assert (
-        "100,000 agent steps per curve, 20.0% of the `paper` profile's (our guess: the paper "
-        "does not give its budget) 500,000; 3 seeds" in text
+        "100,000 agent steps per curve, 20.0% of the `paper` profile's 500,000 (our guess: "
+        "the paper does not give its budget); 3 seeds" in text
     )
 
 
@@ -236,7 +236,9 @@ def test_scoreboard_rows_test_each_claim_or_count_its_missing_runs(tmp_path):
         "| LSTM (s') (20) is above dense (18) (§4.2, Fig. 5) | A: the best overall · "
         "B: slower than LSTM |" in rows[2]
     )
-    assert "**reproduced**" in rows[2] and "final" in rows[2] and "| 20.0% of our guess |" in rows[2]
+    assert (
+        "**reproduced**" in rows[2] and "final" in rows[2] and "| 20.0% of our guess |" in rows[2]
+    )
     assert "pending: 3 of 6 runs done" in rows[1]  # LSTM (19) still missing
 
 
@@ -531,3 +533,24 @@ def test_findings_say_whether_a_longer_budget_would_lift_the_baseline(tmp_path):
     text = findings(wide, flat, range(3), [], None)
     assert "It does not clearly rise over the second half of its budget" in text
     assert "do not show that a longer budget would lift it" in text and "× this" not in text
+
+
+def test_tables_of_a_store_with_missing_runs_say_what_is_pending(tmp_path):
+    """Mario with only two of five curiosity seeds: the episode table has a pending row
+    for each reward, with its count, and a page with no tested claim says so."""
+    import json
+
+    from rse.report import claims_table, episode_table
+    from rse.store import ResultsStore
+
+    config = make_config("mario", "default")
+    store = ResultsStore(tmp_path, "mario", "default", config.hash())
+    for seed in range(2):
+        path = store.path(f"curiosity/seed-{seed}")
+        path.mkdir(parents=True)
+        (path / "result.json").write_text(json.dumps({}))
+    rows = episode_table(config, store, range(5)).splitlines()[2:]
+    assert len(rows) == len(config.variants)
+    assert "| Curiosity (26) | pending: 2 of 5 runs done |" in "\n".join(rows)
+    assert "pending: 0 of 5 runs done" in rows[0]
+    assert claims_table([]).startswith("*No claim has all its runs")

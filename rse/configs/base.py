@@ -180,6 +180,8 @@ class ExperimentConfig:
     budget_fields: ClassVar[tuple[str, ...]] = ("agent_episodes",)
     #: episodes of each policy in :func:`rse.experiments.ensure_reward_check`
     reward_check_episodes: ClassVar[int] = 20
+    #: what action 0, the reward check's "standing still" policy, does in this task
+    still_label: ClassVar[str] = "standing still"
     #: a transition whose state changes by at most this (max-norm) is "standing still"
     #: in the reward check's moving phase (:func:`rse.experiments.per_episode_reward`)
     still_below: ClassVar[float] = 1e-3

@@ -43,6 +43,7 @@ class FlappyConfig(StepBudget, ExperimentConfig):
 
     experiment = "flappy"
     budget_fields = ("agent_steps",)
+    still_label = "never flapping"
     section = "4.3"
     paper_figure = "Fig. 6"
     title = "Flappy Bird from pixels"

@@ -25,7 +25,7 @@ class ReacherConfig(DDPGExperimentConfig):
     env_id: str = param("rse/ReacherFixed-v0", "§4.1.1")
     episode_steps: int = param(500, "§4.1.1: 500 steps per episode")
     action_cost_weight: float = param(
-        0.05, "§4.1.1 writes $r^{env}$ = −‖a‖ (w = 1); with it DDPG learns nothing (deviation 1)"
+        0.05, "§4.1.1 writes $r^{env}$ = −‖a‖ (w = 1); with it DDPG learns far less (deviation 1)"
     )
     expert_episodes: int = param(
         1000, "§4.1.1: expert trained with the dense reward for 1k episodes"
