@@ -275,15 +275,18 @@ def _x_unit(config: ExperimentConfig) -> str:
     return "episodes" if config.curve_x == "episode" else "agent steps"
 
 
+#: how the late trends' "±" figures were computed, as the findings say it
+_LATE_HOW = "its change over that half: each seed's least-squares line, 95% interval over seeds"
+
+
 def _budget_sentence(config: ExperimentConfig, x: np.ndarray, y: np.ndarray) -> str:
     """What a longer budget would do to the baseline, from its late trend."""
     slope, half = late_trend(x, y)
     moved = f"{slope * x[-1] / 2:+.2f} ± {half * x[-1] / 2:.2f}"
-    how = "its change over that half: each seed's least-squares line, 95% interval over seeds"
     trend, reach = budget_to_level(x, y, config.learned_level)
     if trend == "rising" and reach <= x[-1]:
         return (
-            f"It still rises over the second half of its budget ({moved}, {how}), and the "
+            f"It still rises over the second half of its budget ({moved}, {_LATE_HOW}), and the "
             f"seeds' mean line already ends at "
             f"or above {config.learned_level:g}: what falls short is the lower end of the "
             "interval, the spread of the seeds' final scores, which a longer budget (the "
@@ -291,18 +294,18 @@ def _budget_sentence(config: ExperimentConfig, x: np.ndarray, y: np.ndarray) -> 
         )
     if trend == "rising":
         return (
-            f"It still rises over the second half of its budget ({moved}, {how}); at that "
+            f"It still rises over the second half of its budget ({moved}, {_LATE_HOW}); at that "
             f"rate it would reach "
             f"{config.learned_level:g} at about {reach:,.0f} {_x_unit(config)} "
             f"({reach / x[-1]:.1f}× this budget)."
         )
     if trend == "falling":
         return (
-            f"It falls over the second half of its budget ({moved}, {how}): a longer "
+            f"It falls over the second half of its budget ({moved}, {_LATE_HOW}): a longer "
             "budget alone would not lift it."
         )
     return (
-        f"It does not clearly rise over the second half of its budget ({moved}, {how}): "
+        f"It does not clearly rise over the second half of its budget ({moved}, {_LATE_HOW}): "
         "these curves do not show that a longer budget would lift it."
     )
 
@@ -316,14 +319,13 @@ def _difference_trend_sentence(
         return ""
     slope, half = late_trend(xa, ya - yb)
     moved = f"{slope * xa[-1] / 2:+.2f} ± {half * xa[-1] / 2:.2f}"
-    how = "its change over that half: each seed's least-squares line, 95% interval over seeds"
     if abs(slope) > half:
         return (
-            f" Over the second half of the budget A − B still moved ({moved}, {how}): a "
+            f" Over the second half of the budget A − B still moved ({moved}, {_LATE_HOW}): a "
             "longer budget could decide it."
         )
     return (
-        f" Over the second half of the budget A − B did not clearly move ({moved}, {how}): "
+        f" Over the second half of the budget A − B did not clearly move ({moved}, {_LATE_HOW}): "
         "these curves do not show that a longer budget would decide it."
     )
 
