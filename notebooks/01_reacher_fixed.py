@@ -178,7 +178,6 @@ models = {
     spec.name: ex.ensure_state_model(config, store, spec, demos) for spec in config.state_models
 }
 page.loss_figure()
-plt.show()
 
 # %% [markdown]
 # **Fig. 3**: reward per end-effector position, averaged over `map_states` states with

@@ -136,7 +136,6 @@ plt.show()
 # %% tags=["hide-input"]
 models = {s.name: ex.ensure_state_model(config, store, s, demos) for s in config.state_models}
 page.loss_figure()
-plt.show()
 
 # %% [markdown]
 # What each estimated reward (without $r^{env}$) pays on the expert's held-out episodes
@@ -193,8 +192,8 @@ headline = page.report()
 
 # %% tags=["hide-input"]
 display(Markdown(page.findings()))
-dense_final = headline["final_score"][config.baseline]["mean"]
-if dense_final > 1:
+dense_final = headline["final_score"].get(config.baseline, {}).get("mean", 0.0)
+if dense_final > 1:  # (0.0 while the store lacks the baseline's runs)
     display(
         Markdown(
             f"**The expert is weaker than the baseline.** The dense reward's agents end at "

@@ -166,7 +166,6 @@ plt.show()
 # %% tags=["hide-input"]
 models = {s.name: ex.ensure_state_model(config, store, s, demos) for s in config.state_models}
 page.loss_figure()
-plt.show()
 
 # %% [markdown]
 # How the rewards look on the guide's held-out episodes (not among the demonstrations:

@@ -168,7 +168,6 @@ print(
 models = {s.name: ex.ensure_state_model(config, store, s, demos) for s in config.state_models}
 model = models["lstm"]
 page.loss_figure()
-plt.show()
 
 # %% [markdown]
 # Predicted against true next height of the bird on an episode the model has not seen

@@ -92,7 +92,7 @@ display(Markdown(page.rerun("paper")))
 #    (`benchmarks/mario_frame_skip.py`, results in `benchmarks/mario_frame_skip.md`):
 #    trained on frames 36 apart and read on the agent's, the model predicts a jump six
 #    times too large and predicts a random policy's play better than the expert's (the
-#    benchmark's summed error, 42 times the per-pixel ‖e‖ of deviation 4: 2.08 against
+#    benchmark's 2-norm over the frame, 42 times the per-pixel ‖e‖ of deviation 4: 2.08 against
 #    2.72); trained on frames 6 apart, the expert's better (1.03 against 1.13). 8 epochs
 #    of the 3,858 transitions that spacing gives are as many samples as the paper's 50
 #    epochs of the 636 at 36. The `paper` profile keeps 36 and 50.
@@ -142,6 +142,13 @@ display(Markdown(page.rerun("paper")))
 #     the reward check's transitions (`benchmarks/reward_precision_mario.py`, its table
 #     on the reproducibility page): ζ and the mean errors agree to the precision the
 #     check reports, and eq. 28 pays the same held-out expert transitions.
+# 13. **Two claims.** §4.4 says the 3D-CNN (28) "learns relatively faster as compared to
+#     the curiosity-based agent" (tested on the first third of training, the `early`
+#     window) and that the naïve reward (27) "converged to a solution of remaining
+#     fixed at the initial state". It does not compare their final distances, so neither
+#     does this page (an earlier version of this book also tested 3D-CNN above curiosity
+#     on final scores; §2's "advantage over it in terms of the learned behaviors" names
+#     no measure).
 
 # %% [markdown]
 # **Scale of this profile**: every field where it departs from the `paper` profile.
@@ -218,7 +225,6 @@ model = models["cnn3d"]
 zeta = store.result(model_key("cnn3d"))["zeta"]
 print(f"ζ calibrated on standing still: {zeta:.4f} (the paper's: 0.025)")
 page.loss_figure()
-plt.show()
 
 # %% [markdown]
 # Predicted against true next frames on a game the model has not seen: the runner's
@@ -248,10 +254,10 @@ plt.show()
 # %% [markdown]
 # The model's error (per-pixel RMS, the ‖e‖ of eq. 27-28 here) on the held-out game at
 # the model's frame spacing and at the agent's (every 6th frame), on a random policy's
-# first steps from the start (`steps` of `play` below), on standing still at the start (what ζ is), and on
-# running right without jumping; and, for scale, the error of no model at all (the last
-# frame as the prediction) on the held-out game. The thresholded reward pays only
-# transitions with an error below ζ.
+# first steps from the start (`steps` of `play` below), on standing still at the start
+# (what ζ is), and on running right without jumping; and, for scale, the error of no
+# model at all (the last frame as the prediction) on the held-out game. The thresholded
+# reward pays only transitions with an error below ζ.
 
 # %% tags=["hide-input"]
 rng = np.random.default_rng(0)

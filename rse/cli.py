@@ -153,6 +153,8 @@ def _cmd_status(args: argparse.Namespace) -> None:
         print(f"{store.dir}")
         for r in rows:
             t = f"  {r.wall_time_s:8.1f} s" if r.wall_time_s is not None else ""
+            if r.batch > 1:
+                t += f" (a batch of {r.batch})"
             print(f"  {r.state:12s} {r.name}{t}")
         done = sum(r.state == "done" for r in rows)
         print(f"  {done}/{len(rows)} done")

@@ -177,7 +177,8 @@ class Page:
         return report.episode_table(self.config, self.store, self.seeds)
 
     def report(self) -> dict[str, Any]:
-        """Show the final scores, the claims and the wall times; write ``headline.json``."""
+        """Show the final scores, the claims and the wall times (a batch's shared among its
+        runs); write ``headline.json``."""
         from IPython.display import Markdown, display
 
         curves = self.curves()
@@ -206,7 +207,7 @@ class Page:
         display(Markdown(report.claims_table(headline["claims"])))
         display(
             Markdown(
-                "**Core time** of every step, from the runs' provenance "
+                "**Wall time** of every step, from the runs' provenance "
                 "(runs trained in one batch share its wall time):"
             )
         )

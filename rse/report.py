@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from rse.configs import ExperimentConfig, RewardVariant
+from rse.configs import Claim, ExperimentConfig, RewardVariant
 from rse.store import DEMOS, EXPERT, ResultsStore, model_key, run_key
 
 #: Two normalized scores within this of each other count as "near" in the claim checks.
@@ -161,7 +161,7 @@ def budget_text(config: ExperimentConfig) -> str:
     owner, guess = (
         ("the paper's", "")
         if paper.paper_gives_budget
-        else ("the `paper` profile's", " (our guess: the paper does not give its budget)")
+        else ("the `paper` profile's", " (our guess: the paper's text does not give it)")
     )
     labels = {v.name: v.label for v in config.variants}
     groups: dict[tuple[int, int], list[str]] = {}
@@ -257,18 +257,33 @@ def findings(
             if c["window"] == "final":
                 note += _difference_trend_sentence(scores, c["a"], c["b"])
             decided = seeds_to_decide(c["test"], c["difference"], c["interval"], len(seeds))
-            note += (
-                f" At the spread of these seeds, about {decided[0]} seeds would decide it "
-                f"(as {decided[1]}), were the mean difference to stay where it is."
-                if decided is not None
-                else " The mean difference sits at the claim's boundary: more seeds at "
-                "this spread would not decide it."
-            )
+            if len(seeds) < 2 or c["interval"] <= 0:
+                note += " Without a spread over seeds, the seeds that would decide it are unknown."
+            elif decided is None:
+                note += (
+                    " The mean difference sits at the claim's boundary: more seeds at this "
+                    "spread would not decide it."
+                )
+            else:
+                note += (
+                    f" At the spread of these seeds, about {decided[0]} seeds would decide it "
+                    f"(as {decided[1]}), were the mean difference to stay where it is."
+                )
         lines.append(
             f"- {c['claim']}: **{c['verdict']}** ({c['window']} scores, A − B = "
             f"{c['difference']:+.2f} ± {c['interval']:.2f}).{note}"
         )
+    tested = {c["claim"] for c in claims}
+    for claim in config.claims:
+        if claim.text not in tested:
+            lines.append(f"- {claim.text}: pending ({_runs_done(claim, store, seeds)}).")
     return "\n".join(lines) + "\n"
+
+
+def _runs_done(claim: Claim, store: ResultsStore, seeds: Sequence[int]) -> str:
+    """How many of the runs a claim compares (both rewards, every seed) are stored."""
+    names = [run_key(v, s) for v in (claim.a, claim.b) for s in seeds]
+    return f"{sum(map(store.is_done, names))} of {len(names)} runs done"
 
 
 def _x_unit(config: ExperimentConfig) -> str:
@@ -401,7 +416,7 @@ def seeds_to_decide(
 
 SCOREBOARD_HEADER = (
     "| the paper's claim (§, figure) | the paper's text on A and B | ours: A − B (95% interval) "
-    "| seeds | budget (share of the paper's) | verdict |\n|---|---|---|---|---|---|"
+    "| seeds | budget (share of the `paper` profile's) | verdict |\n|---|---|---|---|---|---|"
 )
 
 
@@ -418,9 +433,7 @@ def scoreboard_rows(config: ExperimentConfig, store: ResultsStore, seeds: Sequen
     for claim in config.claims:
         c = tested.get(claim.text)
         if c is None:
-            names = [run_key(v, s) for v in (claim.a, claim.b) for s in seeds]
-            done = sum(store.is_done(n) for n in names)
-            ours, verdict = f"pending: {done} of {len(names)} runs done", "—"
+            ours, verdict = f"pending: {_runs_done(claim, store, seeds)}", "—"
         else:
             low, high = c["difference"] - c["interval"], c["difference"] + c["interval"]
             ours = f"{c['difference']:+.2f} ({low:+.2f}, {high:+.2f}), {c['window']}"
@@ -532,16 +545,20 @@ def claims_table(claims: list[dict[str, Any]]) -> str:
 
 
 def wall_time_table(config: ExperimentConfig, store: ResultsStore, seeds: Sequence[int]) -> str:
-    """Markdown: core time of each step of the pipeline, from the runs' provenance: a
-    run's wall time on its core, or its share of a batch's (the batch's wall time over
-    the runs trained in it), so the total counts each core-second once."""
+    """Markdown: wall time of each step of the pipeline, from the runs' provenance: a
+    run's own, or its share of its batch's (the batch's wall time over the runs trained
+    in it), so the total counts each second of a batch once. (A run's process may use
+    more than one core: Mario's environments step in subprocesses.)"""
     groups = {
         "expert": [EXPERT],
         "demonstrations": [DEMOS],
         "state models": [model_key(m.name) for m in config.state_models],
         **{f"agents: {v.name}": [run_key(v.name, s) for s in seeds] for v in config.variants},
     }
-    rows = ["| step | runs done | core time (s) |", "|---|---|---|"]
+    rows = [
+        "| step | runs done | wall time (s; a batch's shared among its runs) |",
+        "|---|---|---|",
+    ]
     total = 0.0
     for title, names in groups.items():
         status = store.status(names)
@@ -695,7 +712,8 @@ def score_figure(
         for name in drawn:
             s = says.get(name)
             if s is not None and s.value_low is not None and s.unit == key:
-                x = edge if s.at_steps is None else min(edge, s.at_steps)
+                at = s.at_steps if config.curve_x == "timesteps" else None  # else episodes
+                x = edge if at is None else min(edge, at)
                 ax.errorbar(
                     [x],
                     [(s.value_low + s.value_high) / 2],
@@ -705,8 +723,9 @@ def score_figure(
                     ms=4,
                     capsize=3,
                     label=(
-                        f"paper, {s.at_steps:,} steps"
-                        + (" (at the axis' end)" if s.at_steps and s.at_steps > edge else "")
+                        "paper"
+                        + (f", {s.at_steps:,} steps" if s.at_steps is not None else "")
+                        + (" (at the axis' end)" if x == edge and at != edge else "")
                     ),
                 )
         ax.set_title(labels[main] if main else "no estimated reward finished yet", fontsize=9)

@@ -24,12 +24,15 @@ PNG = b"\x89PNG\r\n\x1a\n"
 
 def _discover() -> tuple[dict[str, str], dict[str, list[str]]]:
     """Every page ``notebooks/NN_*.py``: the experiment it opens (``Page.open("…")``) and
-    the figures it saves (``page.save(fig, "….png")``), read from its source."""
+    the figures it saves (``page.save(fig, "….png")``, and ``page.loss_figure()``'s),
+    read from its source."""
     experiments, figures = {}, {}
     for path, experiment in page_notebooks(ROOT / "notebooks").items():
         text = path.read_text()
         experiments[path.stem] = experiment
         figures[path.stem] = re.findall(r'page\.save\(\s*\w+,\s*"([^"]+\.png)"\s*\)', text)
+        if "page.loss_figure()" in text:  # it saves its figure itself
+            figures[path.stem].append("losses.png")
     return experiments, figures
 
 

@@ -115,8 +115,7 @@ def test_measured_rate_shares_a_batchs_wall_time_among_its_runs(tmp_path):
 
 
 def test_wall_time_table_counts_a_batchs_wall_time_once(tmp_path):
-    """The runs trained in one batch of 700 s cost 700 core-seconds in all, not 700
-    each."""
+    """The runs trained in one batch of 700 s cost 700 s in all, not 700 each."""
     import json
 
     from rse.report import wall_time_table
@@ -166,7 +165,7 @@ def test_findings_say_whether_the_baseline_learned_by_its_interval(tmp_path, fin
     assert ("the task is not learned at this budget" in text) == (not learned)
     assert (
         "100,000 agent steps per curve, 20.0% of the `paper` profile's 500,000 (our guess: "
-        "the paper does not give its budget); 3 seeds" in text
+        "the paper's text does not give it); 3 seeds" in text
     )
 
 
@@ -205,7 +204,7 @@ def test_findings_flag_a_claim_on_a_reward_that_failed_its_check(tmp_path):
     }
     check = {"rewards": {"lstm_selected": {"expert_first": False}, "lstm": {"expert_first": True}}}
     text = findings(config, store, range(3), [claim], check)
-    line = text.strip().splitlines()[-1]
+    (line,) = [x for x in text.splitlines() if x.startswith(f"- {claim['claim']}:")]
     assert "**reproduced** (final scores, A − B = +0.10 ± 0.05)" in line
     assert "LSTM (s') (20) not clearly paying the held-out expert more" in line
     assert "the reward's result" in line
@@ -533,6 +532,15 @@ def test_findings_say_whether_a_longer_budget_would_lift_the_baseline(tmp_path):
     text = findings(wide, flat, range(3), [], None)
     assert "It does not clearly rise over the second half of its budget" in text
     assert "do not show that a longer budget would lift it" in text and "× this" not in text
+    falling = ResultsStore(tmp_path / "falling", "mover", "default", wide.hash())
+    for seed in range(3):
+        path = falling.path(f"dense/seed-{seed}")
+        path.mkdir(parents=True)
+        score = [0.6 - 0.003 * e + 0.01 * seed for e in episode]
+        (path / "result.json").write_text(json.dumps({"episode": episode, "score": score}))
+    text = findings(wide, falling, range(3), [], None)
+    assert "It falls over the second half of its budget (-0.15 ± 0.00" in text
+    assert "a longer budget alone would not lift it" in text
 
 
 def test_tables_of_a_store_with_missing_runs_say_what_is_pending(tmp_path):
@@ -540,7 +548,7 @@ def test_tables_of_a_store_with_missing_runs_say_what_is_pending(tmp_path):
     for each reward, with its count, and a page with no tested claim says so."""
     import json
 
-    from rse.report import claims_table, episode_table
+    from rse.report import claims_table, episode_table, findings
     from rse.store import ResultsStore
 
     config = make_config("mario", "default")
@@ -554,3 +562,6 @@ def test_tables_of_a_store_with_missing_runs_say_what_is_pending(tmp_path):
     assert "| Curiosity (26) | pending: 2 of 5 runs done |" in "\n".join(rows)
     assert "pending: 0 of 5 runs done" in rows[0]
     assert claims_table([]).startswith("*No claim has all its runs")
+    text = findings(config, store, range(5), [], None)
+    assert "- 3D-CNN (28) learns faster than curiosity (26): pending (2 of 10 runs done)." in text
+    assert "naïve (27), which stays at the start: pending (0 of 10 runs done)." in text

@@ -177,7 +177,7 @@ class ExperimentConfig:
     control: ClassVar[str | None] = None
     #: the fields that set the agents' budget (:meth:`agent_steps_of`); whether the
     #: paper gives it is read from their sources (:attr:`paper_gives_budget`)
-    budget_fields: ClassVar[tuple[str, ...]] = ("agent_episodes",)
+    budget_fields: ClassVar[tuple[str, ...]] = ()
     #: episodes of each policy in :func:`rse.experiments.ensure_reward_check`
     reward_check_episodes: ClassVar[int] = 20
     #: what action 0, the reward check's "standing still" policy, does in this task
@@ -229,6 +229,11 @@ class ExperimentConfig:
         :attr:`budget_fields` has a source "not in the paper" (then the `paper`
         profile's budget is our guess, and a share of it is a share of that guess)."""
         sources = {f.name: f.metadata.get("source", "") for f in dataclasses.fields(self)}
+        if not self.budget_fields or not set(self.budget_fields) <= set(sources):
+            raise ValueError(
+                f"{type(self).__name__}.budget_fields = {self.budget_fields!r}: name the "
+                "config fields that set the agents' budget"
+            )
         return not any(sources[name].startswith("not in the paper") for name in self.budget_fields)
 
     @property
@@ -289,6 +294,8 @@ class DDPGExperimentConfig(ExperimentConfig):
     """Experiments with a continuous action, learnt by DDPG (§4.1, §4.2), counted in
     episodes."""
 
+    budget_fields = ("agent_episodes",)
+
     ddpg: DDPGSettings = param(DDPGSettings(), "§6.1 (see DDPGSettings)")
     learner: str = param(  # type: ignore[misc]
         "batched",
@@ -321,6 +328,7 @@ class StepBudget:
 
     agent_steps: int
     eval_every_steps: int
+    budget_fields: ClassVar[tuple[str, ...]] = ("agent_steps",)
 
     @property
     def agent_steps_total(self) -> int:

@@ -42,7 +42,6 @@ class FlappyConfig(StepBudget, ExperimentConfig):
     bc_learning_rate: float = param(1e-4, "not in the paper")
 
     experiment = "flappy"
-    budget_fields = ("agent_steps",)
     still_label = "never flapping"
     section = "4.3"
     paper_figure = "Fig. 6"

@@ -138,7 +138,7 @@ class ReacherFixedConfig(ReacherConfig):
             "early",
         ),
         Claim(
-            "Behaviour cloning achieves good performance: at least near the dense reward (6)",
+            "Behaviour cloning achieves good performance (read: at least near dense (6))",
             "bc",
             "dense",
             "at least",
@@ -201,7 +201,7 @@ class ReacherRandomConfig(ReacherConfig):
         ),
         Claim("LSTM (16) is above FM (17), which performs poorly", "lstm", "fm", "above", "final"),
         Claim(
-            "Behaviour cloning is above LSTM (16), the best estimated reward",
+            "Behaviour cloning is above LSTM (16), the paper's best estimated reward",
             "bc",
             "lstm",
             "above",
