@@ -562,7 +562,7 @@ def wall_time_table(config: ExperimentConfig, store: ResultsStore, seeds: Sequen
     total = 0.0
     for title, names in groups.items():
         status = store.status(names)
-        t = sum(r.core_seconds for r in status)
+        t = sum(r.wall_share_s for r in status)
         total += t
         done = sum(r.state == "done" for r in status)
         rows.append(f"| {title} | {done}/{len(names)} | {t:,.0f} |")

@@ -163,8 +163,9 @@ class RunStatus:
     batch: int = 1
 
     @property
-    def core_seconds(self) -> float:
-        """This run's share of the core time it was trained in (0 if not finished)."""
+    def wall_share_s(self) -> float:
+        """This run's share of the wall time it was trained in: its own, or its batch's
+        over the runs in the batch (0 if not finished)."""
         return (self.wall_time_s or 0.0) / self.batch
 
 
