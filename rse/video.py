@@ -7,6 +7,7 @@ Video goes through PyAV (FFmpeg's libraries; installed by ``environment-mario.lo
 from __future__ import annotations
 
 import os
+import tempfile
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 
@@ -18,12 +19,16 @@ from rse.errors import RseInputError
 
 def write_video(frames: Iterable[np.ndarray], path: str | os.PathLike, fps: int = 60) -> int:
     """Encode RGB frames ``(H, W, 3)`` uint8 as H.264 in an mp4, atomically (a
-    temporary file renamed into place). Returns the number of frames written."""
+    temporary file of its own renamed into place, so writers of the same path, in one
+    process or several, never share a temporary file). Returns the number of frames
+    written."""
     import av
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.mp4")
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp.mp4")
+    os.close(fd)
+    tmp = Path(name)
     n = 0
     try:
         with av.open(str(tmp), mode="w") as container:

@@ -28,6 +28,24 @@ def test_write_then_read_round_trip(tmp_path):
     assert not list(tmp_path.glob(".*tmp*"))  # nothing half-written left
 
 
+def test_two_writers_of_one_path_do_not_share_a_temporary_file(tmp_path):
+    """Two runs started together on a fresh clone both re-record the expert's videos;
+    one writer finishing inside the other must leave both whole (a shared temporary
+    name made the outer writer's rename fail)."""
+    path = tmp_path / "v.mp4"
+
+    def frames_with_a_second_writer():
+        frames = _frames(24) * 4
+        yield from frames[:-1]
+        assert list(tmp_path.glob(".*tmp*"))  # the first writer's file is on disk
+        assert write_video(_frames(12), path) == 12  # the second writer, done mid-way
+        yield frames[-1]
+
+    assert write_video(frames_with_a_second_writer(), path) == 96
+    assert len(list(read_video(path))) == 96  # the last rename wins, whole
+    assert not list(tmp_path.glob(".*tmp*"))
+
+
 def test_demos_from_video_subsample_and_stack(tmp_path):
     write_video(_frames(24), tmp_path / "v.mp4")
     demos = demos_from_videos([tmp_path / "v.mp4"], frame_skip=6)
