@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
 import os
 import shutil
 import warnings
@@ -30,7 +31,19 @@ from rse.evaluation import EpisodeCurveCallback, EvalCurveCallback, evaluate, sb
 from rse.models import StateModel, fit_state_model, load_state_model
 from rse.rewards import EstimatedReward, VecEstimatedReward, normalized_score
 from rse.stats import bootstrap_mean
-from rse.store import DEMOS, DEMOS_FILE, EXPERT, REWARD_CHECK, ResultsStore, model_key, run_key
+from rse.store import (
+    DEMOS,
+    DEMOS_FILE,
+    EXPERT,
+    RE_RECORDED_FILE,
+    REWARD_CHECK,
+    ResultsStore,
+    cpu_description,
+    model_key,
+    provenance,
+    run_key,
+    write_json,
+)
 
 DEFAULT_RESULTS = Path(__file__).resolve().parent.parent / "data" / "results"
 
@@ -260,35 +273,24 @@ def rollout(
 def ensure_demos(
     config: ExperimentConfig, store: ResultsStore, expert, progress: bool = True
 ) -> Demos:
-    """τ^2k: the expert's ``demo_episodes`` episodes. The ``.npz`` is not committed (it is
-    regenerated from the committed expert); its checksum is, and a regeneration that does
-    not match it is an error."""
+    """τ^2k: the expert's ``demo_episodes`` episodes. The ``.npz`` is committed with its
+    checksum; a missing one is regenerated from the committed expert, and a file (read
+    or regenerated) whose checksum is neither the recorded one nor that of a documented
+    re-recording (:func:`re_record_demos`) is an error."""
     name = DEMOS
-    if config.expert_kind == "video":  # the expert is a list of gameplay videos
-
-        def generate() -> Demos:
-            from rse.video import demos_from_videos
-
-            return demos_from_videos(expert, frame_skip=config.video_frame_skip)
-    else:
-        seeds = range(config.demo_seed, config.demo_seed + config.demo_episodes)
-
-        def generate() -> Demos:
-            return rollout(config, expert, seeds, progress=progress)
-
     path = store.demos_path
     if store.is_done(name):
-        recorded = store.result(name)["checksum"]
+        accepted = _accepted_checksums(store)
         if path.is_file():
             demos = Demos.load(path, state_shape=state_shape(config))
-            _check_recorded(demos, recorded, path)
+            _check_recorded(demos, accepted, path, store)
         else:  # regenerate; keep the file only if it matches (or is accepted)
-            demos = generate()
-            _check_recorded(demos, recorded, path)
+            demos = _generate_demos(config, expert, progress)
+            _check_recorded(demos, accepted, path, store)
             demos.save(path)
         return demos
     with store.writing(name) as tmp:
-        demos = generate()
+        demos = _generate_demos(config, expert, progress)
         demos.save(tmp / DEMOS_FILE)
         store.finish(
             tmp,
@@ -301,14 +303,33 @@ def ensure_demos(
     return Demos.load(store.demos_path, state_shape=state_shape(config))
 
 
-def _check_recorded(demos: Demos, recorded: str, path: Path) -> None:
-    """A regenerated (or replaced) demonstrations file must match the recorded sha256."""
-    if demos.checksum() == recorded:
+def _generate_demos(config: ExperimentConfig, expert, progress: bool) -> Demos:
+    if config.expert_kind == "video":  # the expert is a list of gameplay videos
+        from rse.video import demos_from_videos
+
+        return demos_from_videos(expert, frame_skip=config.video_frame_skip)
+    seeds = range(config.demo_seed, config.demo_seed + config.demo_episodes)
+    return rollout(config, expert, seeds, progress=progress)
+
+
+def _accepted_checksums(store: ResultsStore) -> list[str]:
+    """The recorded checksum, then a documented re-recording's (if any)."""
+    accepted = [store.result(DEMOS)["checksum"]]
+    note = store.path(DEMOS) / RE_RECORDED_FILE
+    if note.is_file():
+        accepted.append(json.loads(note.read_text())["checksum"])
+    return accepted
+
+
+def _check_recorded(demos: Demos, accepted: list[str], path: Path, store: ResultsStore) -> None:
+    """A regenerated (or replaced) demonstrations file must match an accepted sha256."""
+    if demos.checksum() in accepted:
         return
+    recorded_on = store.provenance(DEMOS).get("cpu", "an unrecorded processor")
     message = (
-        f"{path}: the demonstrations differ from the recorded ones (sha256 {recorded[:12]}…, "
-        f"now {demos.checksum()[:12]}…): the expert, the simulator or the floating-point "
-        "hardware differs"
+        f"{path}: the demonstrations differ from the recorded ones (sha256 {accepted[0][:12]}…, "
+        f"recorded on {recorded_on}; now {demos.checksum()[:12]}… on {cpu_description()}): "
+        "the expert, the simulator or the floating-point hardware differs"
     )
     if os.environ.get("RSE_ACCEPT_DEMOS") != "1":
         raise RuntimeError(
@@ -316,6 +337,69 @@ def _check_recorded(demos: Demos, recorded: str, path: Path) -> None:
             "were trained on the recorded ones)"
         )
     warnings.warn(message + "; using them (RSE_ACCEPT_DEMOS=1)", stacklevel=3)
+
+
+def re_record_demos(
+    config: ExperimentConfig, store: ResultsStore, expert, why: str, progress: bool = True
+) -> Demos:
+    """Regenerate the demonstrations where the recorded file is lost and cannot be made
+    again bitwise (another processor's floating point), and keep the new file beside a
+    ``re_recorded.json`` that says so: its checksum, where and when it was made, and
+    ``why``. The step's ``result.json`` is left as recorded: it names the recording that
+    the store's models, checks and runs were made from. :func:`demos_note` is the
+    sentence a page shows.
+
+    Raises:
+        RseInputError: the demonstrations step is not stored, or the regeneration matches
+            the recording (nothing to re-record: the file is simply kept).
+    """
+    if not store.is_done(DEMOS):
+        raise RseInputError(f"{store.path(DEMOS)}: no recorded demonstrations to re-record")
+    demos = _generate_demos(config, expert, progress)
+    recorded = store.result(DEMOS)
+    if demos.checksum() == recorded["checksum"]:
+        demos.save(store.demos_path)
+        raise RseInputError(
+            f"{store.demos_path}: the regeneration matches the recording; kept, not re-recorded"
+        )
+    if (demos.n_episodes, demos.n_transitions) != (
+        recorded["n_episodes"],
+        recorded["n_transitions"],
+    ):
+        raise RseInputError(
+            f"{store.demos_path}: the regeneration has {demos.n_episodes} episodes and "
+            f"{demos.n_transitions} transitions, the recording {recorded['n_episodes']} and "
+            f"{recorded['n_transitions']}: not the same demonstrations"
+        )
+    demos.save(store.demos_path)
+    write_json(
+        store.path(DEMOS) / RE_RECORDED_FILE,
+        {
+            "checksum": demos.checksum(),
+            "recorded_checksum": recorded["checksum"],
+            "why": why,
+            **{k: v for k, v in provenance(0.0).items() if k != "wall_time_s"},
+        },
+    )
+    return demos
+
+
+def demos_note(store: ResultsStore) -> str:
+    """One sentence for a page: empty when the committed demonstrations are the
+    recording itself; else what :func:`re_record_demos` wrote."""
+    note = store.path(DEMOS) / RE_RECORDED_FILE
+    if not note.is_file():
+        return ""
+    re = json.loads(note.read_text())
+    first = store.provenance(DEMOS)
+    return (
+        f"These demonstrations are a re-recording (sha256 {re['checksum'][:12]}…, "
+        f"{re['finished_utc'][:10]}, {re['cpu']}): the recording this store's state models, "
+        f"reward checks and agents were made from (sha256 {re['recorded_checksum'][:12]}…, "
+        f"{first['finished_utc'][:10]}) was not kept, and {re['why']}. Same seeds, "
+        f"{store.result(DEMOS)['n_episodes']} episodes and "
+        f"{store.result(DEMOS)['n_transitions']} transitions."
+    )
 
 
 def demo_subset(config: ExperimentConfig, demos: Demos) -> Demos:

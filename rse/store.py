@@ -19,6 +19,7 @@ import os
 import platform
 import shutil
 import subprocess
+import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -31,9 +32,12 @@ RESULT_FILE = "result.json"
 
 #: the expert (its policy or videos, and the score references)
 EXPERT = "expert"
-#: the demonstrations (their checksum; the ``.npz`` itself is regenerated, not committed)
+#: the demonstrations (the ``.npz``, committed, and its checksum)
 DEMOS = "demos"
 DEMOS_FILE = "demos.npz"
+#: beside a re-recorded ``.npz``: why it is not the recording the store was made from
+#: (``rse.experiments.re_record_demos``)
+RE_RECORDED_FILE = "re_recorded.json"
 #: the reward check of every estimated reward (``rse.experiments.ensure_reward_check``)
 REWARD_CHECK = "checks/rewards"
 
@@ -127,17 +131,45 @@ def provenance(wall_time_s: float) -> dict[str, Any]:
             "stable_baselines3": stable_baselines3.__version__,
         },
         "machine": f"{platform.machine()}, {os.cpu_count()} cores",
+        "cpu": cpu_description(),
         "node": platform.node(),
         "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "wall_time_s": round(wall_time_s, 2),
     }
 
 
+def cpu_description() -> str:
+    """The processor's model and the SIMD levels numpy dispatches to on it (e.g.
+    ``"AMD EPYC; numpy X86_V3"``): floating-point results of numpy and torch kernels
+    differ between levels, so a rollout recorded on one may not repeat bitwise on another."""
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as features
+
+        levels = [f for f in ("X86_V2", "X86_V3", "X86_V4") if features.get(f)]
+        simd = f"; numpy {levels[-1]}" if levels else ""
+    except ImportError:  # a numpy without the table
+        simd = ""
+    return model + simd
+
+
 def write_json(path: Path, obj: Any) -> None:
-    """Write JSON atomically (temporary file, then rename)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(obj, indent=1, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    """Write JSON atomically (a temporary file of its own, then rename)."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(json.dumps(obj, indent=1, sort_keys=True) + "\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def _pid_alive(tmp: Path) -> bool:
@@ -189,6 +221,10 @@ class ResultsStore:
 
     def result(self, name: str) -> dict[str, Any]:
         return json.loads((self.path(name) / RESULT_FILE).read_text())
+
+    def provenance(self, name: str) -> dict[str, Any]:
+        """Where and when a finished step was made (:func:`provenance`)."""
+        return json.loads((self.path(name) / PROVENANCE_FILE).read_text())
 
     def _tmp_prefix(self, name: str) -> str:
         return f".tmp-{Path(name).name}-"

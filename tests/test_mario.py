@@ -6,6 +6,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 
 from rse.envs import mario
 
@@ -132,6 +133,39 @@ def test_3d_cnn_predicts_in_bfloat16_when_asked_and_close_to_float32(tmp_path):
     np.testing.assert_array_equal(load_state_model(tmp_path / "m.pt").predict(x), b)
     with pytest.raises(RseInputError, match="inference_dtype must be one of"):
         fit_state_model("cnn3d", demos, progress=False, epochs=1, inference_dtype="float16")
+
+
+def test_emulated_bfloat16_is_native_bfloat16_up_to_the_order_of_sums(monkeypatch):
+    """On a CPU without bfloat16 kernels ``predict`` emulates autocast in float32: its
+    outputs are native autocast's (here oneDNN's slow reference kernels) within a few
+    bfloat16 roundings, far closer to them than float32's are, and the weights are
+    restored after."""
+    import rse.models.base as base
+    from rse.demos import Demos
+    from rse.models import fit_state_model
+
+    rng = np.random.default_rng(1)
+    frames = rng.integers(0, 255, (2, 12, 4, 42, 42), dtype=np.uint8)
+    demos = Demos.from_trajectories(list(frames))
+    model = fit_state_model(
+        "cnn3d", demos, seed=0, progress=False, epochs=1, filters=4, inference_dtype="bfloat16"
+    )
+    before = [p.detach().clone() for p in model.parameters()]
+    x = frames[1][:2]
+    monkeypatch.setattr(base, "native_bfloat16", lambda: True)
+    native = model.predict(x)
+    monkeypatch.setattr(base, "native_bfloat16", lambda: False)
+    emulated = model.predict(x)
+    model.hyper["inference_dtype"] = "float32"
+    f32 = model.predict(x)
+    assert all(torch.equal(a, b) for a, b in zip(before, model.parameters()))
+    to_native = np.abs(emulated - native).mean()
+    assert to_native < 0.2 * np.abs(f32 - native).mean()  # emulates bfloat16, not float32
+    scale = np.abs(native - x[:, -1].reshape(2, -1) / 255).max()  # the predicted change
+    assert np.abs(emulated - native).max() <= 4 * 2**-8 * scale  # a few bf16 roundings
+    with pytest.raises(ValueError, match="cannot emulate bfloat16 autocast of LSTM"):
+        with base.emulated_bfloat16(torch.nn.Sequential(torch.nn.LSTM(2, 2))):
+            pass
 
 
 def test_recorder_saves_video_and_demos_headless(tmp_path, monkeypatch):

@@ -81,8 +81,8 @@ def test_config_hash_is_stable_and_sensitive():
 
 
 def test_demos_are_regenerated_and_checked(tmp_path, monkeypatch):
-    """The demonstrations file is not committed: a missing one is rolled out again from
-    the expert and must match the recorded checksum."""
+    """A missing demonstrations file is rolled out again from the expert and must match
+    the recorded checksum."""
     from rse import experiments as ex
     from rse.configs import make_config
 
@@ -107,6 +107,49 @@ def test_demos_are_regenerated_and_checked(tmp_path, monkeypatch):
     monkeypatch.setenv("RSE_ACCEPT_DEMOS", "1")
     (store.path("demos") / "demos.npz").unlink()
     with pytest.warns(UserWarning, match="using them"):
+        ex.ensure_demos(config, store, lambda obs: policy(obs) * 0.5, progress=False)
+
+
+def test_a_re_recording_is_accepted_only_as_documented(tmp_path):
+    """Where the recording cannot be made again bitwise, :func:`re_record_demos` keeps
+    the regeneration beside a note; the recorded result is untouched, the note's
+    checksum is accepted from then on (and nothing else is), and a page says so."""
+    from rse import experiments as ex
+    from rse.configs import make_config
+    from rse.errors import RseInputError
+
+    config = make_config("reacher_fixed", "smoke", demo_episodes=3, demo_subset_episodes=2)
+    store = ex.store_for(config, "smoke", tmp_path)
+
+    def policy(obs):
+        return np.tanh(obs[..., 7:9] * -10.0)
+
+    def other(obs):  # the same expert on other floating point, as far as the test goes
+        return policy(obs) * (1 - 1e-6)
+
+    recorded = ex.ensure_demos(config, store, policy, progress=False)
+    result = store.result("demos")
+    assert ex.demos_note(store) == ""
+    with pytest.raises(RseInputError, match="matches the recording"):
+        ex.re_record_demos(config, store, policy, why="x", progress=False)
+    with pytest.raises(RseInputError, match="not the same demonstrations"):
+        short = make_config("reacher_fixed", "smoke", demo_episodes=2, demo_subset_episodes=2)
+        ex.re_record_demos(short, store, policy, why="x", progress=False)
+    assert store.demos_path.is_file() and ex.demos_note(store) == ""
+
+    again = ex.re_record_demos(config, store, other, why="the test says so", progress=False)
+    assert again.checksum() != recorded.checksum()
+    assert store.result("demos") == result  # the recording's record stays
+    assert ex.ensure_demos(config, store, policy, progress=False).checksum() == again.checksum()
+    note = ex.demos_note(store)
+    assert "re-recording" in note and "the test says so" in note
+    assert recorded.checksum()[:12] in note and again.checksum()[:12] in note
+    store.demos_path.unlink()  # regenerated as the re-recording: accepted
+    assert ex.ensure_demos(config, store, other, progress=False).checksum() == again.checksum()
+    store.demos_path.unlink()  # the original expert: accepted (the recorded checksum)
+    ex.ensure_demos(config, store, policy, progress=False)
+    store.demos_path.unlink()  # anything else: refused
+    with pytest.raises(RuntimeError, match="differ from the recorded"):
         ex.ensure_demos(config, store, lambda obs: policy(obs) * 0.5, progress=False)
 
 

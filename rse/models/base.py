@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -17,6 +19,56 @@ from rse.errors import RseInputError
 #: float32; ``torch.bfloat16``: autocast, so GEMMs and convolutions take bfloat16 inputs
 #: and accumulate in float32, the weights staying float32). Training is always float32.
 INFERENCE_DTYPES: dict[str, torch.dtype | None] = {"float32": None, "bfloat16": torch.bfloat16}
+
+#: the layers CPU autocast runs in bfloat16 that :func:`emulated_bfloat16` rounds
+_AUTOCAST_LAYERS = (nn.Linear, nn.Conv1d, nn.Conv2d, nn.Conv3d)
+
+
+def native_bfloat16() -> bool:
+    """Whether this CPU has oneDNN's bfloat16 kernels (AVX-512 or AMX). Without them
+    torch's bfloat16 convolutions fall back to reference code, measured ~40× slower than
+    float32 here (AVX2): :meth:`StateModel.predict` then emulates bfloat16 instead."""
+    return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+
+
+def _to_bfloat16(t: torch.Tensor) -> torch.Tensor:
+    """Round to the nearest bfloat16 (ties to even, as autocast's cast), kept float32."""
+    return t.to(torch.bfloat16).to(torch.float32)
+
+
+@contextlib.contextmanager
+def emulated_bfloat16(module: nn.Module) -> Iterator[None]:
+    """Inside: CPU autocast to bfloat16 computed in float32 kernels. Each convolution
+    and linear layer gets its input, weight and bias rounded to bfloat16 and its output
+    rounded to bfloat16, accumulating in float32 between, as oneDNN's bfloat16 kernels
+    do: the numbers of a native bfloat16 run up to the order of the sums (tested). The
+    weights are restored on leaving.
+
+    Raises:
+        ValueError: the module holds a layer autocast also runs in bfloat16 but this does
+            not emulate (a recurrent layer, attention).
+    """
+    layers = [m for m in module.modules() if isinstance(m, _AUTOCAST_LAYERS)]
+    other = [m for m in module.modules() if isinstance(m, (nn.RNNBase, nn.MultiheadAttention))]
+    if other:
+        raise ValueError(f"cannot emulate bfloat16 autocast of {type(other[0]).__name__}")
+    saved = [(m, m.weight.data, None if m.bias is None else m.bias.data) for m in layers]
+    hooks = []
+    try:
+        for m, weight, bias in saved:
+            m.weight.data = _to_bfloat16(weight)
+            if bias is not None:
+                m.bias.data = _to_bfloat16(bias)
+            hooks.append(m.register_forward_pre_hook(lambda _, a: tuple(map(_to_bfloat16, a))))
+            hooks.append(m.register_forward_hook(lambda _, a, out: _to_bfloat16(out)))
+        yield
+    finally:
+        for h in hooks:
+            h.remove()
+        for m, weight, bias in saved:
+            m.weight.data = weight
+            if bias is not None:
+                m.bias.data = bias
 
 
 class StateModel(nn.Module):
@@ -97,7 +149,8 @@ class StateModel(nn.Module):
     @torch.no_grad()
     def predict(self, x: np.ndarray) -> np.ndarray:
         """Eval-mode, no-grad prediction: ``(B, *input_shape)`` → ``(B, out_dim)``
-        float32, computed in ``hyper["inference_dtype"]`` (:data:`INFERENCE_DTYPES`)."""
+        float32, computed in ``hyper["inference_dtype"]`` (:data:`INFERENCE_DTYPES`;
+        bfloat16 by :func:`emulated_bfloat16` on a CPU without :func:`native_bfloat16`)."""
         x = np.asarray(x, dtype=np.float32)
         if x.shape[1:] != self.input_shape:
             raise ValueError(
@@ -106,7 +159,11 @@ class StateModel(nn.Module):
         was_training = self.training
         self.eval()
         dtype = INFERENCE_DTYPES[self.hyper.get("inference_dtype", "float32")]
-        with torch.autocast("cpu", dtype=dtype, enabled=dtype is not None):
+        emulate = dtype is torch.bfloat16 and not native_bfloat16()
+        with (
+            emulated_bfloat16(self) if emulate else contextlib.nullcontext(),
+            torch.autocast("cpu", dtype=dtype, enabled=dtype is not None and not emulate),
+        ):
             out = self(torch.from_numpy(x)).float().numpy()
         self.train(was_training)
         return out
