@@ -97,6 +97,8 @@ display(Markdown(page.config_table()))
 expert, expert_result = ex.ensure_expert(config, store)
 demos = ex.ensure_demos(config, store, expert)
 print(demos)
+if note := ex.demos_note(store):  # a re-recording says so
+    print(note)
 print(
     f"expert: mean distance {expert_result['expert_distance']:.4f}, "
     f"random policy: {expert_result['random_distance']:.4f}"

@@ -137,6 +137,8 @@ plt.show()
 guide, expert_result = ex.ensure_expert(config, store)
 demos = ex.ensure_demos(config, store, guide)
 print(demos)
+if note := ex.demos_note(store):  # a re-recording says so
+    print(note)
 print(
     f"guide: mean distance {expert_result['expert_distance']:.4f}, "
     f"random policy: {expert_result['random_distance']:.4f}"

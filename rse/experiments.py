@@ -280,17 +280,17 @@ def ensure_demos(
     name = DEMOS
     path = store.demos_path
     if store.is_done(name):
-        accepted = _accepted_checksums(store)
+        accepted = accepted_demo_checksums(store)
         if path.is_file():
             demos = Demos.load(path, state_shape=state_shape(config))
             _check_recorded(demos, accepted, path, store)
         else:  # regenerate; keep the file only if it matches (or is accepted)
-            demos = _generate_demos(config, expert, progress)
+            demos = generate_demos(config, expert, progress)
             _check_recorded(demos, accepted, path, store)
             demos.save(path)
         return demos
     with store.writing(name) as tmp:
-        demos = _generate_demos(config, expert, progress)
+        demos = generate_demos(config, expert, progress)
         demos.save(tmp / DEMOS_FILE)
         store.finish(
             tmp,
@@ -303,7 +303,9 @@ def ensure_demos(
     return Demos.load(store.demos_path, state_shape=state_shape(config))
 
 
-def _generate_demos(config: ExperimentConfig, expert, progress: bool) -> Demos:
+def generate_demos(config: ExperimentConfig, expert, progress: bool = True) -> Demos:
+    """The expert's ``demo_episodes`` episodes from seed ``demo_seed`` on (or its videos'
+    frames), made anew: what :func:`ensure_demos` stores and checks."""
     if config.expert_kind == "video":  # the expert is a list of gameplay videos
         from rse.video import demos_from_videos
 
@@ -312,7 +314,7 @@ def _generate_demos(config: ExperimentConfig, expert, progress: bool) -> Demos:
     return rollout(config, expert, seeds, progress=progress)
 
 
-def _accepted_checksums(store: ResultsStore) -> list[str]:
+def accepted_demo_checksums(store: ResultsStore) -> list[str]:
     """The recorded checksum, then a documented re-recording's (if any)."""
     accepted = [store.result(DEMOS)["checksum"]]
     note = store.path(DEMOS) / RE_RECORDED_FILE
@@ -339,23 +341,21 @@ def _check_recorded(demos: Demos, accepted: list[str], path: Path, store: Result
     warnings.warn(message + "; using them (RSE_ACCEPT_DEMOS=1)", stacklevel=3)
 
 
-def re_record_demos(
-    config: ExperimentConfig, store: ResultsStore, expert, why: str, progress: bool = True
-) -> Demos:
-    """Regenerate the demonstrations where the recorded file is lost and cannot be made
-    again bitwise (another processor's floating point), and keep the new file beside a
+def re_record_demos(store: ResultsStore, demos: Demos, why: str) -> None:
+    """Keep ``demos``, a regeneration (:func:`generate_demos`) of a recording that is
+    lost and cannot be made again bitwise (another processor's floating point), beside a
     ``re_recorded.json`` that says so: its checksum, where and when it was made, and
     ``why``. The step's ``result.json`` is left as recorded: it names the recording that
     the store's models, checks and runs were made from. :func:`demos_note` is the
     sentence a page shows.
 
     Raises:
-        RseInputError: the demonstrations step is not stored, or the regeneration matches
-            the recording (nothing to re-record: the file is simply kept).
+        RseInputError: the demonstrations step is not stored, the regeneration matches
+            the recording (nothing to re-record: the file is simply kept), or it has
+            other episodes or lengths (not the same demonstrations).
     """
     if not store.is_done(DEMOS):
         raise RseInputError(f"{store.path(DEMOS)}: no recorded demonstrations to re-record")
-    demos = _generate_demos(config, expert, progress)
     recorded = store.result(DEMOS)
     if demos.checksum() == recorded["checksum"]:
         demos.save(store.demos_path)
@@ -381,7 +381,6 @@ def re_record_demos(
             **{k: v for k, v in provenance(0.0).items() if k != "wall_time_s"},
         },
     )
-    return demos
 
 
 def demos_note(store: ResultsStore) -> str:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -90,6 +91,44 @@ def test_regenerated_runs_so_far_are_from_committed_code(experiment):
     config = make_config(experiment, "default")
     store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
     _check_finished(experiment, store, _names(config, range(10)))
+
+
+@pytest.mark.parametrize("experiment", sorted(CONFIGS))
+def test_the_committed_demonstrations_are_recorded_or_documented(experiment):
+    """Every store commits its demonstrations: the file has the recorded sha256, or is a
+    re-recording with its note (and then not the recording's sha256). Those with actions
+    replay: from ``reset(seed)``, the recorded actions give the recorded states (to
+    float32 rounding: another processor's kernels may differ in the last bits)."""
+    from rse.demos import Demos
+    from rse.store import DEMOS, RE_RECORDED_FILE
+
+    config = make_config(experiment, "default")
+    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+    if not store.is_done(DEMOS):
+        pytest.skip(f"{experiment}: no committed demonstrations")
+    assert store.demos_path.is_file(), f"{store.demos_path}: not committed"
+    demos = Demos.load(store.demos_path, state_shape=ex.state_shape(config))
+    recorded = store.result(DEMOS)
+    assert demos.checksum() in ex.accepted_demo_checksums(store)
+    re_recorded = (store.path(DEMOS) / RE_RECORDED_FILE).is_file()
+    assert re_recorded == (demos.checksum() != recorded["checksum"])
+    assert (demos.n_episodes, demos.n_transitions) == (
+        recorded["n_episodes"],
+        recorded["n_transitions"],
+    )
+    if demos.actions is None:  # Mario's, read from videos
+        return
+    env = ex.make_env(config)
+    discrete = isinstance(env.action_space, gym.spaces.Discrete)
+    for i in range(0, demos.n_episodes, max(1, demos.n_episodes // 3)):
+        obs, _ = env.reset(seed=demos.seeds[i])
+        np.testing.assert_array_equal(demos.states[i][0], obs)
+        for t, action in enumerate(demos.actions[i]):
+            obs = env.step(int(action[0]) if discrete else action)[0]
+            np.testing.assert_allclose(
+                demos.states[i][t + 1], obs, rtol=1e-5, atol=1e-5, err_msg=f"{i} {t}"
+            )
+    env.close()
 
 
 @pytest.mark.parametrize("experiment", sorted(CONFIGS))

@@ -131,13 +131,14 @@ def test_a_re_recording_is_accepted_only_as_documented(tmp_path):
     result = store.result("demos")
     assert ex.demos_note(store) == ""
     with pytest.raises(RseInputError, match="matches the recording"):
-        ex.re_record_demos(config, store, policy, why="x", progress=False)
+        ex.re_record_demos(store, ex.generate_demos(config, policy, progress=False), why="x")
+    short = make_config("reacher_fixed", "smoke", demo_episodes=2, demo_subset_episodes=2)
     with pytest.raises(RseInputError, match="not the same demonstrations"):
-        short = make_config("reacher_fixed", "smoke", demo_episodes=2, demo_subset_episodes=2)
-        ex.re_record_demos(short, store, policy, why="x", progress=False)
+        ex.re_record_demos(store, ex.generate_demos(short, other, progress=False), why="x")
     assert store.demos_path.is_file() and ex.demos_note(store) == ""
 
-    again = ex.re_record_demos(config, store, other, why="the test says so", progress=False)
+    again = ex.generate_demos(config, other, progress=False)
+    ex.re_record_demos(store, again, why="the test says so")
     assert again.checksum() != recorded.checksum()
     assert store.result("demos") == result  # the recording's record stays
     assert ex.ensure_demos(config, store, policy, progress=False).checksum() == again.checksum()
