@@ -139,12 +139,24 @@ class EpisodeCurveCallback(BaseCallback):
         self.episode_lengths: list[int] = []
         self._progress, self._bar, self._since = progress, None, 0
         self._running, self._steps = np.empty(0), np.empty(0, dtype=int)
+        #: the running episodes' ``(largest value, steps)`` of a checkpoint to resume from
+        #: (:func:`rse.resume.load_checkpoint`), else ``None``
+        self.resume_from: tuple[np.ndarray, np.ndarray] | None = None
 
     def _on_training_start(self) -> None:
-        self._running = np.full(self.training_env.num_envs, -np.inf)
-        self._steps = np.zeros(self.training_env.num_envs, dtype=int)
+        if self.resume_from is not None:
+            self._running, self._steps = (np.array(a) for a in self.resume_from)
+        else:
+            self._running = np.full(self.training_env.num_envs, -np.inf)
+            self._steps = np.zeros(self.training_env.num_envs, dtype=int)
         total = self.locals.get("total_timesteps")
-        self._bar = tqdm(total=total, desc="train", disable=not self._progress, leave=False)
+        self._bar = tqdm(
+            total=total,
+            initial=self.num_timesteps,
+            desc="train",
+            disable=not self._progress,
+            leave=False,
+        )
 
     def _on_step(self) -> bool:
         for i, (info, done) in enumerate(zip(self.locals["infos"], self.locals["dones"])):

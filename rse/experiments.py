@@ -29,6 +29,7 @@ from rse.demos import Demos
 from rse.errors import RseInputError
 from rse.evaluation import EpisodeCurveCallback, EvalCurveCallback, evaluate, sb3_policy
 from rse.models import StateModel, fit_state_model, load_state_model
+from rse.resume import ActionLog, learn_resumable
 from rse.rewards import EstimatedReward, VecEstimatedReward, normalized_score
 from rse.stats import bootstrap_mean
 from rse.store import (
@@ -650,11 +651,19 @@ def train_variant(
             steps = config.agent_steps_of(variant.name)
             rows = [(0, 0, value), (steps // config.episode_steps, steps, value)]
         else:
+            # an on-policy run on the training episodes' curve can resume (rse.resume);
+            # curiosity's ICM keeps state a checkpoint does not hold
+            resumable = (
+                config.checkpoint_every_steps > 0
+                and config.curve_source == "training"
+                and not variant.curiosity
+            )
             venv = make_vec_env(
                 lambda: make_env(config, variant),
                 n_envs=config.n_envs,
                 seed=seed,
                 vec_env_cls=SubprocVecEnv if config.subprocess_envs else DummyVecEnv,
+                wrapper_class=ActionLog if resumable else None,
             )
             if variant.model is not None:
                 reward = estimated_reward(config, store, variant)
@@ -680,13 +689,23 @@ def train_variant(
                     **config.eval_every,
                     progress=progress,
                 )
+            steps = config.agent_steps_of(variant.name)
             try:
-                agent.learn(config.agent_steps_of(variant.name), callback=cb)
+                if resumable:
+                    extras = learn_resumable(
+                        agent,
+                        steps,
+                        cb,
+                        store.checkpoint_path(name),
+                        config.checkpoint_every_steps,
+                    )
+                else:
+                    agent.learn(steps, callback=cb)
             finally:
                 venv.close()
             rows = cb.rows
             if isinstance(cb, EpisodeCurveCallback):
-                extras = {
+                extras |= {
                     "episode_values": cb.episode_values,
                     "episode_timesteps": cb.episode_timesteps,
                     "episode_lengths": cb.episode_lengths,
@@ -695,6 +714,7 @@ def train_variant(
             tmp,
             run_result(config, expert_result, variant, seed, rows, {**extras, "learner": learner}),
         )
+    shutil.rmtree(store.checkpoint_path(name), ignore_errors=True)  # the run is stored
     eval_env.close()
     return store.result(name)
 

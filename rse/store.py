@@ -222,6 +222,11 @@ class ResultsStore:
     def result(self, name: str) -> dict[str, Any]:
         return json.loads((self.path(name) / RESULT_FILE).read_text())
 
+    def checkpoint_path(self, name: str) -> Path:
+        """Where a run in progress keeps its checkpoint (:mod:`rse.resume`; committed
+        while the run is unfinished, so that another session resumes it)."""
+        return self.dir / "checkpoints" / name
+
     def provenance(self, name: str) -> dict[str, Any]:
         """Where and when a finished step was made (:func:`provenance`)."""
         return json.loads((self.path(name) / PROVENANCE_FILE).read_text())
@@ -235,14 +240,17 @@ class ResultsStore:
 
         The body must write ``result.json`` (via :meth:`finish`); on any exception or
         signal the temporary folder is removed, and after a ``kill -9`` it is left with a
-        ``.tmp-`` name that :meth:`is_done` ignores and the next call removes.
+        ``.tmp-`` name that :meth:`is_done` ignores and the next call removes. The
+        provenance's wall time is the body's, plus a result's ``earlier_wall_time_s``
+        (a run resumed from a checkpoint: :mod:`rse.resume`).
         """
         start = time.time()
         with self._building(name) as tmp:
             yield tmp
             if not (tmp / RESULT_FILE).is_file():
                 raise RuntimeError(f"run {name} finished without writing {RESULT_FILE}")
-            write_json(tmp / PROVENANCE_FILE, provenance(time.time() - start))
+            earlier = json.loads((tmp / RESULT_FILE).read_text()).get("earlier_wall_time_s", 0)
+            write_json(tmp / PROVENANCE_FILE, provenance(time.time() - start + earlier))
 
     def adopt(self, name: str, files: dict[str, bytes]) -> None:
         """Store a folder finished elsewhere (a worker of another machine,

@@ -333,3 +333,52 @@ def test_icm_inverse_loss_falls_where_actions_are_visible():
         losses.append(float(inverse.detach()))
     assert np.mean(losses[:10]) > 0.9 * np.log(4)  # chance at the start
     assert np.mean(losses[-10:]) < 0.5 * np.log(4)
+
+
+def test_a_mario_run_killed_mid_way_resumes_to_the_same_result(tmp_path, monkeypatch):
+    """``train_variant`` on the real emulator in subprocesses, killed after a checkpoint
+    and run again: the stored run is the uninterrupted one (its curve and every
+    episode), says where it resumed, counts both segments' wall time, and leaves no
+    checkpoint behind. The emulators are brought back by replaying their episodes."""
+    import json
+
+    from rse import experiments as ex
+    from rse.configs import make_config
+    from rse.evaluation import EpisodeCurveCallback
+    from rse.store import EXPERT
+
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    config = make_config("mario", "smoke", checkpoint_every_steps=160)
+    variant = next(v for v in config.variants if v.name == "distance")
+
+    def stored_run(root):
+        store = ex.store_for(config, "smoke", root)
+        with store.writing(EXPERT) as tmp:  # the score's references, not a real expert
+            store.finish(tmp, {"random_x_pos": 500.0, "expert_x_pos": 3000.0})
+        return store
+
+    whole = ex.train_variant(config, stored_run(tmp_path / "a"), variant, 0, progress=False)
+    assert "segments" not in whole
+
+    store = stored_run(tmp_path / "b")
+    real = EpisodeCurveCallback._on_step
+
+    def killed(self):
+        real(self)
+        if self.num_timesteps >= 400:
+            raise KeyboardInterrupt("killed")
+        return True
+
+    monkeypatch.setattr(EpisodeCurveCallback, "_on_step", killed)
+    with pytest.raises(KeyboardInterrupt):
+        ex.train_variant(config, store, variant, 0, progress=False)
+    name = ex.run_name(variant, 0)
+    assert store.checkpoint_path(name).is_dir() and not store.is_done(name)
+    monkeypatch.setattr(EpisodeCurveCallback, "_on_step", real)
+    resumed = ex.train_variant(config, store, variant, 0, progress=False)
+    for key in ("x_pos", "timesteps", "episode_values", "episode_timesteps", "episode_lengths"):
+        assert resumed[key] == whole[key], key
+    assert [s["from_steps"] for s in resumed["segments"]] == [0, 320]
+    prov = json.loads((store.path(name) / "provenance.json").read_text())
+    assert prov["wall_time_s"] >= resumed["earlier_wall_time_s"] > 0
+    assert not store.checkpoint_path(name).exists()

@@ -155,6 +155,8 @@ class ExperimentConfig:
     #: environments each agent steps together (one VecEnv), and whether in subprocesses
     n_envs: ClassVar[int] = 1
     subprocess_envs: ClassVar[bool] = False
+    #: an on-policy run's checkpoint every this many steps (:mod:`rse.resume`; 0: none)
+    checkpoint_every_steps: ClassVar[int] = 0
     #: ``"batched"``: DDPG runs train together (:mod:`rse.batched`); ``"sb3"``: alone
     learner: ClassVar[str] = "sb3"
     #: whether the pipeline calibrates ζ of eq. 28 on a fitted model (Mario)

@@ -56,6 +56,12 @@ class MarioConfig(StepBudget, ExperimentConfig):
     )
     eval_every_steps: int = param(20_000, "not in the paper: a curve point per this many steps")
     eval_episodes: int = param(5, "not in the paper: random-policy episodes of the score's 0")
+    checkpoint_every_steps: int = param(
+        20_000,
+        "not in the paper: a run's checkpoint every this many steps, so that a run longer "
+        "than a session resumes (rse.resume; 0: none)",
+        affects_runs=False,
+    )
     subprocess_envs: bool = param(
         True,
         "not in the paper: the envs step in subprocesses, as A3C's workers (SubprocVecEnv)",
