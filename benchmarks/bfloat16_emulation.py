@@ -61,7 +61,8 @@ def main() -> None:
         d = np.abs(outs[mode] - outs["native"])
         e = np.abs(err[mode] - err["native"])
         return (
-            f"| {mode} | {ms[mode]:,.0f} | {(d == 0).mean():.2%} | {d.max():.2e} | {e.max():.2e} |"
+            f"| {mode} | {ms[mode]:,.0f} | {(d == 0).mean():.2%} | {d.mean():.2e} | "
+            f"{d.max():.2e} | {e.max():.2e} |"
         )
 
     lines = [

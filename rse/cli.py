@@ -155,6 +155,8 @@ def _cmd_status(args: argparse.Namespace) -> None:
             t = f"  {r.wall_time_s:8.1f} s" if r.wall_time_s is not None else ""
             if r.batch > 1:
                 t += f" (a batch of {r.batch})"
+            if r.checkpoint_steps is not None:
+                t += f"  (resumes from its checkpoint at {r.checkpoint_steps:,} steps)"
             print(f"  {r.state:12s} {r.name}{t}")
         done = sum(r.state == "done" for r in rows)
         print(f"  {done}/{len(rows)} done")

@@ -37,9 +37,9 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from rse.evaluation import EpisodeCurveCallback
 from rse.rewards import VecEstimatedReward
-from rse.store import COMMIT_AT_IMPORT, cpu_description
+from rse.store import CHECKPOINT_STATE_FILE, COMMIT_AT_IMPORT, cpu_description
 
-STATE_FILE, ARRAYS_FILE, JSON_FILE = "state.pt", "arrays.npz", "state.json"
+STATE_FILE, ARRAYS_FILE, JSON_FILE = "state.pt", "arrays.npz", CHECKPOINT_STATE_FILE
 
 
 class ActionLog(gym.Wrapper):

@@ -35,6 +35,8 @@ EXPERT = "expert"
 #: the demonstrations (the ``.npz``, committed, and its checksum)
 DEMOS = "demos"
 DEMOS_FILE = "demos.npz"
+#: a run checkpoint's counters, episodes and env logs (``rse.resume``)
+CHECKPOINT_STATE_FILE = "state.json"
 #: beside a re-recorded ``.npz``: why it is not the recording the store was made from
 #: (``rse.experiments.re_record_demos``)
 RE_RECORDED_FILE = "re_recorded.json"
@@ -193,6 +195,8 @@ class RunStatus:
     state: str  # "done", "running", "interrupted" (redone on the next run) or "pending"
     wall_time_s: float | None = None
     batch: int = 1
+    #: an unfinished run's checkpoint: the steps the next run resumes from
+    checkpoint_steps: int | None = None
 
     @property
     def wall_share_s(self) -> float:
@@ -310,11 +314,17 @@ class ResultsStore:
                 prov = json.loads((p / PROVENANCE_FILE).read_text())
                 batch = int(self.result(name).get("batch", 1))
                 out.append(RunStatus(name, "done", prov.get("wall_time_s"), batch))
-            elif tmps := list(p.parent.glob(self._tmp_prefix(name) + "*")):
-                running = any(_pid_alive(t) for t in tmps)
-                out.append(RunStatus(name, "running" if running else "interrupted"))
             else:
-                out.append(RunStatus(name, "pending"))
+                tmps = list(p.parent.glob(self._tmp_prefix(name) + "*"))
+                running = any(_pid_alive(t) for t in tmps)
+                state = "running" if running else "interrupted" if tmps else "pending"
+                checkpoint = self.checkpoint_path(name) / CHECKPOINT_STATE_FILE
+                steps = (
+                    json.loads(checkpoint.read_text())["num_timesteps"]
+                    if checkpoint.is_file()
+                    else None
+                )
+                out.append(RunStatus(name, state, checkpoint_steps=steps))
         return out
 
 

@@ -160,7 +160,10 @@ def test_the_committed_reward_check_is_what_the_committed_models_give(experiment
             np.testing.assert_allclose(
                 again["rewards"][reward][policy]["per_episode"],
                 cells[policy]["per_episode"],
-                rtol=1e-3,  # another processor's float32 kernels (measured: 2e-5 on an
-                atol=1e-7,  # LSTM's episode means); any change of model or code is far more
+                # another processor's float32 kernels, which closed-loop rollouts amplify
+                # (measured on AVX2: 2e-5 on the mover's LSTM, 3.4e-3 on two of the random
+                # reacher's 20 FM episodes); a changed model or code moves them far more
+                rtol=1e-2,
+                atol=1e-7,
                 err_msg=f"{experiment} {reward} {policy}",
             )

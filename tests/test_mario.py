@@ -374,6 +374,7 @@ def test_a_mario_run_killed_mid_way_resumes_to_the_same_result(tmp_path, monkeyp
         ex.train_variant(config, store, variant, 0, progress=False)
     name = ex.run_name(variant, 0)
     assert store.checkpoint_path(name).is_dir() and not store.is_done(name)
+    assert store.status([name])[0].checkpoint_steps == 320
     monkeypatch.setattr(EpisodeCurveCallback, "_on_step", real)
     resumed = ex.train_variant(config, store, variant, 0, progress=False)
     for key in ("x_pos", "timesteps", "episode_values", "episode_timesteps", "episode_lengths"):
