@@ -120,7 +120,7 @@ def save_checkpoint(
         }
         if reward is not None:
             arrays["reward_history"] = reward._history.buf
-        np.savez(tmp / ARRAYS_FILE, **arrays)
+        np.savez_compressed(tmp / ARRAYS_FILE, **arrays)
         state = {
             "num_timesteps": agent.num_timesteps,
             "n_updates": agent._n_updates,

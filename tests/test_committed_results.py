@@ -94,6 +94,20 @@ def test_regenerated_runs_so_far_are_from_committed_code(experiment):
 
 
 @pytest.mark.parametrize("experiment", sorted(CONFIGS))
+def test_committed_checkpoints_are_of_unfinished_runs(experiment):
+    """A checkpoint is committed only so that another session resumes its run
+    (:mod:`rse.resume`): one of a finished run, or of no run of the figure, is stale."""
+    config = make_config(experiment, "default")
+    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+    root = store.dir / "checkpoints"
+    for state in root.glob("**/state.json"):
+        name = state.parent.relative_to(root).as_posix()
+        assert name in ex.run_names(config, range(10)), f"{state.parent}: no such run"
+        assert not store.is_done(name), f"{state.parent}: its run is finished"
+        assert json.loads(state.read_text())["num_timesteps"] > 0
+
+
+@pytest.mark.parametrize("experiment", sorted(CONFIGS))
 def test_the_committed_demonstrations_are_recorded_or_documented(experiment):
     """Every store commits its demonstrations: the file has the recorded sha256, or is a
     re-recording with its note (and then not the recording's sha256). Those with actions

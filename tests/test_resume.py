@@ -104,7 +104,7 @@ def test_a_failed_save_keeps_the_previous_checkpoint(reward, tmp_path, monkeypat
     def broken(*args, **kwargs):
         raise OSError("disk full")
 
-    monkeypatch.setattr(rse.resume.np, "savez", broken)
+    monkeypatch.setattr(rse.resume.np, "savez_compressed", broken)
     with pytest.raises(OSError, match="disk full"):
         _run(reward, tmp_path / "cut")
     assert (tmp_path / "cut" / "state.json").read_text() == before
