@@ -350,9 +350,10 @@ def re_record_demos(store: ResultsStore, demos: Demos, why: str) -> None:
     the store's models, checks and runs were made from. :func:`demos_note` is the
     sentence a page shows.
 
+    A regeneration that matches the recording is simply kept, with no note.
+
     Raises:
-        RseInputError: the demonstrations step is not stored, the regeneration matches
-            the recording (nothing to re-record: the file is simply kept), or it has
+        RseInputError: the demonstrations step is not stored, or the regeneration has
             other episodes or lengths (not the same demonstrations).
     """
     if not store.is_done(DEMOS):
@@ -360,9 +361,7 @@ def re_record_demos(store: ResultsStore, demos: Demos, why: str) -> None:
     recorded = store.result(DEMOS)
     if demos.checksum() == recorded["checksum"]:
         demos.save(store.demos_path)
-        raise RseInputError(
-            f"{store.demos_path}: the regeneration matches the recording; kept, not re-recorded"
-        )
+        return
     if (demos.n_episodes, demos.n_transitions) != (
         recorded["n_episodes"],
         recorded["n_transitions"],

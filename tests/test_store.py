@@ -130,8 +130,8 @@ def test_a_re_recording_is_accepted_only_as_documented(tmp_path):
     recorded = ex.ensure_demos(config, store, policy, progress=False)
     result = store.result("demos")
     assert ex.demos_note(store) == ""
-    with pytest.raises(RseInputError, match="matches the recording"):
-        ex.re_record_demos(store, ex.generate_demos(config, policy, progress=False), why="x")
+    ex.re_record_demos(store, ex.generate_demos(config, policy, progress=False), why="x")
+    assert ex.demos_note(store) == ""  # the recording itself: kept, no note
     short = make_config("reacher_fixed", "smoke", demo_episodes=2, demo_subset_episodes=2)
     with pytest.raises(RseInputError, match="not the same demonstrations"):
         ex.re_record_demos(store, ex.generate_demos(short, other, progress=False), why="x")
