@@ -396,8 +396,8 @@ def demos_note(store: ResultsStore) -> str:
         f"{re['finished_utc'][:10]}, {re['cpu']}): the recording this store's state models, "
         f"reward checks and agents were made from (sha256 {re['recorded_checksum'][:12]}…, "
         f"{first['finished_utc'][:10]}) was not kept, and {re['why']}. Same seeds, "
-        f"{store.result(DEMOS)['n_episodes']} episodes and "
-        f"{store.result(DEMOS)['n_transitions']} transitions."
+        f"{store.result(DEMOS)['n_episodes']:,} episodes and "
+        f"{store.result(DEMOS)['n_transitions']:,} transitions."
     )
 
 
