@@ -63,7 +63,9 @@ def test_update_equals_sb3(k):
         assert any(not torch.equal(a, b) for a, b in zip(before, agent.actor.weights))
         if step in (0, 4):
             for i, m in enumerate(models):
-                assert _max_difference(agent, i, m) < (1e-6 if step == 0 else 5e-6)
+                # float32 sums in other orders (bmm against mm): measured at most 1.4e-6
+                # on AVX2 (K = 3, from the first update on); a wrong update is ~1e-3
+                assert _max_difference(agent, i, m) < 5e-6
 
 
 def test_actor_exports_as_sb3_actor():
