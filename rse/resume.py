@@ -81,6 +81,11 @@ def _numpy_global_state() -> list[Any]:
     return [name, keys.tolist(), int(pos), int(has_gauss), float(cached)]
 
 
+def _previous(path: Path) -> Path:
+    """Where a checkpoint is moved while its successor is renamed into place."""
+    return path.with_name(f".{path.name}.old")
+
+
 def _reward_wrapper(env: VecEnv) -> VecEstimatedReward | None:
     while hasattr(env, "venv"):
         if isinstance(env, VecEstimatedReward):
@@ -102,6 +107,10 @@ def save_checkpoint(
     path.parent.mkdir(parents=True, exist_ok=True)
     env = agent.get_env()
     reward = _reward_wrapper(env)
+    old = _previous(path)
+    for stale in path.parent.glob(f".{path.name}.*"):  # a save killed mid-way
+        if stale != old:
+            shutil.rmtree(stale, ignore_errors=True)
     tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}."))
     try:
         torch.save(
@@ -141,7 +150,6 @@ def save_checkpoint(
             "segments": segments,
         }
         (tmp / JSON_FILE).write_text(json.dumps(state))
-        old = path.with_name(f".{path.name}.old")
         if path.exists():
             os.rename(path, old)
         os.rename(tmp, path)
@@ -259,6 +267,8 @@ def learn_resumable(
         provenance's).
     """
     path = Path(path)
+    if not path.is_dir() and _previous(path).is_dir():  # killed between the two renames
+        os.rename(_previous(path), path)
     earlier = load_checkpoint(path, agent, curve) if path.is_dir() else []
     saver = Checkpoints(path, every_steps, curve, earlier)
     agent.learn(

@@ -109,3 +109,13 @@ def test_a_failed_save_keeps_the_previous_checkpoint(reward, tmp_path, monkeypat
         _run(reward, tmp_path / "cut")
     assert (tmp_path / "cut" / "state.json").read_text() == before
     assert [p.name for p in tmp_path.iterdir()] == ["cut"]  # no temporary folder left
+
+
+def test_a_kill_between_the_two_renames_resumes_from_the_previous_checkpoint(reward, tmp_path):
+    with pytest.raises(KeyboardInterrupt):
+        _run(reward, tmp_path / "cut", Killed)
+    (tmp_path / "cut").rename(tmp_path / ".cut.old")  # moved aside, its successor not in yet
+    (tmp_path / ".cut.x1y2").mkdir()  # a successor being written when the kill came
+    _, _, extras = _run(reward, tmp_path / "cut")
+    assert extras["segments"][0]["to_steps"] == 180
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut"]
