@@ -171,13 +171,18 @@ def test_gm_action_needs_actions(expert_demos):
         ("gaussian_unsquared", 0.0, lambda e: np.exp(-7.0 * e)),
         ("linear", 0.0, lambda e: -7.0 * e),
         ("linear", 1.0, lambda e: 1.0 - 7.0 * e),  # eq. 27
-        ("relu", 0.3, lambda e: np.maximum(0.0, 0.3 - 7.0 * e)),  # eq. 28, ζ = 0.3
+        # eq. 28, ζ the median error's (a fixed ζ would cut all or none on another
+        # processor's fit)
+        ("relu", "median", None),
     ],
 )
 def test_psi(gm, psi, offset, expected, expert_demos):
     w, n, a = expert_demos.transitions()
-    r = EstimatedReward(gm, psi=psi, scale=7.0, offset=offset)(w[:20], a[:20], n[:20])
     err = gm.prediction_error(w[:20], a[:20], n[:20]).astype(np.float64)
+    if offset == "median":
+        offset = 7.0 * float(np.median(err))
+        expected = lambda e: np.maximum(0.0, offset - 7.0 * e)  # noqa: E731
+    r = EstimatedReward(gm, psi=psi, scale=7.0, offset=offset)(w[:20], a[:20], n[:20])
     np.testing.assert_allclose(r, expected(err), rtol=1e-6)
     if psi == "relu":  # the threshold really cuts: some transitions pay 0, some more
         assert np.any(r == 0.0) and np.any(r > 0.0)
