@@ -142,10 +142,11 @@ display(Markdown(page.rerun("paper")))
 #     the reward check's transitions (`benchmarks/reward_precision_mario.py`, its table
 #     on the reproducibility page): ζ and the mean errors agree to the precision the
 #     check reports, and eq. 28 pays the same held-out expert transitions. On a CPU
-#     without bfloat16 kernels (AVX2 only: torch's fallback is about 40× slower than
-#     float32) `predict` emulates them in float32, rounding each convolution's input,
-#     weights and output to bfloat16 (`rse.models.base.emulated_bfloat16`): the runs
-#     trained from 2026-12-17 on (their provenance's `cpu`) computed it so, at float32's
+#     without bfloat16 kernels (AVX2 only: torch's fallback is far slower than float32,
+#     the benchmark's table) `predict` emulates them in float32, rounding each
+#     convolution's input, weights and output to bfloat16
+#     (`rse.models.base.emulated_bfloat16`): the runs trained from 2026-12-17 on (their
+#     provenance's `cpu`) computed it so, at float32's
 #     speed, the earlier ones natively. On 20 windows the emulation gives native
 #     autocast's outputs to within bfloat16 roundings, far closer than float32
 #     (`benchmarks/bfloat16_emulation.py`, its table on the reproducibility page).

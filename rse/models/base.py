@@ -26,7 +26,7 @@ _AUTOCAST_LAYERS = (nn.Linear, nn.Conv1d, nn.Conv2d, nn.Conv3d)
 
 def native_bfloat16() -> bool:
     """Whether this CPU has oneDNN's bfloat16 kernels (AVX-512 or AMX). Without them
-    torch's bfloat16 convolutions fall back to reference code, measured ~40× slower than
+    torch's bfloat16 convolutions fall back to reference code, far slower than
     float32 here (AVX2): :meth:`StateModel.predict` then emulates bfloat16 instead."""
     return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
 
