@@ -64,8 +64,13 @@ class ActionLog(gym.Wrapper):
         """The episode so far: ``{"seed", "rng", "actions"}`` (JSON-serializable)."""
         return json.loads(json.dumps(self._log))
 
-    def replay(self, log: dict[str, Any]) -> np.ndarray:
-        """Start the episode as ``log`` says and take its actions; the observation."""
+    def replay(self, log: dict[str, Any] | None = None) -> np.ndarray:
+        """Start the episode as ``log`` says and take its actions; the observation.
+        Without ``log``, the one set as the attribute ``replay_log`` (a VecEnv's
+        ``set_attr`` per env, then one ``env_method`` call: a SubprocVecEnv's envs replay
+        in parallel)."""
+        if log is None:
+            log = self.__dict__.pop("replay_log")
         if log["seed"] is not None:
             obs, _ = self.reset(seed=log["seed"])
         else:
@@ -181,7 +186,8 @@ def load_checkpoint(
     random.setstate((version, tuple(internal), gauss))
     env = agent.get_env()
     for i, log in enumerate(state["envs"]):
-        obs = env.env_method("replay", log, indices=[i])[0]
+        env.set_attr("replay_log", log, indices=[i])
+    for i, (log, obs) in enumerate(zip(state["envs"], env.env_method("replay"))):
         if not np.array_equal(obs, arrays["last_obs"][i]):
             raise RuntimeError(
                 f"{path}: env {i}'s replay of its {len(log['actions'])} actions does not reach "
