@@ -136,9 +136,7 @@ plt.show()
 # %% tags=["hide-input"]
 guide, expert_result = ex.ensure_expert(config, store)
 demos = ex.ensure_demos(config, store, guide)
-print(demos)
-if note := ex.demos_note(store):  # a re-recording says so
-    print(note)
+page.describe_demos(demos)  # and, for a re-recording, what it is
 print(
     f"guide: mean distance {expert_result['expert_distance']:.4f}, "
     f"random policy: {expert_result['random_distance']:.4f}"

@@ -152,9 +152,7 @@ plt.show()
 
 # %% tags=["hide-input"]
 demos = ex.ensure_demos(config, store, expert)
-print(demos)
-if note := ex.demos_note(store):  # a re-recording says so
-    print(note)
+page.describe_demos(demos)  # and, for a re-recording, what it is
 print(
     f"expert: {expert_result['expert_pipes']:.1f} pipes per evaluation episode, "
     f"random policy: {expert_result['random_pipes']:.1f}"

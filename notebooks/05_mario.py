@@ -207,9 +207,7 @@ print(
     f"{expert_result['expert_x_pos']:.0f}); a random policy reaches x = "
     f"{expert_result['random_x_pos']:.0f}"
 )
-print(demos)
-if note := ex.demos_note(store):  # a re-recording says so
-    print(note)
+page.describe_demos(demos)  # and, for a re-recording, what it is
 
 # %% tags=["hide-input"]
 states = demos.states[0]

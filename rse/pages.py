@@ -15,6 +15,7 @@ import numpy as np
 from rse import experiments as ex
 from rse import report
 from rse.configs import ExperimentConfig, make_config, seed_list
+from rse.demos import Demos
 from rse.store import ResultsStore, git_commit
 
 
@@ -77,6 +78,13 @@ class Page:
         display(fig)
         display(Markdown(f"*{fig.rse_caption}*"))
         plt.close(fig)
+
+    def describe_demos(self, demos: Demos) -> None:
+        """Print the demonstrations and, where the committed
+        file is a re-recording, what :func:`rse.experiments.demos_note` says of it."""
+        print(demos)
+        if note := ex.demos_note(self.store):
+            print(note)
 
     def train(self, jobs: int = 1) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Train the runs the store lacks; return the normalized-score curves of the
