@@ -80,8 +80,8 @@ class Page:
         plt.close(fig)
 
     def describe_demos(self, demos: Demos) -> None:
-        """Print the demonstrations and, where the committed
-        file is a re-recording, what :func:`rse.experiments.demos_note` says of it."""
+        """Print the demonstrations and, where the committed file is a re-recording,
+        what :func:`rse.experiments.demos_note` says of it."""
         print(demos)
         if note := ex.demos_note(self.store):
             print(note)
