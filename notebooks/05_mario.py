@@ -137,8 +137,8 @@ display(Markdown(page.rerun("paper")))
 #     residual form stays, unlike on the other pages, where the paper's form won.
 # 12. **The 3D-CNN's reward is computed in bfloat16** (`model_inference_dtype`): its
 #     convolutions take bfloat16 inputs and accumulate in float32 (the weights and their
-#     training stay float32), several times faster on this machine's CPU (AMX), where
-#     the 3D-CNN's forward pass was half the cost of a run. Measured against float32 on
+#     training stay float32), several times faster on the CPU of the first runs (AMX),
+#     where the 3D-CNN's forward pass was half the cost of a run. Measured against float32 on
 #     the reward check's transitions (`benchmarks/reward_precision_mario.py`, its table
 #     on the reproducibility page): ζ and the mean errors agree to the precision the
 #     check reports, and eq. 28 pays the same held-out expert transitions. On a CPU
@@ -146,10 +146,10 @@ display(Markdown(page.rerun("paper")))
 #     the benchmark's table) `predict` emulates them in float32, rounding each
 #     convolution's input, weights and output to bfloat16
 #     (`rse.models.base.emulated_bfloat16`): the runs trained from 2026-12-17 on (their
-#     provenance's `cpu`) computed it so, at float32's
-#     speed, the earlier ones natively. On 20 windows the emulation gives native
-#     autocast's outputs to within bfloat16 roundings, far closer than float32
-#     (`benchmarks/bfloat16_emulation.py`, its table on the reproducibility page).
+#     provenance's `cpu`) computed it so, at float32's speed, the earlier ones natively.
+#     On 20 windows the emulation gives native autocast's outputs to within bfloat16
+#     roundings, far closer than float32 (`benchmarks/bfloat16_emulation.py`, its table
+#     on the reproducibility page).
 # 13. **Two claims.** §4.4 says the 3D-CNN (28) "learns relatively faster as compared to
 #     the curiosity-based agent" (tested on the first third of training, the `early`
 #     window) and that the naïve reward (27) "converged to a solution of remaining
