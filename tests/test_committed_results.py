@@ -19,12 +19,11 @@ COMMITTED = {
     "reacher_random": range(5),
     "mover": range(5),
     "flappy": range(5),
+    "mario": range(5),
 }
 #: Experiments whose `default` results are being regenerated, and why: their store may
 #: hold some finished runs (checked as the others), or none yet.
-REGENERATING = {
-    "mario": "5 seeds, the claims' rewards at 300k steps, the 3D-CNN's reward in bfloat16",
-}
+REGENERATING: dict[str, str] = {}
 
 
 def test_committed_and_regenerating_are_experiments():
