@@ -6,6 +6,7 @@ Bad input prints one line, ``error: …``, and exits with status 2.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
@@ -94,6 +95,7 @@ def _cmd_run(args: argparse.Namespace) -> None:
         seeds,
         args.results or ex.DEFAULT_RESULTS,
         jobs=args.jobs,
+        progress=sys.stderr.isatty(),  # no progress bars in a log file
         backend=args.backend,
         address=args.address,
         rewards=rewards,
@@ -102,8 +104,14 @@ def _cmd_run(args: argparse.Namespace) -> None:
 
 def _cmd_fit(args: argparse.Namespace) -> None:
     from rse.demos import Demos
+    from rse.experiments import check_writable
     from rse.models import fit_state_model
 
+    if args.out.is_dir():
+        raise RseInputError(f"--out {args.out}: is a directory; give the model file's path")
+    check_writable(args.out.parent, "--out")
+    if not 0 <= args.seed < 2**32:
+        raise RseInputError(f"--seed must be from 0 to 2**32 - 1, got {args.seed}")
     shape = None if args.state_size is None else (args.state_size,)
     if args.env is not None:
         import gymnasium as gym
@@ -119,7 +127,7 @@ def _cmd_fit(args: argparse.Namespace) -> None:
         hyper["epochs"] = args.epochs
     if args.batch_size is not None:
         hyper["batch_size"] = args.batch_size
-    model = fit_state_model(args.kind, demos, seed=args.seed, **hyper)
+    model = fit_state_model(args.kind, demos, seed=args.seed, progress=sys.stderr.isatty(), **hyper)
     model.save(args.out)
     print(f"wrote {args.out} (final loss {model.hyper['losses'][-1]:.4g})")
 
@@ -132,8 +140,15 @@ def _cmd_demos(args: argparse.Namespace) -> None:
 
     config = make_config(args.experiment, args.profile)
     store = ex.store_for(config, args.profile, args.results or ex.DEFAULT_RESULTS)
-    expert, _ = ex.ensure_expert(config, store)
-    demos = ex.ensure_demos(config, store, expert)
+    ex.check_writable(store.root)
+    if args.out is not None:
+        if args.out.is_dir():
+            raise RseInputError(f"--out {args.out}: is a directory; give the file's path")
+        ex.check_writable(args.out.parent, "--out")
+    print(f"store {store.dir}")
+    with store.lock():
+        expert, _ = ex.ensure_expert(config, store)
+        demos = ex.ensure_demos(config, store, expert)
     print(f"{demos!r} in {store.demos_path}")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -143,6 +158,7 @@ def _cmd_demos(args: argparse.Namespace) -> None:
 def _cmd_status(args: argparse.Namespace) -> None:
     from rse import experiments as ex
     from rse.configs import CONFIGS, make_config, seed_list
+    from rse.store import LOCK_FILE
 
     names = [args.experiment] if args.experiment else list(CONFIGS)
     for name in names:
@@ -150,20 +166,35 @@ def _cmd_status(args: argparse.Namespace) -> None:
         store = ex.store_for(config, args.profile, args.results or ex.DEFAULT_RESULTS)
         seeds = seed_list(config.book_seeds if args.seeds is None else args.seeds)
         rows = store.status(ex.step_names(config, seeds))
-        print(f"{store.dir}")
+        print(f"store {store.dir}")
+        if store.locked_by_other():
+            holder = (store.dir / LOCK_FILE).read_text().strip()
+            print(f"  being written: {holder}")
         for r in rows:
             t = f"  {r.wall_time_s:8.1f} s" if r.wall_time_s is not None else ""
             if r.batch > 1:
                 t += f" (a batch of {r.batch})"
             if r.checkpoint_steps is not None:
                 t += f"  (resumes from its checkpoint at {r.checkpoint_steps:,} steps)"
+            if r.problem is not None:
+                t += f"  ({r.problem}: redone by the next run)"
             print(f"  {r.state:12s} {r.name}{t}")
         done = sum(r.state == "done" for r in rows)
         print(f"  {done}/{len(rows)} done")
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (``timeout``, SLURM, systemd), raised like Ctrl-C so that the same
+    cleanup runs: unfinished runs' temporary folders removed, workers stopped."""
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise Terminated
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         {"run": _cmd_run, "fit": _cmd_fit, "demos": _cmd_demos, "status": _cmd_status}[
             args.command
@@ -171,10 +202,16 @@ def main(argv: list[str] | None = None) -> int:
     except RseInputError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except OSError as e:  # a full disk, a folder that became unwritable: one line
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"error: {where}{e.strerror or e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as e:
         print(
             "interrupted: finished runs are kept, the current one is redone next time",
             file=sys.stderr,
         )
-        return 130
+        return 143 if isinstance(e, Terminated) else 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     return 0

@@ -130,8 +130,9 @@ def train_remote(
     """The body of one Ray task: rebuild the store's artifacts in a scratch folder, train
     ``runs`` (``(variant name, seed)``, as the local pool's: a variant's functions do not
     pickle) there (:func:`rse.experiments._train_task`), and return each finished run's
-    files by its store name. The scratch folder is removed, whatever happens, unless
-    the process is killed (then it is left under the temporary directory)."""
+    files by its store name. The scratch folder is removed, whatever happens; one left
+    by a killed worker is removed by the next task on its node
+    (:func:`remove_stale_scratch`)."""
     import platform
 
     from rse import experiments as ex
@@ -145,6 +146,7 @@ def train_remote(
         )
     variants = {v.name: v for v in config.variants}
     runs = [(variants[name], seed) for name, seed in runs]
+    remove_stale_scratch()
     scratch = Path(tempfile.mkdtemp(prefix=f"{SCRATCH_PREFIX}{config.hash()}-{os.getpid()}-"))
     try:
         store = ex.store_for(config, profile, scratch)
@@ -153,6 +155,20 @@ def train_remote(
         return {n: _folder(store.path(n)) for n in names}
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
+
+
+def remove_stale_scratch(root: str | os.PathLike | None = None) -> list[Path]:
+    """Remove the scratch folders (``rse-task-<hash>-<pid>-…`` under ``root``, the
+    temporary directory by default) whose worker process is gone; returns them."""
+    from rse.store import writer_alive
+
+    removed = []
+    for folder in Path(root or tempfile.gettempdir()).glob(f"{SCRATCH_PREFIX}*"):
+        parts = folder.name[len(SCRATCH_PREFIX) :].split("-")  # hash, pid, mkdtemp's
+        if len(parts) >= 3 and not writer_alive(parts[1]):
+            shutil.rmtree(folder, ignore_errors=True)
+            removed.append(folder)
+    return removed
 
 
 def cluster_cpus() -> int:

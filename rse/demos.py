@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import hashlib
+import io
 import os
-import tempfile
 import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -13,6 +13,17 @@ from pathlib import Path
 import numpy as np
 
 from rse.errors import RseInputError
+from rse.store import write_atomically
+
+
+def _episodes(arrays: object, what: str, source: str) -> tuple:
+    """``arrays`` as a tuple of per-episode arrays: a list or tuple of them (one array of
+    every state, or ``None``, is an input error)."""
+    if isinstance(arrays, (str, bytes, np.ndarray)) or not isinstance(arrays, Sequence):
+        raise RseInputError(
+            f"{source}: {what} must be a list of per-episode arrays, got {type(arrays).__name__}"
+        )
+    return tuple(arrays)
 
 
 def _check_episodes(
@@ -34,12 +45,33 @@ def _check_episodes(
             raise RseInputError(
                 f"{source}: {what} of episode {i} have shape {a.shape[1:]}, episode 0 has {shape}"
             )
+        # frames stay uint8 (a quarter of the memory); everything else is float32, checked
+        # after the cast (a float64 beyond float32's range becomes inf)
+        if a.dtype != np.uint8:
+            with np.errstate(over="ignore"):
+                a = a.astype(np.float32, copy=False)
         if not np.all(np.isfinite(a)):
-            raise RseInputError(f"{source}: {what} of episode {i} contain NaN or inf")
-        # frames stay uint8 (a quarter of the memory); everything else is float32
-        out.append(a if a.dtype == np.uint8 else a.astype(np.float32, copy=False))
+            raise RseInputError(f"{source}: {what} of episode {i} contain NaN or inf (as float32)")
+        out.append(a)
     assert shape is not None
     return shape, out
+
+
+def _shape(state_shape: object, source: object) -> tuple[int, ...] | None:
+    """A state shape given as a tuple of ints (or one int, a vector's size)."""
+    if state_shape is None:
+        return None
+    if isinstance(state_shape, (int, np.integer)) and not isinstance(state_shape, bool):
+        state_shape = (int(state_shape),)
+    try:
+        shape = tuple(int(d) for d in state_shape)  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        raise RseInputError(
+            f"{source}: state_shape must be a tuple of sizes, got {state_shape!r}"
+        ) from None
+    if any(d < 1 for d in shape):
+        raise RseInputError(f"{source}: state_shape must be positive sizes, got {shape}")
+    return shape
 
 
 def history_windows(items: np.ndarray, n: int) -> np.ndarray:
@@ -80,6 +112,7 @@ class Demos:
     seeds: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "states", _episodes(self.states, "states", self.source))
         if len(self.states) == 0:
             raise RseInputError(f"{self.source}: no episodes")
         shape, states = _check_episodes(self.states, "states", self.source)
@@ -137,10 +170,10 @@ class Demos:
     ) -> Demos:
         """Validated demonstrations from per-episode arrays (see the class docstring)."""
         return cls(
-            tuple(states),
-            None if actions is None else tuple(actions),
+            _episodes(states, "states", source),
+            None if actions is None else _episodes(actions, "actions", source),
             source,
-            None if positions is None else tuple(positions),
+            None if positions is None else _episodes(positions, "positions", source),
             None if seeds is None else tuple(seeds),
         )
 
@@ -156,8 +189,14 @@ class Demos:
         path = Path(path)
         if not path.is_file():
             raise RseInputError(f"{path}: demonstrations file not found")
+        state_shape = _shape(state_shape, path)
         try:
-            with np.load(path, allow_pickle=False) as f:
+            loaded = np.load(path, allow_pickle=False)
+            if not isinstance(loaded, np.lib.npyio.NpzFile):  # a plain .npy array
+                raise RseInputError(
+                    f"{path}: not a demonstrations file (a single array, not an .npz archive)"
+                )
+            with loaded as f:
                 if "states" not in f or "lengths" not in f:
                     raise RseInputError(f"{path}: not a demonstrations file (no states/lengths)")
                 flat, lengths = f["states"], f["lengths"]
@@ -170,6 +209,12 @@ class Demos:
             raise RseInputError(f"{path}: unreadable or truncated demonstrations file ({e})") from e
         if lengths.ndim != 1 or len(lengths) == 0:
             raise RseInputError(f"{path}: no episodes")
+        if not np.issubdtype(lengths.dtype, np.integer):
+            raise RseInputError(f"{path}: lengths must be integers, got {lengths.dtype}")
+        if flat.ndim < 2:
+            raise RseInputError(
+                f"{path}: states have shape {flat.shape}; expected (N, *state_shape)"
+            )
         if np.any(lengths < 2) or int(lengths.sum()) != len(flat):
             raise RseInputError(f"{path}: episode lengths do not match the stored states")
         bounds = np.cumsum(lengths)[:-1]
@@ -208,14 +253,9 @@ class Demos:
             arrays["positions"] = np.concatenate(self.positions)
         if self.seeds is not None:
             arrays["seeds"] = np.array(self.seeds, dtype=np.int64)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez_compressed(f, **arrays)  # frames compress well
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        buffer = io.BytesIO()
+        np.savez_compressed(buffer, **arrays)  # frames compress well
+        write_atomically(path, buffer.getbuffer())
 
     # -- views --------------------------------------------------------------------
     @property

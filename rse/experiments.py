@@ -9,6 +9,7 @@ import dataclasses
 import json
 import os
 import shutil
+import tempfile
 import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -43,6 +44,7 @@ from rse.store import (
     model_key,
     provenance,
     run_key,
+    save_torch,
     write_json,
 )
 
@@ -87,8 +89,14 @@ def _load_actor(config: ExperimentConfig, path: Path) -> Callable[[np.ndarray], 
     """The expert's deterministic actor from its saved weights (``weights_only``)."""
     env = make_vec_env(lambda: make_env(config), n_envs=1)
     model = make_ddpg(env, dataclasses.replace(config.ddpg, buffer_size=1), seed=0)
-    state = torch.load(path, map_location="cpu", weights_only=True)
-    model.policy.actor.load_state_dict(state)
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+        model.policy.actor.load_state_dict(state)
+    except Exception as e:  # torch raises several types for a corrupt or foreign file
+        raise RseInputError(
+            f"{path}: unreadable expert actor ({type(e).__name__}); remove its folder "
+            f"{path.parent} to train the expert again"
+        ) from e
     actor = model.policy.actor.eval()
 
     @torch.no_grad()
@@ -125,7 +133,7 @@ def ensure_expert(config: ExperimentConfig, store: ResultsStore, progress: bool 
                 agent, (rows,) = train_ddpg_agents(
                     config, store, [(None, config.expert_seed)], total, progress
                 )
-                torch.save(agent.actor_state_dict(0), tmp / "actor.pt")
+                save_torch(agent.actor_state_dict(0), tmp / "actor.pt")
                 policy = lambda obs: agent.predict(np.asarray(obs)[None])[0]  # noqa: E731
             else:
                 env = make_vec_env(lambda: make_env(config), n_envs=1, seed=config.expert_seed)
@@ -136,7 +144,7 @@ def ensure_expert(config: ExperimentConfig, store: ResultsStore, progress: bool 
                     progress=progress,
                 )
                 model.learn(total, callback=cb)
-                torch.save(model.policy.actor.state_dict(), tmp / "actor.pt")
+                save_torch(model.policy.actor.state_dict(), tmp / "actor.pt")
                 rows, policy = cb.rows, sb3_policy(model)
             curve = {
                 "episode": [r[0] for r in rows],
@@ -988,37 +996,124 @@ def run_experiment(
             f"{', '.join(known)}"
         )
     chosen = [v for v in config.variants if rewards is None or v.name in rewards]
+    store = store_for(config, profile, results)
+    check_writable(store.root)
+    log(f"store {store.dir}")
     started = False
     if backend == "ray":
         from rse import cluster
 
         started = cluster.connect(address)
     try:
-        store = store_for(config, profile, results)
-        prepare(config, store, progress)
-        # seed by seed, so that a profile cut short has every curve of its first seeds
-        todo = [(v, s) for s in seeds for v in chosen if not store.is_done(run_name(v, s))]
-        log(f"{store.dir}: {len(todo)} of {len(chosen) * len(seeds)} runs to train")
-        workers = cluster.cluster_cpus() if backend == "ray" else jobs
-        tasks = plan_tasks(config, todo, workers, log)
-        if backend == "ray":
-            memory = [task_memory_bytes(config, runs) for runs, _ in tasks]
-            cluster.run_tasks(config, profile, store, tasks, memory, log, progress)
-        elif jobs <= 1:
-            for runs, batched in tasks:
-                log(f"done {', '.join(_train_task(config, store, runs, batched, progress))}")
-        else:
-            with ProcessPoolExecutor(jobs, mp_context=get_context("spawn")) as pool:
+        with store.lock(log):
+            prepare(config, store, progress)
+            # seed by seed, so that a profile cut short has every curve of its first seeds
+            todo = [(v, s) for s in seeds for v in chosen if not store.is_done(run_name(v, s))]
+            log(f"{store.dir}: {len(todo)} of {len(chosen) * len(seeds)} runs to train")
+            workers = cluster.cluster_cpus() if backend == "ray" else jobs
+            tasks = plan_tasks(config, todo, workers, log)
+            if backend == "ray":
+                memory = [task_memory_bytes(config, runs) for runs, _ in tasks]
+                cluster.run_tasks(config, profile, store, tasks, memory, log, progress)
+            elif jobs <= 1:
+                for runs, batched in tasks:
+                    log(f"done {', '.join(_train_task(config, store, runs, batched, progress))}")
+            else:
                 args = [
                     (config, str(results), profile, [(v.name, s) for v, s in runs], b)
                     for runs, b in tasks
                 ]
-                for names in pool.map(_job, args):
-                    log(f"done {', '.join(names)}")
+                _pool_run(_job, args, jobs, lambda names: log(f"done {', '.join(names)}"))
     finally:
         if started:
             cluster.shutdown()
     return store
+
+
+def check_writable(root: str | os.PathLike, option: str = "--results") -> None:
+    """That something can be written at the folder ``root``: an existing, writable
+    folder, or a path whose nearest existing parent is one (an input error naming
+    ``option`` and the path, before any work)."""
+    root = Path(root)
+    probe = root
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise RseInputError(
+            f"{option} {root}: is a file, not a folder"
+            if probe == root
+            else f"{option} {root}: {probe} is a file, so nothing can be written under it"
+        )
+    try:  # writing a file is the one test that holds for root and read-only mounts too
+        with tempfile.TemporaryFile(dir=probe):
+            pass
+    except OSError as e:
+        raise RseInputError(f"{option} {root}: {probe} is not writable ({e.strerror})") from e
+
+
+#: how often a pool worker checks that the process that started it still lives (s)
+WATCH_PARENT_S = 1.0
+#: how long a worker told to stop may clean up before it exits regardless (s)
+STOP_GRACE_S = 10.0
+
+
+def _worker_init(parent: int) -> None:
+    """In each local pool worker: ignore SIGINT (the parent handles Ctrl-C and stops the
+    workers), leave on SIGTERM after cleaning up (an unfinished run's temporary folder is
+    removed as the exception unwinds it; the process exits within
+    :data:`STOP_GRACE_S` whatever the pool does), and stop the same way when the parent
+    dies (``kill -9``, an out-of-memory kill): the kernel's parent-death signal on Linux,
+    and a thread that polls the parent's pid everywhere."""
+    import signal
+    import sys
+    import threading
+    import time
+
+    def stop(signum: int, frame: Any) -> None:
+        threading.Timer(STOP_GRACE_S, os._exit, (128 + signum,)).start()
+        sys.exit(128 + signum)
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, stop)
+    with contextlib.suppress(OSError, AttributeError):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(WATCH_PARENT_S)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    if os.getppid() != parent:  # the parent died before the watch began
+        os.kill(os.getpid(), signal.SIGTERM)
+    threading.Thread(target=watch, daemon=True, name="rse-watch-parent").start()
+
+
+def _pool_run(fn: Callable[[Any], Any], args: list, jobs: int, done: Callable[[Any], None]) -> None:
+    """``fn`` over ``args`` in ``jobs`` spawned processes, ``done`` called with each
+    result in order. On any exception or signal in the parent (Ctrl-C, or SIGTERM, which
+    :func:`rse.cli.main` turns into one), the tasks not started are cancelled and the
+    workers stopped at once: each removes its unfinished run's temporary folder, and
+    the parent does not wait for them to finish their runs."""
+    pool = ProcessPoolExecutor(
+        jobs, mp_context=get_context("spawn"), initializer=_worker_init, initargs=(os.getpid(),)
+    )
+    try:
+        for result in pool.map(fn, args):
+            done(result)
+    except BaseException:
+        workers = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for w in workers:
+            with contextlib.suppress(OSError, ValueError):
+                w.terminate()
+        for w in workers:
+            w.join(STOP_GRACE_S + 5)
+        raise
+    pool.shutdown(wait=True)
 
 
 def plan_tasks(

@@ -37,7 +37,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from rse.evaluation import EpisodeCurveCallback
 from rse.rewards import VecEstimatedReward
-from rse.store import CHECKPOINT_STATE_FILE, COMMIT_AT_IMPORT, cpu_description
+from rse.store import CHECKPOINT_STATE_FILE, COMMIT_AT_IMPORT, cpu_description, save_torch
 
 STATE_FILE, ARRAYS_FILE, JSON_FILE = "state.pt", "arrays.npz", CHECKPOINT_STATE_FILE
 
@@ -118,7 +118,7 @@ def save_checkpoint(
             shutil.rmtree(stale, ignore_errors=True)
     tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}."))
     try:
-        torch.save(
+        save_torch(
             {
                 "policy": agent.policy.state_dict(),
                 "optimizer": agent.policy.optimizer.state_dict(),

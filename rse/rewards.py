@@ -5,6 +5,7 @@ eq. 21 in ``rse.envs.flappy``, eq. 23-25 in ``rse.envs.mario``)."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -12,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
+from rse.errors import RseInputError
 from rse.models.base import StateModel
 
 
@@ -54,13 +56,37 @@ class EstimatedReward:
     def __init__(
         self, model: StateModel, psi: str = "tanh", scale: float = 1.0, offset: float = 0.0
     ) -> None:
-        if psi not in PSI:
-            raise ValueError(f"unknown psi {psi!r}; known: {', '.join(PSI)}")
+        if not isinstance(psi, str) or psi not in PSI:
+            raise RseInputError(f"unknown psi {psi!r}; known: {', '.join(PSI)}")
+        for what, value in (("scale", scale), ("offset", offset)):
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)):
+                raise RseInputError(f"{what} must be a number, got {value!r}")
+            if not math.isfinite(value):
+                raise RseInputError(f"{what} must be finite, got {value!r}")
         self.model, self.psi, self.scale, self.offset = model, psi, float(scale), float(offset)
 
     @property
     def history_length(self) -> int:
         return self.model.history_length
+
+    def check_spaces(self, observation_space: gym.Space, action_space: gym.Space) -> None:
+        """That the env's observations (and actions, for a model that reads ``a_t``) are
+        the size the model was fitted on: a reward built for another env fails here, at
+        wrapping, not at the first step."""
+        shape = getattr(observation_space, "shape", None)
+        size = int(np.prod(shape)) if shape else None
+        if size != self.model.state_dim:
+            raise RseInputError(
+                f"the {self.model.kind} model was fitted on states of size "
+                f"{self.model.state_dim}; this env's observations have shape {shape}"
+            )
+        if self.model.uses_action:
+            act = getattr(action_space, "shape", None)
+            if int(np.prod(act or (1,))) != int(self.model.hyper["action_dim"]):
+                raise RseInputError(
+                    f"the {self.model.kind} model reads actions of size "
+                    f"{self.model.hyper['action_dim']}; this env's actions have shape {act}"
+                )
 
     def __call__(
         self, history: np.ndarray, action: np.ndarray | None, next_state: np.ndarray
@@ -124,6 +150,7 @@ class EstimatedRewardWrapper(gym.Wrapper):
         target_key: str | None = None,
     ):
         super().__init__(env)
+        reward.check_spaces(env.observation_space, env.action_space)
         self.reward_fn, self.env_term, self.target_key = reward, env_term, target_key
         self._history = HistoryWindows(reward.history_length)
 
@@ -158,6 +185,7 @@ class VecEstimatedReward(VecEnvWrapper):
         target_key: str | None = None,
     ):
         super().__init__(venv)
+        reward.check_spaces(venv.observation_space, venv.action_space)
         self.reward_fn, self.env_term, self.target_key = reward, env_term, target_key
         self._history = HistoryWindows(reward.history_length)
         self._actions: np.ndarray | None = None

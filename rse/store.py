@@ -8,15 +8,37 @@ where ``name`` is a run (``<reward variant>/seed-<k>``) or a shared artifact
 (``expert``, ``models/gm_2k``, ...). A folder is built under a hidden temporary name and
 renamed into place only when complete, so a killed run leaves nothing that looks
 finished; the next invocation removes the leftover and redoes the run.
+
+The contract, for readers and writers of a store:
+
+- **Finished** means the folder exists under its own name with a ``result.json`` and a
+  ``provenance.json`` that parse as JSON objects (a run's with numeric ``score`` and
+  ``timesteps`` of one length). Anything else under that name (truncated, empty,
+  missing a file) is *corrupt*: :meth:`ResultsStore.status` says so and the pipeline
+  redoes it.
+- **Replacing** a finished folder is one atomic exchange (``renameat2``'s
+  ``RENAME_EXCHANGE`` on Linux): a reader sees the old folder or the new, never neither,
+  and two writers of one name both succeed (the last one's folder stays).
+- **One writer at a time**: :meth:`ResultsStore.lock` is an exclusive ``flock`` on the
+  store's ``.lock`` file, held by ``rse run`` for its whole run; a second one waits,
+  saying which process holds it. The kernel drops the lock when its process dies, so
+  there is no stale lock, pid reuse or not.
+- A temporary folder names its writer by pid *and* process start time, so a reused pid
+  does not make a dead writer look alive.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import errno
+import fcntl
 import hashlib
 import json
+import math
 import os
 import platform
+import secrets
 import shutil
 import subprocess
 import tempfile
@@ -25,6 +47,8 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from rse.errors import RseInputError
 
 RESULT_FILE = "result.json"
 
@@ -162,28 +186,174 @@ def cpu_description() -> str:
     return model + simd
 
 
-def write_json(path: Path, obj: Any) -> None:
-    """Write JSON atomically (a temporary file of its own, then rename)."""
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+
+def write_atomically(path: Path, data: bytes | memoryview) -> None:
+    """``data`` to ``path`` through a temporary file of its own in the same folder (two
+    writers of one path do not collide), renamed into place; the temporary file is
+    removed on any failure, so a reader sees the old file or the new one."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(json.dumps(obj, indent=1, sort_keys=True) + "\n")
+        os.fchmod(fd, 0o666 & ~_UMASK)  # as open() would make it (mkstemp's is 0600)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
         os.replace(tmp, path)
+    except OSError as e:  # a full disk: say which file
+        Path(tmp).unlink(missing_ok=True)
+        raise OSError(e.errno, e.strerror, str(path)) from e
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
 
 
-def _pid_alive(tmp: Path) -> bool:
-    """Whether the process that owns a temporary run folder (``...-<pid>``) still lives."""
+def save_torch(obj: Any, path: Path) -> None:
+    """``torch.save`` (tensors and plain data, read back with ``weights_only=True``)
+    through :func:`write_atomically`: serialized in memory first, so a full disk is an
+    ``OSError`` naming ``path`` (torch's own writer reports it as "unexpected pos")."""
+    import io
+
+    import torch
+
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
+    write_atomically(path, buffer.getbuffer())
+
+
+def write_json(path: Path, obj: Any) -> None:
+    """Write JSON atomically (:func:`write_atomically`)."""
+    write_atomically(path, (json.dumps(obj, indent=1, sort_keys=True) + "\n").encode())
+
+
+def _start_time(pid: int) -> str | None:
+    """When process ``pid`` started (clock ticks since boot, ``/proc/<pid>/stat``'s field
+    22), or ``None`` where that cannot be read (no such process, no ``/proc``)."""
     try:
-        pid = int(tmp.name.rsplit("-", 1)[1])
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    return stat.rsplit(")", 1)[1].split()[19]
+
+
+def _writer_tag() -> str:
+    """``<pid>.<start time>.<random>``: the suffix of a temporary folder, unique to this
+    writer and this call (two writers of one name in one process do not collide)."""
+    start = _start_time(os.getpid()) or "0"
+    return f"{os.getpid()}.{start}.{secrets.token_hex(4)}"
+
+
+def writer_alive(tag: str) -> bool:
+    """Whether the writer a tag names still lives (``<pid>.<start>.<random>`` of
+    :func:`_writer_tag`, or a bare ``<pid>``): its pid exists and, where the tag records
+    one, started at the recorded time (a reused pid is a different process)."""
+    try:
+        parts = tag.split(".")
+        pid = int(parts[0])
         os.kill(pid, 0)
     except (ValueError, IndexError, ProcessLookupError):
         return False
     except PermissionError:
-        return True
+        pass
+    if len(parts) >= 2 and parts[1] != "0":
+        started = _start_time(pid)
+        return started is None or started == parts[1]
     return True
+
+
+def _pid_alive(tmp: Path) -> bool:
+    """Whether the writer of a temporary folder (``...-<tag>``, :func:`writer_alive`)
+    still lives."""
+    return writer_alive(tmp.name.rsplit("-", 1)[-1])
+
+
+_RENAME_EXCHANGE = 2  # linux/fs.h
+_AT_FDCWD = -100
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths in one step (``renameat2(RENAME_EXCHANGE)``); ``False`` where the
+    system or file system has no such call."""
+    try:
+        renameat2 = ctypes.CDLL(None, use_errno=True).renameat2
+    except (OSError, AttributeError):
+        return False
+    r = renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE)
+    if r == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def _replace_dir(tmp: Path, final: Path) -> None:
+    """Put the folder ``tmp`` in place of ``final`` so that ``final`` is never missing
+    once it exists; the old ``final`` (if any) is removed."""
+    try:
+        os.rename(tmp, final)  # no folder there yet (or an empty one)
+        return
+    except OSError as e:
+        if e.errno not in (errno.ENOTEMPTY, errno.EEXIST):
+            raise
+    if _exchange(tmp, final):
+        shutil.rmtree(tmp, ignore_errors=True)  # tmp now holds the old folder
+        return
+    # no atomic exchange here: the old folder moves aside first (``final`` is missing
+    # between the two renames)
+    old = final.parent / f".tmp-{final.name}-{_writer_tag()}"
+    os.rename(final, old)
+    os.rename(tmp, final)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _json_object(path: Path) -> tuple[dict[str, Any] | None, str | None]:
+    """``(object, None)`` for a file holding a JSON object; ``(None, why not)`` else."""
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        return None, f"no {path.name}"
+    except (OSError, UnicodeDecodeError) as e:
+        return None, f"{path.name} unreadable ({e.__class__.__name__})"
+    try:
+        obj = json.loads(text)
+    except ValueError:
+        return None, f"{path.name} is not valid JSON (truncated or empty?)"
+    if not isinstance(obj, dict):
+        return None, f"{path.name} is not a JSON object"
+    return obj, None
+
+
+def _real_numbers(values: Any) -> bool:
+    return isinstance(values, list) and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) for v in values
+    )
+
+
+def result_problem(name: str, result: dict[str, Any]) -> str | None:
+    """What is wrong with a run's result (``<variant>/seed-<k>``: ``score`` a list of
+    numbers, and ``episode`` and ``timesteps``, where present, numbers of the same
+    length), or ``None``. Other steps' results are free-form."""
+    if not Path(name).name.startswith("seed-"):
+        return None
+    if not _real_numbers(result.get("score")):
+        return f"{RESULT_FILE}: 'score' is not a list of numbers"
+    for key in ("episode", "timesteps"):
+        if key not in result:
+            continue
+        if not _real_numbers(result[key]) or not all(map(math.isfinite, result[key])):
+            return f"{RESULT_FILE}: {key!r} is not a list of finite numbers"
+        if len(result[key]) != len(result["score"]):
+            return f"{RESULT_FILE}: {key!r} and 'score' differ in length"
+    return None
+
+
+#: a store's lock file (:meth:`ResultsStore.lock`), in its folder
+LOCK_FILE = ".lock"
+#: the locks this process holds: store folder → (open lock file, depth), so that a
+#: nested ``lock()`` of the same store (a notebook calling the pipeline) does not wait
+#: on itself
+_HELD: dict[Path, list] = {}
 
 
 @dataclass(frozen=True)
@@ -192,11 +362,15 @@ class RunStatus:
     trained in a batch, the batch's) and how many runs shared that time."""
 
     name: str
-    state: str  # "done", "running", "interrupted" (redone on the next run) or "pending"
+    #: "done", "running", "interrupted" or "corrupt" (both redone by the next run), or
+    #: "pending"
+    state: str
     wall_time_s: float | None = None
     batch: int = 1
     #: an unfinished run's checkpoint: the steps the next run resumes from
     checkpoint_steps: int | None = None
+    #: a corrupt step's problem (e.g. "result.json is not valid JSON")
+    problem: str | None = None
 
     @property
     def wall_share_s(self) -> float:
@@ -220,11 +394,34 @@ class ResultsStore:
         """The demonstrations file of the :data:`DEMOS` step."""
         return self.path(DEMOS) / DEMOS_FILE
 
+    def problem(self, name: str) -> str | None:
+        """Why ``path(name)`` is not a finished step (``"not finished"`` when there is
+        no folder; see the module's contract), or ``None`` when it is one."""
+        folder = self.path(name)
+        if not folder.is_dir():
+            return "not finished"
+        result, why = _json_object(folder / RESULT_FILE)
+        if result is None:
+            return why
+        _, why = _json_object(folder / PROVENANCE_FILE)
+        return why or result_problem(name, result)
+
     def is_done(self, name: str) -> bool:
-        return (self.path(name) / RESULT_FILE).is_file()
+        """Whether ``name`` is a finished, valid step (a corrupt one is not: it is redone)."""
+        return self.problem(name) is None
 
     def result(self, name: str) -> dict[str, Any]:
-        return json.loads((self.path(name) / RESULT_FILE).read_text())
+        """A finished step's result; for anything else an input error naming its folder."""
+        return self._read(name, RESULT_FILE)
+
+    def _read(self, name: str, file: str) -> dict[str, Any]:
+        why = self.problem(name)
+        if why is not None:
+            raise RseInputError(f"{self.path(name)}: {why}")
+        obj, why = _json_object(self.path(name) / file)
+        if obj is None:  # changed since the check
+            raise RseInputError(f"{self.path(name)}: {why}")
+        return obj
 
     def checkpoint_path(self, name: str) -> Path:
         """Where a run in progress keeps its checkpoint (:mod:`rse.resume`; committed
@@ -233,7 +430,62 @@ class ResultsStore:
 
     def provenance(self, name: str) -> dict[str, Any]:
         """Where and when a finished step was made (:func:`provenance`)."""
-        return json.loads((self.path(name) / PROVENANCE_FILE).read_text())
+        return self._read(name, PROVENANCE_FILE)
+
+    @contextlib.contextmanager
+    def lock(self, log: Any = print) -> Iterator[None]:
+        """Hold the store's writer lock for the body (an exclusive ``flock`` on its
+        :data:`LOCK_FILE`, which records the holder: pid, host, command, start). When
+        another process holds it, ``log`` says which, and the call waits for it. The
+        kernel releases the lock when the holder dies, however it dies. Re-entrant
+        within one process."""
+        key = self.dir.resolve()
+        if key in _HELD:
+            _HELD[key][1] += 1
+            try:
+                yield
+            finally:
+                _HELD[key][1] -= 1
+            return
+        self.dir.mkdir(parents=True, exist_ok=True)
+        f = open(self.dir / LOCK_FILE, "a+")
+        try:
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                f.seek(0)
+                holder = f.read().strip() or "another process"
+                log(f"{self.dir}: waiting for the store's lock, held by {holder}")
+                fcntl.flock(f, fcntl.LOCK_EX)
+            f.seek(0)
+            f.truncate()
+            f.write(
+                f"pid {os.getpid()} on {platform.node()} since "
+                f"{time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())}\n"
+            )
+            f.flush()
+            _HELD[key] = [f, 1]
+            try:
+                yield
+            finally:
+                del _HELD[key]
+                f.seek(0)
+                f.truncate()
+                f.flush()
+        finally:
+            f.close()  # releases the flock
+
+    def locked_by_other(self) -> bool:
+        """Whether another process holds :meth:`lock` now."""
+        if self.dir.resolve() in _HELD or not (self.dir / LOCK_FILE).is_file():
+            return False
+        with open(self.dir / LOCK_FILE) as f:
+            try:
+                fcntl.flock(f, fcntl.LOCK_SH | fcntl.LOCK_NB)
+            except BlockingIOError:
+                return True
+            fcntl.flock(f, fcntl.LOCK_UN)
+        return False
 
     def _tmp_prefix(self, name: str) -> str:
         return f".tmp-{Path(name).name}-"
@@ -253,7 +505,10 @@ class ResultsStore:
             yield tmp
             if not (tmp / RESULT_FILE).is_file():
                 raise RuntimeError(f"run {name} finished without writing {RESULT_FILE}")
-            earlier = json.loads((tmp / RESULT_FILE).read_text()).get("earlier_wall_time_s", 0)
+            result, why = _json_object(tmp / RESULT_FILE)
+            if result is None or result_problem(name, result):
+                raise RuntimeError(f"run {name}: {why or result_problem(name, result)}")
+            earlier = result.get("earlier_wall_time_s", 0)
             write_json(tmp / PROVENANCE_FILE, provenance(time.time() - start + earlier))
 
     def adopt(self, name: str, files: dict[str, bytes]) -> None:
@@ -282,24 +537,24 @@ class ResultsStore:
         for stale in final.parent.glob(self._tmp_prefix(name) + "*"):
             if not _pid_alive(stale):
                 shutil.rmtree(stale, ignore_errors=True)
-        tmp = final.parent / f"{self._tmp_prefix(name)}{os.getpid()}"
+        tmp = final.parent / f"{self._tmp_prefix(name)}{_writer_tag()}"
         tmp.mkdir()
         try:
             yield tmp
-            if final.exists():
-                shutil.rmtree(final)
-            os.rename(tmp, final)
+            _replace_dir(tmp, final)
+        except OSError as e:  # a full disk: name the file as it would have been stored
+            shutil.rmtree(tmp, ignore_errors=True)
+            if isinstance(e.filename, str) and e.filename.startswith(str(tmp)):
+                where = str(final) + e.filename[len(str(tmp)) :]
+                raise OSError(e.errno, e.strerror, where) from e
+            raise
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
 
     def commits(self, names: list[str]) -> list[str]:
         """The git commits that produced the finished ``names`` (from their provenance)."""
-        found = {
-            json.loads((self.path(n) / PROVENANCE_FILE).read_text())["git_commit"]
-            for n in names
-            if self.is_done(n)
-        }
+        found = {self.provenance(n)["git_commit"] for n in names if self.is_done(n)}
         return sorted(found)
 
     @staticmethod
@@ -307,24 +562,30 @@ class ResultsStore:
         write_json(tmp / RESULT_FILE, result)
 
     def status(self, names: list[str]) -> list[RunStatus]:
+        """The state of each step (:class:`RunStatus`); a corrupt one is reported, not
+        raised."""
         out = []
         for name in names:
             p = self.path(name)
-            if self.is_done(name):
-                prov = json.loads((p / PROVENANCE_FILE).read_text())
-                batch = int(self.result(name).get("batch", 1))
+            why = self.problem(name)
+            if why is None:
+                prov, result = self.provenance(name), self.result(name)
+                batch = result.get("batch", 1)
+                batch = batch if isinstance(batch, int) and batch > 0 else 1
                 out.append(RunStatus(name, "done", prov.get("wall_time_s"), batch))
+                continue
+            tmps = list(p.parent.glob(self._tmp_prefix(name) + "*"))
+            running = any(_pid_alive(t) for t in tmps)
+            if running:
+                state = "running"
+            elif p.exists():
+                state = "corrupt"
             else:
-                tmps = list(p.parent.glob(self._tmp_prefix(name) + "*"))
-                running = any(_pid_alive(t) for t in tmps)
-                state = "running" if running else "interrupted" if tmps else "pending"
-                checkpoint = self.checkpoint_path(name) / CHECKPOINT_STATE_FILE
-                steps = (
-                    json.loads(checkpoint.read_text())["num_timesteps"]
-                    if checkpoint.is_file()
-                    else None
-                )
-                out.append(RunStatus(name, state, checkpoint_steps=steps))
+                state = "interrupted" if tmps else "pending"
+            checkpoint, _ = _json_object(self.checkpoint_path(name) / CHECKPOINT_STATE_FILE)
+            steps = None if checkpoint is None else checkpoint.get("num_timesteps")
+            problem = why if state == "corrupt" else None
+            out.append(RunStatus(name, state, checkpoint_steps=steps, problem=problem))
         return out
 
 

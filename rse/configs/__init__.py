@@ -85,7 +85,7 @@ def make_config(experiment: str, profile: str, **overrides: Any) -> ExperimentCo
 
 
 _SEEDS = (
-    "seeds must be a count ≥ 1 or distinct seeds ≥ 0 "
+    "seeds must be a count ≥ 1 or distinct seeds from 0 to 2**32 - 1 "
     "(--seeds 5; --seeds 3,4,5; one seed: --seeds 3,)"
 )
 
@@ -109,7 +109,8 @@ def seed_list(seeds: int | str | Sequence[int]) -> list[int]:
             out = [int(x) for x in seeds]
     except (TypeError, ValueError) as e:
         raise RseInputError(f"{_SEEDS}, got {seeds!r}") from e
-    if not out or min(out) < 0 or len(set(out)) != len(out):
+    # numpy's legacy seeding (stable-baselines3's set_random_seed) takes < 2**32
+    if not out or min(out) < 0 or max(out) >= 2**32 or len(set(out)) != len(out):
         raise RseInputError(f"{_SEEDS}, got {seeds!r}")
     return out
 

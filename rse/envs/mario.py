@@ -8,6 +8,7 @@ gym-super-mario-bros==9.1.0`` (``make venv`` does).
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -68,13 +69,22 @@ def preprocess(screen: np.ndarray) -> np.ndarray:
 
 def _emulator():
     try:
-        from gym_super_mario_bros import SuperMarioBrosEnv
+        from gym_super_mario_bros import SuperMarioBrosEnv, smb_env
     except ImportError as e:  # installed apart from the lock (see the module docstring)
         raise RseInputError(
             "rse/Mario-1-1-v0 needs nes-py and gym-super-mario-bros: pip install --no-deps "
             "--ignore-requires-python nes-py==9.0.1 gym-super-mario-bros==9.1.0"
         ) from e
-    return SuperMarioBrosEnv(target=(1, 1))
+    rom = Path(smb_env.smb1_rom_path())  # the file the emulator reads (its package's)
+    if not rom.is_file():
+        raise RseInputError(
+            f"{rom}: the Super Mario Bros ROM is missing (it comes with gym-super-mario-bros; "
+            "reinstall it, `make venv`)"
+        )
+    try:
+        return SuperMarioBrosEnv(target=(1, 1))
+    except (OSError, ValueError) as e:  # nes-py's checks of the ROM's header and size
+        raise RseInputError(f"{rom}: not a usable ROM ({e})") from e
 
 
 class MarioEnv(gym.Env):

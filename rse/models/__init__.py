@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from typing import Any
 
@@ -92,6 +93,18 @@ STATE_MODELS: dict[str, tuple[type[StateModel], dict[str, Any]]] = {
 }
 
 
+def _check_training(kind: str, h: dict[str, Any]) -> None:
+    """Epochs and batch size positive integers, the learning rate a positive number: a
+    fit that would take no step or diverge at once is refused before it starts."""
+    for key in ("epochs", "batch_size"):
+        v = h[key]
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise RseInputError(f"{kind!r}: {key} must be an integer ≥ 1, got {v!r}")
+    lr = h["learning_rate"]
+    if isinstance(lr, bool) or not isinstance(lr, (int, float)) or not 0 < lr < math.inf:
+        raise RseInputError(f"{kind!r}: learning_rate must be a positive number, got {lr!r}")
+
+
 def _build(kind: str, state_dim: int, hyper: dict[str, Any]) -> StateModel:
     cls, _ = STATE_MODELS[kind]
     return cls(state_dim, hyper)
@@ -121,6 +134,7 @@ def fit_state_model(
     if unknown:
         raise RseInputError(f"unknown hyperparameter(s) for {kind!r}: {', '.join(sorted(unknown))}")
     h = {**defaults, **hyper}
+    _check_training(kind, h)
     cls, _ = STATE_MODELS[kind]
     image = getattr(cls, "image_input", False)
     if image:
@@ -154,6 +168,12 @@ def fit_state_model(
     losses = model.fit_arrays(
         x, y, h["epochs"], h["batch_size"], h["learning_rate"], seed=seed, progress=progress
     )
+    bad = next((i for i, loss in enumerate(losses) if not math.isfinite(loss)), None)
+    if bad is not None:
+        raise RseInputError(
+            f"{demos.source}: the {kind!r} fit diverged (loss {losses[bad]} in epoch {bad + 1}); "
+            "are the states' values in a sane range?"
+        )
     model.hyper["losses"] = losses
     model.hyper["seed"] = seed
     model.hyper["demos"] = demos.source

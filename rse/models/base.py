@@ -14,6 +14,7 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from rse.errors import RseInputError
+from rse.store import save_torch
 
 #: ``hyper["inference_dtype"]``: what :meth:`StateModel.predict` computes in (``None``:
 #: float32; ``torch.bfloat16``: autocast, so GEMMs and convolutions take bfloat16 inputs
@@ -225,18 +226,20 @@ class StateModel(nn.Module):
         return losses
 
     def save(self, path: str | os.PathLike) -> None:
-        """One file: the kind, the hyperparameters and the tensors (no pickled objects)."""
+        """One file: the kind, the hyperparameters and the tensors (no pickled objects),
+        written atomically (:func:`rse.store.save_torch`: nothing is left when writing
+        fails, and the ``OSError`` names the file)."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp")
+        if path.is_dir():
+            raise RseInputError(f"{path}: is a directory; give the model file's path")
         payload = {
             "kind": self.kind,
             "state_dim": self.state_dim,
             "hyper": self.hyper,
             "state_dict": self.state_dict(),
         }
-        torch.save(payload, tmp)
-        os.replace(tmp, path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save_torch(payload, path)
 
 
 def load_payload(path: str | os.PathLike) -> dict[str, Any]:
