@@ -10,7 +10,7 @@ BOOK_NOTEBOOKS := notebooks/01_reacher_fixed.py notebooks/02_reacher_random.py n
 export SDL_VIDEODRIVER := dummy
 export PYTHONHASHSEED := 0
 
-.PHONY: venv book pages results test lint format lock benchmark clean-book
+.PHONY: venv book pages results test test-fast lint format lock benchmark clean-book
 
 venv: .venv/.installed
 
@@ -48,17 +48,17 @@ pages: venv
 	  RSE_TRAIN=0 $(PY) -m papermill -k python3 --cwd . book/_executed/$$name.src.ipynb book/_executed/$$name.ipynb \
 	    -p profile default $(if $(SEEDS),-p seeds "$(SEEDS)") -p figures_dir book/figures/$$name || exit 1; \
 	  rm book/_executed/$$name.src.ipynb; \
-	  $(PY) -c "import sys; from pathlib import Path; from rse import report; \
-	    out = Path('book/_executed/$$name.ipynb'); report.hide_injected_parameters(out); \
-	    m = report.page_figures_missing(Path('$$nb'), out); \
+	  $(PY) -c "import sys; from pathlib import Path; from rse import book; \
+	    out = Path('book/_executed/$$name.ipynb'); book.hide_injected_parameters(out); \
+	    m = book.page_figures_missing(Path('$$nb'), out); \
 	    sys.exit(m and 'error: ' + m)" || exit 1; \
 	done
 	@mkdir -p book/_generated
-	$(PY) -c "from pathlib import Path; from rse.report import experiments_table; \
+	$(PY) -c "from pathlib import Path; from rse.book import experiments_table; \
 	  Path('book/_generated/experiments.md').write_text(experiments_table(Path('notebooks')))"
-	$(PY) -c "from pathlib import Path; from rse.report import scoreboard; \
+	$(PY) -c "from pathlib import Path; from rse.book import scoreboard; \
 	  Path('book/_generated/scoreboard.md').write_text(scoreboard(Path('data/results')))"
-	$(PY) -c "from pathlib import Path; from rse.report import profile_costs; \
+	$(PY) -c "from pathlib import Path; from rse.book import profile_costs; \
 	  Path('book/_generated/profile_costs.md').write_text(profile_costs(Path('data/results')))"
 	.venv/bin/jupyter-book build book -W --keep-going
 	@echo "book: book/_build/html/index.html"
@@ -66,6 +66,12 @@ pages: venv
 test: venv
 	.venv/bin/ruff check .
 	$(PY) -m pytest
+
+# For development: the suite without the notebooks and the slow tests (minutes of
+# training or recomputation each). CI runs `make test`.
+test-fast: venv
+	.venv/bin/ruff check .
+	$(PY) -m pytest -m "not slow and not notebook"
 
 lint: venv
 	.venv/bin/ruff check . && .venv/bin/ruff format --check rse tests benchmarks

@@ -26,11 +26,11 @@ import numpy as np
 import torch
 
 import rse.models.base as base
-from rse import experiments as ex
+from rse import pipeline as ex
 from rse.configs import make_config
 from rse.demos import Demos
 from rse.models import load_state_model
-from rse.store import cpu_description, git_commit
+from rse.store import cpu_description, git_commit, model_key
 
 
 def main() -> None:
@@ -38,7 +38,7 @@ def main() -> None:
     config = make_config("mario", "default")
     store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
     spec = config.state_models[0]
-    model = load_state_model(store.path(ex.model_key(spec.name)) / "model.pt")
+    model = load_state_model(store.path(model_key(spec.name)) / "model.pt")
     demos = Demos.load(store.demos_path)
     windows = demos.states[3][100:121].astype(np.float32)  # 21 frames: 20 transitions
     x, y = model.inputs_and_targets(windows[:-1, None], None, windows[1:])
@@ -74,7 +74,7 @@ def main() -> None:
         f"average {os.getloadavg()[0]:.2f}. The committed `{spec.name}` model of "
         f"`{store.dir.name}`, 20 transitions of its committed demonstrations (an A2C step's "
         "batch); ‖e‖ is the per-pixel RMS error, the argument of eq. 27-28 (ζ "
-        f"{store.result(ex.model_key(spec.name))['zeta']:.4f}).",
+        f"{store.result(model_key(spec.name))['zeta']:.4f}).",
         "",
         "| computed as | one batch of 20 (ms) | outputs equal to native | mean abs Δ output "
         "| max abs Δ output | max abs Δ‖e‖ |",

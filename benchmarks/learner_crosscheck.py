@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from rse import experiments as ex
+from rse import pipeline as ex
 from rse import report
 from rse.configs import make_config, seed_list
 from rse.store import EXPERT

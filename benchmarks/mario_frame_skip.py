@@ -22,8 +22,10 @@ import numpy as np
 import torch
 
 import rse  # noqa: F401  (registers the envs)
-from rse.experiments import record_runner
+from rse.evaluation import play_transitions
 from rse.models import fit_state_model
+from rse.pipeline import record_runner
+from rse.report import error_table
 from rse.video import demos_from_videos
 
 TRAIN = [0, 4, 5, 12, 13, 14, 18, 21, 22, 24, 28, 30, 31, 35, 36]  # the default's seeds
@@ -31,19 +33,12 @@ HELD_OUT = [37, 38]  # the runner's next two cleared games
 
 
 def env_errors(model, policy, steps: int = 300, seed: int = 0) -> np.ndarray:
+    """The model's errors on the agent's own transitions under ``policy(rng)``."""
     env = gym.make("rse/Mario-1-1-v0")
     rng = np.random.default_rng(seed)
-    obs, _ = env.reset(seed=seed)
-    history, after = [], []
-    for _ in range(steps):
-        nxt, _, terminated, truncated, _ = env.step(policy(rng))
-        history.append(obs)
-        after.append(nxt)
-        obs = nxt
-        if terminated or truncated:
-            break
+    before, after = play_transitions(env, lambda _: policy(rng), steps, seed=seed)
     env.close()
-    return model.prediction_error(np.stack(history)[:, None], None, np.stack(after))
+    return model.prediction_error(before[:, None], None, after)
 
 
 def main(skip: int, epochs: int) -> None:
@@ -56,17 +51,17 @@ def main(skip: int, epochs: int) -> None:
     print(f"frame_skip {skip}: {demos.n_transitions} transitions, {epochs} epochs")
     model = fit_state_model("cnn3d", demos, epochs=epochs, progress=False)
     held = [videos[s] for s in HELD_OUT]
+    errors = {}
     for s in (6, 36):
         windows, nexts, _ = demos_from_videos(held, frame_skip=s).transitions(history=1)
-        e = model.prediction_error(windows, None, nexts)
-        print(f"| held-out games, frames {s} apart | {e.mean():.3f} | {np.median(e):.3f} |")
+        errors[f"held-out games, frames {s} apart"] = model.prediction_error(windows, None, nexts)
     for name, policy in {
         "random policy": lambda rng: int(rng.integers(14)),
         "standing still (NOOP)": lambda rng: 0,
         "running right (right + A + B)": lambda rng: 10,
     }.items():
-        e = env_errors(model, policy)
-        print(f"| {name}, the agent's frames | {e.mean():.3f} | {np.median(e):.3f} |")
+        errors[f"{name}, the agent's frames"] = env_errors(model, policy)
+    print(error_table(errors), end="")
 
 
 if __name__ == "__main__":

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from rse import experiments as ex
+from rse import pipeline as ex
 from rse.configs import make_config
 from rse.envs.mover import ARENA
 from rse.experts import MoverGuide

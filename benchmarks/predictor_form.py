@@ -19,7 +19,7 @@ from pathlib import Path
 
 import torch
 
-from rse import experiments as ex
+from rse import pipeline as ex
 from rse.configs import make_config
 
 COLUMNS = ("expert", "expert_moving", "random", "still")

@@ -5,7 +5,7 @@ Fits, on the `default` profile's demonstrations (the runner's 15 cleared games, 
 ``video_frame_skip`` apart), the 3D-CNN in both forms at the profile's epochs and batch,
 and the direct form at the paper's settings as well (frames 36 apart, 50 epochs, batch
 8; §4.4); the residual form at the default settings is the one in the results store.
-For each model: ζ calibrated as the pipeline does (``rse.experiments.calibrate_zeta``),
+For each model: ζ calibrated as the pipeline does (its config's ``model_calibration``),
 then on the agent's transitions (frames 6 apart) of held-out runner games, of a uniformly
 random policy and of standing still (NOOP), the mean per-pixel error ‖e‖ (95% bootstrap
 interval over transitions), the share of transitions with ‖e‖ < ζ (what eq. 28 pays)
@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from rse import experiments as ex
+from rse import pipeline as ex
 from rse.configs import make_config
 from rse.models import fit_state_model
 from rse.rewards import EstimatedReward
@@ -35,7 +35,7 @@ HELD_OUT_GAMES = 3
 
 
 def measure(config, model, policies: dict) -> dict:
-    zeta = ex.calibrate_zeta(config, model)
+    zeta = config.model_calibration(model)["zeta"]
     naive = EstimatedReward(model, psi="linear", scale=config.error_scale, offset=1.0)
     thresholded = EstimatedReward(model, psi="relu", scale=config.error_scale, offset=zeta)
     rows = {}

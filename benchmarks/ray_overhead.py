@@ -18,7 +18,7 @@ import ray
 import torch
 
 from rse import cluster
-from rse import experiments as ex
+from rse import pipeline as ex
 from rse.configs import make_config
 
 

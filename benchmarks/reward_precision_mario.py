@@ -29,11 +29,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from rse import experiments as ex
+from rse import pipeline as ex
 from rse.configs import make_config
 from rse.envs.mario import FRAME_SKIP
 from rse.models import load_state_model
-from rse.store import EXPERT
+from rse.store import EXPERT, model_key
 from rse.video import demos_from_videos
 
 PRECISIONS = ("float32", "bfloat16")
@@ -57,7 +57,7 @@ def main() -> None:
     store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
     store_path = store.dir.relative_to(ex.DEFAULT_RESULTS.parents[1])  # repo-relative
     spec = config.state_models[0]
-    model = load_state_model(store.path(ex.model_key(spec.name)) / "model.pt")
+    model = load_state_model(store.path(model_key(spec.name)) / "model.pt")
     policies = ex.check_policies(config, None)  # the expert's are the held-out videos
     transitions = {
         k: ex.rollout(config, policy, seeds, progress=False)
@@ -74,7 +74,7 @@ def main() -> None:
     windows = transitions["random"].transitions(history=1)[0][:20, 0]
     for p in PRECISIONS:
         model.hyper["inference_dtype"] = p
-        zeta[p] = ex.calibrate_zeta(config, model)
+        zeta[p] = config.model_calibration(model)["zeta"]
         for k, demos in transitions.items():
             w, nxt, _ = demos.transitions(history=1)
             errors[p][k] = config.error_scale * model.prediction_error(w, None, nxt)
@@ -86,7 +86,7 @@ def main() -> None:
         f"`python benchmarks/reward_precision_mario.py`, {time.strftime('%Y-%m-%d')}, "
         f"{platform.machine()}, torch {torch.__version__}, one thread, load average "
         f"{os.getloadavg()[0]:.2f} (two training runs beside it). Store `{store_path}`, its "
-        f"committed `{ex.model_key(spec.name)}`; the reward check's transitions "
+        f"committed `{model_key(spec.name)}`; the reward check's transitions "
         f"({config.reward_check_episodes} episodes each), frames {FRAME_SKIP} apart. ‖e‖: "
         "per-pixel RMS error, the scale of eq. 27-28. Eq. 27: 1 − ‖e‖; eq. 28: "
         "max(0, ζ − ‖e‖), ζ calibrated in the same precision.",

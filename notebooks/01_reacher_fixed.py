@@ -25,7 +25,7 @@
 
 
 # %% tags=["parameters", "hide-input"]
-profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
+profile = "default"  # smoke | default | paper (rse.configs.PROFILES)
 seeds = None  # None: the seeds the book shows; or a count (0 … n-1), or a list: [3, 4, 5]
 results_dir = None  # the results store; None: data/results
 figures_dir = "figures/reacher_fixed"  # figures and headline.json go here
@@ -37,8 +37,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Markdown, display
 
-from rse import EstimatedReward
-from rse import experiments as ex
+from rse import pipeline as ex
 from rse.envs.reacher import FIXED_TARGET, LINK_LENGTHS, states_at_end_effector
 from rse.pages import Page
 from rse.plots import plot_curves, reward_map, show_reward_maps
@@ -47,22 +46,8 @@ from rse.store import model_key, run_key
 page = Page.open("reacher_fixed", profile, seeds, results_dir, figures_dir)
 config, store = page.config, page.store
 
-# %% [markdown]
-# **This experiment's rows of the scoreboard** (the introduction has all of them), from
-# the runs in the store at the seeds above; the rest of the page shows how they were
-# obtained and the verdict rule is on the reproducibility page.
-
 # %% tags=["hide-input"]
-display(Markdown(page.scoreboard()))
-
-# %% [markdown]
-# **The exact commands** that make this page at another profile (here `paper`; `smoke`
-# and `default` take the same form), from the repository root: the first trains what
-# the results store lacks and is resumable; the second reads the store and draws this
-# page into `/tmp`. `make book` does the same for every page at `default`.
-
-# %% tags=["hide-input"]
-display(Markdown(page.rerun("paper")))
+display(Markdown(page.opening("paper")))
 
 # %% [markdown]
 # ## Deviations from the paper
@@ -203,7 +188,8 @@ def distance_of(states):
 
 
 def gm_reward(model):
-    reward = EstimatedReward(model, psi="tanh", scale=config.beta)
+    # the GM (8) reward (ψ, β) of this model, as the pipeline builds it
+    reward = ex.estimated_reward(config, store, config.variant("gm"), model=model)
     return lambda s: reward(s[:, None], None, s)
 
 

@@ -26,7 +26,7 @@
 
 
 # %% tags=["parameters", "hide-input"]
-profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
+profile = "default"  # smoke | default | paper (rse.configs.PROFILES)
 seeds = None  # None: the seeds the book shows; or a count (0 … n-1), or a list: [3, 4, 5]
 results_dir = None  # the results store; None: data/results
 figures_dir = "figures/reacher_random"  # figures and headline.json go here
@@ -38,7 +38,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Markdown, display
 
-from rse import experiments as ex
+from rse import pipeline as ex
 from rse.configs import make_config
 from rse.envs.reacher import LINK_LENGTHS, RANDOM_TARGET_RANGE, forward_kinematics
 from rse.pages import Page
@@ -46,22 +46,8 @@ from rse.pages import Page
 page = Page.open("reacher_random", profile, seeds, results_dir, figures_dir)
 config, store = page.config, page.store
 
-# %% [markdown]
-# **This experiment's rows of the scoreboard** (the introduction has all of them), from
-# the runs in the store at the seeds above; the rest of the page shows how they were
-# obtained and the verdict rule is on the reproducibility page.
-
 # %% tags=["hide-input"]
-display(Markdown(page.scoreboard()))
-
-# %% [markdown]
-# **The exact commands** that make this page at another profile (here `paper`; `smoke`
-# and `default` take the same form), from the repository root: the first trains what
-# the results store lacks and is resumable; the second reads the store and draws this
-# page into `/tmp`. `make book` does the same for every page at `default`.
-
-# %% tags=["hide-input"]
-display(Markdown(page.rerun("paper")))
+display(Markdown(page.opening("paper")))
 
 # %% [markdown]
 # ## Deviations from the paper

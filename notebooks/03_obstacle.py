@@ -24,7 +24,7 @@
 
 
 # %% tags=["parameters", "hide-input"]
-profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
+profile = "default"  # smoke | default | paper (rse.configs.PROFILES)
 seeds = None  # None: the seeds the book shows; or a count (0 … n-1), or a list: [3, 4, 5]
 results_dir = None  # the results store; None: data/results
 figures_dir = "figures/obstacle"  # figures and headline.json go here
@@ -36,28 +36,15 @@ import gymnasium as gym
 import matplotlib.pyplot as plt
 from IPython.display import Markdown, display
 
-from rse import experiments as ex
+from rse import pipeline as ex
 from rse.pages import Page
+from rse.store import REPO_ROOT
 
 page = Page.open("mover", profile, seeds, results_dir, figures_dir)
 config, store = page.config, page.store
 
-# %% [markdown]
-# **This experiment's rows of the scoreboard** (the introduction has all of them), from
-# the runs in the store at the seeds above; the rest of the page shows how they were
-# obtained and the verdict rule is on the reproducibility page.
-
 # %% tags=["hide-input"]
-display(Markdown(page.scoreboard()))
-
-# %% [markdown]
-# **The exact commands** that make this page at another profile (here `paper`; `smoke`
-# and `default` take the same form), from the repository root: the first trains what
-# the results store lacks and is resumable; the second reads the store and draws this
-# page into `/tmp`. `make book` does the same for every page at `default`.
-
-# %% tags=["hide-input"]
-display(Markdown(page.rerun("paper")))
+display(Markdown(page.opening("paper")))
 
 # %% [markdown]
 # ## Deviations from the paper
@@ -256,9 +243,8 @@ page.save(fig, "eq18_map.png")
 plt.show()
 
 # %% tags=["hide-input"]
-from pathlib import Path
 
-paths_md = Path(ex.__file__).parents[1] / "benchmarks" / "mover_paths.md"
+paths_md = REPO_ROOT / "benchmarks" / "mover_paths.md"
 if paths_md.exists():  # its title as bold text, not a heading of this page
     title, body = paths_md.read_text().split("\n", 1)
     display(Markdown(f"**{title.lstrip('# ')}**\n{body}"))

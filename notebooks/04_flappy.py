@@ -27,7 +27,7 @@
 
 
 # %% tags=["parameters", "hide-input"]
-profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
+profile = "default"  # smoke | default | paper (rse.configs.PROFILES)
 seeds = None  # None: the seeds the book shows; or a count (0 … n-1), or a list: [3, 4, 5]
 results_dir = None  # the results store; None: data/results
 figures_dir = "figures/flappy"  # figures and headline.json go here
@@ -40,8 +40,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Markdown, display
 
-from rse import EstimatedReward
-from rse import experiments as ex
+from rse import pipeline as ex
 from rse.envs.flappy import SCREEN_HEIGHT
 from rse.pages import Page
 from rse.store import model_key
@@ -49,22 +48,8 @@ from rse.store import model_key
 page = Page.open("flappy", profile, seeds, results_dir, figures_dir)
 config, store = page.config, page.store
 
-# %% [markdown]
-# **This experiment's rows of the scoreboard** (the introduction has all of them), from
-# the runs in the store at the seeds above; the rest of the page shows how they were
-# obtained and the verdict rule is on the reproducibility page.
-
 # %% tags=["hide-input"]
-display(Markdown(page.scoreboard()))
-
-# %% [markdown]
-# **The exact commands** that make this page at another profile (here `paper`; `smoke`
-# and `default` take the same form), from the repository root: the first trains what
-# the results store lacks and is resumable; the second reads the store and draws this
-# page into `/tmp`. `make book` does the same for every page at `default`.
-
-# %% tags=["hide-input"]
-display(Markdown(page.rerun("paper")))
+display(Markdown(page.opening("paper")))
 
 # %% [markdown]
 # ## Deviations from the paper
@@ -237,9 +222,8 @@ for name, policy in {
 }.items():
     d = ex.rollout(config, policy, config.eval_seeds, progress=False)
     windows, _, actions = d.transitions(history=1)
-    r = EstimatedReward(model, psi="gaussian", scale=config.lstm_scale)(
-        windows, actions, d.next_positions()
-    )
+    reward = ex.estimated_reward(config, store, config.variant("lstm"), model=model)
+    r = reward(windows, actions, d.next_positions())
     length = np.mean([len(s) - 1 for s in d.states])
     rows.append(f"| {name} | {r.mean():.3f} | {length:.0f} | {r.sum() / d.n_episodes:.1f} |")
 display(Markdown("\n".join(rows)))

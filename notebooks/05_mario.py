@@ -27,7 +27,7 @@
 
 
 # %% tags=["parameters", "hide-input"]
-profile = "default"  # smoke | default | paper (rse.experiments.PROFILES)
+profile = "default"  # smoke | default | paper (rse.configs.PROFILES)
 seeds = None  # None: the seeds the book shows; or a count (0 … n-1), or a list: [3, 4, 5]
 results_dir = None  # the results store; None: data/results
 figures_dir = "figures/mario"  # figures and headline.json go here
@@ -42,31 +42,19 @@ import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Markdown, display
 
-from rse import experiments as ex
+from rse import pipeline as ex
 from rse.envs.mario import FRAME_SIZE, standing_still
+from rse.evaluation import play_transitions
 from rse.pages import Page
+from rse.report import error_table
 from rse.store import model_key
 from rse.video import demos_from_videos
 
 page = Page.open("mario", profile, seeds, results_dir, figures_dir)
 config, store = page.config, page.store
 
-# %% [markdown]
-# **This experiment's rows of the scoreboard** (the introduction has all of them), from
-# the runs in the store at the seeds above; the rest of the page shows how they were
-# obtained and the verdict rule is on the reproducibility page.
-
 # %% tags=["hide-input"]
-display(Markdown(page.scoreboard()))
-
-# %% [markdown]
-# **The exact commands** that make this page at another profile (here `paper`; `smoke`
-# and `default` take the same form), from the repository root: the first trains what
-# the results store lacks and is resumable; the second reads the store and draws this
-# page into `/tmp`. `make book` does the same for every page at `default`.
-
-# %% tags=["hide-input"]
-display(Markdown(page.rerun("paper")))
+display(Markdown(page.opening("paper")))
 
 # %% [markdown]
 # ## Deviations from the paper
@@ -274,17 +262,9 @@ rng = np.random.default_rng(0)
 def play(policy, steps: int = 300) -> np.ndarray:
     """Errors of the agent's own transitions (frames 6 apart) under ``policy``."""
     env = gym.make(config.env_id)
-    obs, _ = env.reset(seed=0)
-    history, after = [], []
-    for _ in range(steps):
-        nxt, _, terminated, truncated, _ = env.step(policy())
-        history.append(obs)
-        after.append(nxt)
-        obs = nxt
-        if terminated or truncated:
-            break
+    before, after = play_transitions(env, lambda _: policy(), steps, seed=0)
     env.close()
-    return model.prediction_error(np.stack(history)[:, None], None, np.stack(after))
+    return model.prediction_error(before[:, None], None, after)
 
 
 def error_of(demos_) -> np.ndarray:
@@ -308,16 +288,7 @@ errors |= {
     "standing still (NOOP) at the start": model.prediction_error(still[:-1, None], None, still[1:]),
     "running right (right + B)": play(lambda: 9),
 }
-rows = [
-    "| transitions | mean ‖e‖ | median | share below ζ | n |",
-    "|---|---|---|---|---|",
-]
-for name, e in errors.items():
-    e = e * config.error_scale
-    rows.append(
-        f"| {name} | {e.mean():.4f} | {np.median(e):.4f} | {np.mean(e < zeta):.0%} | {len(e)} |"
-    )
-display(Markdown("\n".join(rows)))
+display(Markdown(error_table(errors, scale=config.error_scale, zeta=zeta)))
 
 # %% [markdown]
 # **The reward check**, computed by the pipeline before any agent trains, as on every

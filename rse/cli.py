@@ -78,7 +78,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _cmd_run(args: argparse.Namespace) -> None:
-    from rse import experiments as ex
+    from rse import pipeline as ex
     from rse.configs import make_config, seed_list
 
     overrides = {} if args.learner is None else {"learner": args.learner}
@@ -104,8 +104,8 @@ def _cmd_run(args: argparse.Namespace) -> None:
 
 def _cmd_fit(args: argparse.Namespace) -> None:
     from rse.demos import Demos
-    from rse.experiments import check_writable
     from rse.models import fit_state_model
+    from rse.pipeline import check_writable
 
     if args.out.is_dir():
         raise RseInputError(f"--out {args.out}: is a directory; give the model file's path")
@@ -135,7 +135,7 @@ def _cmd_fit(args: argparse.Namespace) -> None:
 def _cmd_demos(args: argparse.Namespace) -> None:
     import shutil
 
-    from rse import experiments as ex
+    from rse import pipeline as ex
     from rse.configs import make_config
 
     config = make_config(args.experiment, args.profile)
@@ -156,7 +156,7 @@ def _cmd_demos(args: argparse.Namespace) -> None:
 
 
 def _cmd_status(args: argparse.Namespace) -> None:
-    from rse import experiments as ex
+    from rse import pipeline as ex
     from rse.configs import CONFIGS, make_config, seed_list
     from rse.store import LOCK_FILE
 

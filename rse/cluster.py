@@ -1,7 +1,7 @@
-"""The Ray backend of :func:`rse.experiments.run_experiment` (``--backend ray``).
+"""The Ray backend of :func:`rse.pipeline.run.run_experiment` (``--backend ray``).
 
 Each pending task (one agent run, or one batch of DDPG runs) becomes a Ray task with
-``num_cpus=1`` and the memory it needs (:func:`rse.experiments.task_memory_bytes`). No
+``num_cpus=1`` and the memory it needs (:func:`rse.pipeline.planning.task_memory_bytes`). No
 filesystem is shared: the driver sends every finished artifact of the store that a run
 reads (the expert, the demonstrations, the state models: everything but the runs) to
 the object store once; a worker rebuilds them in a scratch store of its own, trains, and
@@ -125,17 +125,17 @@ class CommitMismatch(RuntimeError):
 
 
 def train_remote(
-    config, profile: str, artifacts: dict[str, bytes], runs: list, batched: bool, code: str
+    config, store, artifacts: dict[str, bytes], runs: list, batched: bool, code: str
 ) -> dict[str, dict[str, bytes]]:
-    """The body of one Ray task: rebuild the store's artifacts in a scratch folder, train
-    ``runs`` (``(variant name, seed)``, as the local pool's: a variant's functions do not
-    pickle) there (:func:`rse.experiments._train_task`), and return each finished run's
-    files by its store name. The scratch folder is removed, whatever happens; one left
+    """The body of one Ray task: rebuild the driver's ``store``'s artifacts in a scratch
+    folder, train ``runs`` (``(variant, seed)``) there
+    (:func:`rse.pipeline.training.train_task`), and return each finished run's files by
+    its store name. The scratch folder is removed, whatever happens; one left
     by a killed worker is removed by the next task on its node
     (:func:`remove_stale_scratch`)."""
     import platform
 
-    from rse import experiments as ex
+    from rse.pipeline.training import train_task
     from rse.store import CODE_AT_IMPORT, COMMIT_AT_IMPORT
 
     if CODE_AT_IMPORT != code:
@@ -144,14 +144,12 @@ def train_remote(
             f"{COMMIT_AT_IMPORT[:12]}) than the driver ({code}): check out the driver's "
             "commit on every node"
         )
-    variants = {v.name: v for v in config.variants}
-    runs = [(variants[name], seed) for name, seed in runs]
     remove_stale_scratch()
     scratch = Path(tempfile.mkdtemp(prefix=f"{SCRATCH_PREFIX}{config.hash()}-{os.getpid()}-"))
     try:
-        store = ex.store_for(config, profile, scratch)
+        store = store.under(scratch)
         _unpack(store.dir, artifacts)
-        names = ex._train_task(config, store, runs, batched, progress=False)
+        names = train_task(config, store, runs, batched, progress=False)
         return {n: _folder(store.path(n)) for n in names}
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
@@ -179,29 +177,27 @@ def cluster_cpus() -> int:
 
 def run_tasks(
     config,
-    profile: str,
     store,
     tasks: Sequence[tuple[list, bool]],
     memory: Sequence[int],
     log: Callable[[str], None] = print,
     progress: bool = True,
 ) -> None:
-    """Run ``tasks`` (``(runs, batched)`` as :func:`rse.experiments.run_experiment`
+    """Run ``tasks`` (``(runs, batched)`` as :func:`rse.pipeline.planning.plan_tasks`
     builds them) as Ray tasks needing ``memory[i]`` bytes each, and store every run as
     its task returns. Raises :class:`rse.errors.RseInputError` when a task needs more
     memory than any node has, or a node runs other code; ``RuntimeError`` naming the
     runs whose tasks failed (the others are stored)."""
     from tqdm.auto import tqdm
 
-    from rse import experiments as ex
-    from rse.store import CODE_AT_IMPORT
+    from rse.store import CODE_AT_IMPORT, run_key
 
     ray = _import_ray()
     nodes = [n for n in ray.nodes() if n.get("Alive")]
     largest = max((n["Resources"].get("memory", 0) for n in nodes), default=0)
     for (runs, _), need in zip(tasks, memory):
         if need > largest:
-            names = ", ".join(ex.run_name(v, s) for v, s in runs)
+            names = ", ".join(run_key(v.name, s) for v, s in runs)
             raise RseInputError(
                 f"{names} needs {need / 2**30:.1f} GiB of memory; the largest node of the "
                 f"cluster has {largest / 2**30:.1f} GiB for tasks"
@@ -212,9 +208,9 @@ def run_tasks(
     pending = {}
     for (runs, batched), need in zip(tasks, memory):
         ref = remote.options(num_cpus=1, memory=need, max_retries=MAX_RETRIES).remote(
-            config, profile, artifacts, [(v.name, s) for v, s in runs], batched, CODE_AT_IMPORT
+            config, store, artifacts, runs, batched, CODE_AT_IMPORT
         )
-        pending[ref] = [ex.run_name(v, s) for v, s in runs]
+        pending[ref] = [run_key(v.name, s) for v, s in runs]
     total = sum(len(n) for n in pending.values())
     failed: list[str] = []
     bar = tqdm(total=total, desc=f"{config.experiment} on Ray", disable=not progress)

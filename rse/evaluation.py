@@ -59,6 +59,26 @@ def evaluate(
     return out
 
 
+def play_transitions(
+    env: gym.Env, policy: Policy, steps: int, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """One episode of ``policy`` (observation → action) from ``env.reset(seed=seed)``, at
+    most ``steps`` steps: its states ``s_t`` and ``s_{t+1}``, ``(T, *obs_shape)`` each,
+    copied (an env may hand out a buffer it reuses), what a state model's error is read
+    on (:meth:`rse.models.StateModel.prediction_error` of ``(s_t[:, None], None,
+    s_{t+1})``)."""
+    obs, _ = env.reset(seed=seed)
+    before, after = [], []
+    for _ in range(steps):
+        nxt, _, terminated, truncated, _ = env.step(policy(obs))
+        before.append(np.array(obs, copy=True))
+        after.append(np.array(nxt, copy=True))
+        obs = nxt
+        if terminated or truncated:
+            break
+    return np.stack(before), np.stack(after)
+
+
 def sb3_policy(model) -> Policy:
     """The deterministic policy of an SB3 model as a plain function."""
     return lambda obs: model.predict(obs, deterministic=True)[0]

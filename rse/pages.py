@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from rse import experiments as ex
-from rse import report
+from rse import book, report
+from rse import pipeline as ex
 from rse.configs import ExperimentConfig, make_config, seed_list
 from rse.demos import Demos
 from rse.store import ResultsStore, git_commit
@@ -81,7 +81,7 @@ class Page:
 
     def describe_demos(self, demos: Demos) -> None:
         """Print the demonstrations and, where the committed file is a re-recording,
-        what :func:`rse.experiments.demos_note` says of it."""
+        what :func:`rse.pipeline.demos_note` says of it."""
         print(demos)
         if note := ex.demos_note(self.store):
             print(note)
@@ -148,10 +148,26 @@ class Page:
 
     def rerun(self, profile: str = "paper") -> str:
         """Markdown: the commands that train and draw this page at ``profile`` with this
-        page's seeds (:func:`rse.report.rerun_commands`)."""
+        page's seeds (:func:`rse.book.rerun_commands`)."""
         seeds = None if self.seeds == list(range(self.config.book_seeds)) else self.seeds
-        commands = report.rerun_commands(self.config.experiment, profile, seeds)
+        commands = book.rerun_commands(self.config.experiment, profile, seeds)
         return f"```\n{commands}```\n"
+
+    def opening(self, profile: str = "paper") -> str:
+        """Markdown: what every page shows first, its rows of the scoreboard
+        (:meth:`scoreboard`) and the exact commands that make it at ``profile``
+        (:meth:`rerun`), each with the sentence that says what it is."""
+        return (
+            "**This experiment's rows of the scoreboard** (the introduction has all of "
+            "them), from the runs in the store at the seeds above; the rest of the page "
+            "shows how they were obtained and the verdict rule is on the reproducibility "
+            f"page.\n\n{self.scoreboard()}\n\n"
+            f"**The exact commands** that make this page at another profile (here "
+            f"`{profile}`; the others take the same form), from the repository root: the "
+            "first trains what the results store lacks and is resumable; the second reads "
+            "the store and draws this page into `/tmp`. `make book` does the same for every "
+            f"page at `default`.\n\n{self.rerun(profile)}"
+        )
 
     def loss_figure(self) -> None:
         """Show the training loss per epoch of every state model, with its caption, and
@@ -163,7 +179,7 @@ class Page:
         self.save(fig, "losses.png")
 
     def reward_check_table(self, check: dict[str, Any]) -> str:
-        """Markdown of the stored reward check (``rse.experiments.ensure_reward_check``)."""
+        """Markdown of the stored reward check (``rse.pipeline.ensure_reward_check``)."""
         return report.stored_reward_check_table(self.config, check)
 
     def scoreboard(self) -> str:

@@ -8,27 +8,8 @@ from collections.abc import Callable, Sequence
 # figures) and headless scripts get matplotlib's own fallback, Agg.
 import matplotlib.pyplot as plt
 import numpy as np
-from scipy import stats
 
 from rse.stats import bootstrap_mean
-
-
-def mean_interval(values: np.ndarray, confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
-    """Mean over seeds and the half-width of its Student-t interval.
-
-    Args:
-        values: ``(n_seeds, n_points)``.
-
-    Returns:
-        ``(mean, half_width)``, each ``(n_points,)``; the half-width is 0 for one seed.
-    """
-    values = np.asarray(values, dtype=np.float64)
-    mean = values.mean(0)
-    n = values.shape[0]
-    if n < 2:
-        return mean, np.zeros_like(mean)
-    sem = values.std(0, ddof=1) / np.sqrt(n)
-    return mean, sem * stats.t.ppf(0.5 + confidence / 2, n - 1)
 
 
 def bootstrap_band(

@@ -1,8 +1,10 @@
-"""The one bootstrap every interval over seeds or episodes uses."""
+"""The intervals the book draws: a Student-t interval of a mean over seeds, and the one
+percentile bootstrap every other interval over seeds or episodes uses."""
 
 from __future__ import annotations
 
 import numpy as np
+from scipy import stats
 
 
 def bootstrap_mean(
@@ -27,3 +29,27 @@ def bootstrap_mean(
     tail = 50 * (1 - confidence)
     low, high = np.percentile(means, [tail, 100 - tail], axis=0)
     return mean, low, high
+
+
+def bootstrap_interval(values: np.ndarray, seed: int = 0, n: int = 2000) -> tuple[float, float]:
+    """95% percentile bootstrap interval of the mean of ``values`` ``(n_values,)``."""
+    _, low, high = bootstrap_mean(values, resamples=n, seed=seed)
+    return float(low), float(high)
+
+
+def mean_interval(values: np.ndarray, confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+    """Mean over seeds and the half-width of its Student-t interval.
+
+    Args:
+        values: ``(n_seeds, n_points)``.
+
+    Returns:
+        ``(mean, half_width)``, each ``(n_points,)``; the half-width is 0 for one seed.
+    """
+    values = np.asarray(values, dtype=np.float64)
+    mean = values.mean(0)
+    n = values.shape[0]
+    if n < 2:
+        return mean, np.zeros_like(mean)
+    sem = values.std(0, ddof=1) / np.sqrt(n)
+    return mean, sem * stats.t.ppf(0.5 + confidence / 2, n - 1)

@@ -62,10 +62,35 @@ DEMOS_FILE = "demos.npz"
 #: a run checkpoint's counters, episodes and env logs (``rse.resume``)
 CHECKPOINT_STATE_FILE = "state.json"
 #: beside a re-recorded ``.npz``: why it is not the recording the store was made from
-#: (``rse.experiments.re_record_demos``)
+#: (``rse.pipeline.re_record_demos``)
 RE_RECORDED_FILE = "re_recorded.json"
-#: the reward check of every estimated reward (``rse.experiments.ensure_reward_check``)
+#: the reward check of every estimated reward (``rse.pipeline.ensure_reward_check``)
 REWARD_CHECK = "checks/rewards"
+
+
+@dataclass(frozen=True)
+class ScoreReferences:
+    """The normalized score's 0 and 1 (Fig. 2's normalization): the task's measure of a
+    uniformly random policy and of the expert, which an expert's result stores as
+    ``random_<measure>`` and ``expert_<measure>`` (their one spelling)."""
+
+    measure: str
+    random: float
+    expert: float
+
+    def as_result(self) -> dict[str, float]:
+        """The two entries of an expert's ``result.json``."""
+        return {f"random_{self.measure}": self.random, f"expert_{self.measure}": self.expert}
+
+    @classmethod
+    def of(cls, result: dict[str, Any], measure: str) -> ScoreReferences:
+        """The references an expert's stored result holds for ``measure``."""
+        return cls(measure, float(result[f"random_{measure}"]), float(result[f"expert_{measure}"]))
+
+    @classmethod
+    def stored_in(cls, result: dict[str, Any], measure: str) -> bool:
+        """Whether an expert's result holds references for ``measure``."""
+        return f"random_{measure}" in result and f"expert_{measure}" in result
 
 
 def model_key(name: str) -> str:
@@ -384,7 +409,12 @@ class ResultsStore:
 
     def __init__(self, root: str | os.PathLike, experiment: str, profile: str, config_hash: str):
         self.root = Path(root)
+        self.experiment, self.profile, self.config_hash = experiment, profile, config_hash
         self.dir = self.root / experiment / f"{profile}-{config_hash}"
+
+    def under(self, root: str | os.PathLike) -> ResultsStore:
+        """The same experiment, profile and config in another root (a worker's scratch)."""
+        return ResultsStore(root, self.experiment, self.profile, self.config_hash)
 
     def path(self, name: str) -> Path:
         return self.dir / name

@@ -153,7 +153,7 @@ def test_status_lists_pending_runs(tmp_path):
 def test_run_trains_only_the_rewards_asked(tmp_path):
     """``--rewards`` trains the curves of the rewards named (after the steps every curve
     needs) and leaves the others pending."""
-    from rse import experiments as ex
+    from rse import pipeline as ex
     from rse.configs import make_config
 
     code = main(

@@ -20,7 +20,7 @@ import pytest
 import ray
 
 from rse import cluster
-from rse import experiments as ex
+from rse import pipeline as ex
 from rse.cli import main
 from rse.configs import make_config
 from rse.errors import RseInputError
@@ -31,7 +31,7 @@ SEEDS = [0]
 DRIVER = textwrap.dedent(
     """
     import sys
-    from rse import experiments as ex
+    from rse import pipeline as ex
     from rse.configs import make_config
     config = make_config("reacher_fixed", "smoke", **{overrides!r})
     ex.run_experiment(config, "smoke", {seeds!r}, sys.argv[1], progress=False,
@@ -134,7 +134,8 @@ def _wait_for(condition, timeout: float = 240.0) -> None:
 
 def test_a_worker_killed_mid_run_is_redone(prepared, tmp_path):
     """SIGKILL to the worker of a batch while it trains: Ray runs the task again, the
-    store ends complete with the reference curves and no partial folder."""
+    store ends complete with the reference curves and no partial folder, and the killed
+    worker's scratch folder is gone (:func:`rse.cluster.remove_stale_scratch`)."""
     root = _copy(prepared[0], tmp_path)
     prefix = f"{cluster.SCRATCH_PREFIX}{_config().hash()}-"
     before = set(Path(tempfile.gettempdir()).glob(prefix + "*"))
@@ -155,7 +156,8 @@ def test_a_worker_killed_mid_run_is_redone(prepared, tmp_path):
         os.kill(int(scratch.name[len(prefix) :].split("-")[0]), signal.SIGKILL)
         out, _ = proc.communicate(timeout=300)
         assert proc.returncode == 0, out
-        assert scratch.exists()  # left by the killed worker: it died mid-task
+        # the killed worker left it; the task's retry on this node removed it
+        assert not scratch.exists()
     finally:
         if proc.poll() is None:
             _kill_group(proc)
@@ -237,7 +239,7 @@ def test_without_ray_installed_the_backend_is_one_error_line(tmp_path, capsys, m
 
 
 def test_import_rse_does_not_import_ray():
-    code = "import sys, rse, rse.experiments, rse.cli; sys.exit('ray' in sys.modules)"
+    code = "import sys, rse, rse.pipeline, rse.cli; sys.exit('ray' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
 

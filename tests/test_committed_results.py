@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from rse import experiments as ex
+from rse import pipeline as ex
 from rse.configs import CONFIGS, make_config
 
 #: Experiments whose `default` runs are committed (the book shows them), and their seeds.
@@ -144,6 +144,7 @@ def test_the_committed_demonstrations_are_recorded_or_documented(experiment):
     env.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("experiment", sorted(CONFIGS))
 def test_the_committed_reward_check_is_what_the_committed_models_give(experiment, tmp_path):
     """What each page says of its rewards (the reward check's table: which policy each

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from rse import experiments as ex
+from rse import pipeline as ex
 from rse.configs import make_config
 from rse.demos import Demos
 

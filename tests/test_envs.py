@@ -138,7 +138,7 @@ def test_sparse_alpha_is_the_configs():
     """α of eq. 7 reaches the env from the config: a different α, a different reward."""
     import dataclasses
 
-    from rse import experiments as ex
+    from rse import pipeline as ex
     from rse.configs import make_config
 
     config = make_config("reacher_fixed", "smoke")
@@ -165,7 +165,7 @@ def test_envs_import_nothing_of_the_learned_reward_layer():
         "stable_baselines3",
         "rse.rewards",
         "rse.models",
-        "rse.experiments",
+        "rse.pipeline",
         "rse.agents",
         "rse.evaluation",
         "rse.bc",

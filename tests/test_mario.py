@@ -263,7 +263,7 @@ def test_episode_curve_records_each_training_episodes_farthest_x():
 @pytest.fixture(scope="module")
 def runner_videos(tmp_path_factory):
     """Three cleared games of the rule-based runner as mp4 (seeds 0, 4, 5 clear 1-1)."""
-    from rse.experiments import record_runner
+    from rse.pipeline import record_runner
 
     out = tmp_path_factory.mktemp("runner")
     paths = {s: out / f"runner-{s}.mp4" for s in (0, 4, 5)}
@@ -342,7 +342,7 @@ def test_a_mario_run_killed_mid_way_resumes_to_the_same_result(tmp_path, monkeyp
     checkpoint behind. The emulators are brought back by replaying their episodes."""
     import json
 
-    from rse import experiments as ex
+    from rse import pipeline as ex
     from rse.configs import make_config
     from rse.evaluation import EpisodeCurveCallback
     from rse.store import EXPERT

@@ -15,8 +15,8 @@ import numpy as np
 import papermill
 import pytest
 
+from rse.book import page_figures_missing, page_notebooks
 from rse.configs import CONFIGS
-from rse.report import page_figures_missing, page_notebooks
 
 ROOT = Path(__file__).resolve().parent.parent
 PNG = b"\x89PNG\r\n\x1a\n"

@@ -39,6 +39,14 @@ def test_verdict_rejects_bad_input():
         verdict("beyond", 0.0, 0.1)
 
 
+def _write_run(path, result: dict) -> None:
+    """A finished run as the store keeps one: its result and a provenance."""
+    import json
+
+    (path / "result.json").write_text(json.dumps(result))
+    (path / "provenance.json").write_text(json.dumps({"git_commit": "test", "wall_time_s": 0.0}))
+
+
 def _curves(means: dict[str, float], seeds: int = 5, points: int = 9, noise: float = 0.02):
     rng = np.random.default_rng(0)
     x = np.arange(points)
@@ -75,7 +83,8 @@ def test_claims_skip_missing_variants_and_final_uses_the_last_evaluations():
 def test_bootstrap_band_stays_within_the_seeds_range():
     """Three seeds near a floor of 0: the t-band reaches below 0, the bootstrap band
     does not (it lies within what the seeds span) and holds the mean."""
-    from rse.plots import bootstrap_band, mean_interval
+    from rse.plots import bootstrap_band
+    from rse.stats import mean_interval
 
     y = np.array([[0.0, 0.1], [0.0, 2.0], [0.3, 0.2]])
     mean, low, high = bootstrap_band(y)
@@ -92,7 +101,7 @@ def test_measured_rate_shares_a_batchs_wall_time_among_its_runs(tmp_path):
     500 steps): 2500 steps over 50 + 50 + 50 core-seconds; behaviour cloning left out."""
     import json
 
-    from rse.report import measured_rate
+    from rse.book import measured_rate
     from rse.store import ResultsStore
 
     store = ResultsStore(tmp_path, "exp", "default", "abcd1234")
@@ -106,7 +115,7 @@ def test_measured_rate_shares_a_batchs_wall_time_among_its_runs(tmp_path):
     for name, (result, wall) in runs.items():
         path = store.path(name)
         path.mkdir(parents=True)
-        (path / "result.json").write_text(json.dumps(result))
+        _write_run(path, result)
         (path / "provenance.json").write_text(json.dumps({"wall_time_s": wall}))
     rate, n = measured_rate(store)
     assert n == 3 and rate == pytest.approx(2500 / 150)
@@ -127,7 +136,7 @@ def test_wall_time_table_counts_a_batchs_wall_time_once(tmp_path):
     for name, seed in batch:
         path = store.path(f"{name}/seed-{seed}")
         path.mkdir(parents=True)
-        (path / "result.json").write_text(json.dumps({"batch": len(batch)}))
+        _write_run(path, {"batch": len(batch), "score": [0.0]})
         (path / "provenance.json").write_text(json.dumps({"wall_time_s": 700.0}))
     table = wall_time_table(config, store, [0])
     assert "| **total** | | **700** |" in table
@@ -136,7 +145,6 @@ def test_wall_time_table_counts_a_batchs_wall_time_once(tmp_path):
 
 
 def _store_with_dense(tmp_path, final: list[float], variant: str = "dense"):
-    import json
 
     from rse.store import ResultsStore
 
@@ -146,7 +154,7 @@ def _store_with_dense(tmp_path, final: list[float], variant: str = "dense"):
         path = store.path(f"{variant}/seed-{seed}")
         path.mkdir(parents=True)
         curve = {"episode": [0, 1, 2, 3, 4], "score": [0.0, 0.2, value, value, value]}
-        (path / "result.json").write_text(json.dumps(curve))
+        _write_run(path, curve)
     return config, store
 
 
@@ -217,7 +225,6 @@ def test_findings_flag_a_claim_on_a_reward_that_failed_its_check(tmp_path):
 def test_scoreboard_rows_test_each_claim_or_count_its_missing_runs(tmp_path):
     """The mover's three claims: with only the dense curves stored, each row says how
     many of its runs are done; with both rewards of a claim stored, its verdict."""
-    import json
 
     from rse.report import scoreboard_rows
 
@@ -229,7 +236,7 @@ def test_scoreboard_rows_test_each_claim_or_count_its_missing_runs(tmp_path):
         path = store.path(f"lstm_selected/seed-{seed}")
         path.mkdir(parents=True)
         curve = {"episode": [0, 1, 2, 3, 4], "score": [0.0, 0.5, 0.9, 0.9, 0.9 + 0.01 * seed]}
-        (path / "result.json").write_text(json.dumps(curve))
+        _write_run(path, curve)
     rows = scoreboard_rows(config, store, range(3)).splitlines()
     assert (
         "| LSTM (s') (20) is above dense (18) (§4.2, Fig. 5) | A: the best overall · "
@@ -320,7 +327,7 @@ def test_forest_and_score_figures_show_every_curve_and_what_the_paper_says(tmp_p
             path = store.path(f"{name}/seed-{seed}")
             path.mkdir(parents=True)
             curve = {"episode": [0, 1, 2, 3, 4], "score": [0.0, 0.3, 0.7, 0.8, 0.8 + seed / 100]}
-            (path / "result.json").write_text(json.dumps(curve))
+            _write_run(path, curve)
     for path in store.dir.glob("*/seed-*"):
         (path / "provenance.json").write_text(json.dumps({"git_commit": "abc"}))
     curves = load_curves(config, store, range(3))
@@ -340,7 +347,7 @@ def test_forest_and_score_figures_show_every_curve_and_what_the_paper_says(tmp_p
 
 
 def test_untied_numbers_flags_budgets_typed_in_prose_but_not_the_papers():
-    from rse.report import untied_numbers
+    from rse.book import untied_numbers
 
     assert untied_numbers("LSTMs train 5 epochs at batch 256.") == [
         "LSTMs train 5 epochs at batch 256."
@@ -359,7 +366,7 @@ def test_no_page_types_a_budget_or_training_size_in_its_prose():
 
     import jupytext
 
-    from rse.report import page_notebooks, untied_numbers
+    from rse.book import page_notebooks, untied_numbers
 
     root = Path(__file__).resolve().parent.parent / "notebooks"
     typed = {
@@ -394,9 +401,9 @@ def test_rerun_commands_are_valid_as_written():
 
     import jupytext
 
+    from rse.book import rerun_commands
     from rse.cli import _parser
     from rse.configs import CONFIGS, seed_list
-    from rse.report import rerun_commands
 
     root = Path(__file__).resolve().parent.parent
     for name in CONFIGS:
@@ -454,7 +461,7 @@ def test_seeds_to_decide_inverts_the_t_interval():
 def test_hide_injected_parameters_collapses_only_papermills_cell(tmp_path):
     import json
 
-    from rse.report import hide_injected_parameters
+    from rse.book import hide_injected_parameters
 
     path = tmp_path / "page.ipynb"
     cells = [
@@ -497,7 +504,6 @@ def test_budget_to_level_extrapolates_a_rising_curve_and_not_a_flat_one():
 
 
 def test_findings_say_whether_a_longer_budget_would_lift_the_baseline(tmp_path):
-    import json
 
     from rse.report import findings
     from rse.store import ResultsStore
@@ -509,7 +515,7 @@ def test_findings_say_whether_a_longer_budget_would_lift_the_baseline(tmp_path):
         path.mkdir(parents=True)
         episode = list(range(0, 101, 10))
         score = [0.005 * e + 0.01 * seed for e in episode]  # 0.5 at 100 episodes, rising
-        (path / "result.json").write_text(json.dumps({"episode": episode, "score": score}))
+        _write_run(path, {"episode": episode, "score": score})
     text = findings(config, store, range(3), [], None)
     assert "It still rises over the second half of its budget (+0.25 ± 0.00" in text
     assert "would reach 0.7 at about 138 episodes (1.4× this budget)" in text  # 0.51 at 100
@@ -519,7 +525,7 @@ def test_findings_say_whether_a_longer_budget_would_lift_the_baseline(tmp_path):
         path = store.path(f"dense/seed-{seed}")
         path.mkdir(parents=True)
         score = [top * e / 100 for e in episode]
-        (path / "result.json").write_text(json.dumps({"episode": episode, "score": score}))
+        _write_run(path, {"episode": episode, "score": score})
     text = findings(wide, store, range(3), [], None)
     assert "not clearly at or above 0.7" in text
     assert "the seeds' mean line already ends at or above 0.7" in text and "× this" not in text
@@ -528,7 +534,7 @@ def test_findings_say_whether_a_longer_budget_would_lift_the_baseline(tmp_path):
         path = flat.path(f"dense/seed-{seed}")
         path.mkdir(parents=True)
         score = [min(0.5, 0.01 * e) + (wobble if e % 20 else -wobble) for e in episode]
-        (path / "result.json").write_text(json.dumps({"episode": episode, "score": score}))
+        _write_run(path, {"episode": episode, "score": score})
     text = findings(wide, flat, range(3), [], None)
     assert "It does not clearly rise over the second half of its budget" in text
     assert "do not show that a longer budget would lift it" in text and "× this" not in text
@@ -537,7 +543,7 @@ def test_findings_say_whether_a_longer_budget_would_lift_the_baseline(tmp_path):
         path = falling.path(f"dense/seed-{seed}")
         path.mkdir(parents=True)
         score = [0.6 - 0.003 * e + 0.01 * seed for e in episode]
-        (path / "result.json").write_text(json.dumps({"episode": episode, "score": score}))
+        _write_run(path, {"episode": episode, "score": score})
     text = findings(wide, falling, range(3), [], None)
     assert "It falls over the second half of its budget (-0.15 ± 0.00" in text
     assert "a longer budget alone would not lift it" in text
@@ -546,7 +552,6 @@ def test_findings_say_whether_a_longer_budget_would_lift_the_baseline(tmp_path):
 def test_tables_of_a_store_with_missing_runs_say_what_is_pending(tmp_path):
     """Mario with only two of five curiosity seeds: the episode table has a pending row
     for each reward, with its count, and a page with no tested claim says so."""
-    import json
 
     from rse.report import claims_table, episode_table, findings
     from rse.store import ResultsStore
@@ -556,7 +561,7 @@ def test_tables_of_a_store_with_missing_runs_say_what_is_pending(tmp_path):
     for seed in range(2):
         path = store.path(f"curiosity/seed-{seed}")
         path.mkdir(parents=True)
-        (path / "result.json").write_text(json.dumps({}))
+        _write_run(path, {"score": [0.0]})
     rows = episode_table(config, store, range(5)).splitlines()[2:]
     assert len(rows) == len(config.variants)
     assert "| Curiosity (26) | pending: 2 of 5 runs done |" in "\n".join(rows)

@@ -27,11 +27,12 @@ from tests.test_cli import _one_error_line, run_cli
 # -- workers of a --jobs 2 run: stopped with their parent ------------------------------
 
 # A parent that trains two slow "runs" in a local pool exactly as `rse run --jobs 2`
-# does (rse.experiments._pool_run, its worker setup and the CLI's SIGTERM handling),
+# does (rse.pipeline.run._pool_run, its worker setup and the CLI's SIGTERM handling),
 # each worker holding a run's temporary folder open in the store.
 POOL_PARENT = """
 import signal, sys, time
-from rse import cli, experiments
+from rse import cli
+from rse.pipeline import run
 from rse.store import ResultsStore
 
 ROOT = {root!r}
@@ -47,7 +48,7 @@ def slow(seed):
 if __name__ == "__main__":
     signal.signal(signal.SIGTERM, cli._terminate)
     try:
-        experiments._pool_run(slow, [0, 1], 2, print)
+        run._pool_run(slow, [0, 1], 2, print)
     except KeyboardInterrupt:
         print("interrupted", flush=True)
         sys.exit(130)
@@ -221,7 +222,6 @@ def test_a_stale_folder_of_a_reused_pid_is_not_running(tmp_path):
     assert not stale.exists() and store.is_done("dense/seed-0")
 
 
-@pytest.mark.slow
 def test_two_concurrent_runs_on_one_store_store_every_run_once(tmp_path):
     """Two `rse run`s of one experiment on one store: the second waits for the first's
     lock, then finds everything done; both exit 0 and every run is stored once, valid."""
@@ -243,7 +243,7 @@ def test_two_concurrent_runs_on_one_store_store_every_run_once(tmp_path):
     assert outs[0][0].decode().splitlines()[0].startswith("store ")
     assert "waiting for the store's lock" in outs[1][0].decode()
     assert "0 of 1 runs to train" in outs[1][0].decode()
-    from rse import experiments as ex
+    from rse import pipeline as ex
     from rse.configs import make_config
 
     config = make_config("mover", "smoke")
@@ -289,7 +289,7 @@ def test_a_corrupt_run_is_reported_and_redone(tmp_path, damage, problem):
 def test_status_reports_a_corrupt_step_of_a_real_store(tmp_path):
     """`rse status` on a store with a truncated result: one "corrupt" row saying why,
     the other rows as they are, exit 0."""
-    from rse import experiments as ex
+    from rse import pipeline as ex
     from rse.configs import make_config
 
     config = make_config("mover", "smoke")
@@ -307,14 +307,14 @@ def test_status_reports_a_corrupt_step_of_a_real_store(tmp_path):
 
 
 def test_a_truncated_expert_actor_is_one_error_line(tmp_path):
-    from rse import experiments as ex
     from rse.configs import make_config
+    from rse.pipeline.experts import _load_actor
 
     path = tmp_path / "actor.pt"
     torch.save({"w": torch.zeros(3)}, path)
     path.write_bytes(path.read_bytes()[:40])
     with pytest.raises(RseInputError, match="unreadable expert actor"):
-        ex._load_actor(make_config("reacher_fixed", "smoke"), path)
+        _load_actor(make_config("reacher_fixed", "smoke"), path)
 
 
 # -- degenerate models are refused, nothing written ------------------------------------

@@ -83,7 +83,7 @@ def test_config_hash_is_stable_and_sensitive():
 def test_demos_are_regenerated_and_checked(tmp_path, monkeypatch):
     """A missing demonstrations file is rolled out again from the expert and must match
     the recorded checksum."""
-    from rse import experiments as ex
+    from rse import pipeline as ex
     from rse.configs import make_config
 
     config = make_config("reacher_fixed", "smoke", demo_episodes=3, demo_subset_episodes=2)
@@ -114,7 +114,7 @@ def test_a_re_recording_is_accepted_only_as_documented(tmp_path):
     """Where the recording cannot be made again bitwise, :func:`re_record_demos` keeps
     the regeneration beside a note; the recorded result is untouched, the note's
     checksum is accepted from then on (and nothing else is), and a page says so."""
-    from rse import experiments as ex
+    from rse import pipeline as ex
     from rse.configs import make_config
     from rse.errors import RseInputError
 
@@ -159,7 +159,7 @@ def test_a_batch_that_fails_leaves_no_finished_run(tmp_path, monkeypatch):
     kill would) leaves none finished and no temporary folder, and the next call trains
     them all."""
     import rse.batched
-    from rse import experiments as ex
+    from rse import pipeline as ex
     from rse.configs import make_config
 
     config = make_config("reacher_fixed", "smoke", expert_episodes=2, agent_episodes=2)
@@ -190,7 +190,7 @@ def test_a_batch_shares_one_budget(tmp_path, monkeypatch):
     """Where a config gives some rewards a budget of their own, the DDPG runs are
     batched only with runs of the same budget, and a batch that mixes budgets is refused
     before anything is written."""
-    from rse import experiments as ex
+    from rse import pipeline as ex
     from rse.configs import make_config
     from rse.configs.reacher import ReacherConfig
 

@@ -5,11 +5,11 @@ config class and its profiles together; ``rse.configs`` collects them."""
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal
 
 from rse.agents import A2CSettings, DDPGSettings, DQNSettings
+from rse.errors import RseInputError
 from rse.store import config_hash
 
 #: The version of the recorder of expert rollouts (``rse.experts.record_episodes``), in
@@ -20,11 +20,13 @@ from rse.store import config_hash
 #: reusing them. Mario's demonstrations are read from video, not recorded this way.
 RECORDER_VERSION = 2
 
-#: A reward's scale (β, γ, 1/(2σ²)): a number, or a function of the config.
-Scale = float | Callable[[Any], float]
-#: A reward's offset (1 of eq. 27, ζ of eq. 28): a number, or a function of the config
-#: and the stored result of the variant's state model (ζ calibrated at fit time).
-Offset = float | Callable[[Any, dict[str, Any]], float]
+#: A reward's scale (β, γ, 1/(2σ²)): a number, or the name of the config's field or
+#: property that holds it (``"beta"``), so that a variant is plain data and pickles.
+Scale = float | str
+#: A reward's offset (1 of eq. 27, ζ of eq. 28): a number, or the name of a config method
+#: that takes the stored result of the variant's state model (``"zeta_of"``: ζ
+#: calibrated at fit time).
+Offset = float | str
 
 
 @dataclass(frozen=True)
@@ -42,10 +44,10 @@ class RewardVariant:
         action_cost_weight: overrides the config's r_env weight for this variant.
         ablation: not a curve of the paper's figure (drawn apart).
         psi: ψ of the estimated reward (a key of ``rse.rewards.PSI``).
-        scale: the reward's scale (β, γ, 1/(2σ²)): a number or ``f(config)``.
-        offset: the reward's offset (1 of eq. 27, ζ of eq. 28): a number or
-            ``f(config, model_result)``. (Functions make a variant unpicklable: worker
-            processes get variants by name, :func:`rse.experiments.run_experiment`.)
+        scale: the reward's scale (β, γ, 1/(2σ²)): a number or the name of the config
+            attribute holding it (:data:`Scale`).
+        offset: the reward's offset (1 of eq. 27, ζ of eq. 28): a number or the name of
+            a config method of the model's stored result (:data:`Offset`).
         curiosity: the curiosity baseline (eq. 26): ICM's reward, trained online.
     """
 
@@ -80,7 +82,7 @@ class Claim:
     Attributes:
         text: the claim in a few words. a, b: the variants compared (A − B).
         test: "above" (A's interval lies above B's), "near" (A within ``NEAR`` of B) or
-            "at least" (A above B − ``NEAR``); see ``rse.experiments.check_claims``.
+            "at least" (A above B − ``NEAR``); see ``rse.pipeline.check_claims``.
         window: "final" (the last evaluations) or "early" (the first third).
     """
 
@@ -109,7 +111,7 @@ class ExperimentConfig:
     fit to them, agents trained on each reward and evaluated on the task's measure.
 
     Subclasses add their fields and set the class attributes below. Every attribute the
-    pipeline (``rse.experiments``) reads is declared here, with the value an experiment
+    pipeline (``rse.pipeline``) reads is declared here, with the value an experiment
     that does not use it has.
     """
 
@@ -159,8 +161,6 @@ class ExperimentConfig:
     checkpoint_every_steps: ClassVar[int] = 0
     #: ``"batched"``: DDPG runs train together (:mod:`rse.batched`); ``"sb3"``: alone
     learner: ClassVar[str] = "sb3"
-    #: whether the pipeline calibrates ζ of eq. 28 on a fitted model (Mario)
-    calibrates_zeta: ClassVar[bool] = False
     #: the seeds (0 … n−1) of the curves the book shows
     book_seeds: ClassVar[int] = 5
     #: the hand-designed reward whose curve shows whether a budget lets the task be
@@ -180,13 +180,16 @@ class ExperimentConfig:
     #: the fields that set the agents' budget (:meth:`agent_steps_of`); whether the
     #: paper gives it is read from their sources (:attr:`paper_gives_budget`)
     budget_fields: ClassVar[tuple[str, ...]] = ()
-    #: episodes of each policy in :func:`rse.experiments.ensure_reward_check`
+    #: episodes of each policy in :func:`rse.pipeline.ensure_reward_check`
     reward_check_episodes: ClassVar[int] = 20
     #: what action 0, the reward check's "standing still" policy, does in this task
     still_label: ClassVar[str] = "standing still"
     #: a transition whose state changes by at most this (max-norm) is "standing still"
-    #: in the reward check's moving phase (:func:`rse.experiments.per_episode_reward`)
+    #: in the reward check's moving phase (:func:`rse.pipeline.per_episode_reward`)
     still_below: ClassVar[float] = 1e-3
+    #: an episode whose measure stays at most this never got going (the share of such
+    #: episodes in :func:`rse.report.tables.episode_table`; Mario: never past x = 100)
+    stuck_below: ClassVar[float] = 0.0
     #: a trained expert's settings (``expert_kind == "ddpg"``)
     expert_seed: ClassVar[int] = 0
     expert_episodes: ClassVar[int] = 0
@@ -248,15 +251,30 @@ class ExperimentConfig:
         """``every_episodes`` and ``every_steps`` of :class:`rse.evaluation.EvalCurveCallback`."""
         raise NotImplementedError
 
+    def variant(self, name: str) -> RewardVariant:
+        """The variant (curve) of this name."""
+        for v in self.variants:
+            if v.name == name:
+                return v
+        raise RseInputError(
+            f"unknown reward {name!r} for {self.experiment}; known: "
+            f"{', '.join(v.name for v in self.variants)}"
+        )
+
     def reward_scale(self, variant: RewardVariant) -> float:
         """The scale of a variant's estimated reward."""
         s = variant.scale
-        return float(s(self) if callable(s) else s)
+        return float(getattr(self, s) if isinstance(s, str) else s)
 
     def reward_offset(self, variant: RewardVariant, model_result: dict[str, Any]) -> float:
         """The offset of a variant's estimated reward, given its model's stored result."""
         o = variant.offset
-        return float(o(self, model_result) if callable(o) else o)
+        return float(getattr(self, o)(model_result) if isinstance(o, str) else o)
+
+    def model_calibration(self, model: Any) -> dict[str, Any]:
+        """What to store with a freshly fitted state model beside its losses, read back
+        by a variant's ``offset`` (Mario: ζ of eq. 28); none by default."""
+        return {}
 
     def scripted_expert(self, seed: int) -> Any:  # pragma: no cover
         """A scripted expert's policy (``expert_kind == "scripted"``), drawing its

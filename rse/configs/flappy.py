@@ -57,9 +57,7 @@ class FlappyConfig(StepBudget, ExperimentConfig):
     curve_x = "timesteps"
     variants = (
         RewardVariant("dense", "Dense (21)", env_reward="dense"),
-        RewardVariant(
-            "lstm", "LSTM (22)", model="lstm", psi="gaussian", scale=lambda c: c.lstm_scale
-        ),
+        RewardVariant("lstm", "LSTM (22)", model="lstm", psi="gaussian", scale="lstm_scale"),
         RewardVariant("bc", "Behaviour cloning", behaviour_cloning=True),
     )
     state_models = (StateModelSpec("lstm", "cnn_lstm"),)

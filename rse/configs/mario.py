@@ -74,7 +74,6 @@ class MarioConfig(StepBudget, ExperimentConfig):
     paper_figure = "Fig. 7"
     title = "Super Mario Bros 1-1 from gameplay video"
     expert_kind = "video"
-    calibrates_zeta = True
     reward_check_episodes = 3  # the game has no randomness: standing still is one episode
     measure = "x_pos"
     baseline = "distance"
@@ -99,7 +98,7 @@ class MarioConfig(StepBudget, ExperimentConfig):
             env_reward="zero",
             model="cnn3d",
             psi="linear",
-            scale=lambda c: c.error_scale,
+            scale="error_scale",
             offset=1.0,  # the 1 of eq. 27
         ),
         RewardVariant(
@@ -108,8 +107,8 @@ class MarioConfig(StepBudget, ExperimentConfig):
             env_reward="zero",
             model="cnn3d",
             psi="relu",
-            scale=lambda c: c.error_scale,
-            offset=lambda c, model: c.zeta_of(model),
+            scale="error_scale",
+            offset="zeta_of",
         ),
     )
     state_models = (StateModelSpec("cnn3d", "cnn3d"),)
@@ -144,9 +143,18 @@ class MarioConfig(StepBudget, ExperimentConfig):
 
         return 1.0 / FRAME_SIZE
 
+    def model_calibration(self, model: Any) -> dict[str, Any]:
+        """ζ of eq. 28 calibrated as §4.4 says: the mean error (on the scale of eq. 28)
+        of Mario standing still at the start for ``zeta_steps`` steps."""
+        from rse.envs.mario import standing_still
+
+        frames = standing_still(self.zeta_steps)
+        error = model.prediction_error(frames[:-1, None], None, frames[1:])
+        return {"zeta": float(self.error_scale * error.mean())}
+
     def zeta_of(self, model_result: dict[str, Any]) -> float:
         """ζ of eq. 28: the config's, or (``zeta=None``) the one the pipeline calibrated
-        on the fitted model and stored with it (``rse.experiments.calibrate_zeta``)."""
+        on the fitted model and stored with it (:meth:`model_calibration`)."""
         return float(model_result["zeta"] if self.zeta is None else self.zeta)
 
     @property

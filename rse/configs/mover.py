@@ -61,22 +61,20 @@ class MoverConfig(DDPGExperimentConfig):
     expert_description = "scripted guide (rse.experts.MoverGuide)"
     variants = (
         RewardVariant("dense", "Dense (18)", env_reward="dense"),
-        RewardVariant(
-            "lstm", "LSTM (19)", model="lstm", psi="gaussian", scale=lambda c: c.lstm_scale
-        ),
+        RewardVariant("lstm", "LSTM (19)", model="lstm", psi="gaussian", scale="lstm_scale"),
         RewardVariant(
             "lstm_selected",
             "LSTM (s') (20)",
             model="lstm_selected",
             psi="gaussian",
-            scale=lambda c: c.lstm_selected_scale,
+            scale="lstm_selected_scale",
         ),
         RewardVariant(
             "lstm_unsquared",
             "LSTM (19), ‖e‖ unsquared as printed",
             model="lstm",
             psi="gaussian_unsquared",
-            scale=lambda c: c.lstm_scale,
+            scale="lstm_scale",
             ablation=True,
         ),
         RewardVariant(

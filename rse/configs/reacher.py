@@ -80,19 +80,17 @@ class ReacherFixedConfig(ReacherConfig):
     variants = (
         RewardVariant("dense", "Dense (6)", env_reward="dense"),
         RewardVariant("sparse", "Sparse (7)", env_reward="sparse"),
-        RewardVariant("gm", "GM (8)", model="gm_2k", scale=lambda c: c.beta),
+        RewardVariant("gm", "GM (8)", model="gm_2k", scale="beta"),
         RewardVariant(
-            "gm_env", "GM with $r^{env}$ (9)", model="gm_2k", env_term=True, scale=lambda c: c.beta
+            "gm_env", "GM with $r^{env}$ (9)", model="gm_2k", env_term=True, scale="beta"
         ),
-        RewardVariant(
-            "gm_1k", "GM 1000 episodes (10)", model="gm_1k", env_term=True, scale=lambda c: c.beta
-        ),
+        RewardVariant("gm_1k", "GM 1000 episodes (10)", model="gm_1k", env_term=True, scale="beta"),
         RewardVariant(
             "gm_action",
             "GM [state, action] (11)",
             model="gm_2k_action",
             env_term=True,
-            scale=lambda c: c.beta,
+            scale="beta",
         ),
         RewardVariant("bc", "Behaviour cloning", behaviour_cloning=True),
         RewardVariant(
@@ -174,10 +172,10 @@ class ReacherRandomConfig(ReacherConfig):
     variants = (
         RewardVariant("dense", "Dense (12)", env_reward="dense"),
         RewardVariant("sparse", "Sparse (13)", env_reward="sparse"),
-        RewardVariant("gm", "GM (14)", model="gm", env_term=True, scale=lambda c: c.beta),
-        RewardVariant("ns", "NS (15)", model="ns", env_term=True, scale=lambda c: c.gamma),
-        RewardVariant("lstm", "LSTM (16)", model="lstm", env_term=True, scale=lambda c: c.gamma),
-        RewardVariant("fm", "FM (17)", model="fm", env_term=True, scale=lambda c: c.gamma),
+        RewardVariant("gm", "GM (14)", model="gm", env_term=True, scale="beta"),
+        RewardVariant("ns", "NS (15)", model="ns", env_term=True, scale="gamma"),
+        RewardVariant("lstm", "LSTM (16)", model="lstm", env_term=True, scale="gamma"),
+        RewardVariant("fm", "FM (17)", model="fm", env_term=True, scale="gamma"),
         RewardVariant("bc", "Behaviour cloning", behaviour_cloning=True),
     )
     state_models = (

@@ -1,0 +1,220 @@
+"""The book's tooling, what ``make pages`` and the tests call around the notebooks:
+the scoreboard and the tables of experiments and costs that the intro and the
+reproducibility page include, the check for numbers typed by hand, the rerun commands of
+a page, and the executed notebooks' checks (figures shown, parameters hidden)."""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Sequence
+from pathlib import Path
+
+from rse import pipeline as ex
+from rse.configs import CONFIGS, make_config
+from rse.report.tables import SCOREBOARD_HEADER, scoreboard_rows
+from rse.store import PROVENANCE_FILE
+
+
+def scoreboard(results: Path, profile: str = "default") -> str:
+    """The book's scoreboard: :func:`scoreboard_rows` of every registered experiment
+    at its book seeds, in the paper's order."""
+
+    rows = [SCOREBOARD_HEADER]
+    for name in sorted(CONFIGS, key=lambda n: CONFIGS[n].section):
+        config = make_config(name, profile)
+        store = ex.store_for(config, profile, results)
+        rows.append(scoreboard_rows(config, store, range(config.book_seeds)))
+    return "\n".join(rows) + "\n"
+
+
+#: a count of what a profile sets (its budgets and training sizes), as prose states it
+_BUDGET_NUMBER = (
+    r"(?<![×\d,.])\b\d[\d,.]*\s*[kM]?\s+(?:agent\s+|training\s+|evaluation\s+)?"
+    r"(?:epochs?|episodes?|steps|frames|seeds|transitions|games|core-hours)\b"
+    r"|\bbatch(?:\s+size)?\s+(?:of\s+)?\d+"
+)
+
+
+#: words that say a clause reports the paper's (or a cited work's) number, not ours
+_CITED = re.compile(r"paper|§|Lau|Pathak|footnote|eq\.|Fig\.|Lillicrap|Mnih|human", re.I)
+
+
+def untied_numbers(markdown: str) -> list[str]:
+    """The clauses of ``markdown`` (a page's prose) that state a budget or training size
+    (``50 episodes``, ``batch 256``, ``3 seeds``) typed by hand: not in code (backticks),
+    not a glued value, and not attributed to the paper or a cited work in the same
+    clause. A page states its own such numbers from the config (the config and scale
+    tables, ``page.findings()``), so prose and tables cannot disagree."""
+    text = re.sub(r"`[^`]*`", "", markdown)
+    text = re.sub(r"\{glue:[a-z]*\}", "", text)
+    out = []
+    for clause in re.split(r"[.;]\s|[()]", text.replace("\n", " ")):
+        if re.search(_BUDGET_NUMBER, clause) and not _CITED.search(clause):
+            out.append(clause.strip())
+    return out
+
+
+def page_notebooks(notebooks: Path) -> dict[Path, str]:
+    """Every page ``notebooks/NN_*.py`` and the experiment it opens (its one
+    ``Page.open("…")``); a page that opens none or several is an error."""
+
+    out = {}
+    for path in sorted(notebooks.glob("[0-9][0-9]_*.py")):
+        opened = re.findall(r'Page\.open\(\s*"([a-z_0-9]+)"', path.read_text())
+        if len(opened) != 1:
+            raise ValueError(f"{path}: opens {opened}; a page opens one experiment")
+        out[path] = opened[0]
+    return out
+
+
+def rerun_commands(
+    experiment: str,
+    profile: str = "paper",
+    seeds: int | Sequence[int] | None = None,
+    jobs: int = 2,
+    notebooks: Path | None = None,
+) -> str:
+    """The shell commands, from the repository root, that train ``experiment``'s runs
+    at ``profile`` (and ``seeds``: a count, a list, or ``None`` for the book's) and draw
+    its page from them with papermill, into ``/tmp``: a page shows them as written.
+    ``notebooks``: the pages' folder (default: the repository's ``notebooks/``, found
+    from this package's location, whatever the working directory)."""
+    notebooks = notebooks or Path(__file__).resolve().parent.parent / "notebooks"
+    page = next(p for p, e in page_notebooks(notebooks).items() if e == experiment)
+    if seeds is None:
+        seed_arg, seed_param = "", ""
+    else:
+        text = str(seeds) if isinstance(seeds, int) else ",".join(map(str, seeds))
+        if not isinstance(seeds, int) and len(seeds) == 1:
+            text += ","  # "3" alone would be the count (rse.configs.seed_list)
+        seed_arg, seed_param = f" --seeds {text}", f' -p seeds "{text}"'
+    out = f"/tmp/{page.stem}-{profile}"
+    return (
+        "export SDL_VIDEODRIVER=dummy PYTHONHASHSEED=0   # headless; hashing as `make book`\n"
+        f"python -m rse run {experiment} --profile {profile}{seed_arg} --jobs {jobs}\n"
+        f"papermill -k python3 --cwd . notebooks/{page.stem}.ipynb {out}.ipynb \\\n"
+        f"    -p profile {profile}{seed_param} -p figures_dir {out}-figures\n"
+    )
+
+
+#: the agent each settings type trains, as the book names it
+AGENT_NAMES = {"DDPGSettings": "DDPG", "DQNSettings": "DQN", "A2CSettings": "A2C (the paper: A3C)"}
+
+
+def experiments_table(notebooks: Path) -> str:
+    """Markdown: one row per registered experiment (``rse.configs.CONFIGS``): its
+    section, title, state models, agent and page (the notebook in ``notebooks`` that
+    opens it), for the book's introduction."""
+
+    pages = {experiment: path.stem for path, experiment in page_notebooks(notebooks).items()}
+    rows = ["| § | experiment | state models | agent | page |", "|---|---|---|---|---|"]
+    for name, cls in sorted(CONFIGS.items(), key=lambda kv: kv[1].section):
+        kinds = ", ".join(dict.fromkeys(m.kind.upper().replace("_", "-") for m in cls.state_models))
+        agent = AGENT_NAMES[type(make_config(name, "smoke").agent_settings).__name__]
+        page = f"{{doc}}`_executed/{pages[name]}`" if name in pages else "(no page)"
+        rows.append(f"| {cls.section} | {cls.title} | {kinds} | {agent} | {page} |")
+    return "\n".join(rows) + "\n"
+
+
+def page_figures_missing(source: Path, executed: Path) -> str | None:
+    """Whether an executed page shows at least one image per figure its source saves
+    (``page.save(fig, "….png")``): ``None`` if it does, else the reason. ``make book``
+    fails on a page that does not (a matplotlib backend without inline output, e.g.
+    ``MPLBACKEND=Agg`` in the environment, used to build pages with no figure)."""
+
+    saved = len(re.findall(r"page\.save\(", source.read_text()))
+    cells = json.loads(executed.read_text())["cells"]
+    shown = sum("image/png" in o.get("data", {}) for c in cells for o in c.get("outputs", []))
+    if shown < saved:
+        return f"{executed}: shows {shown} figures, its source {source.name} saves {saved}"
+    return None
+
+
+def hide_injected_parameters(executed: Path) -> None:
+    """Collapse the parameters cell papermill injects into an executed page (tag
+    ``hide-input``, one click opens it), as the page's own code cells are: the page's
+    first output already says the profile, seeds, store and commit."""
+
+    nb = json.loads(executed.read_text())
+    for cell in nb["cells"]:
+        tags = cell.get("metadata", {}).get("tags", [])
+        if "injected-parameters" in tags and "hide-input" not in tags:
+            cell["metadata"]["tags"] = [*tags, "hide-input"]
+    executed.write_text(json.dumps(nb, indent=1, ensure_ascii=False) + "\n")
+
+
+def measured_rate(store, variant: str = "*") -> tuple[float, int] | None:
+    """Agent steps per core-second of a store's finished agent runs (of one reward, or
+    of all: ``"*"``), from their provenance (a batch's wall time is shared by its runs),
+    and how many runs it rests on; ``None`` without any. Behaviour cloning has no agent
+    steps and is left out."""
+
+    steps = seconds = 0.0
+    runs = 0
+    for result_file in store.dir.glob(f"{variant}/seed-*/result.json"):
+        result = json.loads(result_file.read_text())
+        if not result.get("timesteps") or result["timesteps"][-1] == 0:
+            continue
+        if "behaviour cloning" in str(result.get("learner", "")):
+            continue
+        prov = json.loads((result_file.parent / PROVENANCE_FILE).read_text())
+        steps += result["timesteps"][-1]
+        seconds += prov["wall_time_s"] / result.get("batch", 1)
+        runs += 1
+    return (steps / seconds, runs) if runs else None
+
+
+def profile_costs(results: Path, profiles: Sequence[str] = ("smoke", "default", "paper")) -> str:
+    """Markdown: per experiment and profile, the agent steps of its figure (every RL
+    curve at the book's seeds), the core-hours they take at the rate measured on the
+    committed ``default`` runs (:func:`measured_rate`: each reward's where its runs
+    are measured, else the store's over all rewards), the hours on 32 cores (the
+    core-hours over the cores the runs can use: one run per core, at most one per run),
+    one task's memory
+    (:func:`rse.pipeline.task_memory_bytes`, the largest batch of the local pool
+    of two processes), and the disk its results store takes where one is in
+    ``results`` (measured; "no store" otherwise). The expert's and the models' training
+    is not counted in the hours."""
+
+    rows = [
+        "| experiment | profile | RL runs | agent steps | at (steps/s per core, runs measured) "
+        "| core-hours | hours on 32 cores | memory of a task | disk of its store |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name in sorted(CONFIGS, key=lambda n: CONFIGS[n].section):
+        default_store = ex.store_for(make_config(name, "default"), "default", results)
+        measured = measured_rate(default_store)
+        for profile in profiles:
+            config = make_config(name, profile)
+            rl = [v for v in config.variants if not v.behaviour_cloning]
+            steps = config.book_seeds * sum(config.agent_steps_of(v.name) for v in rl)
+            runs = [(v, s) for s in range(config.book_seeds) for v in rl]
+            planned = ex.plan_tasks(config, runs, 2, lambda _: None)
+            batch = max((len(t) for t, _ in planned), default=1)
+            try:
+                memory = f"{ex.task_memory_bytes(config, runs[:batch]) / 2**30:.1f} GiB"
+            except Exception as e:  # an env this machine cannot make (Mario without its ROM)
+                memory = f"unknown ({type(e).__name__})"
+            if measured is None:
+                rate, hours, wall = "not measured", "—", "—"
+            else:
+                rate = f"{measured[0]:.0f} ({measured[1]})"
+                core_seconds = 0.0
+                for v in rl:
+                    own = measured_rate(default_store, v.name) or measured
+                    core_seconds += config.book_seeds * config.agent_steps_of(v.name) / own[0]
+                core_hours = core_seconds / 3600
+                hours = f"{core_hours:.1f}"
+                wall = f"{core_hours / min(32, len(runs)):.1f}"  # one run or batch per core
+            store = ex.store_for(config, profile, results).dir
+            disk = (
+                f"{sum(f.stat().st_size for f in store.rglob('*') if f.is_file()) / 2**20:.1f} MiB"
+                if store.is_dir()
+                else "no store"
+            )
+            rows.append(
+                f"| {name} | {profile} | {len(runs)} | {steps:,} | {rate} | {hours} | {wall} "
+                f"| {memory} | {disk} |"
+            )
+    return "\n".join(rows) + "\n"

@@ -1,0 +1,123 @@
+"""The reward check (issue 11): every estimated reward on the expert's held-out
+episodes, a random policy and standing still, stored before any agent trains on it."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from rse.configs import ExperimentConfig
+from rse.demos import Demos
+from rse.pipeline.context import make_env, rollout
+from rse.pipeline.experts import expert_for
+from rse.pipeline.state_models import estimated_reward
+from rse.rewards import EstimatedReward
+from rse.stats import bootstrap_interval
+from rse.store import (
+    REWARD_CHECK,
+    ResultsStore,
+)
+
+
+def check_policies(config: ExperimentConfig, expert) -> dict[str, tuple[Any, list[int]]]:
+    """The policies every estimated reward is checked on, with their reset seeds: the
+    expert on episodes it did not demonstrate (seeds after the demonstrations'), a
+    uniformly random policy and standing still (action 0: in Flappy Bird never flapping),
+    each on ``reward_check_episodes`` episodes."""
+    n = config.reward_check_episodes
+    first = config.demo_seed + config.demo_episodes
+    held_out = list(range(first, first + n))
+    expert = expert_for(config).check_policy(config, expert, first)
+    others = list(range(config.eval_seed, config.eval_seed + n))
+    rng = np.random.default_rng(config.eval_seed)
+    space = make_env(config).action_space
+    if isinstance(space, gym.spaces.Discrete):
+        random = lambda obs: rng.integers(0, space.n, len(obs))  # noqa: E731
+        still = lambda obs: np.zeros(len(obs), dtype=np.int64)  # noqa: E731
+    else:
+        random = lambda obs: rng.uniform(space.low, space.high, (len(obs), *space.shape)).astype(  # noqa: E731
+            np.float32
+        )
+        still = lambda obs: np.zeros((len(obs), *space.shape), dtype=np.float32)  # noqa: E731
+    return {"expert": (expert, held_out), "random": (random, others), "still": (still, others)}
+
+
+def per_episode_reward(
+    config: ExperimentConfig, reward: EstimatedReward, demos: Demos
+) -> tuple[np.ndarray, np.ndarray]:
+    """The mean estimated reward of each episode's transitions (ψ of the model's error
+    alone, without an r_env term), ``(n_episodes,)``, and the same over its moving phase
+    alone: the transitions where the state changed by more than ``config.still_below``
+    (max-norm), the moving phase of an expert that rests (episodes without one are left
+    out). One model call per episode serves both."""
+    every, moving = [], []
+    for i in range(demos.n_episodes):
+        one = Demos.from_trajectories(
+            demos.states[i : i + 1],
+            None if demos.actions is None else demos.actions[i : i + 1],
+            positions=None if demos.positions is None else demos.positions[i : i + 1],
+        )
+        w, nxt, a = one.transitions(history=max(reward.history_length, 1))
+        r = reward(w, a, one.next_positions() if config.position_key else nxt)
+        every.append(float(r.mean()))
+        change = np.abs(nxt.astype(np.float64) - w[:, -1]).reshape(len(nxt), -1).max(1)
+        if (change > config.still_below).any():
+            moving.append(float(r[change > config.still_below].mean()))
+    return np.array(every), np.array(moving)
+
+
+def ensure_reward_check(
+    config: ExperimentConfig, store: ResultsStore, expert, progress: bool = True
+):
+    """The reward check, stored before any agent trains (``checks/rewards``): every
+    estimated reward of ``config.variants``, per step, on the expert's held-out
+    episodes, on their moving phase, on a random policy and on standing still
+    (:func:`check_policies`), each the mean over episodes with a 95% bootstrap interval.
+    ``expert_first`` says whether the held-out expert earns more than both random play
+    and standing still, by intervals that do not overlap; where it does not, an agent
+    that fails on that reward fails on the reward, not as an agent. For a video expert
+    (Mario) the held-out expert episodes are the runner's next cleared games, read from
+    their videos at the agent's frame spacing (what the agent's reward reads), and the
+    seeds stored for them are the runner's."""
+    name = REWARD_CHECK
+    if not store.is_done(name):
+        with store.writing(name) as tmp:
+            policies = check_policies(config, expert)
+            rollouts = {}
+            for k, (policy, seeds) in policies.items():
+                if k == "expert":  # as its kind says (a video expert: its next games)
+                    rollouts[k], seeds = expert_for(config).held_out(
+                        config, store, policy, seeds, tmp
+                    )
+                    policies[k] = (policy, seeds)
+                else:
+                    rollouts[k] = rollout(config, policy, seeds, progress=False)
+            rows: dict[str, Any] = {}
+            for v in config.variants:
+                if v.model is None:
+                    continue
+                reward = estimated_reward(config, store, v)
+                cells = {}
+                for k, demos in rollouts.items():
+                    every, moving = per_episode_reward(config, reward, demos)
+                    for label, values in ((k, every), ("expert_moving", moving)):
+                        if label == "expert_moving" and k != "expert":
+                            continue
+                        low, high = bootstrap_interval(values)
+                        cells[label] = {
+                            "mean": float(values.mean()),
+                            "low": low,
+                            "high": high,
+                            "episodes": len(values),
+                            "per_episode": values.tolist(),
+                        }
+                e = cells["expert"]
+                cells["expert_first"] = bool(
+                    e["low"] > cells["random"]["high"] and e["low"] > cells["still"]["high"]
+                )
+                rows[v.name] = cells
+            seeds = {k: s for k, (_, s) in policies.items()}
+            store.finish(tmp, {"seeds": seeds, "still_below": config.still_below, "rewards": rows})
+    return store.result(name)

@@ -1,0 +1,66 @@
+"""The state models of a config (fitted once, stored) and the estimated rewards made
+of them (eq. 3, 5, 8-28 with the config's ψ, scale and offset)."""
+
+from __future__ import annotations
+
+import torch
+
+from rse.configs import ExperimentConfig, RewardVariant, StateModelSpec
+from rse.demos import Demos
+from rse.models import StateModel, fit_state_model, load_state_model
+from rse.rewards import EstimatedReward
+from rse.store import (
+    ResultsStore,
+    model_key,
+)
+
+
+def demo_subset(config: ExperimentConfig, demos: Demos) -> Demos:
+    """τ^1k: ``demo_subset_episodes`` of τ^2k at random (seeded)."""
+    return demos.subset(config.demo_subset_episodes, seed=config.demo_seed)
+
+
+def ensure_state_model(
+    config: ExperimentConfig,
+    store: ResultsStore,
+    spec: StateModelSpec,
+    demos: Demos,
+    progress: bool = True,
+) -> StateModel:
+    """Fit (or load) one of ``config.state_models``."""
+    name = model_key(spec.name)
+    if not store.is_done(name):
+        torch.set_num_threads(1)
+        data = demos if spec.demos == "all" else demo_subset(config, demos)
+        with store.writing(name) as tmp:
+            model = fit_state_model(
+                spec.kind, data, seed=0, progress=progress, **config.model_hyper(spec)
+            )
+            model.save(tmp / "model.pt")
+            store.finish(
+                tmp,
+                {
+                    "losses": model.hyper["losses"],
+                    "n_episodes": data.n_episodes,
+                    **config.model_calibration(model),
+                },
+            )
+    return load_state_model(store.path(name) / "model.pt")
+
+
+def estimated_reward(
+    config: ExperimentConfig,
+    store: ResultsStore,
+    variant: RewardVariant,
+    model: StateModel | None = None,
+) -> EstimatedReward:
+    """A model variant's reward from its stored model (or ``model``, already loaded),
+    its scale and offset from the config (a calibrated offset from the model's stored
+    result)."""
+    path = model_key(variant.model)
+    return EstimatedReward(
+        model if model is not None else load_state_model(store.path(path) / "model.pt"),
+        psi=variant.psi,
+        scale=config.reward_scale(variant),
+        offset=config.reward_offset(variant, store.result(path)),
+    )

@@ -1,0 +1,254 @@
+"""The paper's claims tested on the store: curves, final scores, paired differences,
+and the verdict of each by the written rule (the reproducibility page)."""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+from rse.configs import Claim, ExperimentConfig
+from rse.errors import RseInputError
+from rse.stats import mean_interval
+from rse.store import EXPERT, ResultsStore, ScoreReferences, run_key
+
+#: Two normalized scores within this of each other count as "near" in the claim checks.
+NEAR = 0.1
+
+
+#: what the paper's text says of each curve of its figures (:func:`paper_reference`)
+PAPER_REFERENCE = Path(__file__).with_name("paper_reference.toml")
+
+
+@dataclasses.dataclass(frozen=True)
+class PaperSays:
+    """What the paper's text says of one curve of its figure.
+
+    Attributes:
+        says: a few words, close to the paper's. source: where the paper says it.
+        unit, value_low, value_high, at_steps: a value the text gives, in the figure's
+            unit (a key of the curves), at that many agent steps; ``None`` where it
+            gives none.
+    """
+
+    says: str
+    source: str
+    unit: str | None = None
+    value_low: float | None = None
+    value_high: float | None = None
+    at_steps: int | None = None
+
+
+def paper_reference(
+    config: ExperimentConfig, path: Path = PAPER_REFERENCE
+) -> tuple[str, dict[str, PaperSays]]:
+    """The paper's figure for ``config`` and what its text says of each curve
+    (``rse/report/paper_reference.toml``; no value there is read off a plot): ``(figure,
+    variant name → PaperSays)``. Raises :class:`RseInputError` naming the file for an
+    experiment it lacks, a curve the config does not have, or a malformed entry."""
+
+    try:
+        table = tomllib.loads(path.read_text())[config.experiment]
+    except (OSError, tomllib.TOMLDecodeError, KeyError) as e:
+        raise RseInputError(f"{path}: no entry for {config.experiment!r} ({e})") from None
+    figure = table.pop("figure", None)
+    if figure != config.paper_figure:
+        raise RseInputError(
+            f"{path}: [{config.experiment}] figure = {figure!r}, the config's is "
+            f"{config.paper_figure!r}"
+        )
+    known = {v.name for v in config.variants}
+    fields = {f.name for f in dataclasses.fields(PaperSays)}
+    out = {}
+    for name, entry in table.items():
+        if name not in known:
+            raise RseInputError(
+                f"{path}: [{config.experiment}] names {name!r}, not a curve of the config "
+                f"(curves: {', '.join(sorted(known))})"
+            )
+        if (
+            not isinstance(entry, dict)
+            or set(entry) - fields
+            or not {"says", "source"} <= set(entry)
+        ):
+            raise RseInputError(
+                f"{path}: [{config.experiment}.{name}] needs says and source, and only "
+                f"{', '.join(sorted(fields))}"
+            )
+        out[name] = PaperSays(**entry)
+    return figure, out
+
+
+def load_curves(
+    config: ExperimentConfig, store: ResultsStore, seeds: Sequence[int], key: str = "score"
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """variant name → ``(episodes (n_points,), values (n_seeds, n_points))`` of every
+    variant whose runs are all done."""
+    out = {}
+    for v in config.variants:
+        names = [run_key(v.name, s) for s in seeds]
+        if not all(store.is_done(n) for n in names):
+            continue
+        results = [store.result(n) for n in names]
+        x = np.array(results[0][config.curve_x])
+        out[v.name] = (x, np.array([r[key] for r in results]))
+    return out
+
+
+def final_scores(
+    curves: dict[str, tuple[np.ndarray, np.ndarray]], last: int
+) -> dict[str, np.ndarray]:
+    """variant → ``(n_seeds,)`` mean of the last ``last`` evaluations of each seed."""
+    return {k: y[:, -last:].mean(1) for k, (_, y) in curves.items()}
+
+
+def difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Mean of ``a − b`` over seeds (paired by seed) and its 95% t-interval half-width."""
+
+    mean, half = mean_interval((np.asarray(a) - np.asarray(b))[:, None])
+    return float(mean[0]), float(half[0])
+
+
+#: the four verdicts, from the claim holding to its opposite holding
+VERDICTS = ("reproduced", "not reproduced", "inconclusive", "contradicted")
+
+
+def verdict(test: str, low: float, high: float, margin: float = NEAR) -> str:
+    """The verdict on a claim about A − B from the 95% interval ``[low, high]`` of the
+    paired difference (normalized scores; ``margin`` is what counts as "near").
+
+    - "above" (A − B > 0): **reproduced** if ``low > 0``; **contradicted** if
+      ``high < 0`` (B significantly above A); **not reproduced** if the interval lies in
+      ``[−margin, margin]`` without being below zero (A is not meaningfully above B, and
+      not significantly below); otherwise **inconclusive** (the interval holds both the
+      claim and its negation).
+    - "near" (|A − B| ≤ margin): **reproduced** if the interval lies in
+      ``[−margin, margin]``; **contradicted** if it lies wholly outside it; otherwise
+      inconclusive.
+    - "at least" (A − B ≥ −margin): **reproduced** if ``low ≥ −margin``;
+      **contradicted** if ``high < −margin``; otherwise inconclusive.
+    """
+    if low > high:
+        raise ValueError(f"interval [{low}, {high}] is empty")
+    if test == "above":
+        if low > 0:
+            return "reproduced"
+        if high < 0:
+            return "contradicted"
+        if high <= margin and low >= -margin:
+            return "not reproduced"
+        return "inconclusive"
+    if test == "near":
+        if -margin <= low and high <= margin:
+            return "reproduced"
+        if high < -margin or low > margin:
+            return "contradicted"
+        return "inconclusive"
+    if test == "at least":
+        if low >= -margin:
+            return "reproduced"
+        if high < -margin:
+            return "contradicted"
+        return "inconclusive"
+    raise ValueError(f"unknown claim test {test!r}; known: above, near, at least")
+
+
+def check_claims(
+    config: ExperimentConfig, curves: dict[str, tuple[np.ndarray, np.ndarray]]
+) -> list[dict[str, Any]]:
+    """The paper's findings (``config.claims``), each tested on normalized scores by
+    :func:`verdict` on the 95% t-interval of the paired (by seed) difference A − B.
+
+    "final": the mean of each seed's last ``config.final_evaluations`` evaluations;
+    "early": the mean of each seed's evaluations over the first third of training.
+    ``holds`` is ``verdict == "reproduced"``.
+    """
+    final = final_scores(curves, config.final_evaluations)
+    early = {k: y[:, : max(1, y.shape[1] // 3)].mean(1) for k, (_, y) in curves.items()}
+    out = []
+    for c in config.claims:
+        values = final if c.window == "final" else early
+        if c.a in values and c.b in values:
+            m, h = difference(values[c.a], values[c.b])
+            v = verdict(c.test, m - h, m + h)
+            out.append(
+                {
+                    "claim": c.text,
+                    "a": c.a,
+                    "b": c.b,
+                    "test": c.test,
+                    "window": c.window,
+                    "difference": m,
+                    "interval": h,
+                    "verdict": v,
+                    "holds": v == "reproduced",
+                }
+            )
+    return out
+
+
+def seeds_to_decide(
+    test: str,
+    difference: float,
+    half_width: float,
+    n: int,
+    margin: float = NEAR,
+    most: int = 200,
+) -> tuple[int, str] | None:
+    """The fewest seeds whose 95% t-interval of a paired difference would let
+    :func:`verdict` decide the claim, and the verdict it would reach ("not reproduced"
+    as well as "reproduced" or "contradicted"), were the mean ``difference`` and the
+    seeds' spread (from the ``half_width`` of the interval over ``n`` seeds) to stay as
+    measured; ``None`` beyond ``most`` seeds (a mean at a boundary of the claim) or with
+    no spread to go on."""
+
+    verdict(test, difference, difference, margin)  # an unknown test fails here
+    if n < 2 or half_width <= 0:
+        return None
+    sd = half_width * np.sqrt(n) / stats.t.ppf(0.975, n - 1)
+    for k in range(max(n, 2), most + 1):
+        half = stats.t.ppf(0.975, k - 1) * sd / np.sqrt(k)
+        v = verdict(test, difference - half, difference + half, margin)
+        if v != "inconclusive":
+            return k, v
+    return None
+
+
+def _runs_done(claim: Claim, store: ResultsStore, seeds: Sequence[int]) -> str:
+    """How many of the runs a claim compares (both rewards, every seed) are stored."""
+    names = [run_key(v, s) for v in (claim.a, claim.b) for s in seeds]
+    return f"{sum(map(store.is_done, names))} of {len(names)} runs done"
+
+
+def headline(
+    config: ExperimentConfig,
+    store: ResultsStore,
+    profile: str,
+    seeds: Sequence[int],
+    commit: str,
+    curves: dict[str, tuple[np.ndarray, np.ndarray]],
+) -> dict[str, Any]:
+    """The page's headline numbers, for the JSON that tests read."""
+    expert = store.result(EXPERT)
+    final = final_scores(curves, config.final_evaluations)
+    m = config.measure
+    measure = final_scores(load_curves(config, store, seeds, m), config.final_evaluations)
+    return {
+        "experiment": config.experiment,
+        "profile": profile,
+        "seeds": len(seeds),
+        "commit": commit,
+        "run_commits": store.commits([run_key(v.name, s) for v in config.variants for s in seeds]),
+        "config_hash": config.hash(),
+        **ScoreReferences.of(expert, m).as_result(),
+        "final_score": {
+            k: {"mean": float(v.mean()), "per_seed": v.tolist()} for k, v in final.items()
+        },
+        f"final_{m}": {k: float(v.mean()) for k, v in measure.items()},
+        "claims": check_claims(config, curves),
+    }

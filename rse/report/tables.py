@@ -1,0 +1,220 @@
+"""The markdown tables of a page: config and profiles, final scores, claims, wall
+times, the stored reward check, episodes, and the scoreboard's rows."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from rse.configs import ExperimentConfig, make_config
+from rse.report.claims import _runs_done, check_claims, load_curves, paper_reference
+from rse.stats import mean_interval
+from rse.store import DEMOS, EXPERT, ResultsStore, model_key, run_key
+
+SCOREBOARD_HEADER = (
+    "| the paper's claim (§, figure) | the paper's text on A and B | ours: A − B (95% interval) "
+    "| seeds | budget (share of the `paper` profile's) | verdict |\n|---|---|---|---|---|---|"
+)
+
+
+def scoreboard_rows(config: ExperimentConfig, store: ResultsStore, seeds: Sequence[int]) -> str:
+    """Markdown rows of the scoreboard for one experiment: each claim of
+    ``config.claims``, tested on the store's runs of ``seeds`` (:func:`check_claims`), or
+    how many of its runs are still missing."""
+
+    paper_config = make_config(config.experiment, "paper")
+    tested = {c["claim"]: c for c in check_claims(config, load_curves(config, store, seeds))}
+    _, paper = paper_reference(config)
+    rows = []
+    for claim in config.claims:
+        c = tested.get(claim.text)
+        if c is None:
+            ours, verdict = f"pending: {_runs_done(claim, store, seeds)}", "—"
+        else:
+            low, high = c["difference"] - c["interval"], c["difference"] + c["interval"]
+            ours = f"{c['difference']:+.2f} ({low:+.2f}, {high:+.2f}), {c['window']}"
+            verdict = f"**{c['verdict']}**"
+        says = " · ".join(
+            f"{x}: {paper[name].says if name in paper else '—'}"
+            for x, name in (("A", claim.a), ("B", claim.b))
+        )
+        share = config.agent_steps_of(claim.a) / paper_config.agent_steps_of(claim.a)
+        of_guess = "" if paper_config.paper_gives_budget else " of our guess"
+        rows.append(
+            f"| {claim.text} (§{config.section}, {config.paper_figure}) | {says} | {ours} | "
+            f"{len(seeds)} | {share:.1%}{of_guess} | {verdict} |"
+        )
+    return "\n".join(rows)
+
+
+def config_table(config: ExperimentConfig) -> str:
+    """A markdown table of every field, its value and its source."""
+    rows = ["| field | value | source |", "|---|---|---|"]
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if dataclasses.is_dataclass(value):  # DDPGSettings, DQNSettings
+            value = ", ".join(f"{k}={v}" for k, v in dataclasses.asdict(value).items())
+        rows.append(f"| `{f.name}` | {value} | {f.metadata.get('source', '')} |")
+    return "\n".join(rows)
+
+
+def profile_difference_table(config: ExperimentConfig, profile: str, against: str = "paper") -> str:
+    """Markdown: every field (and field of a nested settings dataclass) where the
+    config of ``profile`` differs from that of ``against``, both values and the field's
+    source; a page states its scale deviations with it, not with typed numbers."""
+
+    def fmt(v: Any) -> str:
+        return f"{v:,}" if isinstance(v, int | float) and not isinstance(v, bool) else str(v)
+
+    other = make_config(config.experiment, against)
+    rows = [
+        f"| field | `{profile}` | `{against}` | source |",
+        "|---|---|---|---|",
+    ]
+    for f in dataclasses.fields(config):
+        mine, theirs = getattr(config, f.name), getattr(other, f.name)
+        source = f.metadata.get("source", "")
+        if dataclasses.is_dataclass(mine):
+            for sub in dataclasses.fields(mine):
+                a, b = getattr(mine, sub.name), getattr(theirs, sub.name)
+                if a != b:
+                    rows.append(f"| `{f.name}.{sub.name}` | {fmt(a)} | {fmt(b)} | {source} |")
+        elif mine != theirs:
+            rows.append(f"| `{f.name}` | {fmt(mine)} | {fmt(theirs)} | {source} |")
+    if len(rows) == 2:
+        return f"The `{profile}` profile has the `{against}` profile's values.\n"
+    return "\n".join(rows) + "\n"
+
+
+def score_table(
+    final: dict[str, np.ndarray],
+    measure: dict[str, np.ndarray],
+    labels: dict[str, str],
+    measure_name: str = "distance",
+) -> str:
+    """Markdown: variant, final score mean ± 95% interval, the final measure (distance,
+    pipes, …), per-seed scores."""
+
+    rows = [
+        f"| reward | final score | final {measure_name} | per seed |",
+        "|---|---|---|---|",
+    ]
+    for k, v in final.items():
+        m, h = mean_interval(v[:, None])
+        seeds = ", ".join(f"{x:.2f}" for x in v)
+        rows.append(
+            f"| {labels[k]} | {m[0]:.3f} ± {h[0]:.3f} | {measure[k].mean():.4g} | {seeds} |"
+        )
+    return "\n".join(rows)
+
+
+def claims_table(claims: list[dict[str, Any]]) -> str:
+    """Markdown: each claim, its window, A − B with its 95% interval, the verdict."""
+    if not claims:
+        return "*No claim has all its runs in the store yet (the scoreboard rows count them).*"
+    rows = ["| claim of the paper | scores | A − B | verdict |", "|---|---|---|---|"]
+    for c in claims:
+        v = c["verdict"] if c["verdict"] == "reproduced" else f"**{c['verdict']}**"
+        rows.append(
+            f"| {c['claim']} | {c['window']} | {c['difference']:+.3f} ± {c['interval']:.3f} | {v} |"
+        )
+    return "\n".join(rows)
+
+
+def wall_time_table(config: ExperimentConfig, store: ResultsStore, seeds: Sequence[int]) -> str:
+    """Markdown: wall time of each step of the pipeline, from the runs' provenance: a
+    run's own, or its share of its batch's (the batch's wall time over the runs trained
+    in it), so the total counts each second of a batch once. (A run's process may use
+    more than one core: Mario's environments step in subprocesses.)"""
+    groups = {
+        "expert": [EXPERT],
+        "demonstrations": [DEMOS],
+        "state models": [model_key(m.name) for m in config.state_models],
+        **{f"agents: {v.name}": [run_key(v.name, s) for s in seeds] for v in config.variants},
+    }
+    rows = [
+        "| step | runs done | wall time (s; a batch's shared among its runs) |",
+        "|---|---|---|",
+    ]
+    total = 0.0
+    for title, names in groups.items():
+        status = store.status(names)
+        t = sum(r.wall_share_s for r in status)
+        total += t
+        done = sum(r.state == "done" for r in status)
+        rows.append(f"| {title} | {done}/{len(names)} | {t:,.0f} |")
+    rows.append(f"| **total** | | **{total:,.0f}** |")
+    return "\n".join(rows)
+
+
+def stored_reward_check_table(config: ExperimentConfig, check: dict[str, Any]) -> str:
+    """Markdown of the stored reward check (:func:`ensure_reward_check`): per estimated
+    reward, the mean per-step reward [95% interval] on each policy's episodes, and
+    whether the held-out expert comes first; where it does not, the row says that an
+    agent's failure on that reward is the reward's."""
+    seeds = check["seeds"]
+    n = {k: len(v) for k, v in seeds.items()}
+    rows = [
+        f"| reward | held-out expert ({n['expert']} episodes) | its moving phase | "
+        f"random policy ({n['random']}) | {config.still_label} ({n['still']}) | expert first? |",
+        "|---|---|---|---|---|---|",
+    ]
+    for v in config.variants:
+        cells = check["rewards"].get(v.name)
+        if cells is None:
+            continue
+
+        def fmt(c: dict[str, Any]) -> str:
+            return f"{c['mean']:.3g} [{c['low']:.3g}, {c['high']:.3g}]"
+
+        first = "yes" if cells["expert_first"] else "**no**: a failure here is the reward's"
+        row = [fmt(cells[k]) for k in ("expert", "expert_moving", "random", "still")]
+        rows.append(f"| {v.label} | " + " | ".join(row) + f" | {first} |")
+    return "\n".join(rows)
+
+
+def episode_table(config: ExperimentConfig, store: ResultsStore, seeds: Sequence[int]) -> str:
+    """Markdown, for runs whose curves are their training episodes: over the last third
+    of each variant's training episodes (all seeds), the mean measure, the share of
+    episodes whose measure stayed at most ``config.stuck_below`` (Mario: never past
+    x = 100) and the mean episode length."""
+    rows = [
+        f"| reward | episodes | mean {config.measure} | share ≤ {config.stuck_below} "
+        "| mean length (steps) |",
+        "|---|---|---|---|---|",
+    ]
+    for v in config.variants:
+        names = [run_key(v.name, s) for s in seeds]
+        done = sum(map(store.is_done, names))
+        if done < len(names):
+            rows.append(f"| {v.label} | pending: {done} of {len(names)} runs done | | | |")
+            continue
+        values, lengths = [], []
+        for r in map(store.result, names):
+            late = np.asarray(r["episode_timesteps"]) > config.agent_steps_of(v.name) * 2 / 3
+            values += list(np.asarray(r["episode_values"])[late])
+            lengths += list(np.asarray(r["episode_lengths"])[late])
+        values = np.array(values)
+        rows.append(
+            f"| {v.label} | {len(values)} | {values.mean():.0f} | "
+            f"{np.mean(values <= config.stuck_below):.0%} | {np.mean(lengths):.0f} |"
+        )
+    return "\n".join(rows)
+
+
+def error_table(
+    errors: dict[str, np.ndarray], scale: float = 1.0, zeta: float | None = None
+) -> str:
+    """Markdown: a state model's errors ``‖e‖`` on named sets of transitions (each
+    ``(n,)``), times ``scale`` (Mario: the per-pixel RMS of eq. 27-28): mean, median,
+    with ``zeta`` the share below it (what a thresholded reward pays), and the count."""
+    head = "| transitions | mean ‖e‖ | median |" + (" share below ζ |" if zeta is not None else "")
+    rows = [head + " n |", "|---" * (head.count("|") - 1) + "|---|"]
+    for name, e in errors.items():
+        e = np.asarray(e, dtype=np.float64) * scale
+        below = f" {np.mean(e < zeta):.0%} |" if zeta is not None else ""
+        rows.append(f"| {name} | {e.mean():.4f} | {np.median(e):.4f} |{below} {len(e)} |")
+    return "\n".join(rows) + "\n"

@@ -1,0 +1,133 @@
+"""The package's layout keeps its promises: modules of one job (none over 700 lines), no
+import circle between its modules, and the base configs declare every attribute the
+pipeline and the report read of a config."""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+from pathlib import Path
+
+from rse.configs.base import DDPGExperimentConfig, ExperimentConfig
+
+RSE = Path(__file__).resolve().parent.parent / "rse"
+MAX_LINES = 700
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for path in sorted(RSE.rglob("*.py")):
+        parts = path.relative_to(RSE.parent).with_suffix("").parts
+        name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        out[name] = path
+    return out
+
+
+MODULES = _modules()
+
+
+def _imports(path: Path, modules: dict[str, Path]) -> set[str]:
+    """The modules of ``modules`` a file imports, at module level or inside functions
+    (a circle through a function-level import is still a circle)."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [
+                f"{node.module}.{a.name}" if f"{node.module}.{a.name}" in modules else node.module
+                for a in node.names
+            ]
+        else:
+            continue
+        out |= {n for n in names if n in modules}
+    return out
+
+
+def import_circle(modules: dict[str, Path]) -> list[str] | None:
+    """A circle of imports among ``modules`` (name → file), or ``None``. A submodule's
+    import of its own package (whose ``__init__`` collects the submodules' names) is
+    not counted as a step back."""
+    graph = {
+        name: {m for m in _imports(path, modules) if m != name and not name.startswith(m + ".")}
+        for name, path in modules.items()
+    }
+    state: dict[str, int] = {}
+    path: list[str] = []
+
+    def visit(node: str) -> list[str] | None:
+        state[node] = 1
+        path.append(node)
+        for nxt in sorted(graph[node]):
+            if state.get(nxt) == 1:
+                return path[path.index(nxt) :] + [nxt]
+            if nxt not in state and (found := visit(nxt)):
+                return found
+        path.pop()
+        state[node] = 2
+        return None
+
+    for node in sorted(graph):
+        if node not in state and (found := visit(node)):
+            return found
+    return None
+
+
+def test_no_module_does_several_jobs_by_its_size():
+    long = {n: len(p.read_text().splitlines()) for n, p in MODULES.items()}
+    assert {n: k for n, k in long.items() if k > MAX_LINES} == {}
+
+
+def test_no_import_circle():
+    circle = import_circle(MODULES)
+    assert circle is None, "import circle: " + " → ".join(circle or [])
+
+
+def test_the_circle_check_finds_a_circle(tmp_path):
+    """The check is not vacuous: a function-level import that closes a circle is found."""
+    (tmp_path / "a.py").write_text("from rse import b\n")
+    (tmp_path / "b.py").write_text("def f():\n    from rse.a import x\n")
+    (tmp_path / "c.py").write_text("from rse import a\n")
+    fake = {f"rse.{n}": tmp_path / f"{n}.py" for n in "abc"}
+    assert import_circle(fake) == ["rse.a", "rse.b", "rse.a"]
+    (tmp_path / "b.py").write_text("import numpy\n")
+    assert import_circle(fake) is None
+
+
+#: where the pipeline and the report read a config: every attribute read of ``config``
+#: there must be declared by a base config
+READERS = ["rse/pipeline", "rse/report", "rse/book.py", "rse/pages.py", "rse/cluster.py"]
+
+
+def _config_reads() -> dict[str, set[str]]:
+    reads: dict[str, set[str]] = {}
+    for reader in READERS:
+        root = RSE.parent / reader
+        for path in [root] if root.is_file() else sorted(root.glob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if (
+                    isinstance(node, ast.Attribute)
+                    and isinstance(node.value, ast.Name)
+                    and node.value.id == "config"
+                ):
+                    reads.setdefault(node.attr, set()).add(path.name)
+    return reads
+
+
+def _declared(cls: type) -> set[str]:
+    return (
+        {f.name for f in dataclasses.fields(cls)}
+        | {n for c in cls.__mro__ for n in vars(c)}
+        | set(getattr(cls, "__annotations__", {}))
+    )
+
+
+def test_the_base_configs_declare_what_the_pipeline_reads():
+    """``ExperimentConfig`` (and, for the DDPG-only steps, ``DDPGExperimentConfig``)
+    declare every attribute the pipeline, the report and the book read of a config: an
+    experiment's own fields stay its own (Mario's ζ calibration is its config's
+    ``model_calibration``, not the pipeline's)."""
+    declared = _declared(ExperimentConfig) | _declared(DDPGExperimentConfig)
+    reads = _config_reads()
+    assert len(reads) > 40  # the scan sees the pipeline's reads
+    assert {a: sorted(f) for a, f in reads.items() if a not in declared} == {}
