@@ -27,23 +27,14 @@ from scipy import stats
 import rse
 from rse.agents import DDPGSettings
 from rse.batched import AgentRewards, BatchedDDPG, evaluate_agents, run_agents
+from rse.experts import pendulum_swing_up
 
 SEEDS = list(range(5))
 STEPS = 6000
 SETTINGS = DDPGSettings(net_arch=(64, 64), buffer_size=10_000, learning_starts=500, ou_sigma=0.5)
 
 
-def controller(obs: np.ndarray) -> np.ndarray:
-    """Energy pumping far from the top, PD control near it (Pendulum-v1's dynamics:
-    θ̈ = 15 sin θ + 3u, so ½θ̇² + 15 cos θ is conserved without torque, 15 upright)."""
-    c, s, thdot = obs
-    th = np.arctan2(s, c)
-    if c > 0.9:
-        u = -(12.0 * th + 2.5 * thdot)
-    else:
-        energy = 0.5 * thdot**2 + 15.0 * c
-        u = 2.0 * np.sign(thdot) * np.sign(15.0 - energy) if abs(thdot) > 1e-3 else 2.0
-    return np.array([np.clip(u, -2.0, 2.0)], np.float32)
+controller = pendulum_swing_up
 
 
 class Return(gym.Wrapper):

@@ -3,6 +3,7 @@
 from rse.demos import Demos
 from rse.envs import register_envs
 from rse.errors import RseInputError
+from rse.imitation import imitate
 from rse.models import fit_state_model, load_state_model
 from rse.rewards import EstimatedReward, EstimatedRewardWrapper, VecEstimatedReward
 
@@ -17,5 +18,6 @@ __all__ = [
     "RseInputError",
     "VecEstimatedReward",
     "fit_state_model",
+    "imitate",
     "load_state_model",
 ]

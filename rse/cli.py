@@ -1,4 +1,7 @@
-"""``python -m rse``: run an experiment, fit a state model, record demonstrations, status.
+"""``python -m rse``: run, fit, imitate, demos, status (see each command's --help).
+
+Run an experiment, fit a state model, imitate on your own env, record an experiment's
+demonstrations, or list what a store holds.
 
 Bad input prints one line, ``error: …``, and exits with status 2.
 """
@@ -62,6 +65,23 @@ def _parser() -> argparse.ArgumentParser:
     fit.add_argument("--epochs", type=int, default=None)
     fit.add_argument("--batch-size", type=int, default=None)
     fit.add_argument("--seed", type=int, default=0)
+
+    imitate = sub.add_parser(
+        "imitate", help="from demonstrations of your own env to an agent trained on their reward"
+    )
+    imitate.add_argument("env_id", help="a gymnasium id with a Box observation")
+    imitate.add_argument("--demos", type=Path, required=True, help="a Demos .npz")
+    imitate.add_argument("--results", type=Path, required=True, help="the folder to write")
+    imitate.add_argument("--model", default="ns", help="gm, ns or lstm (default ns)")
+    imitate.add_argument("--model-file", type=Path, default=None, help="a fitted model (.pt)")
+    imitate.add_argument("--agent", default="auto", help="ddpg, td3, sac, dqn, a2c or auto")
+    imitate.add_argument("--steps", type=int, default=20_000)
+    imitate.add_argument("--seed", type=int, default=0)
+    imitate.add_argument("--psi", default="tanh")
+    imitate.add_argument("--scale", type=float, default=None, help="default: calibrated")
+    imitate.add_argument("--evaluations", type=int, default=10)
+    imitate.add_argument("--eval-episodes", type=int, default=5)
+    imitate.add_argument("--flatten", action="store_true", help="flatten Dict observations")
 
     demos = sub.add_parser("demos", help="record an experiment's expert demonstrations")
     demos.add_argument("experiment")
@@ -132,6 +152,30 @@ def _cmd_fit(args: argparse.Namespace) -> None:
     print(f"wrote {args.out} (final loss {model.hyper['losses'][-1]:.4g})")
 
 
+def _cmd_imitate(args: argparse.Namespace) -> None:
+    from rse.imitation import imitate
+    from rse.pipeline import check_writable
+
+    if args.results.is_file():
+        raise RseInputError(f"--results {args.results}: is a file, not a folder")
+    check_writable(args.results.parent)
+    imitate(
+        args.env_id,
+        args.demos,
+        results=args.results,
+        model=args.model,
+        agent=args.agent,
+        steps=args.steps,
+        seed=args.seed,
+        psi=args.psi,
+        scale=args.scale,
+        model_file=args.model_file,
+        evaluations=args.evaluations,
+        eval_episodes=args.eval_episodes,
+        flatten=args.flatten,
+    )
+
+
 def _cmd_demos(args: argparse.Namespace) -> None:
     import shutil
 
@@ -196,9 +240,14 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     previous = signal.signal(signal.SIGTERM, _terminate)
     try:
-        {"run": _cmd_run, "fit": _cmd_fit, "demos": _cmd_demos, "status": _cmd_status}[
-            args.command
-        ](args)
+        commands = {
+            "run": _cmd_run,
+            "fit": _cmd_fit,
+            "imitate": _cmd_imitate,
+            "demos": _cmd_demos,
+            "status": _cmd_status,
+        }
+        commands[args.command](args)
     except RseInputError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

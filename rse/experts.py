@@ -201,6 +201,20 @@ class MarioRunner:
         return act
 
 
+def pendulum_swing_up(obs: np.ndarray) -> np.ndarray:
+    """A scripted expert of gymnasium's Pendulum-v1: energy pumping far from the top,
+    PD control near it (its dynamics: θ̈ = 15 sin θ + 3u, so ½θ̇² + 15 cos θ is conserved
+    without torque, 15 upright). ``(3,)`` observation → ``(1,)`` torque in [-2, 2]."""
+    c, s, thdot = obs
+    th = np.arctan2(s, c)
+    if c > 0.9:
+        u = -(12.0 * th + 2.5 * thdot)
+    else:
+        energy = 0.5 * thdot**2 + 15.0 * c
+        u = 2.0 * np.sign(thdot) * np.sign(15.0 - energy) if abs(thdot) > 1e-3 else 2.0
+    return np.array([np.clip(u, -2.0, 2.0)], np.float32)
+
+
 def play_mario(player: MarioRunner, video: str | None = None, max_frames: int = 6000) -> dict:
     """Play 1-1 from the start, one decision per emulator frame, until Mario dies,
     reaches the flag or ``max_frames`` pass; optionally record every frame to ``video``

@@ -6,6 +6,7 @@ eq. 21 in ``rse.envs.flappy``, eq. 23-25 in ``rse.envs.mario``)."""
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 from typing import Any
 
@@ -114,6 +115,27 @@ class EstimatedReward:
 # -- wrappers -------------------------------------------------------------------------
 
 
+#: what each ψ pays, as the warning at an episode's termination says it
+PSI_RANGE: dict[str, str] = {
+    "tanh": "in (-1, 0]: an agent gains by ending episodes early where the env terminates",
+    "gaussian": "in (0, 1]: every step alive is paid, a bonus for surviving",
+    "gaussian_unsquared": "in (0, 1]: every step alive is paid, a bonus for surviving",
+    "linear": "1 - scale·‖e‖, positive near the demonstrations: a bonus for surviving there",
+    "relu": "in [0, offset]: a bonus for surviving near the demonstrations",
+}
+
+
+def _warn_termination(reward: EstimatedReward) -> None:
+    """Said once per wrapper, at the first episode the env terminates (not truncates):
+    what the estimated reward's sign does to an agent that can end its episodes."""
+    warnings.warn(
+        f"the env terminated an episode: the estimated reward (ψ={reward.psi}) is "
+        f"{PSI_RANGE[reward.psi]}. Check that the agent is not rewarded for ending or "
+        "prolonging episodes (an absorbing state, or a constant shift of the reward).",
+        stacklevel=3,
+    )
+
+
 class HistoryWindows:
     """Per-env windows of the last ``n`` states, padded at episode start with ``s_0``."""
 
@@ -153,6 +175,7 @@ class EstimatedRewardWrapper(gym.Wrapper):
         reward.check_spaces(env.observation_space, env.action_space)
         self.reward_fn, self.env_term, self.target_key = reward, env_term, target_key
         self._history = HistoryWindows(reward.history_length)
+        self._warned = False
 
     def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
@@ -168,6 +191,9 @@ class EstimatedRewardWrapper(gym.Wrapper):
         info = {**info, "env_reward": env_reward, "estimated_reward": estimated}
         reward = estimated + (float(info[self.env_term]) if self.env_term else 0.0)
         self._history.push(obs[None])
+        if terminated and not self._warned:
+            self._warned = True
+            _warn_termination(self.reward_fn)
         return obs, reward, terminated, truncated, info
 
 
@@ -189,6 +215,7 @@ class VecEstimatedReward(VecEnvWrapper):
         self.reward_fn, self.env_term, self.target_key = reward, env_term, target_key
         self._history = HistoryWindows(reward.history_length)
         self._actions: np.ndarray | None = None
+        self._warned = False
 
     def reset(self) -> np.ndarray:
         obs = self.venv.reset()
@@ -218,4 +245,10 @@ class VecEstimatedReward(VecEnvWrapper):
         self._history.push(next_state)
         if np.any(dones):
             self._history.reset(obs, which=np.asarray(dones, dtype=bool))
+            terminated = any(
+                d and not info.get("TimeLimit.truncated", False) for d, info in zip(dones, infos)
+            )
+            if terminated and not self._warned:
+                self._warned = True
+                _warn_termination(self.reward_fn)
         return obs, rewards.astype(np.float32), dones, infos

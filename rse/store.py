@@ -332,6 +332,38 @@ def _replace_dir(tmp: Path, final: Path) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
+def _tmp_prefix(final: Path) -> str:
+    return f".tmp-{final.name}-"
+
+
+@contextlib.contextmanager
+def building(final: Path) -> Iterator[Path]:
+    """A temporary folder beside ``final`` that becomes ``final`` when the body returns
+    (replacing one there in one step, :func:`_replace_dir`) and is removed when it
+    raises, a ``kill -9`` leaving it under a ``.tmp-`` name; stale ones of dead
+    writers are removed first. A full disk's ``OSError`` names the file as it would
+    have been stored."""
+    final = Path(final)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    for stale in final.parent.glob(_tmp_prefix(final) + "*"):
+        if not _pid_alive(stale):
+            shutil.rmtree(stale, ignore_errors=True)
+    tmp = final.parent / f"{_tmp_prefix(final)}{_writer_tag()}"
+    tmp.mkdir()
+    try:
+        yield tmp
+        _replace_dir(tmp, final)
+    except OSError as e:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(e.filename, str) and e.filename.startswith(str(tmp)):
+            where = str(final) + e.filename[len(str(tmp)) :]
+            raise OSError(e.errno, e.strerror, where) from e
+        raise
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
 def _json_object(path: Path) -> tuple[dict[str, Any] | None, str | None]:
     """``(object, None)`` for a file holding a JSON object; ``(None, why not)`` else."""
     try:
@@ -518,7 +550,7 @@ class ResultsStore:
         return False
 
     def _tmp_prefix(self, name: str) -> str:
-        return f".tmp-{Path(name).name}-"
+        return _tmp_prefix(self.path(name))
 
     @contextlib.contextmanager
     def writing(self, name: str) -> Iterator[Path]:
@@ -531,7 +563,7 @@ class ResultsStore:
         (a run resumed from a checkpoint: :mod:`rse.resume`).
         """
         start = time.time()
-        with self._building(name) as tmp:
+        with building(self.path(name)) as tmp:
             yield tmp
             if not (tmp / RESULT_FILE).is_file():
                 raise RuntimeError(f"run {name} finished without writing {RESULT_FILE}")
@@ -550,37 +582,13 @@ class ResultsStore:
         for required in (RESULT_FILE, PROVENANCE_FILE):
             if required not in files:
                 raise ValueError(f"run {name}: no {required} among the files to store")
-        with self._building(name) as tmp:
+        with building(self.path(name)) as tmp:
             for rel, data in files.items():
                 target = (tmp / rel).resolve()
                 if tmp.resolve() not in target.parents:
                     raise ValueError(f"run {name}: file path {rel!r} leaves its folder")
                 target.parent.mkdir(parents=True, exist_ok=True)
                 target.write_bytes(data)
-
-    @contextlib.contextmanager
-    def _building(self, name: str) -> Iterator[Path]:
-        """A temporary folder that becomes ``path(name)`` when the body returns and is
-        removed when it raises; stale ones of dead processes are removed first."""
-        final = self.path(name)
-        final.parent.mkdir(parents=True, exist_ok=True)
-        for stale in final.parent.glob(self._tmp_prefix(name) + "*"):
-            if not _pid_alive(stale):
-                shutil.rmtree(stale, ignore_errors=True)
-        tmp = final.parent / f"{self._tmp_prefix(name)}{_writer_tag()}"
-        tmp.mkdir()
-        try:
-            yield tmp
-            _replace_dir(tmp, final)
-        except OSError as e:  # a full disk: name the file as it would have been stored
-            shutil.rmtree(tmp, ignore_errors=True)
-            if isinstance(e.filename, str) and e.filename.startswith(str(tmp)):
-                where = str(final) + e.filename[len(str(tmp)) :]
-                raise OSError(e.errno, e.strerror, where) from e
-            raise
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
 
     def commits(self, names: list[str]) -> list[str]:
         """The git commits that produced the finished ``names`` (from their provenance)."""

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import sys
+import tomllib
 from pathlib import Path
 
 from rse.configs.base import DDPGExperimentConfig, ExperimentConfig
@@ -131,3 +133,39 @@ def test_the_base_configs_declare_what_the_pipeline_reads():
     reads = _config_reads()
     assert len(reads) > 40  # the scan sees the pipeline's reads
     assert {a: sorted(f) for a, f in reads.items() if a not in declared} == {}
+
+
+#: an imported name → the distribution that provides it, where the two differ
+DISTRIBUTIONS = {
+    "PIL": "pillow",
+    "stable_baselines3": "stable-baselines3",
+    "pybullet_data": "pybullet",
+    "gym_super_mario_bros": "gym-super-mario-bros",
+    "nes_py": "nes-py",
+    "IPython": "ipython",
+}
+
+
+def _third_party_imports() -> set[str]:
+    out = set()
+    for path in MODULES.values():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                out |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                out.add(node.module.split(".")[0])
+    return {n for n in out if n != "rse" and n not in sys.stdlib_module_names}
+
+
+def test_every_import_is_a_declared_dependency():
+    """``pyproject.toml`` declares (as a range or an extra) every package that ``rse``
+    imports, so that ``pip install .`` outside the locks gets what it needs."""
+    project = tomllib.loads((RSE.parent / "pyproject.toml").read_text())["project"]
+    specs = project["dependencies"] + [
+        d for extra in project["optional-dependencies"].values() for d in extra
+    ]
+    declared = {spec.split(">")[0].split("=")[0].split("<")[0].strip().lower() for spec in specs}
+    imported = {DISTRIBUTIONS.get(n, n).lower() for n in _third_party_imports()}
+    assert {"numpy", "torch", "scipy"} <= imported  # the scan sees the imports
+    assert sorted(imported - declared) == []
+    assert not any("==" in spec for spec in project["dependencies"])  # the locks pin
