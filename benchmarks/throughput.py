@@ -1,8 +1,11 @@
 """Throughput figures: env steps/s raw and with the estimated reward, DDPG (SB3 and the
-batched learner side by side), DQN and A2C training steps/s. Prints a markdown table per
-group and writes it to ``benchmarks/results-<group>.md`` (``results.md`` holds the
-whole table of 2026-12-14; the book's reproducibility page shows them). Run on an
-otherwise idle machine: ``make benchmark`` (or ``--only ddpg``)."""
+batched learner side by side), DQN and A2C training steps/s, and (``--only pipeline``)
+a real ``default`` batch of the DDPG experiments against its learner alone, with the
+pipeline's time by part and, last, one ``pipeline over learner: X.XX (EXPERIMENT)`` line
+each. Prints a markdown table per group and writes it to
+``benchmarks/results-<group>.md`` (``results.md`` holds the whole table of 2026-12-14;
+the book's reproducibility page shows them). Run on an otherwise idle machine: ``make
+benchmark`` (or ``--only ddpg``)."""
 
 from __future__ import annotations
 
@@ -21,6 +24,7 @@ from stable_baselines3.common.env_util import make_vec_env
 import rse
 from rse import EstimatedReward, EstimatedRewardWrapper, VecEstimatedReward
 from rse.agents import DDPGSettings, make_ddpg, make_dqn
+from rse.store import cpu_description
 
 torch.set_num_threads(1)
 ENV = "rse/ReacherFixed-v0"
@@ -327,6 +331,137 @@ def mario_rows(args) -> list[tuple[str, float]]:
 
 GROUP_ROWS = {"env": env_rows, "flappy": flappy_rows, "mario": mario_rows}
 
+# -- the pipeline against its learner (issue 35) ---------------------------------------
+
+#: agent steps of one measured batch: at least two evaluations after the first, and
+#: about a minute or more on an idle core (the issue's rates)
+PIPELINE_STEPS = {"reacher_fixed": 3_000, "reacher_random": 3_000, "mover": 12_000}
+
+
+class Timers:
+    """Seconds spent in named methods, each second counted once: time inside an inner
+    timed call is the inner bucket's, except inside an ``inclusive`` one, which keeps
+    everything it calls (an evaluation's env steps are the evaluation's)."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+        self._stack: list[list[float]] = []
+        self._inside_inclusive = 0
+
+    def wrap(self, owner, attr: str, bucket: str, inclusive: bool = False):
+        original = getattr(owner, attr)
+        timers = self
+
+        def timed(*args, **kwargs):
+            if timers._inside_inclusive:
+                return original(*args, **kwargs)
+            start = time.perf_counter()
+            timers._stack.append([0.0])
+            timers._inside_inclusive += inclusive
+            try:
+                return original(*args, **kwargs)
+            finally:
+                timers._inside_inclusive -= inclusive
+                inner = timers._stack.pop()[0]
+                spent = time.perf_counter() - start
+                timers.seconds[bucket] = timers.seconds.get(bucket, 0.0) + spent - inner
+                if timers._stack:
+                    timers._stack[-1][0] += spent
+
+        setattr(owner, attr, timed)
+        return original
+
+
+def pipeline_over_learner(experiment: str, steps: int) -> tuple[float, float, int, dict]:
+    """One real ``default`` batch of ``experiment`` (seed 0 of every DDPG variant, with
+    the committed store's models, the config's evaluation schedule and envs) through
+    :func:`rse.pipeline.train_ddpg_agents` for ``steps`` agent steps, timed by part; then
+    the same number of :meth:`BatchedDDPG.train_step` calls alone (same K, networks and
+    settings, buffers pre-filled). Returns ``(pipeline s, learner s, updates, parts)``."""
+    import rse.batched as batched
+    from rse import pipeline as ex
+    from rse.configs import make_config
+
+    config = make_config(experiment, "default")
+    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+    runs = [(v, 0) for v in config.variants if ex.uses_batched_learner(config, v)]
+    timers = Timers()
+    saved = [
+        (gym.wrappers.TimeLimit, "step", timers.wrap(gym.wrappers.TimeLimit, "step", "env step")),
+        (
+            batched.AgentRewards,
+            "__call__",
+            timers.wrap(batched.AgentRewards, "__call__", "reward model"),
+        ),
+        (batched, "evaluate_agents", timers.wrap(batched, "evaluate_agents", "evaluation", True)),
+        (
+            batched.BatchedDDPG,
+            "train_step",
+            timers.wrap(batched.BatchedDDPG, "train_step", "update"),
+        ),
+        (batched.BatchedDDPG, "explore", timers.wrap(batched.BatchedDDPG, "explore", "actions")),
+        (batched.ReplayBuffers, "add", timers.wrap(batched.ReplayBuffers, "add", "replay add")),
+    ]
+    try:
+        start = time.perf_counter()
+        ex.train_ddpg_agents(config, store, runs, steps, progress=False)
+        pipeline = time.perf_counter() - start
+    finally:
+        for owner, attr, original in saved:
+            setattr(owner, attr, original)
+    parts = dict(timers.seconds)
+    parts["the rest"] = pipeline - sum(parts.values())
+    env = ex.make_env(config)
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    env.close()
+    updates = steps - config.ddpg.learning_starts
+    agent = batched.BatchedDDPG(obs_dim, act_dim, config.ddpg, [s for _, s in runs])
+    rng = np.random.default_rng(0)
+    k, fill = agent.k, config.ddpg.learning_starts + updates
+    for _ in range(fill):
+        agent.buffers.add(
+            rng.normal(size=(k, obs_dim)).astype(np.float32),
+            rng.uniform(-1, 1, (k, act_dim)).astype(np.float32),
+            rng.normal(size=(k, obs_dim)).astype(np.float32),
+            rng.normal(size=k),
+            np.zeros(k),
+        )
+    start = time.perf_counter()
+    for _ in range(updates):
+        agent.train_step()
+    learner = time.perf_counter() - start
+    return pipeline, learner, updates, parts
+
+
+def pipeline_text(experiments: list[str]) -> str:
+    rows, ratios = [], []
+    for name in experiments:
+        pipeline, learner, updates, parts = pipeline_over_learner(name, PIPELINE_STEPS[name])
+        share = ", ".join(f"{k} {v:.1f} s ({v / pipeline:.0%})" for k, v in parts.items())
+        rows.append(
+            f"| {name} | {PIPELINE_STEPS[name]:,} steps in {pipeline:.1f} s | "
+            f"{updates:,} updates in {learner:.1f} s | {learner / pipeline:.2f} | {share} |"
+        )
+        ratios.append(f"pipeline over learner: {learner / pipeline:.2f} ({name})")
+    load = os.getloadavg()[0]
+    return (
+        "\n".join(
+            [
+                f"Measured {time.strftime('%Y-%m-%d')} on {cpu_description()}, one torch "
+                f"thread, load average {load:.2f} at the end (1.0: this process alone on its "
+                "core).",
+                "",
+                "| experiment | pipeline (`train_ddpg_agents`, seed 0 of every DDPG variant) | "
+                "learner alone, same updates | learner / pipeline | the pipeline's time by part |",
+                "|---|---|---|---|---|",
+                *rows,
+                "",
+                *ratios,
+            ]
+        )
+        + "\n"
+    )
+
 
 def table(rows: list[tuple[str, float]], note: str = "") -> str:
     load = os.getloadavg()[0]
@@ -343,7 +478,7 @@ def table(rows: list[tuple[str, float]], note: str = "") -> str:
 
 
 #: one group of rows per results file
-GROUPS = ("env", "ddpg", "flappy", "mario")
+GROUPS = ("env", "ddpg", "flappy", "mario", "pipeline")
 
 
 def main() -> None:
@@ -353,6 +488,12 @@ def main() -> None:
     p.add_argument("--ddpg-steps", type=int, default=1_500)
     p.add_argument("--dqn-steps", type=int, default=2_000)
     p.add_argument("--a2c-steps", type=int, default=4_000)
+    p.add_argument(
+        "--experiment",
+        choices=list(PIPELINE_STEPS),
+        action="append",
+        help="pipeline group: these experiments only (default all)",
+    )
     args = p.parse_args()
     here = Path(__file__).parent
     for group in args.only or GROUPS:
@@ -369,6 +510,8 @@ def main() -> None:
                 f"\nbatched over SB3 as it comes: {ratio64:.2f}× (K=21, 64-64)\n"
                 f"ddpg speedup over stable-baselines3: {ratio:.2f}× (K=7, 400-300)\n"
             )
+        elif group == "pipeline":
+            text = pipeline_text(args.experiment or list(PIPELINE_STEPS))
         else:
             text = table(GROUP_ROWS[group](args))
         print(text, end="")

@@ -16,7 +16,7 @@ from rse import book, report
 from rse import pipeline as ex
 from rse.configs import ExperimentConfig, make_config, seed_list
 from rse.demos import Demos
-from rse.store import ResultsStore, git_commit
+from rse.store import ResultsStore, git_commit, shown_path
 
 
 @dataclass
@@ -52,7 +52,10 @@ class Page:
         figures.mkdir(parents=True, exist_ok=True)
         chosen = seed_list(config.book_seeds if seeds is None else seeds)
         page = cls(profile, config, store, figures, chosen, git_commit())
-        print(f"profile {profile}, seeds {chosen}, store {store.dir}, commit {page.commit[:12]}")
+        print(
+            f"profile {profile}, seeds {chosen}, store {shown_path(store.dir)}, "
+            f"commit {page.commit[:12]}"
+        )
         return page
 
     @property

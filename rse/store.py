@@ -107,6 +107,16 @@ PROVENANCE_FILE = "provenance.json"
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
+def shown_path(path: str | os.PathLike) -> str:
+    """A path as pages and logs show it: relative to the repository when inside it (a
+    page never shows the folders of the machine that built it), else as given."""
+    path = Path(path)
+    try:
+        return str(path.resolve().relative_to(REPO_ROOT))
+    except ValueError:
+        return str(path)
+
+
 def git_commit() -> str:
     try:
         commit = subprocess.run(

@@ -210,3 +210,10 @@ def test_a_batch_shares_one_budget(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="must share a budget"):
         ex.train_batch(config, store, [(by["gm"], 0), (by["sparse"], 0)], progress=False)
     assert not store.dir.exists() or not list(store.dir.rglob("*"))
+
+
+def test_pages_show_the_stores_path_relative_to_the_repository(tmp_path):
+    from rse.store import REPO_ROOT, shown_path
+
+    assert shown_path(REPO_ROOT / "data" / "results" / "mover") == "data/results/mover"
+    assert shown_path(tmp_path) == str(tmp_path)  # outside the repository: as given
