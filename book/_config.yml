@@ -20,7 +20,12 @@ sphinx:
   # MathJax from the book's own _static folder: the pages render math offline
   extra_extensions:
     - sphinx-mathjax-offline
+    - sphinx.ext.autodoc
+    - sphinx.ext.napoleon
   config:
+    autodoc_member_order: bysource
+    autodoc_typehints: description
+    napoleon_google_docstring: true
     html_show_copyright: true
     html_static_path: [_static]
     html_css_files: [rse.css]

@@ -7,3 +7,4 @@ chapters:
   - file: _executed/04_flappy
   - file: _executed/05_mario
   - file: reproducibility
+  - file: api

@@ -178,6 +178,33 @@ class Demos:
         )
 
     @classmethod
+    def from_imitation(
+        cls, trajectories: Sequence[object], source: str = "imitation trajectories"
+    ) -> Demos:
+        """Demonstrations from trajectories as the ``imitation`` library keeps them
+        (``imitation.data.types.Trajectory``, or anything with an ``obs`` array
+        ``(T + 1, *state_shape)`` and, optionally, ``acts`` ``(T, *action_shape)``).
+        Only the states are needed; the actions are kept where every trajectory has
+        them. A trajectory of ``Dict`` observations is an error naming its keys
+        (flatten them first, e.g. with gymnasium's ``FlattenObservation``)."""
+        states, actions = [], []
+        for i, t in enumerate(_episodes(trajectories, "trajectories", source)):
+            obs = getattr(t, "obs", None)
+            if obs is None:
+                raise RseInputError(f"{source}: trajectory {i} has no 'obs'")
+            if isinstance(obs, dict) or hasattr(obs, "keys"):
+                keys = ", ".join(map(str, obs.keys()))
+                raise RseInputError(
+                    f"{source}: trajectory {i} has Dict observations (keys {keys}); flatten "
+                    "them into one array per state first"
+                )
+            states.append(np.asarray(obs))
+            acts = getattr(t, "acts", None)
+            actions.append(None if acts is None else np.asarray(acts))
+        keep = all(a is not None for a in actions)
+        return cls.from_trajectories(states, actions if keep else None, source=source)
+
+    @classmethod
     def load(cls, path: str | os.PathLike, state_shape: tuple[int, ...] | None = None) -> Demos:
         """Load a ``.npz`` written by :meth:`save` (no pickles are read).
 

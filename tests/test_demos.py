@@ -110,3 +110,28 @@ def test_history_windows():
     np.testing.assert_array_equal(nexts, s[1:])
     with pytest.raises(RseInputError, match="history"):
         demos.transitions(history=0)
+
+
+def test_demos_from_imitation_style_trajectories():
+    """Trajectories as the imitation library keeps them: ``obs`` one longer than
+    ``acts``; Dict observations are an error naming their keys."""
+    from types import SimpleNamespace
+
+    from rse.errors import RseInputError
+
+    rng = np.random.default_rng(0)
+    trajs = [
+        SimpleNamespace(obs=rng.normal(size=(n + 1, 3)), acts=rng.normal(size=(n, 1)))
+        for n in (5, 8)
+    ]
+    demos = Demos.from_imitation(trajs)
+    assert demos.n_transitions == 13 and demos.action_shape == (1,)
+    np.testing.assert_array_equal(demos.states[1], trajs[1].obs.astype(np.float32))
+    no_acts = Demos.from_imitation([SimpleNamespace(obs=t.obs) for t in trajs])
+    assert no_acts.actions is None and no_acts.n_episodes == 2
+    with pytest.raises(RseInputError, match="keys pos, vel"):
+        Demos.from_imitation(
+            [SimpleNamespace(obs={"pos": np.zeros((3, 2)), "vel": np.zeros((3, 1))})]
+        )
+    with pytest.raises(RseInputError, match="has no 'obs'"):
+        Demos.from_imitation([SimpleNamespace(states=np.zeros((3, 2)))])
