@@ -56,8 +56,9 @@ pages: venv
 	@mkdir -p book/_generated
 	$(PY) -c "from pathlib import Path; from rse.book import experiments_table; \
 	  Path('book/_generated/experiments.md').write_text(experiments_table(Path('notebooks')))"
-	$(PY) -c "from pathlib import Path; from rse.book import scoreboard; \
-	  Path('book/_generated/scoreboard.md').write_text(scoreboard(Path('data/results')))"
+	$(PY) -c "from pathlib import Path; from rse.book import scoreboard, scoreboard_tally; \
+	  Path('book/_generated/scoreboard.md').write_text(scoreboard(Path('data/results'))); \
+	  Path('book/_generated/tally.md').write_text(scoreboard_tally(Path('data/results')))"
 	$(PY) -c "from pathlib import Path; from rse.book import profile_costs; \
 	  Path('book/_generated/profile_costs.md').write_text(profile_costs(Path('data/results')))"
 	.venv/bin/jupyter-book build book -W --keep-going

@@ -12,20 +12,43 @@ from pathlib import Path
 
 from rse import pipeline as ex
 from rse.configs import CONFIGS, make_config
-from rse.report.tables import SCOREBOARD_HEADER, scoreboard_rows
+from rse.report.claims import VERDICTS, check_claims, load_curves
+from rse.report.tables import SCOREBOARD_HEADER, scoreboard_rows, verdict_badge
 from rse.store import PROVENANCE_FILE
+
+
+def _experiments(results: Path, profile: str):
+    """Every registered experiment's config and store at ``profile``, the paper's order."""
+    for name in sorted(CONFIGS, key=lambda n: CONFIGS[n].section):
+        config = make_config(name, profile)
+        yield config, ex.store_for(config, profile, results)
 
 
 def scoreboard(results: Path, profile: str = "default") -> str:
     """The book's scoreboard: :func:`scoreboard_rows` of every registered experiment
     at its book seeds, in the paper's order."""
-
     rows = [SCOREBOARD_HEADER]
-    for name in sorted(CONFIGS, key=lambda n: CONFIGS[n].section):
-        config = make_config(name, profile)
-        store = ex.store_for(config, profile, results)
+    for config, store in _experiments(results, profile):
         rows.append(scoreboard_rows(config, store, range(config.book_seeds)))
     return "\n".join(rows) + "\n"
+
+
+def scoreboard_tally(results: Path, profile: str = "default") -> str:
+    """The scoreboard's verdicts counted (:func:`tally`), what the book says first."""
+    verdicts: list[str] = []
+    for config, store in _experiments(results, profile):
+        curves = load_curves(config, store, range(config.book_seeds))
+        tested = {c["claim"]: c["verdict"] for c in check_claims(config, curves)}
+        verdicts += [tested.get(claim.text, "pending") for claim in config.claims]
+    return tally(verdicts) + "\n"
+
+
+def tally(verdicts: list[str]) -> str:
+    """One line: how many claims got each verdict (``"pending"``: not all runs in),
+    each level with its badge, the levels in the rule's order."""
+    counts = {v: verdicts.count(v) for v in (*VERDICTS, "pending") if v in verdicts}
+    parts = [f"{verdict_badge(v) if v in VERDICTS else v} **{n}**" for v, n in counts.items()]
+    return f"**{len(verdicts)} claims:** " + " · ".join(parts)
 
 
 #: a count of what a profile sets (its budgets and training sizes), as prose states it

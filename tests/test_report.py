@@ -242,9 +242,8 @@ def test_scoreboard_rows_test_each_claim_or_count_its_missing_runs(tmp_path):
         "| LSTM (s') (20) is above dense (18) (§4.2, Fig. 5) | A: the best overall · "
         "B: slower than LSTM |" in rows[2]
     )
-    assert (
-        "**reproduced**" in rows[2] and "final" in rows[2] and "| 20.0% of our guess |" in rows[2]
-    )
+    assert "✓ reproduced</span> |" in rows[2] and "final" in rows[2]
+    assert "| 20.0% of our guess |" in rows[2]
     assert "pending: 3 of 6 runs done" in rows[1]  # LSTM (19) still missing
 
 
@@ -570,3 +569,17 @@ def test_tables_of_a_store_with_missing_runs_say_what_is_pending(tmp_path):
     text = findings(config, store, range(5), [], None)
     assert "- 3D-CNN (28) learns faster than curiosity (26): pending (2 of 10 runs done)." in text
     assert "naïve (27), which stays at the start: pending (0 of 10 runs done)." in text
+
+
+def test_the_tally_counts_each_verdict_with_its_badge():
+    """The book's first line: every claim counted once by its verdict, pending ones
+    too, each level with the badge the scoreboard uses."""
+    from rse.book import tally
+    from rse.report.tables import verdict_badge
+
+    line = tally(["reproduced", "inconclusive", "inconclusive", "pending", "contradicted"])
+    assert line.startswith("**5 claims:**")
+    assert f"{verdict_badge('inconclusive')} **2**" in line
+    assert f"{verdict_badge('reproduced')} **1**" in line and "pending **1**" in line
+    assert "not reproduced" not in line  # a level no claim got is left out
+    assert "↯ contradicted" in verdict_badge("contradicted")  # a mark beside the colour

@@ -20,6 +20,22 @@ SCOREBOARD_HEADER = (
 )
 
 
+#: a verdict's mark, so that the badge reads without colour (grey print, colour-blind)
+VERDICT_MARKS = {
+    "reproduced": "✓",
+    "not reproduced": "✗",
+    "inconclusive": "?",
+    "contradicted": "↯",
+}
+
+
+def verdict_badge(verdict: str) -> str:
+    """A verdict as the pages show it: a coloured badge (``book/_static/rse.css``) with
+    its mark and word, the same on the scoreboard and on every page's claims table."""
+    slug = verdict.replace(" ", "-")
+    return f'<span class="verdict verdict-{slug}">{VERDICT_MARKS[verdict]} {verdict}</span>'
+
+
 def scoreboard_rows(config: ExperimentConfig, store: ResultsStore, seeds: Sequence[int]) -> str:
     """Markdown rows of the scoreboard for one experiment: each claim of
     ``config.claims``, tested on the store's runs of ``seeds`` (:func:`check_claims`), or
@@ -36,7 +52,7 @@ def scoreboard_rows(config: ExperimentConfig, store: ResultsStore, seeds: Sequen
         else:
             low, high = c["difference"] - c["interval"], c["difference"] + c["interval"]
             ours = f"{c['difference']:+.2f} ({low:+.2f}, {high:+.2f}), {c['window']}"
-            verdict = f"**{c['verdict']}**"
+            verdict = verdict_badge(c["verdict"])
         says = " · ".join(
             f"{x}: {paper[name].says if name in paper else '—'}"
             for x, name in (("A", claim.a), ("B", claim.b))
@@ -117,7 +133,7 @@ def claims_table(claims: list[dict[str, Any]]) -> str:
         return "*No claim has all its runs in the store yet (the scoreboard rows count them).*"
     rows = ["| claim of the paper | scores | A − B | verdict |", "|---|---|---|---|"]
     for c in claims:
-        v = c["verdict"] if c["verdict"] == "reproduced" else f"**{c['verdict']}**"
+        v = verdict_badge(c["verdict"])
         rows.append(
             f"| {c['claim']} | {c['window']} | {c['difference']:+.3f} ± {c['interval']:.3f} | {v} |"
         )
