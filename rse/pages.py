@@ -69,15 +69,17 @@ class Page:
         provenance_caption(fig, self.profile, n_seeds, self.store.commits(names), self.commit)
 
     def save(self, fig, name: str) -> None:
-        """Write the figure to ``figures/name``, show it on the page with its caption as
-        text (profile, seeds, commits: :meth:`caption`, or the drawing commit alone),
-        and close it (so a later ``plt.show()`` does not show it twice)."""
+        """Write the figure to ``figures/name`` (its caption in the file's
+        ``Description`` metadata), show it on the page with its caption as text
+        (profile, seeds, commits: :meth:`caption`, or the drawing commit alone), and close
+        it (so a later ``plt.show()`` does not show it twice)."""
         import matplotlib.pyplot as plt
         from IPython.display import Markdown, display
 
         if getattr(fig, "rse_caption", None) is None:
             self.caption(fig, [])
-        fig.savefig(self.figures / name, dpi=120, bbox_inches="tight")
+        metadata = {"Description": fig.rse_caption}
+        fig.savefig(self.figures / name, dpi=120, bbox_inches="tight", metadata=metadata)
         display(fig)
         display(Markdown(f"*{fig.rse_caption}*"))
         plt.close(fig)

@@ -59,22 +59,10 @@ def provenance_caption(
     fig: plt.Figure, profile: str, n_seeds: int, run_commits: Sequence[str], drawn_at: str
 ) -> str:
     """Every figure says which profile, how many seeds and which commit(s) produced its
-    runs (from their provenance), and the commit that drew it: in small print under the
-    figure (for the saved file) and as the returned sentence (for the page's text
-    caption, also kept as ``fig.rse_caption``), which says in words when code was not
-    committed."""
-    runs = ", ".join(c[:12] + ("-dirty" if c.endswith("-dirty") else "") for c in run_commits)
-    runs = runs or "none"
-    fig.text(
-        0.01,
-        -0.01,
-        f"profile {profile} · {n_seeds} seed(s) · runs at commit {runs} · drawn at {drawn_at[:12]}",
-        fontsize=7,
-        color="0.4",
-        ha="left",
-        va="top",
-    )
-
+    runs (from their provenance), and the commit that drew it, as the returned sentence:
+    the page's caption under the figure, kept as ``fig.rse_caption`` and written into
+    the saved file's metadata (``rse.pages.Page.save``), never drawn over the axes.
+    It says in words when code was not committed."""
     def commit_words(c: str) -> str:
         if c.endswith("-dirty"):
             return f"commit {c[:12]} with uncommitted changes"

@@ -92,9 +92,14 @@ def test_notebook_writes_headline_and_figures(executed):
         assert len(v["per_seed"]) == 2 and np.all(np.isfinite(v["per_seed"]))
     assert len(headline["claims"]) == len(config.claims)
     assert all(isinstance(c["holds"], bool) for c in headline["claims"])
+    from PIL import Image
+
     for fig in FIGURES[name]:
         blob = (tmp / "figures" / fig).read_bytes()
         assert blob.startswith(PNG) and len(blob) > 10_000, fig
+        # the file says what made it (the page's caption, not drawn over the axes)
+        with Image.open(tmp / "figures" / fig) as image:
+            assert image.info["Description"].startswith("Profile `smoke`, 2 seeds"), fig
     # the page itself shows the figures (an image output per saved figure at least),
     # with MPLBACKEND=Agg in its environment
     assert page_figures_missing(ROOT / "notebooks" / f"{name}.py", tmp / "out.ipynb") is None

@@ -267,6 +267,7 @@ def test_figure_captions_say_profile_seeds_and_commits_in_words():
         )
     )
     assert "from no stored run" in provenance_caption(fig, "smoke", 1, [], clean)
+    assert fig.texts == []  # nothing drawn over the axes: the caption is text
     plt.close(fig)
 
 
