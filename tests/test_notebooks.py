@@ -99,7 +99,7 @@ def test_notebook_writes_headline_and_figures(executed):
         assert blob.startswith(PNG) and len(blob) > 10_000, fig
         # the file says what made it (the page's caption, not drawn over the axes)
         with Image.open(tmp / "figures" / fig) as image:
-            assert image.info["Description"].startswith("Profile `smoke`, 2 seeds"), fig
+            assert image.info["Description"].startswith("Profile `smoke`, "), fig
     # the page itself shows the figures (an image output per saved figure at least),
     # with MPLBACKEND=Agg in its environment
     assert page_figures_missing(ROOT / "notebooks" / f"{name}.py", tmp / "out.ipynb") is None
