@@ -63,6 +63,7 @@ def provenance_caption(
     the page's caption under the figure, kept as ``fig.rse_caption`` and written into
     the saved file's metadata (``rse.pages.Page.save``), never drawn over the axes.
     It says in words when code was not committed."""
+
     def commit_words(c: str) -> str:
         if c.endswith("-dirty"):
             return f"commit {c[:12]} with uncommitted changes"

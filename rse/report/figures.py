@@ -9,6 +9,7 @@ from collections.abc import Sequence
 import matplotlib.pyplot as plt
 import matplotlib.transforms as mtransforms
 import numpy as np
+from matplotlib.ticker import FuncFormatter, MaxNLocator
 
 from rse.configs import ExperimentConfig
 from rse.plots import plot_curves, provenance_caption
@@ -26,6 +27,13 @@ def loss_figure(config: ExperimentConfig, store: ResultsStore):
     ax.set(xlabel="epoch", ylabel="training loss (squared error)", yscale="log")
     ax.legend(fontsize=8)
     return fig
+
+
+def _steps(value: float) -> str:
+    """A step count as an axis reads it: 50k, 1.5M."""
+    if abs(value) >= 1e6:
+        return f"{value / 1e6:g}M"
+    return f"{value / 1e3:g}k" if abs(value) >= 1e3 else f"{value:g}"
 
 
 def reference_levels(
@@ -49,12 +57,29 @@ def _colours(config: ExperimentConfig) -> dict[str, str]:
     return {v.name: cycle[i % len(cycle)] for i, v in enumerate(config.variants)}
 
 
-def _draw_levels(ax, levels: list[tuple[float, str]]) -> None:
-
+def _draw_levels(ax, levels: list[tuple[float, str]], top: float | None = None) -> None:
+    """Dotted lines at the reference levels; a level more than twice above ``top`` (the
+    curves' highest value) is named at the panel's top edge instead, so that it does not
+    squash every curve into the bottom of the axis (Mario's expert at x ≈ 3,161)."""
     across = mtransforms.blended_transform_factory(ax.transAxes, ax.transData)
+    off = []
     for value, label in levels:
+        if top is not None and top > 0 and value > 2 * top:
+            off.append(f"{label} at {value:,.0f} ↑")
+            continue
         ax.axhline(value, color="0.5", lw=0.8, ls=":", zorder=0)
         ax.text(0.01, value, label, transform=across, fontsize=6, color="0.4", va="bottom")
+    if off:
+        ax.text(
+            0.99,
+            0.98,
+            ", ".join(off),
+            transform=ax.transAxes,
+            fontsize=6,
+            color="0.4",
+            ha="right",
+            va="top",
+        )
 
 
 def score_figure(
@@ -96,6 +121,7 @@ def score_figure(
     _, says = paper_reference(config)
     levels = reference_levels(config, store, key)
     edge = max((curves[k][0][-1] for k in shown), default=0)  # the shared x-axis' end
+    beyond: dict[str, str] = {}
     for ax, main in zip(axes.flat, panels):
         drawn = behind + ([main] if main else [])
         plot_curves(
@@ -105,12 +131,19 @@ def score_figure(
             colors=colours,
             seed_lines=[labels[main]] if main else None,
         )
-        _draw_levels(ax, levels)
+        top = max(float(np.max(curves[k][1])) for k in drawn) if key != "score" else None
+        _draw_levels(ax, levels, top)
         for name in drawn:
             s = says.get(name)
             if s is not None and s.value_low is not None and s.unit == key:
                 at = s.at_steps if config.curve_x == "timesteps" else None  # else episodes
-                x = edge if at is None else min(edge, at)
+                if at is not None and at > edge:  # said of a longer run: in words, not drawn
+                    beyond[name] = (
+                        f"the paper's {labels[name]} after {_steps(at)} steps, "
+                        f"{s.value_low:g}-{s.value_high:g}, is beyond this axis"
+                    )
+                    continue
+                x = edge if at is None else at
                 ax.errorbar(
                     [x],
                     [(s.value_low + s.value_high) / 2],
@@ -127,6 +160,9 @@ def score_figure(
                 )
         ax.set_title(labels[main] if main else "no estimated reward finished yet", fontsize=9)
     xlabel = "training episode" if config.curve_x == "episode" else "agent steps"
+    if config.curve_x == "timesteps":  # 50k, 100k: labels that do not run together
+        axes.flat[0].xaxis.set_major_formatter(FuncFormatter(lambda v, _: _steps(v)))
+        axes.flat[0].xaxis.set_major_locator(MaxNLocator(4))
     for i, ax in enumerate(axes.flat):
         if i >= len(panels):
             ax.axis("off")
@@ -157,6 +193,9 @@ def score_figure(
         store.commits([run_key(v.name, s) for v in config.variants for s in seeds]),
         commit,
     )
+    if beyond:
+        said = "; ".join(beyond.values())
+        fig.rse_caption += f" {said[0].upper()}{said[1:]}."
     return fig
 
 
