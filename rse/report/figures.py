@@ -19,11 +19,14 @@ from rse.store import EXPERT, ResultsStore, ScoreReferences, model_key, run_key
 
 
 def loss_figure(config: ExperimentConfig, store: ResultsStore):
-    """Training loss per epoch of every state model."""
-
+    """Training loss per epoch of every state model, each named by the curves whose
+    reward it gives (their legend labels) and its kind."""
     fig, ax = plt.subplots(figsize=(5, 3))
     for spec in config.state_models:
-        ax.plot(store.result(model_key(spec.name))["losses"], label=spec.name)
+        users = [v.label for v in config.variants if v.model == spec.name]
+        name = f"{spec.kind.upper()} ({spec.name})"
+        label = f"{name}: {', '.join(users)}" if users else name
+        ax.plot(store.result(model_key(spec.name))["losses"], label=label)
     ax.set(xlabel="epoch", ylabel="training loss (squared error)", yscale="log")
     ax.legend(fontsize=8)
     return fig
