@@ -234,11 +234,11 @@ held_out = demos_from_videos([held_out_video], frame_skip=config.video_frame_ski
 windows, nexts, _ = held_out.transitions(history=1)
 picks = np.linspace(5, len(windows) - 5, 4).astype(int)
 predicted = model.predict(windows[picks, -1]).reshape(-1, FRAME_SIZE, FRAME_SIZE)
-errors = [np.abs(nexts[t, -1] / 255.0 - p) for t, p in zip(picks, predicted)]
-top = max(float(e.max()) for e in errors)  # the error panels' white: the largest shown
+frame_errors = [np.abs(nexts[t, -1] / 255.0 - p) for t, p in zip(picks, predicted)]
+top = max(float(e.max()) for e in frame_errors)  # the error panels' white: the largest shown
 fig, axes = plt.subplots(len(picks), 4, figsize=(7, 1.9 * len(picks)))
 for row, (t, p) in enumerate(zip(picks, predicted)):
-    images = [windows[t, -1, -1] / 255.0, nexts[t, -1] / 255.0, p, errors[row]]
+    images = [windows[t, -1, -1] / 255.0, nexts[t, -1] / 255.0, p, frame_errors[row]]
     titles = ["input (newest)", "true next", "predicted", f"|error| (white: {top:.2f})"]
     for col, (ax, image, title) in enumerate(zip(axes[row], images, titles)):
         ax.imshow(image, cmap="gray", vmin=0, vmax=top if col == 3 else 1)
