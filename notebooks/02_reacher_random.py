@@ -106,8 +106,15 @@ ax.scatter(*targets[shown].T, s=4, color="red", label="target")
 ax.scatter(*p_ee[shown].T, s=4, color="tab:blue", label="end effector, last step")
 ax.add_patch(plt.Circle((0, 0), sum(LINK_LENGTHS), fill=False, ls="--", color="0.5"))
 r = RANDOM_TARGET_RANGE
-ax.set(xlim=(-r, r), ylim=(-r, r), aspect="equal", title=f"first 300 of {demos.n_episodes}")
-ax.legend(fontsize=7, loc="upper right")
+ax.set(
+    xlim=(-r, r),
+    ylim=(-r, r),
+    aspect="equal",
+    title=f"first 300 of {demos.n_episodes}",
+    xlabel="x (m)",
+    ylabel="y (m)",
+)
+ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False)
 page.caption(fig, ["expert", "demos"])
 page.save(fig, "demonstrations.png")
 plt.show()

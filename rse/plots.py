@@ -119,9 +119,13 @@ def show_reward_maps(
     values just above it are told apart, and the colour bar keeps the reward's units)."""
     from matplotlib.colors import FuncNorm
 
+    cols = min(3, len(maps))  # at most three a row: a page shows them at a readable size
+    rows = -(-len(maps) // cols)
     fig, axes = plt.subplots(
-        1, len(maps), figsize=(3.3 * len(maps), 3.3), squeeze=False, layout="constrained"
+        rows, cols, figsize=(3.3 * cols, 3.3 * rows), squeeze=False, layout="constrained"
     )
+    for ax in axes.flat[len(maps) :]:
+        ax.axis("off")
     ext = (grid[0], grid[-1], grid[0], grid[-1])
     norm = None
     if shared:
@@ -131,15 +135,20 @@ def show_reward_maps(
         norm = FuncNorm(
             (lambda x: np.log10(x - lo + eps), lambda y: 10.0**y + lo - eps), vmin=lo, vmax=hi
         )
-    for ax, (title, m) in zip(axes[0], maps.items()):
+    for i, (ax, (title, m)) in enumerate(zip(axes.flat, maps.items())):
         kw = {"norm": norm} if title in shared else {}
         im = ax.imshow(m, origin="lower", extent=ext, cmap="Blues", **kw)
         ax.plot(*target, "o", color="red", ms=5)
         ax.set_title(title, fontsize=9)
         ax.set_xticks([-0.2, 0, 0.2])
         ax.set_yticks([-0.2, 0, 0.2])
+        if i % cols == 0:
+            ax.set_ylabel("end effector y (m)")
+        if i >= len(maps) - cols:
+            ax.set_xlabel("end effector x (m)")
         bar = fig.colorbar(im, ax=ax, shrink=0.8)
+        bar.set_label("reward", fontsize=8)
+        bar.ax.tick_params(labelsize=8)
         if title in shared:
             bar.set_ticks(lo + (hi - lo) * np.array([0.0, 0.01, 0.1, 1.0]))
-            bar.ax.tick_params(labelsize=7)
     return fig
