@@ -23,6 +23,8 @@ from __future__ import annotations
 import os
 import shutil
 import socket
+import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Callable, Sequence
@@ -90,7 +92,20 @@ def connect(address: str | None) -> bool:
     except (ConnectionError, RuntimeError, ValueError) as e:
         where = address or "a local cluster"
         raise RseInputError(f"cannot start or join Ray at {where}: {e}") from None
+    if address is None:  # a cluster of our own: it must not outlive a killed driver
+        global _WATCHDOG
+        _WATCHDOG = subprocess.Popen(
+            [sys.executable, "-m", "rse.watchdog", str(os.getpid())],
+            start_new_session=True,  # a kill of the driver's group leaves it to clean up
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
     return True
+
+
+#: the :mod:`rse.watchdog` of the local cluster :func:`connect` started, if any
+_WATCHDOG: subprocess.Popen | None = None
 
 
 def pack(store, skip: Sequence[str]) -> dict[str, bytes]:
@@ -246,4 +261,10 @@ def run_tasks(
 
 
 def shutdown() -> None:
+    """Leave the cluster (a local one stops) and stop its watchdog."""
+    global _WATCHDOG
     _import_ray().shutdown()
+    if _WATCHDOG is not None:
+        _WATCHDOG.terminate()
+        _WATCHDOG.wait(timeout=10)
+        _WATCHDOG = None

@@ -21,7 +21,7 @@ from rse.demos import Demos
 from rse.errors import RseInputError
 from rse.models import fit_state_model
 from rse.rewards import EstimatedReward, EstimatedRewardWrapper
-from rse.store import LOCK_FILE, ResultsStore
+from rse.store import LOCK_FILE, ResultsStore, _start_time
 from tests.test_cli import _one_error_line, run_cli
 
 # -- workers of a --jobs 2 run: stopped with their parent ------------------------------
@@ -558,3 +558,42 @@ def test_a_killed_ray_workers_scratch_folder_is_removed_by_the_next_task(tmp_pat
         (folder / "store").mkdir(parents=True)
     assert cluster.remove_stale_scratch(tmp_path) == [stale]
     assert live.exists() and not stale.exists()
+
+
+RAY_DRIVER = """
+import time
+from rse import cluster
+cluster.connect(None)
+print("ready", flush=True)
+time.sleep(120)
+"""
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads process trees from /proc")
+def test_kill_9_of_a_ray_driver_takes_its_local_cluster_with_it(tmp_path):
+    """A driver that started a local Ray cluster, killed by SIGKILL: the cluster's
+    processes (GCS, raylet, its agents and workers) are gone a few seconds later."""
+    pytest.importorskip("ray")
+    from rse.watchdog import descendants
+
+    script = tmp_path / "driver.py"
+    script.write_text(RAY_DRIVER)
+    proc = subprocess.Popen(
+        [sys.executable, str(script)], stdout=subprocess.PIPE, text=True, start_new_session=True
+    )
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        time.sleep(3)  # the raylet starts its agents
+        ray_processes = descendants(proc.pid)
+        assert len(ray_processes) >= 3
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        deadline = time.time() + 30
+        alive = ray_processes
+        while time.time() < deadline and alive:
+            time.sleep(0.5)
+            alive = {p: t for p, t in ray_processes.items() if _start_time(p) == t}
+        assert alive == {}, "Ray processes outlived their driver"
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
