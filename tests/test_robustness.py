@@ -597,3 +597,24 @@ def test_kill_9_of_a_ray_driver_takes_its_local_cluster_with_it(tmp_path):
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+
+
+def test_a_truncated_result_is_redone_by_the_next_run(tmp_path):
+    """`rse run`, a run's result.json truncated afterwards, `rse run` again: the
+    damaged run is trained again and stored valid; the others are kept as they were."""
+    from rse import pipeline as ex
+    from rse.configs import make_config
+
+    args = ["run", "mover", "--profile", "smoke", "--seeds", "1", "--rewards", "dense,lstm"]
+    args += ["--results", str(tmp_path)]
+    assert run_cli(*args).returncode == 0
+    store = ex.store_for(make_config("mover", "smoke"), "smoke", tmp_path)
+    kept = (store.path("lstm/seed-0") / "provenance.json").read_text()
+    damaged = store.path("dense/seed-0") / "result.json"
+    damaged.write_text(damaged.read_text()[:40])
+    assert store.status(["dense/seed-0"])[0].state == "corrupt"
+    proc = run_cli(*args)
+    assert proc.returncode == 0, proc.stderr
+    assert "1 of 2 runs to train" in proc.stdout
+    assert store.is_done("dense/seed-0") and store.result("dense/seed-0")["score"]
+    assert (store.path("lstm/seed-0") / "provenance.json").read_text() == kept
