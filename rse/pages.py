@@ -97,8 +97,15 @@ class Page:
         pages``) nothing is trained: the page is drawn from the store as it is, a reward
         with missing runs left out and its claims pending."""
         if os.environ.get("RSE_TRAIN", "1") != "0":
+            here = str(self.store.dir)  # a page shows the store relative to the repository
             ex.run_experiment(
-                self.config, self.profile, self.seeds, self.store.root, jobs=jobs, progress=False
+                self.config,
+                self.profile,
+                self.seeds,
+                self.store.root,
+                jobs=jobs,
+                progress=False,
+                log=lambda line: print(line.replace(here, shown_path(here))),
             )
         return self.curves()
 

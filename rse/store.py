@@ -41,6 +41,7 @@ import platform
 import secrets
 import shutil
 import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Iterator
@@ -417,10 +418,9 @@ def result_problem(name: str, result: dict[str, Any]) -> str | None:
 
 #: a store's lock file (:meth:`ResultsStore.lock`), in its folder
 LOCK_FILE = ".lock"
-#: the locks this process holds: store folder → (open lock file, depth), so that a
-#: nested ``lock()`` of the same store (a notebook calling the pipeline) does not wait
-#: on itself
-_HELD: dict[Path, list] = {}
+#: the stores whose lock this process holds, so that a nested ``lock()`` of the same
+#: store (a notebook calling the pipeline) does not wait on itself
+_HELD: set[Path] = set()
 
 
 @dataclass(frozen=True)
@@ -466,17 +466,21 @@ class ResultsStore:
         """The demonstrations file of the :data:`DEMOS` step."""
         return self.path(DEMOS) / DEMOS_FILE
 
+    def _check(self, name: str) -> tuple[dict[str, Any] | None, dict[str, Any] | None, str | None]:
+        """``(result, provenance, None)`` of a finished step, or ``(…, why not)``."""
+        folder = self.path(name)
+        if not folder.is_dir():
+            return None, None, "not finished"
+        result, why = _json_object(folder / RESULT_FILE)
+        if result is None:
+            return None, None, why
+        prov, why = _json_object(folder / PROVENANCE_FILE)
+        return result, prov, why or result_problem(name, result)
+
     def problem(self, name: str) -> str | None:
         """Why ``path(name)`` is not a finished step (``"not finished"`` when there is
         no folder; see the module's contract), or ``None`` when it is one."""
-        folder = self.path(name)
-        if not folder.is_dir():
-            return "not finished"
-        result, why = _json_object(folder / RESULT_FILE)
-        if result is None:
-            return why
-        _, why = _json_object(folder / PROVENANCE_FILE)
-        return why or result_problem(name, result)
+        return self._check(name)[2]
 
     def is_done(self, name: str) -> bool:
         """Whether ``name`` is a finished, valid step (a corrupt one is not: it is redone)."""
@@ -484,16 +488,10 @@ class ResultsStore:
 
     def result(self, name: str) -> dict[str, Any]:
         """A finished step's result; for anything else an input error naming its folder."""
-        return self._read(name, RESULT_FILE)
-
-    def _read(self, name: str, file: str) -> dict[str, Any]:
-        why = self.problem(name)
+        result, _, why = self._check(name)
         if why is not None:
             raise RseInputError(f"{self.path(name)}: {why}")
-        obj, why = _json_object(self.path(name) / file)
-        if obj is None:  # changed since the check
-            raise RseInputError(f"{self.path(name)}: {why}")
-        return obj
+        return result
 
     def checkpoint_path(self, name: str) -> Path:
         """Where a run in progress keeps its checkpoint (:mod:`rse.resume`; committed
@@ -502,22 +500,21 @@ class ResultsStore:
 
     def provenance(self, name: str) -> dict[str, Any]:
         """Where and when a finished step was made (:func:`provenance`)."""
-        return self._read(name, PROVENANCE_FILE)
+        _, prov, why = self._check(name)
+        if why is not None:
+            raise RseInputError(f"{self.path(name)}: {why}")
+        return prov
 
     @contextlib.contextmanager
     def lock(self, log: Any = print) -> Iterator[None]:
         """Hold the store's writer lock for the body (an exclusive ``flock`` on its
-        :data:`LOCK_FILE`, which records the holder: pid, host, command, start). When
+        :data:`LOCK_FILE`, which records the holder: pid, host, start, command). When
         another process holds it, ``log`` says which, and the call waits for it. The
         kernel releases the lock when the holder dies, however it dies. Re-entrant
         within one process."""
         key = self.dir.resolve()
         if key in _HELD:
-            _HELD[key][1] += 1
-            try:
-                yield
-            finally:
-                _HELD[key][1] -= 1
+            yield
             return
         self.dir.mkdir(parents=True, exist_ok=True)
         f = open(self.dir / LOCK_FILE, "a+")
@@ -531,16 +528,17 @@ class ResultsStore:
                 fcntl.flock(f, fcntl.LOCK_EX)
             f.seek(0)
             f.truncate()
+            command = " ".join(sys.argv)[:200]
             f.write(
                 f"pid {os.getpid()} on {platform.node()} since "
-                f"{time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())}\n"
+                f"{time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())} ({command})\n"
             )
             f.flush()
-            _HELD[key] = [f, 1]
+            _HELD.add(key)
             try:
                 yield
             finally:
-                del _HELD[key]
+                _HELD.discard(key)
                 f.seek(0)
                 f.truncate()
                 f.flush()
@@ -615,9 +613,8 @@ class ResultsStore:
         out = []
         for name in names:
             p = self.path(name)
-            why = self.problem(name)
+            result, prov, why = self._check(name)
             if why is None:
-                prov, result = self.provenance(name), self.result(name)
                 batch = result.get("batch", 1)
                 batch = batch if isinstance(batch, int) and batch > 0 else 1
                 out.append(RunStatus(name, "done", prov.get("wall_time_s"), batch))
