@@ -62,6 +62,8 @@ pages: venv
 	$(PY) -c "from pathlib import Path; from rse.book import profile_costs; \
 	  Path('book/_generated/profile_costs.md').write_text(profile_costs(Path('data/results')))"
 	.venv/bin/jupyter-book build book -W --keep-going
+	$(PY) -c "import sys; from pathlib import Path; from rse.book import html_defects; \
+	  d = html_defects(Path('book/_build/html')); print(*d, sep='\n'); sys.exit(bool(d))"
 	@echo "book: book/_build/html/index.html"
 
 test: venv

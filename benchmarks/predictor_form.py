@@ -60,6 +60,7 @@ def main() -> None:
     forms[not config.predictor_residual] = dataclasses.replace(
         config, predictor_residual=not config.predictor_residual
     )
+    stores: list[str] = []
     lines = [
         f"`{args.experiment}` at `{args.profile}`: mean estimated reward per step (ψ of the "
         "model's error, no r_env), 95% bootstrap interval over episodes; 'expert first' = "
@@ -87,11 +88,12 @@ def main() -> None:
                 f"| {variant} | {form} | " + " | ".join(row) + f" | {cells['expert_first']} "
                 f"| {loss:.3g} |"
             )
-        lines.append("")
         where = store.dir.relative_to(root)
-        lines.append(f"{'residual' if residual else 'direct'}: store `{where}` under `{root.name}`")
-        lines.append("")
-    text = "\n".join(lines) + "\n"
+        stores.append(
+            f"{'residual' if residual else 'direct'}: store `{where}` under `{root.name}`"
+        )
+    # one table for both forms, then where each form's store is
+    text = "\n".join([*lines, "", *(f"{w}\n" for w in stores)]) + "\n"
     print(text)
     Path(__file__).with_name(f"predictor_form-{args.experiment}.md").write_text(text)
 

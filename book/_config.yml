@@ -24,6 +24,7 @@ sphinx:
     - sphinx.ext.napoleon
   config:
     autodoc_member_order: bysource
+    autodoc_preserve_defaults: true
     autodoc_typehints: description
     napoleon_google_docstring: true
     html_show_copyright: true

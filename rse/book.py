@@ -14,7 +14,7 @@ from rse import pipeline as ex
 from rse.configs import CONFIGS, make_config
 from rse.report.claims import VERDICTS, check_claims, load_curves
 from rse.report.tables import SCOREBOARD_HEADER, scoreboard_rows, verdict_badge
-from rse.store import PROVENANCE_FILE
+from rse.store import PROVENANCE_FILE, REPO_ROOT
 
 
 def _experiments(results: Path, profile: str):
@@ -241,3 +241,30 @@ def profile_costs(results: Path, profiles: Sequence[str] = ("smoke", "default", 
                 f"| {memory} | {disk} |"
             )
     return "\n".join(rows) + "\n"
+
+
+#: what a built page must never show: the folders of the machine that built it
+MACHINE_PATHS = (str(REPO_ROOT), str(Path.home()) + "/")
+
+
+def html_defects(html_dir: Path) -> list[str]:
+    """What a reader would see wrong in the built book (``book/_build/html``): a
+    machine's path (:data:`MACHINE_PATHS`) or a markdown table row left as text (a
+    ``| … |`` line outside any table), one line per defect naming its page."""
+    import html as html_text
+
+    defects = []
+    for page in sorted(Path(html_dir).rglob("*.html")):
+        raw = page.read_text(errors="replace")
+        raw = re.sub(r"<(script|style)\b.*?</\1>", " ", raw, flags=re.S)
+        text = html_text.unescape(re.sub(r"<[^>]+>", " ", raw))
+        name = page.relative_to(html_dir)
+        for path in MACHINE_PATHS:
+            if path in text:
+                defects.append(f"{name}: shows the machine's path {path}")
+        rows = re.findall(r"^[ \t]*\|[^\n]*\|[ \t]*$", text, flags=re.M)
+        if rows:
+            defects.append(
+                f"{name}: {len(rows)} markdown table row(s) left as text: {rows[0].strip()[:60]}"
+            )
+    return defects

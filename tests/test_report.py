@@ -584,3 +584,21 @@ def test_the_tally_counts_each_verdict_with_its_badge():
     assert f"{verdict_badge('reproduced')} **1**" in line and "pending **1**" in line
     assert "not reproduced" not in line  # a level no claim got is left out
     assert "↯ contradicted" in verdict_badge("contradicted")  # a mark beside the colour
+
+
+def test_the_built_books_check_finds_machine_paths_and_tables_left_as_text(tmp_path):
+    """``make pages`` fails on a page that shows a machine's path or a markdown table
+    row that was not rendered (a row cut off from its table's header)."""
+    from rse.book import html_defects
+    from rse.store import REPO_ROOT
+
+    good = "<html><body><table><tr><td>lstm</td><td>0.7</td></tr></table>"
+    good += "<p>store data/results/mover</p><script>var a = '| x |';</script></body></html>"
+    (tmp_path / "good.html").write_text(good)
+    assert html_defects(tmp_path) == []
+    (tmp_path / "bad.html").write_text(
+        f"<p>store {REPO_ROOT}/data/results</p><p>\n| lstm | residual | 0.69 |\n</p>"
+    )
+    found = html_defects(tmp_path)
+    assert len(found) == 2 and all(d.startswith("bad.html: ") for d in found)
+    assert "machine's path" in found[0] and "left as text" in found[1]
