@@ -30,7 +30,7 @@ from tests.test_cli import _one_error_line, run_cli
 # does (rse.pipeline.run._pool_run, its worker setup and the CLI's SIGTERM handling),
 # each worker holding a run's temporary folder open in the store.
 POOL_PARENT = """
-import signal, sys, time
+import os, signal, sys, time
 from rse import cli
 from rse.pipeline import run
 from rse.store import ResultsStore
@@ -40,7 +40,7 @@ ROOT = {root!r}
 def slow(seed):
     store = ResultsStore(ROOT, "exp", "smoke", "abcd1234")
     with store.writing(f"dense/seed-{{seed}}") as tmp:
-        print(f"worker {{seed}} started", flush=True)
+        os.write(1, f"worker {{seed}} started\\n".encode())  # one write: lines never interleave
         time.sleep(120)
         store.finish(tmp, {{"score": [1.0]}})
     return seed
