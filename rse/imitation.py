@@ -272,6 +272,11 @@ def imitate(
     torch.set_num_threads(1)
     if model_file is not None:
         state_model: StateModel = load_state_model(model_file)
+        if state_model.uses_action:
+            raise RseInputError(
+                f"{model_file}: a {state_model.kind} model reads actions, which state-only "
+                "demonstrations do not have"
+            )
     else:
         epochs = STATE_MODELS[model][1]["epochs"]
         log(f"fitting {model} on {fit_demos.n_episodes} episodes ({epochs} epochs)")
