@@ -326,6 +326,11 @@ def _npz(tmp_path: Path, name: str, **arrays) -> Path:
     return path
 
 
+def _sane(folder: Path) -> Path:
+    """Demonstrations a fit would take: two episodes of unit vectors."""
+    return _npz(folder, "ok.npz", states=np.eye(9), lengths=np.array([5, 4]))
+
+
 @pytest.mark.parametrize(
     "make, extra, message",
     [
@@ -340,22 +345,22 @@ def _npz(tmp_path: Path, name: str, **arrays) -> Path:
             "NaN or inf (as float32)",
         ),
         (
-            lambda d: _npz(d, "ok.npz", states=np.eye(9), lengths=np.array([5, 4])),
+            _sane,
             ["--batch-size", "-1"],
             "batch_size",
         ),
         (
-            lambda d: _npz(d, "ok.npz", states=np.eye(9), lengths=np.array([5, 4])),
+            _sane,
             ["--batch-size", "0"],
             "batch_size",
         ),
         (
-            lambda d: _npz(d, "ok.npz", states=np.eye(9), lengths=np.array([5, 4])),
+            _sane,
             ["--epochs", "0"],
             "epochs",
         ),
         (
-            lambda d: _npz(d, "ok.npz", states=np.eye(9), lengths=np.array([5, 4])),
+            _sane,
             ["--seed", "-3"],
             "--seed",
         ),
