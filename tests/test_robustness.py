@@ -47,6 +47,9 @@ def slow(seed):
 
 if __name__ == "__main__":
     signal.signal(signal.SIGTERM, cli._terminate)
+    # as an interactive shell starts a command (a background job, as `make test &` runs
+    # this, inherits SIGINT ignored, and Python then keeps it ignored)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         run._pool_run(slow, [0, 1], 2, print)
     except KeyboardInterrupt:

@@ -5,8 +5,10 @@ module's backend) or on a Ray cluster (:mod:`rse.cluster`)."""
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import tempfile
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
@@ -144,10 +146,10 @@ STOP_GRACE_S = 10.0
 def _worker_init(parent: int) -> None:
     """In each local pool worker: ignore SIGINT (the parent handles Ctrl-C and stops the
     workers), leave on SIGTERM after cleaning up (an unfinished run's temporary folder is
-    removed as the exception unwinds it; the process exits within
-    :data:`STOP_GRACE_S` whatever the pool does), and stop the same way when the parent
-    dies (``kill -9``, an out-of-memory kill): the kernel's parent-death signal on Linux,
-    and a thread that polls the parent's pid everywhere."""
+    removed as the exception unwinds it, then :func:`_stoppable` exits; the process is
+    gone within :data:`STOP_GRACE_S` whatever the pool does), and stop the same way when
+    the parent dies (``kill -9``, an out-of-memory kill): the kernel's parent-death
+    signal on Linux, and a thread that polls the parent's pid everywhere."""
     import signal
     import sys
     import threading
@@ -174,6 +176,16 @@ def _worker_init(parent: int) -> None:
     threading.Thread(target=watch, daemon=True, name="rse-watch-parent").start()
 
 
+def _stoppable(fn: Callable[[Any], Any], arg: Any) -> Any:
+    """``fn(arg)`` in a pool worker that leaves as soon as a stop (SIGTERM, its parent's
+    death: :func:`_worker_init`) has unwound the task, instead of returning to the pool
+    for the next one."""
+    try:
+        return fn(arg)
+    except SystemExit as e:
+        os._exit(e.code if isinstance(e.code, int) else 1)
+
+
 def _pool_run(fn: Callable[[Any], Any], args: list, jobs: int, done: Callable[[Any], None]) -> None:
     """``fn`` over ``args`` in ``jobs`` spawned processes, ``done`` called with each
     result in order. On any exception or signal in the parent (Ctrl-C, or SIGTERM, which
@@ -184,7 +196,7 @@ def _pool_run(fn: Callable[[Any], Any], args: list, jobs: int, done: Callable[[A
         jobs, mp_context=get_context("spawn"), initializer=_worker_init, initargs=(os.getpid(),)
     )
     try:
-        for result in pool.map(fn, args):
+        for result in pool.map(functools.partial(_stoppable, fn), args):
             done(result)
     except BaseException:
         workers = list((getattr(pool, "_processes", None) or {}).values())
@@ -192,8 +204,11 @@ def _pool_run(fn: Callable[[Any], Any], args: list, jobs: int, done: Callable[[A
         for w in workers:
             with contextlib.suppress(OSError, ValueError):
                 w.terminate()
+        deadline = time.monotonic() + STOP_GRACE_S + 5
         for w in workers:
-            w.join(STOP_GRACE_S + 5)
+            w.join(max(0.0, deadline - time.monotonic()))
+            if w.is_alive():  # past its grace: no cleanup is coming
+                w.kill()
         raise
     pool.shutdown(wait=True)
 
