@@ -264,12 +264,15 @@ def write_json(path: Path, obj: Any) -> None:
 
 def _start_time(pid: int) -> str | None:
     """When process ``pid`` started (clock ticks since boot, ``/proc/<pid>/stat``'s field
-    22), or ``None`` where that cannot be read (no such process, no ``/proc``)."""
+    22), or ``None`` where it is not running: no such process, a zombie (dead, not yet
+    reaped: a killed process whose new parent, PID 1 of a container say, never waits
+    for it), or no ``/proc``."""
     try:
         stat = Path(f"/proc/{pid}/stat").read_text()
     except OSError:
         return None
-    return stat.rsplit(")", 1)[1].split()[19]
+    fields = stat.rsplit(")", 1)[1].split()
+    return None if fields[0] in ("Z", "X") else fields[19]
 
 
 def _writer_tag() -> str:
@@ -282,7 +285,8 @@ def _writer_tag() -> str:
 def writer_alive(tag: str) -> bool:
     """Whether the writer a tag names still lives (``<pid>.<start>.<random>`` of
     :func:`_writer_tag`, or a bare ``<pid>``): its pid exists and, where the tag records
-    one, started at the recorded time (a reused pid is a different process)."""
+    one, started at the recorded time (a reused pid is a different process); a zombie
+    is dead."""
     try:
         parts = tag.split(".")
         pid = int(parts[0])
@@ -293,8 +297,10 @@ def writer_alive(tag: str) -> bool:
         pass
     if len(parts) >= 2 and parts[1] != "0":
         started = _start_time(pid)
-        return started is None or started == parts[1]
-    return True
+        if started is None:  # gone or a zombie; alive as far as we know without /proc
+            return not Path(f"/proc/{pid}").exists()
+        return started == parts[1]
+    return _start_time(pid) is not None or not Path(f"/proc/{pid}").exists()
 
 
 def _pid_alive(tmp: Path) -> bool:

@@ -577,6 +577,28 @@ time.sleep(120)
 """
 
 
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads process states from /proc")
+def test_a_zombie_is_not_alive():
+    """A killed process not yet reaped by its parent (a zombie, as killed Ray processes
+    become under a PID 1 that never waits) is dead to the watchdog and to the store's
+    stale-writer check."""
+    from rse.store import writer_alive
+
+    child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        started = _start_time(child.pid)
+        assert started is not None and writer_alive(f"{child.pid}.{started}.0")
+        os.kill(child.pid, signal.SIGKILL)
+        deadline = time.time() + 10
+        while time.time() < deadline and "Z" not in Path(f"/proc/{child.pid}/stat").read_text():
+            time.sleep(0.05)
+        assert _start_time(child.pid) is None
+        assert not writer_alive(f"{child.pid}.{started}.0")
+    finally:
+        child.kill()
+        child.wait()
+
+
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads process trees from /proc")
 def test_kill_9_of_a_ray_driver_takes_its_local_cluster_with_it(tmp_path):
     """A driver that started a local Ray cluster, killed by SIGKILL: the cluster's
