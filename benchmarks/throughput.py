@@ -388,10 +388,9 @@ def pipeline_over_learner(experiment: str, steps: int) -> tuple[float, float, in
     timers = Timers()
     saved = [
         (gym.wrappers.TimeLimit, "step", timers.wrap(gym.wrappers.TimeLimit, "step", "env step")),
-        (
-            batched.AgentRewards,
-            "__call__",
-            timers.wrap(batched.AgentRewards, "__call__", "reward model"),
+        *(
+            (batched.AgentRewards, m, timers.wrap(batched.AgentRewards, m, "reward model"))
+            for m in ("step", "settle")
         ),
         (batched, "evaluate_agents", timers.wrap(batched, "evaluate_agents", "evaluation", True)),
         (

@@ -14,6 +14,12 @@ shared reward model's call may round differently with another batch size, and tr
 amplifies that, so a curve is bitwise reproducible only in the same batch), and one
 update equals SB3's on the same weights and batch (tested, to float32 tolerance).
 
+An estimated reward is computed when a minibatch first needs it, not at its step
+(:class:`AgentRewards`, :meth:`ReplayBuffers.settle`): the transitions of many steps go
+to the state model in one call, which for the mover's LSTM is several times cheaper than
+a call per step. The agent trains on the same rewards (to the float32 rounding of the
+model's batch size) at the same updates; only ``info["estimated_reward"]`` is not filled.
+
 Shapes: ``K`` agents, ``B`` the minibatch, ``O`` the observation size, ``A`` the action
 size.
 """
@@ -21,7 +27,7 @@ size.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,7 +37,8 @@ import torch
 from rse.agents import DDPGSettings
 
 #: the learner's name and version, recorded with every run it trains
-LEARNER = "rse.batched.BatchedDDPG 1"
+LEARNER = "rse.batched.BatchedDDPG 2"
+# 1: the estimated reward computed at every step; 2: when a minibatch needs it
 
 
 def _uniform(shape: tuple[int, ...], bound: float, gen: torch.Generator) -> torch.Tensor:
@@ -148,7 +155,12 @@ class ReplayBuffers:
     """One replay buffer per agent, preallocated ``(K, capacity, ·)`` float32 arrays
     (``22·capacity·4`` bytes per agent for the 9-d reacher: 88 MB at the paper's 1M; the
     pages are touched only as they fill). Circular, as SB3's, and sampled uniformly from
-    what each holds, by each agent's own generator."""
+    what each holds, by each agent's own generator.
+
+    A transition may be added with its reward *pending* (an estimated reward not computed
+    yet): :attr:`settle` is then called, and must fill every pending reward, before a
+    minibatch that holds one is taken and before a pending slot is overwritten.
+    """
 
     def __init__(self, k: int, capacity: int, obs_dim: int, act_dim: int) -> None:
         self.k, self.capacity = k, capacity
@@ -157,26 +169,41 @@ class ReplayBuffers:
         self.actions = np.zeros((k, capacity, act_dim), np.float32)
         self.rewards = np.zeros((k, capacity, 1), np.float32)
         self.dones = np.zeros((k, capacity, 1), np.float32)
+        self.pending = np.zeros((k, capacity), bool)
+        self.settle: Callable[[], None] | None = None
         self.pos, self.size = 0, 0
 
     @staticmethod
     def bytes_per_agent(capacity: int, obs_dim: int, act_dim: int) -> int:
-        return 4 * capacity * (2 * obs_dim + act_dim + 2)
+        return 4 * capacity * (2 * obs_dim + act_dim + 2) + capacity
 
-    def add(self, obs, actions, next_obs, rewards, dones) -> None:
-        """One transition per agent: ``(K, O)``, ``(K, A)``, ``(K, O)``, ``(K,)``, ``(K,)``."""
+    def add(self, obs, actions, next_obs, rewards, dones, pending=None) -> None:
+        """One transition per agent: ``(K, O)``, ``(K, A)``, ``(K, O)``, ``(K,)``, ``(K,)``;
+        ``pending`` ``(K,)`` marks the agents whose reward :attr:`settle` fills later."""
         p = self.pos
+        if self.pending[:, p].any():  # about to be overwritten
+            self._settle()
         self.obs[:, p] = obs
         self.actions[:, p] = actions
         self.next_obs[:, p] = next_obs
         self.rewards[:, p, 0] = rewards
         self.dones[:, p, 0] = dones
+        self.pending[:, p] = False if pending is None else pending
         self.pos = (p + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
+
+    def _settle(self) -> None:
+        if self.settle is None:
+            raise RuntimeError("pending rewards in a replay buffer with no settle")
+        self.settle()
+        if self.pending.any():
+            raise RuntimeError("settle left rewards pending")
 
     def sample(self, batch_size: int, rngs: Sequence[np.random.Generator]) -> Batch:
         idx = np.stack([r.integers(0, self.size, batch_size) for r in rngs])  # (K, B)
         rows = np.arange(self.k)[:, None]
+        if self.pending[rows, idx].any():
+            self._settle()
 
         def take(a: np.ndarray) -> torch.Tensor:
             return torch.from_numpy(a[rows, idx])
@@ -334,13 +361,22 @@ class AgentRewards:
     """Each agent's training reward: its env's own, or an estimated reward that replaces
     it (plus an ``info`` term such as r_env). Agents whose rewards share one state model
     (the same object: several seeds of a variant, or variants that differ only in ψ)
-    get their model errors from one model call per step; each then applies its own
-    formula (:meth:`rse.rewards.EstimatedReward.of_error`).
+    share its calls; each then applies its own formula
+    (:meth:`rse.rewards.EstimatedReward.of_error`).
+
+    :meth:`step` notes a step's model inputs (each agent's history window, action and
+    target, copied) and :meth:`settle` computes every noted step in one model call per
+    model, in chunks of :attr:`CHUNK` transitions: the error of a transition does not
+    depend on when it is computed (up to the float32 rounding of the batch size).
 
     Args:
         rewards: per agent ``None`` (the env's reward) or ``(reward, env_term,
             target_key)`` as :class:`rse.rewards.VecEstimatedReward` takes them.
     """
+
+    #: transitions per model call at most (the LSTM's cost per transition is lowest
+    #: from about 50 to 250 at a time)
+    CHUNK = 256
 
     def __init__(self, rewards: Sequence[tuple | None]) -> None:
         from rse.rewards import HistoryWindows
@@ -357,6 +393,9 @@ class AgentRewards:
                 raise ValueError("agents sharing a model must compare it with the same target")
             hist = HistoryWindows(first[0].history_length)
             self.groups.append((np.array(idx), first[0].model, first[2], hist))
+        # per group, per noted step: (slot, windows, actions, targets, env terms)
+        self._noted: list[list[tuple]] = [[] for _ in self.groups]
+        self.estimated = np.array([r is not None for r in rewards])  # (K,) bool
 
     def reset(self, obs: np.ndarray, which: np.ndarray | None = None) -> None:
         """Restart the history windows of all agents (``which=None``) or of the agents
@@ -367,27 +406,72 @@ class AgentRewards:
             elif which[idx].any():
                 hist.reset(obs[idx], which=which[idx])
 
-    def __call__(
-        self, env_rewards: np.ndarray, actions: np.ndarray, next_obs: np.ndarray, infos: list
-    ) -> np.ndarray:
-        """The training rewards ``(K,)`` of one step: ``next_obs`` ``(K, O)`` is each
-        agent's ``s_{t+1}`` (its terminal observation at an episode's end); the estimated
-        reward's value also goes to ``info["estimated_reward"]``, the env's to
-        ``info["env_reward"]``."""
+    def step(
+        self, slot: int, env_rewards: np.ndarray, actions: np.ndarray, next_obs: np.ndarray, infos
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Note one step for :meth:`settle`: ``next_obs`` ``(K, O)`` is each agent's
+        ``s_{t+1}`` (its terminal observation at an episode's end), ``slot`` the step's
+        replay position. Returns the rewards ``(K,)`` known now (the env's for the agents
+        on it, NaN for the others) and ``(K,)`` which are pending;
+        ``info["env_reward"]`` is each env's."""
         out = np.asarray(env_rewards, np.float64).copy()
-        for idx, model, target_key, hist in self.groups:
+        for i, info in enumerate(infos):
+            info["env_reward"] = float(env_rewards[i])
+        for noted, (idx, _, target_key, hist) in zip(self._noted, self.groups):
             target = next_obs[idx]
             if target_key is not None:
                 target = np.stack([np.asarray(infos[i][target_key]) for i in idx])
-            errors = model.prediction_error(hist.buf, actions[idx], target)
-            for j, i in enumerate(idx):
-                reward, env_term, _ = self.rewards[i]
-                est = float(reward.of_error(errors[j : j + 1])[0])
-                infos[i]["env_reward"] = float(env_rewards[i])
-                infos[i]["estimated_reward"] = est
-                out[i] = est + (float(infos[i][env_term]) if env_term else 0.0)
+            terms = [self.rewards[i][1] for i in idx]
+            env = np.array([float(infos[i][t]) if t else 0.0 for i, t in zip(idx, terms)])
+            noted.append((slot, hist.buf.copy(), actions[idx].copy(), np.array(target), env))
+            out[idx] = np.nan
             hist.push(next_obs[idx])
+        return out, self.estimated
+
+    def settle(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+        """Compute every noted step and forget them. Returns per model ``(agents (n,),
+        slots (T,), estimated (T, n), total (T, n))``: the estimated reward and the
+        training reward (estimated plus the info term) of agent ``agents[j]`` at the
+        ``T`` noted steps."""
+        out = []
+        for noted, (idx, model, _, _) in zip(self._noted, self.groups):
+            if not noted:
+                continue
+            slots, windows, actions, targets, env = (np.stack(c) for c in zip(*noted))
+            noted.clear()
+            t, n = len(slots), len(idx)
+            flat = [a.reshape(t * n, *a.shape[2:]) for a in (windows, actions, targets)]
+            errors = np.concatenate(
+                [
+                    model.prediction_error(*(a[c : c + self.CHUNK] for a in flat))
+                    for c in range(0, t * n, self.CHUNK)
+                ]
+            ).reshape(t, n)
+            est = np.stack(
+                [self.rewards[i][0].of_error(errors[:, j]) for j, i in enumerate(idx)], 1
+            )
+            out.append((idx, slots, est, est + env))
         return out
+
+    def __call__(
+        self, env_rewards: np.ndarray, actions: np.ndarray, next_obs: np.ndarray, infos: list
+    ) -> np.ndarray:
+        """One step's training rewards ``(K,)`` at once (:meth:`step`, then
+        :meth:`settle`); the estimated reward's value also goes to
+        ``info["estimated_reward"]``."""
+        out, _ = self.step(0, env_rewards, actions, next_obs, infos)
+        for idx, _, est, total in self.settle():
+            out[idx] = total[0]
+            for j, i in enumerate(idx):
+                infos[i]["estimated_reward"] = float(est[0, j])
+        return out
+
+    def settle_into(self, buffers: ReplayBuffers) -> None:
+        """Write every noted step's training reward into ``buffers`` (its
+        :attr:`ReplayBuffers.settle`)."""
+        for idx, slots, _, total in self.settle():
+            buffers.rewards[idx[None, :], slots[:, None], 0] = total
+            buffers.pending[idx[None, :], slots[:, None]] = False
 
 
 def to_env_action(space, actions: np.ndarray) -> np.ndarray:
@@ -422,8 +506,10 @@ def run_agents(
 
     k, space = agent.k, envs[0].action_space
     obs = np.stack([env.reset(seed=int(s))[0] for env, s in zip(envs, seeds)]).astype(np.float32)
+    buffers = agent.buffers
     if rewards is not None:
         rewards.reset(obs)
+        buffers.settle = lambda: rewards.settle_into(buffers)
     starts = agent.settings.learning_starts
     for t in tqdm(range(total_steps), desc=f"train {k} agents", disable=not progress):
         actions = agent.explore(obs, t)
@@ -433,8 +519,11 @@ def run_agents(
         terminated = np.array([s[2] for s in steps], bool)
         done = terminated | np.array([s[3] for s in steps], bool)
         infos = [dict(s[4]) for s in steps]
-        r = env_r if rewards is None else rewards(env_r, actions, next_obs, infos)
-        agent.buffers.add(obs, actions, next_obs, r, terminated)
+        if rewards is None:
+            buffers.add(obs, actions, next_obs, env_r, terminated)
+        else:
+            r, pending = rewards.step(buffers.pos, env_r, actions, next_obs, infos)
+            buffers.add(obs, actions, next_obs, r, terminated, pending)
         obs = next_obs.copy()
         if done.any():
             for i in np.flatnonzero(done):
@@ -446,6 +535,8 @@ def run_agents(
                 on_episode_end(np.flatnonzero(done), t + 1)
         if t + 1 > starts:
             agent.train_step()
+    if rewards is not None:
+        buffers.settle()  # the buffers complete, as after the per-step computation
 
 
 def evaluate_agents(

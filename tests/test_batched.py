@@ -133,17 +133,67 @@ class _CountingModel:
 
 
 def test_each_agent_trains_on_its_own_reward():
-    """Agents 0 and 2 have two rewards on one model (ψ tanh and linear): one model call
-    per step serves both; agent 1 has the env's; the buffers hold what each was paid."""
+    """Agents 0 and 2 have two rewards on one model (ψ tanh and linear): the model's
+    calls serve both, many steps at a time; agent 1 has the env's; the buffers hold what
+    each was paid."""
     model = _CountingModel()
     tanh = EstimatedReward(model, psi="tanh", scale=2.0)  # tanh(−1)
     linear = EstimatedReward(model, psi="linear", scale=1.0, offset=1.0)  # 1 − 0.5
     rewards = AgentRewards([(tanh, None, None), None, (linear, None, None)])
     agent, _ = _train([0, 1, 2], steps=60, rewards=rewards)
-    assert model.calls == [2] * 60
+    assert sum(model.calls) == 2 * 60 and len(model.calls) < 20
+    assert not agent.buffers.pending.any()
     np.testing.assert_allclose(agent.buffers.rewards[0, :60], np.tanh(-1.0), rtol=1e-6)
     np.testing.assert_allclose(agent.buffers.rewards[2, :60], 0.5)
     assert np.all(agent.buffers.rewards[1, :60] < 0)  # Pendulum's own reward
+
+
+class _PerStep(AgentRewards):
+    """The estimated rewards computed at every step (``rse.batched.LEARNER`` 1)."""
+
+    def step(self, slot, env_rewards, actions, next_obs, infos):
+        out, _ = super().step(slot, env_rewards, actions, next_obs, infos)
+        for idx, _, _, total in self.settle():
+            out[idx] = total[0]
+        return out, np.zeros(len(out), bool)
+
+
+class _Cost(gym.Wrapper):
+    """Pendulum with an action cost in ``info`` (the reacher's r_env term)."""
+
+    def step(self, action):
+        obs, r, term, trunc, info = self.env.step(action)
+        return obs, r, term, trunc, {**info, "cost": -0.1 * float(np.square(action).sum())}
+
+
+def test_rewards_computed_when_sampled_are_the_rewards_of_their_steps():
+    """An LSTM's rewards (two ψ on one model, one with an info term) computed when a
+    minibatch first needs them, against the same run computing them at every step: the
+    same rewards in the buffers (to float32 rounding), the same agents, far fewer calls."""
+    from rse.models.predictive import LSTMModel
+
+    model = LSTMModel(3, dict(history=4, units=16, layers=2, dropout=0.0, dense=0))
+    calls: list[int] = []
+    predict = model.predict
+    model.predict = lambda x: calls.append(len(x)) or predict(x)
+    psi = EstimatedReward(model, psi="gaussian", scale=0.5)
+    tanh = EstimatedReward(model, psi="tanh", scale=2.0)
+    spec = [(psi, None, None), None, (tanh, "cost", None)]
+    settings = DDPGSettings(net_arch=(32, 32), buffer_size=300, learning_starts=50, batch_size=16)
+    out = []
+    for kind in (AgentRewards, _PerStep):
+        calls.clear()
+        agent = BatchedDDPG(3, 1, settings, seeds=[0, 1, 2])
+        envs = [_Cost(gym.make("Pendulum-v1")) for _ in range(3)]
+        run_agents(agent, envs, [0, 1, 2], 700, kind(spec))  # the buffer wraps twice
+        out.append((agent, len(calls)))
+    (deferred, n_deferred), (per_step, n_per_step) = out
+    assert n_per_step == 700 and n_deferred < 700 / 3
+    assert not deferred.buffers.pending.any()
+    np.testing.assert_allclose(deferred.buffers.rewards, per_step.buffers.rewards, rtol=1e-5)
+    assert np.abs(deferred.buffers.rewards[1] - per_step.buffers.rewards[1]).max() == 0
+    for a, b in zip(deferred.actor.params, per_step.actor.params):
+        torch.testing.assert_close(a, b, atol=1e-4, rtol=0)
 
 
 class _Angle(gym.Wrapper):

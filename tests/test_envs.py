@@ -5,7 +5,13 @@ from gymnasium.utils.env_checker import check_env
 
 import rse  # noqa: F401
 from rse.envs import ENV_IDS
-from rse.envs.reacher import FIXED_TARGET, forward_kinematics
+from rse.envs.reacher import (
+    FIXED_TARGET,
+    action_cost,
+    dense_reward,
+    forward_kinematics,
+    sparse_reward,
+)
 from rse.experts import FlappyPlanner
 
 
@@ -144,15 +150,33 @@ def test_sparse_alpha_is_the_configs():
     config = make_config("reacher_fixed", "smoke")
     sparse = next(v for v in config.variants if v.name == "sparse")
     rewards = []
+    a = np.array([0.3, -0.8], np.float32)
     for alpha in (100.0, 10.0):
         env = ex.make_env(dataclasses.replace(config, alpha=alpha), sparse)
         env.reset(seed=0)
-        _, r, *_ = env.step(np.zeros(2, np.float32))
-        distance = env.unwrapped._info(0.0)["distance"]
-        assert r == pytest.approx(-np.tanh(alpha * distance))
+        _, r, _, _, info = env.step(a)
+        weight = env.unwrapped.action_cost_weight
+        assert r == float(sparse_reward(np.float64(info["distance"]), a, weight, alpha))
         rewards.append(r)
         env.close()
     assert rewards[0] != pytest.approx(rewards[1])
+
+
+def test_the_envs_rewards_are_eq_6_and_7():
+    """Every step's reward is exactly :func:`dense_reward` / :func:`sparse_reward` of its
+    distance and action, and ``info["action_cost"]`` is r_env of that action."""
+    rng = np.random.default_rng(0)
+    for env_id in ("rse/ReacherFixed-v0", "rse/ReacherRandom-v0"):
+        for kind, formula in (("dense", dense_reward), ("sparse", sparse_reward)):
+            env = gym.make(env_id, reward=kind)
+            env.reset(seed=1)
+            w = env.unwrapped.action_cost_weight
+            for _ in range(50):
+                a = rng.uniform(-1, 1, 2).astype(np.float32)
+                _, r, _, _, info = env.step(a)
+                assert r == float(formula(np.float64(info["distance"]), a, w))
+                assert info["action_cost"] == float(action_cost(a, w))
+            env.close()
 
 
 def test_envs_import_nothing_of_the_learned_reward_layer():

@@ -205,20 +205,24 @@ class ReacherFixedEnv(gym.Env):
         )
         return np.asarray(link[0][:2])
 
-    def _state(self) -> np.ndarray:
-        p2, _ = forward_kinematics(self._theta[0], self._theta[1])
-        p_ee = self._end_effector()
+    def _state(self, p_ee: np.ndarray) -> np.ndarray:
+        # forward_kinematics' elbow for one arm, without its array stacking (the same
+        # floats: an env step's Python overhead is most of its cost)
+        l1, theta1 = LINK_LENGTHS[0], self._theta[0]
+        p2 = (l1 * np.cos(theta1), l1 * np.sin(theta1))
         return np.concatenate(
             [p2, self._theta[1:], self._theta_dot, self.target, p_ee - self.target]
         ).astype(np.float32)
 
-    def _info(self, r_env: float) -> dict[str, Any]:
+    def _observe(self, r_env: float) -> tuple[np.ndarray, dict[str, Any]]:
+        """The observation and info of the arm as it is (one forward-kinematics query)."""
         p_ee = self._end_effector()
-        return {
+        info = {
             "distance": float(np.linalg.norm(p_ee - self.target)),
             "action_cost": r_env,
             "p_ee": p_ee,
         }
+        return self._state(p_ee), info
 
     # -- gymnasium API ----------------------------------------------------------
     def reset(
@@ -233,12 +237,12 @@ class ReacherFixedEnv(gym.Env):
         )
         self._theta_dot = np.zeros(2)
         self._set_joints(self._theta)
-        return self._state(), self._info(0.0)
+        return self._observe(0.0)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(2), -1.0, 1.0)
         command = self._theta + ACTION_GAIN * a
-        command[1] = np.clip(command[1], -ELBOW_LIMIT, ELBOW_LIMIT)
+        command[1] = min(max(command[1], -ELBOW_LIMIT), ELBOW_LIMIT)  # np.clip's value
         self._pb.setJointMotorControlArray(
             self._arm,
             _ARM_JOINTS,
@@ -251,12 +255,12 @@ class ReacherFixedEnv(gym.Env):
         theta = self._read_joints()
         self._theta_dot = theta - self._theta
         self._theta = theta
-        info = self._info(float(action_cost(a, self.action_cost_weight)))
-        if self.reward_kind == "dense":
-            reward = dense_reward(info["distance"], a, self.action_cost_weight)
-        else:
-            reward = sparse_reward(info["distance"], a, self.action_cost_weight, self.sparse_alpha)
-        return self._state(), float(reward), False, False, info
+        r_env = action_cost(a, self.action_cost_weight)
+        obs, info = self._observe(float(r_env))
+        # eq. 6 / eq. 7 (dense_reward, sparse_reward) on the r_env just computed
+        d = np.float64(info["distance"])
+        reward = -d if self.reward_kind == "dense" else -np.tanh(self.sparse_alpha * d)
+        return obs, float(reward + r_env), False, False, info
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
@@ -348,8 +352,8 @@ class ReacherRandomEnv(ReacherFixedEnv):
         high = np.array([1, 1, np.pi, np.pi, np.pi, 1, 1], dtype=np.float32)
         self.observation_space = spaces.Box(-high, high, dtype=np.float32)
 
-    def _state(self) -> np.ndarray:
-        return super()._state()[:7]
+    def _state(self, p_ee: np.ndarray) -> np.ndarray:
+        return super()._state(p_ee)[:7]
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
