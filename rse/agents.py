@@ -14,6 +14,8 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
+from rse.replay import FrameReplayBuffer, is_frame_stack
+
 
 @dataclass(frozen=True)
 class DDPGSettings:
@@ -143,7 +145,7 @@ DQN_LOSSES: dict[str, type[DQN]] = {"mse": MSEDQN, "huber": DQN}
 def make_dqn(env: VecEnv | gym.Env, settings: DQNSettings, seed: int) -> DQN:
     """An SB3 DQN with the network of §6.4, Adam (SB3's default optimizer) and the loss
     of ``settings.loss`` (:data:`DQN_LOSSES`), with the flush-to-zero and fused Adam of
-    :func:`fast_numerics`."""
+    :func:`fast_numerics`; stacks of frames go to a :class:`rse.replay.FrameReplayBuffer`."""
     if settings.loss not in DQN_LOSSES:
         raise ValueError(f"unknown DQN loss {settings.loss!r}; known: {', '.join(DQN_LOSSES)}")
     return DQN_LOSSES[settings.loss](
@@ -160,6 +162,8 @@ def make_dqn(env: VecEnv | gym.Env, settings: DQNSettings, seed: int) -> DQN:
         exploration_final_eps=settings.exploration_final_eps,
         exploration_fraction=settings.exploration_fraction,
         policy_kwargs={"optimizer_kwargs": fast_numerics()},
+        # stacks of frames: each frame kept once, the same samples (rse.replay)
+        replay_buffer_class=FrameReplayBuffer if is_frame_stack(env.observation_space) else None,
         seed=seed,
         device="cpu",
         verbose=0,

@@ -11,6 +11,7 @@ import numpy as np
 from rse.configs import ExperimentConfig, RewardVariant
 from rse.pipeline.context import make_env
 from rse.pipeline.training import uses_batched_learner
+from rse.replay import FrameReplayBuffer, is_frame_stack
 
 
 def batches(
@@ -37,16 +38,19 @@ TASK_BASE_BYTES = 1 << 30
 def task_memory_bytes(config: ExperimentConfig, runs: Sequence[tuple[RewardVariant, int]]) -> int:
     """The memory one task needs (to place it on a cluster): :data:`TASK_BASE_BYTES`
     plus a full replay buffer per run of it (the agent's ``buffer_size`` transitions of
-    observation, next observation, action, reward and done), none for A2C."""
+    observation, next observation, action, reward and flags, or for stacks of frames a
+    :class:`rse.replay.FrameReplayBuffer`), none for A2C."""
     buffer = getattr(config.agent_settings, "buffer_size", 0)
     if not buffer:
         return TASK_BASE_BYTES
     env = make_env(config)
     obs, act = env.observation_space, env.action_space
     env.close()
-    per_transition = (
-        2 * obs.dtype.itemsize * int(np.prod(obs.shape)) + 4 * int(np.prod(act.shape) or 1) + 8
-    )
+    flags = 4 * int(np.prod(act.shape) or 1) + 12  # action, reward, done, timeout
+    if is_frame_stack(obs):  # each frame once (rse.replay)
+        frames = FrameReplayBuffer.bytes_needed(buffer, obs.shape[1:], obs.shape[0])
+        return TASK_BASE_BYTES + len(runs) * (frames + buffer * flags)
+    per_transition = 2 * obs.dtype.itemsize * int(np.prod(obs.shape)) + flags
     return TASK_BASE_BYTES + len(runs) * buffer * per_transition
 
 
