@@ -72,11 +72,21 @@ def test_frame_buffer_refuses_to_overwrite_a_frame_still_needed():
             buffer.add(o, n, np.zeros((1, 1)), np.zeros(1), np.zeros(1), [{}])
 
 
-def test_flappys_dqn_stores_each_frame_once():
-    """``make_dqn`` on Flappy Bird's stacks uses the frame buffer."""
+def test_flappys_dqn_trains_as_with_sb3s_buffer():
+    """``make_dqn`` on Flappy Bird's stacks uses the frame buffer, and 400 steps of DQN
+    (75 updates, the buffer wrapped) end at bitwise the Q-network SB3's buffer gives."""
     from rse.agents import DQNSettings, make_dqn
 
-    env = gym.make("rse/FlappyBird-v0")
-    model = make_dqn(env, DQNSettings(buffer_size=1_000, learning_starts=10), seed=0)
-    assert isinstance(model.replay_buffer, FrameReplayBuffer)
-    env.close()
+    settings = DQNSettings(buffer_size=250, learning_starts=100, batch_size=32, train_freq=4)
+    weights = []
+    for plain in (False, True):
+        env = gym.make("rse/FlappyBird-v0", max_episode_steps=80)
+        model = make_dqn(env, settings, seed=0)
+        assert isinstance(model.replay_buffer, FrameReplayBuffer)
+        if plain:
+            model.replay_buffer = ReplayBuffer(250, env.observation_space, env.action_space, "cpu")
+        model.learn(400)
+        assert model._n_updates > 50
+        weights.append([p.detach().clone() for p in model.q_net.parameters()])
+        env.close()
+    assert all(torch.equal(a, b) for a, b in zip(*weights))
