@@ -13,7 +13,7 @@ import argparse
 import os
 import platform
 import time
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
 
 import gymnasium as gym
@@ -345,6 +345,7 @@ class Timers:
 
     def __init__(self) -> None:
         self.seconds: dict[str, float] = {}
+        self.calls: dict[str, int] = {}
         self._stack: list[list[float]] = []
         self._inside_inclusive = 0
 
@@ -365,6 +366,7 @@ class Timers:
                 inner = timers._stack.pop()[0]
                 spent = time.perf_counter() - start
                 timers.seconds[bucket] = timers.seconds.get(bucket, 0.0) + spent - inner
+                timers.calls[bucket] = timers.calls.get(bucket, 0) + 1
                 if timers._stack:
                     timers._stack[-1][0] += spent
 
@@ -432,7 +434,8 @@ def pipeline_over_learner(experiment: str, steps: int) -> tuple[float, float, in
     return pipeline, learner, updates, parts
 
 
-def pipeline_text(experiments: list[str]) -> str:
+def pipeline_rows(experiments: list[str]) -> tuple[list[str], list[str]]:
+    """The DDPG experiments' table rows and ratio lines."""
     rows, ratios = [], []
     for name in experiments:
         pipeline, learner, updates, parts = pipeline_over_learner(name, PIPELINE_STEPS[name])
@@ -442,24 +445,126 @@ def pipeline_text(experiments: list[str]) -> str:
             f"{updates:,} updates in {learner:.1f} s | {learner / pipeline:.2f} | {share} |"
         )
         ratios.append(f"pipeline over learner: {learner / pipeline:.2f} ({name})")
-    load = os.getloadavg()[0]
-    return (
-        "\n".join(
-            [
-                f"Measured {time.strftime('%Y-%m-%d')} on {cpu_description()}, one torch "
-                f"thread, load average {load:.2f} at the end (1.0: this process alone on its "
-                "core).",
-                "",
-                "| experiment | pipeline (`train_ddpg_agents`, seed 0 of every DDPG variant) | "
-                "learner alone, same updates | learner / pipeline | the pipeline's time by part |",
-                "|---|---|---|---|---|",
-                *rows,
-                "",
-                *ratios,
-            ]
+    return rows, ratios
+
+
+#: the SB3 experiments' measured run: (variant, agent steps): past ``learning_starts``
+#: and an evaluation for Flappy Bird (5,000 and every 5,000), five A2C updates of 20
+#: envs × 20 steps for Mario
+SB3_PIPELINE = {"flappy": ("lstm", 9_000), "mario": ("cnn3d", 2_000)}
+
+
+def sb3_pipeline(experiment: str) -> tuple[float, float, int, dict, str]:
+    """One ``default`` run of ``experiment``'s estimated-reward variant (seed 0) through
+    :func:`rse.pipeline.train_variant` for :data:`SB3_PIPELINE`'s steps, its envs in this
+    process, with the committed expert and models in a scratch store, timed by part;
+    then its reference alone for the same work: Flappy Bird's DQN updates on a filled
+    buffer, or Mario's emulator stepping the same envs with random actions. Returns
+    ``(pipeline s, reference s, reference calls, parts, what the reference is)``."""
+    import shutil
+    import tempfile
+
+    import stable_baselines3.common.vec_env as sb3_vec
+    from stable_baselines3.common.logger import Logger
+
+    import rse.pipeline.training as training
+    from rse import pipeline as ex
+    from rse.agents import make_agent
+    from rse.configs import make_config
+    from rse.store import EXPERT, model_key
+
+    variant_name, steps = SB3_PIPELINE[experiment]
+    committed = make_config(experiment, "default")
+    changes: dict = {f: steps for f in committed.budget_fields}
+    if "subprocess_envs" in {f.name for f in fields(committed)}:
+        changes["subprocess_envs"] = False
+    config = replace(committed, **changes)
+    source = ex.store_for(committed, "default", ex.DEFAULT_RESULTS)
+    agent_class = type(make_agent(ex.make_env(config), config.agent_settings, 0))
+    timers = Timers()
+    wraps = [
+        (sb3_vec.DummyVecEnv, "step_wait", "env step", False),
+        (VecEstimatedReward, "step_wait", "reward model", False),
+        (training, "policy_measure", "evaluation", True),
+        (agent_class, "train", "update", False),
+    ]
+    saved = [(o, a, timers.wrap(o, a, b, inclusive)) for o, a, b, inclusive in wraps]
+    with tempfile.TemporaryDirectory() as tmp:
+        store = ex.store_for(config, "default", Path(tmp))
+        for name in (EXPERT, *(model_key(m.name) for m in config.state_models)):
+            shutil.copytree(source.path(name), store.path(name))
+        try:
+            start = time.perf_counter()
+            ex.train_variant(config, store, config.variant(variant_name), 0, progress=False)
+            pipeline = time.perf_counter() - start
+        finally:
+            for owner, attr, original in saved:
+                setattr(owner, attr, original)
+    parts = dict(timers.seconds)
+    parts["the rest"] = pipeline - sum(parts.values())
+    venv = sb3_vec.DummyVecEnv([lambda: ex.make_env(config)] * config.n_envs)
+    venv.seed(0)
+    venv.reset()
+    space = venv.action_space
+    rng = np.random.default_rng(0)
+    if experiment == "mario":  # the emulator alone, the same env steps
+        n = timers.calls["env step"]
+        start = time.perf_counter()
+        for _ in range(n):
+            venv.step(rng.integers(0, space.n, venv.num_envs))
+        return pipeline, time.perf_counter() - start, n, parts, "emulator"
+    agent = make_agent(venv, config.agent_settings, 0)  # DQN: its updates alone
+    agent.set_logger(Logger(None, []))
+    obs = venv.reset()
+    for _ in range(2 * agent.batch_size):
+        actions = rng.integers(0, space.n, venv.num_envs)
+        next_obs, rewards, dones, infos = venv.step(actions)
+        agent.replay_buffer.add(obs, next_obs, actions, rewards, dones, infos)
+        obs = next_obs
+    n = timers.calls["update"]
+    start = time.perf_counter()
+    for _ in range(n):
+        agent.train(gradient_steps=agent.gradient_steps, batch_size=agent.batch_size)
+    return pipeline, time.perf_counter() - start, n, parts, "learner"
+
+
+def sb3_pipeline_rows(experiments: list[str]) -> tuple[list[str], list[str]]:
+    """Flappy Bird's and Mario's table rows and ratio lines."""
+    rows, ratios = [], []
+    for name in experiments:
+        pipeline, alone, n, parts, what = sb3_pipeline(name)
+        share = ", ".join(f"{k} {v:.1f} s ({v / pipeline:.0%})" for k, v in parts.items())
+        unit = "vector env steps" if what == "emulator" else "updates"
+        rows.append(
+            f"| {name} | {SB3_PIPELINE[name][1]:,} steps in {pipeline:.1f} s | {what} alone: "
+            f"{n:,} {unit} in {alone:.1f} s | {alone / pipeline:.2f} | {share} |"
         )
-        + "\n"
-    )
+        ratios.append(f"pipeline over {what}: {alone / pipeline:.2f} ({name})")
+    return rows, ratios
+
+
+def pipeline_text(experiments: list[str]) -> str:
+    """The group's file: one table of every experiment, then the ratio lines last."""
+    ddpg = pipeline_rows([e for e in experiments if e in PIPELINE_STEPS])
+    sb3 = sb3_pipeline_rows([e for e in experiments if e in SB3_PIPELINE])
+    load = os.getloadavg()[0]
+    lines = [
+        f"Measured {time.strftime('%Y-%m-%d')} on {cpu_description()}, one torch thread, "
+        f"load average {load:.2f} at the end (1.0: this process alone on its core). DDPG: "
+        "`train_ddpg_agents` on seed 0 of every DDPG variant against `train_step` alone for "
+        "the same updates. Flappy Bird and Mario: `train_variant` on the estimated reward, "
+        "seed 0, envs in this process, against DQN's updates alone / the emulator alone.",
+        "",
+        "| experiment | pipeline | alone, the same work | alone / pipeline | "
+        "the pipeline's time by part |",
+        "|---|---|---|---|---|",
+        *ddpg[0],
+        *sb3[0],
+        "",
+        *ddpg[1],
+        *sb3[1],
+    ]
+    return "\n".join(lines) + "\n"
 
 
 def table(rows: list[tuple[str, float]], note: str = "") -> str:
@@ -489,7 +594,7 @@ def main() -> None:
     p.add_argument("--a2c-steps", type=int, default=4_000)
     p.add_argument(
         "--experiment",
-        choices=list(PIPELINE_STEPS),
+        choices=[*PIPELINE_STEPS, *SB3_PIPELINE],
         action="append",
         help="pipeline group: these experiments only (default all)",
     )
@@ -510,7 +615,7 @@ def main() -> None:
                 f"ddpg speedup over stable-baselines3: {ratio:.2f}× (K=7, 400-300)\n"
             )
         elif group == "pipeline":
-            text = pipeline_text(args.experiment or list(PIPELINE_STEPS))
+            text = pipeline_text(args.experiment or [*PIPELINE_STEPS, *SB3_PIPELINE])
         else:
             text = table(GROUP_ROWS[group](args))
         print(text, end="")
