@@ -10,6 +10,7 @@ benchmark`` (or ``--only ddpg``)."""
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import time
@@ -374,6 +375,15 @@ class Timers:
         return original
 
 
+def pipeline_runs(experiment: str) -> list:
+    """Seed 0 of every variant the batched learner trains."""
+    from rse import pipeline as ex
+    from rse.configs import make_config
+
+    config = make_config(experiment, "default")
+    return [(v, 0) for v in config.variants if ex.uses_batched_learner(config, v)]
+
+
 def pipeline_over_learner(experiment: str, steps: int) -> tuple[float, float, int, dict]:
     """One real ``default`` batch of ``experiment`` (seed 0 of every DDPG variant, with
     the committed store's models, the config's evaluation schedule and envs) through
@@ -386,7 +396,7 @@ def pipeline_over_learner(experiment: str, steps: int) -> tuple[float, float, in
 
     config = make_config(experiment, "default")
     store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
-    runs = [(v, 0) for v in config.variants if ex.uses_batched_learner(config, v)]
+    runs = pipeline_runs(experiment)
     timers = Timers()
     saved = [
         (gym.wrappers.TimeLimit, "step", timers.wrap(gym.wrappers.TimeLimit, "step", "env step")),
@@ -434,11 +444,13 @@ def pipeline_over_learner(experiment: str, steps: int) -> tuple[float, float, in
     return pipeline, learner, updates, parts
 
 
-def pipeline_rows(experiments: list[str]) -> tuple[list[str], list[str]]:
-    """The DDPG experiments' table rows and ratio lines."""
+def pipeline_rows(experiments: list[str], rates: dict) -> tuple[list[str], list[str]]:
+    """The DDPG experiments' table rows and ratio lines; each one's agent steps per
+    second of this core go to ``rates``."""
     rows, ratios = [], []
     for name in experiments:
         pipeline, learner, updates, parts = pipeline_over_learner(name, PIPELINE_STEPS[name])
+        rates[name] = PIPELINE_STEPS[name] * len(pipeline_runs(name)) / pipeline
         share = ", ".join(f"{k} {v:.1f} s ({v / pipeline:.0%})" for k, v in parts.items())
         rows.append(
             f"| {name} | {PIPELINE_STEPS[name]:,} steps in {pipeline:.1f} s | "
@@ -528,11 +540,13 @@ def sb3_pipeline(experiment: str) -> tuple[float, float, int, dict, str]:
     return pipeline, time.perf_counter() - start, n, parts, "learner"
 
 
-def sb3_pipeline_rows(experiments: list[str]) -> tuple[list[str], list[str]]:
-    """Flappy Bird's and Mario's table rows and ratio lines."""
+def sb3_pipeline_rows(experiments: list[str], rates: dict) -> tuple[list[str], list[str]]:
+    """Flappy Bird's and Mario's table rows and ratio lines (and rates, as
+    :func:`pipeline_rows`)."""
     rows, ratios = [], []
     for name in experiments:
         pipeline, alone, n, parts, what = sb3_pipeline(name)
+        rates[name] = SB3_PIPELINE[name][1] / pipeline
         share = ", ".join(f"{k} {v:.1f} s ({v / pipeline:.0%})" for k, v in parts.items())
         unit = "vector env steps" if what == "emulator" else "updates"
         rows.append(
@@ -543,11 +557,24 @@ def sb3_pipeline_rows(experiments: list[str]) -> tuple[list[str], list[str]]:
     return rows, ratios
 
 
-def pipeline_text(experiments: list[str]) -> str:
-    """The group's file: one table of every experiment, then the ratio lines last."""
-    ddpg = pipeline_rows([e for e in experiments if e in PIPELINE_STEPS])
-    sb3 = sb3_pipeline_rows([e for e in experiments if e in SB3_PIPELINE])
+def pipeline_text(experiments: list[str], rates_file: Path | None = None) -> str:
+    """The group's file: one table of every experiment, then the ratio lines last. With
+    ``rates_file``, each experiment's agent steps per second on this core are merged into
+    it (JSON; the book's profile costs read them, ``rse.book.idle_rates``)."""
+    rates: dict[str, float] = {}
+    ddpg = pipeline_rows([e for e in experiments if e in PIPELINE_STEPS], rates)
+    sb3 = sb3_pipeline_rows([e for e in experiments if e in SB3_PIPELINE], rates)
     load = os.getloadavg()[0]
+    if rates_file is not None:
+        known = json.loads(rates_file.read_text()) if rates_file.exists() else {}
+        for name, rate in rates.items():
+            known[name] = {
+                "agent_steps_per_s": round(rate, 1),
+                "measured": time.strftime("%Y-%m-%d"),
+                "cpu": cpu_description(),
+                "load_average": round(load, 2),
+            }
+        rates_file.write_text(json.dumps(dict(sorted(known.items())), indent=1) + "\n")
     lines = [
         f"Measured {time.strftime('%Y-%m-%d')} on {cpu_description()}, one torch thread, "
         f"load average {load:.2f} at the end (1.0: this process alone on its core). DDPG: "
@@ -615,7 +642,10 @@ def main() -> None:
                 f"ddpg speedup over stable-baselines3: {ratio:.2f}× (K=7, 400-300)\n"
             )
         elif group == "pipeline":
-            text = pipeline_text(args.experiment or [*PIPELINE_STEPS, *SB3_PIPELINE])
+            text = pipeline_text(
+                args.experiment or [*PIPELINE_STEPS, *SB3_PIPELINE],
+                here / "results-pipeline.json",
+            )
         else:
             text = table(GROUP_ROWS[group](args))
         print(text, end="")

@@ -188,10 +188,29 @@ def measured_rate(store, variant: str = "*") -> tuple[float, int] | None:
     return (steps / seconds, runs) if runs else None
 
 
-def profile_costs(results: Path, profiles: Sequence[str] = ("smoke", "default", "paper")) -> str:
+#: the idle rates of ``python benchmarks/throughput.py --only pipeline``
+IDLE_RATES = REPO_ROOT / "benchmarks" / "results-pipeline.json"
+
+
+def idle_rates(path: Path = IDLE_RATES) -> dict[str, float]:
+    """Agent steps per second of one idle core, per experiment, as the pipeline
+    benchmark measured them (a DDPG experiment's batch of one agent per variant; Flappy
+    Bird's and Mario's estimated reward, their slowest run); ``{}`` without the file."""
+    if not path.exists():
+        return {}
+    known = json.loads(path.read_text())
+    return {name: float(entry["agent_steps_per_s"]) for name, entry in known.items()}
+
+
+def profile_costs(
+    results: Path,
+    profiles: Sequence[str] = ("smoke", "default", "paper"),
+    rates: dict[str, float] | None = None,
+) -> str:
     """Markdown: per experiment and profile, the agent steps of its figure (every RL
-    curve at the book's seeds), the core-hours they take at the rate measured on the
-    committed ``default`` runs (:func:`measured_rate`: each reward's where its runs
+    curve at the book's seeds), the core-hours they take at the idle rate of the
+    pipeline benchmark (:func:`idle_rates`, or ``rates``), else at the rate measured on
+    the committed ``default`` runs (:func:`measured_rate`: each reward's where its runs
     are measured, else the store's over all rewards), the hours on 32 cores (the
     core-hours over the cores the runs can use: one run per core, at most one per run),
     one task's memory
@@ -200,9 +219,11 @@ def profile_costs(results: Path, profiles: Sequence[str] = ("smoke", "default", 
     ``results`` (measured; "no store" otherwise). The expert's and the models' training
     is not counted in the hours."""
 
+    idle = idle_rates() if rates is None else rates
     rows = [
-        "| experiment | profile | RL runs | agent steps | at (steps/s per core, runs measured) "
-        "| core-hours | hours on 32 cores | memory of a task | disk of its store |",
+        "| experiment | profile | RL runs | agent steps "
+        "| at (steps/s per core: idle, or runs measured) | core-hours | hours on 32 cores "
+        "| memory of a task | disk of its store |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for name in sorted(CONFIGS, key=lambda n: CONFIGS[n].section):
@@ -219,7 +240,12 @@ def profile_costs(results: Path, profiles: Sequence[str] = ("smoke", "default", 
                 memory = f"{ex.task_memory_bytes(config, runs[:batch]) / 2**30:.1f} GiB"
             except Exception as e:  # an env this machine cannot make (Mario without its ROM)
                 memory = f"unknown ({type(e).__name__})"
-            if measured is None:
+            if name in idle:
+                rate = f"{idle[name]:.0f} (idle)"
+                core_hours = steps / idle[name] / 3600
+                hours = f"{core_hours:.1f}"
+                wall = f"{core_hours / min(32, len(runs)):.1f}"
+            elif measured is None:
                 rate, hours, wall = "not measured", "—", "—"
             else:
                 rate = f"{measured[0]:.0f} ({measured[1]})"

@@ -123,6 +123,27 @@ def test_measured_rate_shares_a_batchs_wall_time_among_its_runs(tmp_path):
     assert measured_rate(store, "bc") is None and measured_rate(store, "d") is None
 
 
+def test_profile_costs_take_the_idle_benchmarks_rates(tmp_path):
+    """An experiment the pipeline benchmark measured is costed at its idle rate (the
+    mover's default figure at 100 agent steps/s: its steps over 360,000 s per hour);
+    the others fall back to their committed runs (none in an empty results folder)."""
+    from rse.book import idle_rates, profile_costs
+
+    rates_file = tmp_path / "rates.json"
+    assert idle_rates(rates_file) == {}
+    rates_file.write_text('{"mover": {"agent_steps_per_s": 100.0}}')
+    assert idle_rates(rates_file) == {"mover": 100.0}
+    table = profile_costs(tmp_path, ("default",), rates=idle_rates(rates_file))
+    config = make_config("mover", "default")
+    steps = config.book_seeds * sum(
+        config.agent_steps_of(v.name) for v in config.variants if not v.behaviour_cloning
+    )
+    mover = next(r for r in table.splitlines() if r.startswith("| mover |"))
+    assert f"| {steps:,} | 100 (idle) | {steps / 100 / 3600:.1f} |" in mover
+    fixed = next(r for r in table.splitlines() if r.startswith("| reacher_fixed |"))
+    assert "not measured" in fixed
+
+
 def test_wall_time_table_counts_a_batchs_wall_time_once(tmp_path):
     """The runs trained in one batch of 700 s cost 700 s in all, not 700 each."""
     import json
