@@ -52,6 +52,7 @@ from rse.pipeline.planning import batches, plan_tasks, task_memory_bytes
 from rse.pipeline.reward_check import (
     check_policies,
     ensure_reward_check,
+    episode_errors,
     per_episode_reward,
 )
 from rse.pipeline.run import BACKENDS, check_writable, prepare, run_experiment
@@ -90,6 +91,7 @@ __all__ = [
     "held_out_games",
     "learner_name",
     "make_env",
+    "episode_errors",
     "per_episode_reward",
     "plan_tasks",
     "policy_measure",

@@ -10,6 +10,7 @@ import numpy as np
 
 from rse.configs import ExperimentConfig
 from rse.demos import Demos
+from rse.models.base import StateModel
 from rse.pipeline.context import make_env, rollout
 from rse.pipeline.experts import expert_for
 from rse.pipeline.state_models import estimated_reward
@@ -44,25 +45,44 @@ def check_policies(config: ExperimentConfig, expert) -> dict[str, tuple[Any, lis
     return {"expert": (expert, held_out), "random": (random, others), "still": (still, others)}
 
 
-def per_episode_reward(
-    config: ExperimentConfig, reward: EstimatedReward, demos: Demos
-) -> tuple[np.ndarray, np.ndarray]:
-    """The mean estimated reward of each episode's transitions (ψ of the model's error
-    alone, without an r_env term), ``(n_episodes,)``, and the same over its moving phase
-    alone: the transitions where the state changed by more than ``config.still_below``
-    (max-norm), the moving phase of an expert that rests (episodes without one are left
-    out). One model call per episode serves both."""
-    every, moving = [], []
+def episode_errors(
+    config: ExperimentConfig, model: StateModel, demos: Demos
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per episode, the model's error ``‖target − prediction‖`` at each transition and
+    how far the state changed there (max-norm), from one model call per episode: what
+    :func:`per_episode_reward` reads, shared by every reward on the same model."""
+    out = []
     for i in range(demos.n_episodes):
         one = Demos.from_trajectories(
             demos.states[i : i + 1],
             None if demos.actions is None else demos.actions[i : i + 1],
             positions=None if demos.positions is None else demos.positions[i : i + 1],
         )
-        w, nxt, a = one.transitions(history=max(reward.history_length, 1))
-        r = reward(w, a, one.next_positions() if config.position_key else nxt)
-        every.append(float(r.mean()))
+        w, nxt, a = one.transitions(history=max(model.history_length, 1))
+        errors = model.prediction_error(w, a, one.next_positions() if config.position_key else nxt)
         change = np.abs(nxt.astype(np.float64) - w[:, -1]).reshape(len(nxt), -1).max(1)
+        out.append((errors, change))
+    return out
+
+
+def per_episode_reward(
+    config: ExperimentConfig,
+    reward: EstimatedReward,
+    demos: Demos,
+    errors: list[tuple[np.ndarray, np.ndarray]] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The mean estimated reward of each episode's transitions (ψ of the model's error
+    alone, without an r_env term), ``(n_episodes,)``, and the same over its moving phase
+    alone: the transitions where the state changed by more than ``config.still_below``
+    (max-norm), the moving phase of an expert that rests (episodes without one are left
+    out). ``errors``: :func:`episode_errors` of the reward's model on ``demos``, if
+    already computed."""
+    if errors is None:
+        errors = episode_errors(config, reward.model, demos)
+    every, moving = [], []
+    for e, change in errors:
+        r = reward.of_error(e)
+        every.append(float(r.mean()))
         if (change > config.still_below).any():
             moving.append(float(r[change > config.still_below].mean()))
     return np.array(every), np.array(moving)
@@ -95,13 +115,16 @@ def ensure_reward_check(
                 else:
                     rollouts[k] = rollout(config, policy, seeds, progress=False)
             rows: dict[str, Any] = {}
+            errors: dict[tuple[str, str], list] = {}  # (model, policy): shared by its rewards
             for v in config.variants:
                 if v.model is None:
                     continue
                 reward = estimated_reward(config, store, v)
                 cells = {}
                 for k, demos in rollouts.items():
-                    every, moving = per_episode_reward(config, reward, demos)
+                    if (v.model, k) not in errors:
+                        errors[v.model, k] = episode_errors(config, reward.model, demos)
+                    every, moving = per_episode_reward(config, reward, demos, errors[v.model, k])
                     for label, values in ((k, every), ("expert_moving", moving)):
                         if label == "expert_moving" and k != "expert":
                             continue
