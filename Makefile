@@ -66,15 +66,17 @@ pages: venv
 	  d = html_defects(Path('book/_build/html')); print(*d, sep='\n'); sys.exit(bool(d))"
 	@echo "book: book/_build/html/index.html"
 
+# Two pytest workers, one per core of the machines we run on (a test that starts a Ray
+# cluster shares a group with the others: one at a time).
 test: venv
 	.venv/bin/ruff check .
-	$(PY) -m pytest
+	$(PY) -m pytest -n 2 --dist loadgroup
 
 # For development: the suite without the notebooks and the slow tests (minutes of
 # training or recomputation each). CI runs `make test`.
 test-fast: venv
 	.venv/bin/ruff check .
-	$(PY) -m pytest -m "not slow and not notebook"
+	$(PY) -m pytest -n 2 --dist loadgroup -m "not slow and not notebook"
 
 lint: venv
 	.venv/bin/ruff check . && .venv/bin/ruff format --check rse tests benchmarks

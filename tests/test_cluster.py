@@ -26,6 +26,9 @@ from rse.configs import make_config
 from rse.errors import RseInputError
 from rse.store import PROVENANCE_FILE
 
+#: one Ray cluster at a time under ``pytest -n 2 --dist loadgroup`` (make test)
+pytestmark = pytest.mark.xdist_group("ray")
+
 OVERRIDES = {"expert_episodes": 2, "agent_episodes": 12}
 SEEDS = [0]
 DRIVER = textwrap.dedent(

@@ -599,6 +599,7 @@ def test_a_zombie_is_not_alive():
         child.wait()
 
 
+@pytest.mark.xdist_group("ray")
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads process trees from /proc")
 def test_kill_9_of_a_ray_driver_takes_its_local_cluster_with_it(tmp_path):
     """A driver that started a local Ray cluster, killed by SIGKILL: the cluster's
