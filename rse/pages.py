@@ -72,10 +72,17 @@ class Page:
         """Write the figure to ``figures/name`` (its caption in the file's
         ``Description`` metadata), show it on the page with its caption as text
         (profile, seeds, commits: :meth:`caption`, or the drawing commit alone), and close
-        it (so a later ``plt.show()`` does not show it twice)."""
+        it (so a later ``plt.show()`` does not show it twice). A figure with overlapping
+        tick labels or an axis label in another panel (:func:`rse.plots.figure_defects`)
+        is not saved: the page fails, naming them."""
         import matplotlib.pyplot as plt
         from IPython.display import Markdown, display
 
+        from rse.plots import figure_defects
+
+        if defects := figure_defects(fig):
+            plt.close(fig)
+            raise ValueError(f"figure {name}: " + "; ".join(defects))
         if getattr(fig, "rse_caption", None) is None:
             self.caption(fig, [])
         metadata = {"Description": fig.rse_caption}

@@ -82,6 +82,38 @@ def provenance_caption(
     return text
 
 
+def figure_defects(fig) -> list[str]:
+    """What a reader would see wrong in a drawn figure: tick labels of one axis that
+    overlap each other (``50000100000150000``), and an axis label that runs into another
+    panel. One line per defect, naming the panel by its title (or its index)."""
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    defects = []
+    axes = [ax for ax in fig.axes if ax.get_visible()]
+    for n, ax in enumerate(axes):
+        name = ax.get_title() or ax.get_label() or f"panel {n}"
+        for which, labels in (("x", ax.get_xticklabels()), ("y", ax.get_yticklabels())):
+            boxes = [
+                (t.get_text(), t.get_window_extent(renderer))
+                for t in labels
+                if t.get_visible() and t.get_text().strip()
+            ]
+            key = (lambda b: b[1].x0) if which == "x" else (lambda b: b[1].y0)
+            boxes.sort(key=key)
+            for (a, box_a), (b, box_b) in zip(boxes, boxes[1:]):
+                if box_a.overlaps(box_b):
+                    defects.append(f"{name}: {which} tick labels {a!r} and {b!r} overlap")
+        for label in (ax.xaxis.label, ax.yaxis.label):
+            if not label.get_text():
+                continue
+            box = label.get_window_extent(renderer)
+            for m, other in enumerate(axes):
+                if other is not ax and box.overlaps(other.get_window_extent(renderer)):
+                    other_name = other.get_title() or f"panel {m}"
+                    defects.append(f"{name}: label {label.get_text()!r} runs into {other_name}")
+    return defects
+
+
 def reward_map(
     reward_of_states: Callable[[np.ndarray], np.ndarray],
     make_states: Callable[[np.ndarray, np.ndarray], np.ndarray],

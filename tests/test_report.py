@@ -623,3 +623,33 @@ def test_the_built_books_check_finds_machine_paths_and_tables_left_as_text(tmp_p
     found = html_defects(tmp_path)
     assert len(found) == 2 and all(d.startswith("bad.html: ") for d in found)
     assert "machine's path" in found[0] and "left as text" in found[1]
+
+
+def test_figure_defects_find_run_together_ticks_and_labels_in_another_panel():
+    """Fig. 7's old x ticks (50000100000150000) and Fig. 8's old right label are found; a
+    figure drawn with room is not flagged; and a page refuses to save a flagged one."""
+    import matplotlib
+
+    matplotlib.use("agg")
+    import matplotlib.pyplot as plt
+
+    from rse.pages import Page
+    from rse.plots import figure_defects
+
+    fig, ax = plt.subplots(figsize=(2, 2))
+    ax.plot([0, 150_000], [0, 1])
+    ax.set_xticks([0, 50_000, 100_000, 150_000])
+    assert any("'50000' and '100000' overlap" in d for d in figure_defects(fig))
+    page = Page.__new__(Page)
+    with pytest.raises(ValueError, match="figure crowded.png: panel 0: x tick labels"):
+        page.save(fig, "crowded.png")
+    fig, (left, right) = plt.subplots(1, 2, figsize=(4, 2))
+    left.plot([0, 1])
+    right.plot([0, 1])
+    right.set_ylabel("normalized score", labelpad=40)
+    assert figure_defects(fig) == ["panel 1: label 'normalized score' runs into panel 0"]
+    right.set_ylabel("normalized score", labelpad=4)
+    fig.set_size_inches(8, 3)
+    fig.tight_layout()
+    assert figure_defects(fig) == []
+    plt.close("all")
