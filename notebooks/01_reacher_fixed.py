@@ -134,7 +134,7 @@ def end_effector(d):
     return s[:, 7:9] + s[:, 5:7]
 
 
-fig, axes = plt.subplots(1, 2, figsize=(7, 3.6))
+fig, axes = plt.subplots(1, 2, figsize=(7, 3.6), layout="constrained")
 for ax, (title, d) in zip(axes, [("τ^2k", demos), ("τ^1k", demos_1k)]):
     p = end_effector(d)
     ax.scatter(p[:, 0], p[:, 1], s=1, alpha=0.01, color="tab:blue", rasterized=True)
