@@ -492,7 +492,9 @@ def sb3_pipeline(experiment: str) -> tuple[float, float, int, dict, str]:
         changes["subprocess_envs"] = False
     config = replace(committed, **changes)
     source = ex.store_for(committed, "default", ex.DEFAULT_RESULTS)
-    agent_class = type(make_agent(ex.make_env(config), config.agent_settings, 0))
+    probe = ex.make_env(config)
+    agent_class = type(make_agent(probe, config.agent_settings, 0))  # whose train to time
+    probe.close()
     timers = Timers()
     wraps = [
         (sb3_vec.DummyVecEnv, "step_wait", "env step", False),
