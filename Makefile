@@ -59,6 +59,8 @@ pages: venv
 	$(PY) -c "from pathlib import Path; from rse.book import scoreboard, scoreboard_tally; \
 	  Path('book/_generated/scoreboard.md').write_text(scoreboard(Path('data/results'))); \
 	  Path('book/_generated/tally.md').write_text(scoreboard_tally(Path('data/results')))"
+	$(PY) -c "from pathlib import Path; from rse.book import book_cost_sentence; \
+	  Path('book/_generated/book_cost.md').write_text(book_cost_sentence(Path('data/results')))"
 	$(PY) -c "from pathlib import Path; from rse.book import profile_costs; \
 	  Path('book/_generated/profile_costs.md').write_text(profile_costs(Path('data/results')))"
 	.venv/bin/jupyter-book build book -W --keep-going

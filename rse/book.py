@@ -202,16 +202,56 @@ def idle_rates(path: Path = IDLE_RATES) -> dict[str, float]:
     return {name: float(entry["agent_steps_per_s"]) for name, entry in known.items()}
 
 
+def agent_core_hours(
+    name: str, profile: str, results: Path, rates: dict[str, float] | None = None
+) -> tuple[str, float | None]:
+    """The core-hours of an experiment's agents at ``profile`` (every RL curve at the
+    book's seeds; experts and state models not counted), and the rate they rest on as
+    the cost table writes it: the pipeline benchmark's idle rate (:func:`idle_rates`,
+    or ``rates``), else the committed ``default`` runs' (:func:`measured_rate`: each
+    reward's where its runs are measured, else the store's over all rewards), else
+    ``("not measured", None)``."""
+    idle = idle_rates() if rates is None else rates
+    config = make_config(name, profile)
+    rl = [v for v in config.variants if not v.behaviour_cloning]
+    if name in idle:
+        steps = config.book_seeds * sum(config.agent_steps_of(v.name) for v in rl)
+        return f"{idle[name]:.0f} (idle)", steps / idle[name] / 3600
+    default_store = ex.store_for(make_config(name, "default"), "default", results)
+    measured = measured_rate(default_store)
+    if measured is None:
+        return "not measured", None
+    core_seconds = 0.0
+    for v in rl:
+        own = measured_rate(default_store, v.name) or measured
+        core_seconds += config.book_seeds * config.agent_steps_of(v.name) / own[0]
+    return f"{measured[0]:.0f} ({measured[1]})", core_seconds / 3600
+
+
+def book_cost_sentence(results: Path, profile: str = "default") -> str:
+    """One sentence: the core-hours of every page's agents at ``profile``
+    (:func:`agent_core_hours`), summed over the experiments whose rate is measured."""
+    hours = [agent_core_hours(name, profile, results)[1] for name in CONFIGS]
+    known = [h for h in hours if h is not None]
+    if not known:
+        return ""
+    missing = len(hours) - len(known)
+    rest = f" ({missing} experiment(s) not measured)" if missing else ""
+    return (
+        f"Training every agent of the book at `{profile}` takes about {sum(known):,.0f} "
+        f"core-hours{rest}, at the idle rates of the reproducibility page's cost table; "
+        "each page gives its own beside its commands.\n"
+    )
+
+
 def profile_costs(
     results: Path,
     profiles: Sequence[str] = ("smoke", "default", "paper"),
     rates: dict[str, float] | None = None,
 ) -> str:
     """Markdown: per experiment and profile, the agent steps of its figure (every RL
-    curve at the book's seeds), the core-hours they take at the idle rate of the
-    pipeline benchmark (:func:`idle_rates`, or ``rates``), else at the rate measured on
-    the committed ``default`` runs (:func:`measured_rate`: each reward's where its runs
-    are measured, else the store's over all rewards), the hours on 32 cores (the
+    curve at the book's seeds), the core-hours they take (:func:`agent_core_hours`, at
+    ``rates`` or the benchmark's idle rates), the hours on 32 cores (the
     core-hours over the cores the runs can use: one run per core, at most one per run),
     one task's memory
     (:func:`rse.pipeline.task_memory_bytes`, the largest batch of the local pool
@@ -219,7 +259,6 @@ def profile_costs(
     ``results`` (measured; "no store" otherwise). The expert's and the models' training
     is not counted in the hours."""
 
-    idle = idle_rates() if rates is None else rates
     rows = [
         "| experiment | profile | RL runs | agent steps "
         "| at (steps/s per core: idle, or runs measured) | core-hours | hours on 32 cores "
@@ -227,8 +266,6 @@ def profile_costs(
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for name in sorted(CONFIGS, key=lambda n: CONFIGS[n].section):
-        default_store = ex.store_for(make_config(name, "default"), "default", results)
-        measured = measured_rate(default_store)
         for profile in profiles:
             config = make_config(name, profile)
             rl = [v for v in config.variants if not v.behaviour_cloning]
@@ -240,20 +277,9 @@ def profile_costs(
                 memory = f"{ex.task_memory_bytes(config, runs[:batch]) / 2**30:.1f} GiB"
             except Exception as e:  # an env this machine cannot make (Mario without its ROM)
                 memory = f"unknown ({type(e).__name__})"
-            if name in idle:
-                rate = f"{idle[name]:.0f} (idle)"
-                core_hours = steps / idle[name] / 3600
-                hours = f"{core_hours:.1f}"
-                wall = f"{core_hours / min(32, len(runs)):.1f}"
-            elif measured is None:
-                rate, hours, wall = "not measured", "—", "—"
-            else:
-                rate = f"{measured[0]:.0f} ({measured[1]})"
-                core_seconds = 0.0
-                for v in rl:
-                    own = measured_rate(default_store, v.name) or measured
-                    core_seconds += config.book_seeds * config.agent_steps_of(v.name) / own[0]
-                core_hours = core_seconds / 3600
+            rate, core_hours = agent_core_hours(name, profile, results, rates)
+            hours, wall = "—", "—"
+            if core_hours is not None:
                 hours = f"{core_hours:.1f}"
                 wall = f"{core_hours / min(32, len(runs)):.1f}"  # one run or batch per core
             store = ex.store_for(config, profile, results).dir

@@ -185,7 +185,23 @@ class Page:
             f"`{profile}`; the others take the same form), from the repository root: the "
             "first trains what the results store lacks and is resumable; the second reads "
             "the store and draws this page into `/tmp`. `make book` does the same for every "
-            f"page at `default`.\n\n{self.rerun(profile)}"
+            f"page at `default`.{self.cost_sentence(profile)}\n\n{self.rerun(profile)}"
+        )
+
+    def cost_sentence(self, profile: str = "paper") -> str:
+        """What the agents of this page cost at ``default`` and at ``profile``
+        (:func:`rse.book.agent_core_hours`), as a sentence; empty where not measured."""
+        costs = []
+        for p in dict.fromkeys(("default", profile)):
+            rate, hours = book.agent_core_hours(self.config.experiment, p, self.store.root)
+            if hours is not None:
+                costs.append(f"about {hours:,.1f} core-hours at `{p}`")
+        if not costs:
+            return ""
+        return (
+            f" Training the agents takes {' and '.join(costs)} on one core of the machine "
+            "the benchmarks ran on (the reproducibility page's cost table; the expert and the "
+            "state models, minutes to hours more, are not counted)."
         )
 
     def loss_figure(self) -> None:

@@ -653,3 +653,28 @@ def test_figure_defects_find_run_together_ticks_and_labels_in_another_panel():
     fig.tight_layout()
     assert figure_defects(fig) == []
     plt.close("all")
+
+
+def test_a_pages_cost_and_the_books_are_the_cost_tables():
+    """The core-hours a page states beside its commands and the book's total are those
+    of the cost table's rows (one computation, :func:`rse.book.agent_core_hours`)."""
+    from pathlib import Path
+
+    from rse.book import agent_core_hours, book_cost_sentence, profile_costs
+
+    rates = {"mover": 100.0}
+    rate, hours = agent_core_hours("mover", "paper", Path("/nonexistent"), rates)
+    row = next(
+        r
+        for r in profile_costs(Path("/nonexistent"), ("paper",), rates).splitlines()
+        if r.startswith("| mover |")
+    )
+    assert rate == "100 (idle)" and f"| {rate} | {hours:.1f} |" in row
+    assert agent_core_hours("flappy", "paper", Path("/nonexistent"), rates) == (
+        "not measured",
+        None,
+    )
+    from rse.configs import CONFIGS
+
+    total = sum(agent_core_hours(n, "default", Path("/nonexistent"))[1] or 0 for n in CONFIGS)
+    assert f"about {total:,.0f} core-hours" in book_cost_sentence(Path("/nonexistent"))
