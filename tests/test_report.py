@@ -250,7 +250,9 @@ def test_scoreboard_rows_test_each_claim_or_count_its_missing_runs(tmp_path):
     from rse.report import scoreboard_rows
 
     config, store = _store_with_dense(tmp_path, [0.6, 0.5, 0.55])
-    rows = scoreboard_rows(config, store, range(3)).splitlines()
+    head, *rows = scoreboard_rows(config, store, range(3)).splitlines()
+    assert head.startswith("| **§4.2 ")
+    assert "(Fig. 5): 3 seeds; agents' budget 20.0% of the `paper` profile's (our guess" in head
     assert len(rows) == len(config.claims) == 3
     assert "pending: 3 of 6 runs done" in rows[0] and "pending: 0 of 6 runs done" in rows[1]
     for seed in range(3):
@@ -258,13 +260,12 @@ def test_scoreboard_rows_test_each_claim_or_count_its_missing_runs(tmp_path):
         path.mkdir(parents=True)
         curve = {"episode": [0, 1, 2, 3, 4], "score": [0.0, 0.5, 0.9, 0.9, 0.9 + 0.01 * seed]}
         _write_run(path, curve)
-    rows = scoreboard_rows(config, store, range(3)).splitlines()
+    _, *rows = scoreboard_rows(config, store, range(3)).splitlines()
     assert (
-        "| LSTM (s') (20) is above dense (18) (§4.2, Fig. 5) | A: the best overall · "
+        "| LSTM (s') (20) is above dense (18) | A: the best overall · "
         "B: slower than LSTM |" in rows[2]
     )
     assert "✓ reproduced</span> |" in rows[2] and "final" in rows[2]
-    assert "| 20.0% of our guess |" in rows[2]
     assert "pending: 3 of 6 runs done" in rows[1]  # LSTM (19) still missing
 
 

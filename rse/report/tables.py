@@ -15,8 +15,8 @@ from rse.stats import mean_interval
 from rse.store import DEMOS, EXPERT, ResultsStore, model_key, run_key
 
 SCOREBOARD_HEADER = (
-    "| the paper's claim (§, figure) | the paper's text on A and B | ours: A − B (95% interval) "
-    "| seeds | budget (share of the `paper` profile's) | verdict |\n|---|---|---|---|---|---|"
+    "| the paper's claim | the paper's text on A and B | ours: A − B (95% interval) "
+    "| verdict |\n|---|---|---|---|"
 )
 
 
@@ -37,14 +37,25 @@ def verdict_badge(verdict: str) -> str:
 
 
 def scoreboard_rows(config: ExperimentConfig, store: ResultsStore, seeds: Sequence[int]) -> str:
-    """Markdown rows of the scoreboard for one experiment: each claim of
-    ``config.claims``, tested on the store's runs of ``seeds`` (:func:`check_claims`), or
-    how many of its runs are still missing."""
+    """Markdown rows of the scoreboard for one experiment: a first row naming it (its
+    section and figure), its seeds and its agents' budget as a share of the ``paper``
+    profile's, then each claim of ``config.claims``, tested on the store's runs of
+    ``seeds`` (:func:`check_claims`), or how many of its runs are still missing."""
 
     paper_config = make_config(config.experiment, "paper")
     tested = {c["claim"]: c for c in check_claims(config, load_curves(config, store, seeds))}
     _, paper = paper_reference(config)
-    rows = []
+    shares = sorted(
+        {config.agent_steps_of(c.a) / paper_config.agent_steps_of(c.a) for c in config.claims}
+    )
+    source = (
+        "the paper's own" if paper_config.paper_gives_budget else "our guess: the paper gives none"
+    )
+    budget = " or ".join(f"{s:.1%}" for s in shares)
+    rows = [
+        f"| **§{config.section} {config.title}** ({config.paper_figure}): {len(seeds)} seeds; "
+        f"agents' budget {budget} of the `paper` profile's ({source}) | | | |"
+    ]
     for claim in config.claims:
         c = tested.get(claim.text)
         if c is None:
@@ -57,12 +68,7 @@ def scoreboard_rows(config: ExperimentConfig, store: ResultsStore, seeds: Sequen
             f"{x}: {paper[name].says if name in paper else '—'}"
             for x, name in (("A", claim.a), ("B", claim.b))
         )
-        share = config.agent_steps_of(claim.a) / paper_config.agent_steps_of(claim.a)
-        of_guess = "" if paper_config.paper_gives_budget else " of our guess"
-        rows.append(
-            f"| {claim.text} (§{config.section}, {config.paper_figure}) | {says} | {ours} | "
-            f"{len(seeds)} | {share:.1%}{of_guess} | {verdict} |"
-        )
+        rows.append(f"| {claim.text} | {says} | {ours} | {verdict} |")
     return "\n".join(rows)
 
 
