@@ -526,7 +526,9 @@ def sb3_pipeline(experiment: str) -> tuple[float, float, int, dict, str]:
         start = time.perf_counter()
         for _ in range(n):
             venv.step(rng.integers(0, space.n, venv.num_envs))
-        return pipeline, time.perf_counter() - start, n, parts, "emulator"
+        alone = time.perf_counter() - start
+        venv.close()
+        return pipeline, alone, n, parts, "emulator"
     agent = make_agent(venv, config.agent_settings, 0)  # DQN: its updates alone
     agent.set_logger(Logger(None, []))
     obs = venv.reset()
@@ -539,7 +541,9 @@ def sb3_pipeline(experiment: str) -> tuple[float, float, int, dict, str]:
     start = time.perf_counter()
     for _ in range(n):
         agent.train(gradient_steps=agent.gradient_steps, batch_size=agent.batch_size)
-    return pipeline, time.perf_counter() - start, n, parts, "learner"
+    alone = time.perf_counter() - start
+    venv.close()
+    return pipeline, alone, n, parts, "learner"
 
 
 def sb3_pipeline_rows(experiments: list[str], rates: dict) -> tuple[list[str], list[str]]:
