@@ -374,6 +374,21 @@ class Timers:
         setattr(owner, attr, timed)
         return original
 
+    def run(self, wraps: list[tuple], fn) -> float:
+        """``fn()`` with each ``(owner, attr, bucket, inclusive)`` of ``wraps`` timed
+        (every one restored afterwards); returns its wall time, and what no bucket holds
+        goes to :attr:`seconds` as "the rest"."""
+        saved = [(o, a, self.wrap(o, a, b, inclusive)) for o, a, b, inclusive in wraps]
+        try:
+            start = time.perf_counter()
+            fn()
+            total = time.perf_counter() - start
+        finally:
+            for owner, attr, original in saved:
+                setattr(owner, attr, original)
+        self.seconds["the rest"] = total - sum(self.seconds.values())
+        return total
+
 
 def pipeline_runs(experiment: str) -> list:
     """Seed 0 of every variant the batched learner trains."""
@@ -398,30 +413,19 @@ def pipeline_over_learner(experiment: str, steps: int) -> tuple[float, float, in
     store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
     runs = pipeline_runs(experiment)
     timers = Timers()
-    saved = [
-        (gym.wrappers.TimeLimit, "step", timers.wrap(gym.wrappers.TimeLimit, "step", "env step")),
-        *(
-            (batched.AgentRewards, m, timers.wrap(batched.AgentRewards, m, "reward model"))
-            for m in ("step", "settle")
-        ),
-        (batched, "evaluate_agents", timers.wrap(batched, "evaluate_agents", "evaluation", True)),
-        (
-            batched.BatchedDDPG,
-            "train_step",
-            timers.wrap(batched.BatchedDDPG, "train_step", "update"),
-        ),
-        (batched.BatchedDDPG, "explore", timers.wrap(batched.BatchedDDPG, "explore", "actions")),
-        (batched.ReplayBuffers, "add", timers.wrap(batched.ReplayBuffers, "add", "replay add")),
+    wraps = [
+        (gym.wrappers.TimeLimit, "step", "env step", False),
+        (batched.AgentRewards, "step", "reward model", False),
+        (batched.AgentRewards, "settle", "reward model", False),
+        (batched, "evaluate_agents", "evaluation", True),
+        (batched.BatchedDDPG, "train_step", "update", False),
+        (batched.BatchedDDPG, "explore", "actions", False),
+        (batched.ReplayBuffers, "add", "replay add", False),
     ]
-    try:
-        start = time.perf_counter()
-        ex.train_ddpg_agents(config, store, runs, steps, progress=False)
-        pipeline = time.perf_counter() - start
-    finally:
-        for owner, attr, original in saved:
-            setattr(owner, attr, original)
+    pipeline = timers.run(
+        wraps, lambda: ex.train_ddpg_agents(config, store, runs, steps, progress=False)
+    )
     parts = dict(timers.seconds)
-    parts["the rest"] = pipeline - sum(parts.values())
     env = ex.make_env(config)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     env.close()
@@ -502,20 +506,15 @@ def sb3_pipeline(experiment: str) -> tuple[float, float, int, dict, str]:
         (training, "policy_measure", "evaluation", True),
         (agent_class, "train", "update", False),
     ]
-    saved = [(o, a, timers.wrap(o, a, b, inclusive)) for o, a, b, inclusive in wraps]
     with tempfile.TemporaryDirectory() as tmp:
         store = ex.store_for(config, "default", Path(tmp))
         for name in (EXPERT, *(model_key(m.name) for m in config.state_models)):
             shutil.copytree(source.path(name), store.path(name))
-        try:
-            start = time.perf_counter()
-            ex.train_variant(config, store, config.variant(variant_name), 0, progress=False)
-            pipeline = time.perf_counter() - start
-        finally:
-            for owner, attr, original in saved:
-                setattr(owner, attr, original)
+        variant = config.variant(variant_name)
+        pipeline = timers.run(
+            wraps, lambda: ex.train_variant(config, store, variant, 0, progress=False)
+        )
     parts = dict(timers.seconds)
-    parts["the rest"] = pipeline - sum(parts.values())
     venv = sb3_vec.DummyVecEnv([lambda: ex.make_env(config)] * config.n_envs)
     venv.seed(0)
     venv.reset()

@@ -100,9 +100,9 @@ display(Markdown(page.opening("paper")))
 # 10. **The `paper` profile** keeps §6.4's replay memory of 2M transitions. SB3's
 #     buffer would store both observations of each (2 × 25.6 kB, about 100 GB); ours
 #     (`rse.replay.FrameReplayBuffer`, every DQN on stacked frames) keeps each 80×80
-#     frame once, about 13 GiB at 2M, and samples exactly what SB3's buffer samples
-#     (tested, and a DQN trains to bitwise the same network with either): a `paper` task
-#     needs about 14 GiB (the reproducibility page's cost table).
+#     frame once and samples exactly what SB3's buffer samples (tested, and a DQN trains
+#     to bitwise the same network with either); the memory a `paper` task needs is in
+#     the reproducibility page's cost table.
 
 # %% [markdown]
 # **Scale of this profile**: every field where it departs from the `paper` profile.

@@ -193,7 +193,7 @@ class Page:
         (:func:`rse.book.agent_core_hours`), as a sentence; empty where not measured."""
         costs = []
         for p in dict.fromkeys(("default", profile)):
-            rate, hours = book.agent_core_hours(self.config.experiment, p, self.store.root)
+            _, hours = book.agent_core_hours(self.config.experiment, p, self.store.root)
             if hours is not None:
                 costs.append(f"about {hours:,.1f} core-hours at `{p}`")
         if not costs:
