@@ -21,12 +21,14 @@ here, and only when the backend is used.
 from __future__ import annotations
 
 import os
+import select
 import shutil
 import socket
 import subprocess
 import sys
 import tempfile
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -93,15 +95,38 @@ def connect(address: str | None) -> bool:
         where = address or "a local cluster"
         raise RseInputError(f"cannot start or join Ray at {where}: {e}") from None
     if address is None:  # a cluster of our own: it must not outlive a killed driver
-        global _WATCHDOG
-        _WATCHDOG = subprocess.Popen(
-            [sys.executable, "-m", "rse.watchdog", str(os.getpid())],
-            start_new_session=True,  # a kill of the driver's group leaves it to clean up
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
+        _start_watchdog()
     return True
+
+
+def _start_watchdog(wait_s: float = 60.0) -> None:
+    """Start :mod:`rse.watchdog` over this process and wait (up to ``wait_s``) until it
+    has noted the cluster's processes."""
+    global _WATCHDOG
+    from rse import watchdog
+
+    _WATCHDOG = subprocess.Popen(
+        [
+            sys.executable,
+            watchdog.__file__,
+            str(os.getpid()),
+            str(watchdog.start_time(os.getpid())),
+        ],
+        start_new_session=True,  # a kill of the driver's group leaves it to clean up
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    ready, _, _ = select.select([_WATCHDOG.stdout], [], [], wait_s)
+    said = _WATCHDOG.stdout.readline().strip() if ready else ""
+    _WATCHDOG.stdout.close()
+    if said != watchdog.READY:
+        warnings.warn(
+            f"the Ray cluster's watchdog did not start within {wait_s:.0f} s: a kill -9 of"
+            " this driver may leave the cluster's processes running",
+            stacklevel=3,
+        )
 
 
 #: the :mod:`rse.watchdog` of the local cluster :func:`connect` started, if any

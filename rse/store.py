@@ -50,6 +50,7 @@ from pathlib import Path
 from typing import Any
 
 from rse.errors import RseInputError
+from rse.watchdog import start_time
 
 RESULT_FILE = "result.json"
 
@@ -262,23 +263,10 @@ def write_json(path: Path, obj: Any) -> None:
     write_atomically(path, (json.dumps(obj, indent=1, sort_keys=True) + "\n").encode())
 
 
-def _start_time(pid: int) -> str | None:
-    """When process ``pid`` started (clock ticks since boot, ``/proc/<pid>/stat``'s field
-    22), or ``None`` where it is not running: no such process, a zombie (dead, not yet
-    reaped: a killed process whose new parent, PID 1 of a container say, never waits
-    for it), or no ``/proc``."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return None
-    fields = stat.rsplit(")", 1)[1].split()
-    return None if fields[0] in ("Z", "X") else fields[19]
-
-
 def _writer_tag() -> str:
     """``<pid>.<start time>.<random>``: the suffix of a temporary folder, unique to this
     writer and this call (two writers of one name in one process do not collide)."""
-    start = _start_time(os.getpid()) or "0"
+    start = start_time(os.getpid()) or "0"
     return f"{os.getpid()}.{start}.{secrets.token_hex(4)}"
 
 
@@ -296,11 +284,11 @@ def writer_alive(tag: str) -> bool:
     except PermissionError:
         pass
     if len(parts) >= 2 and parts[1] != "0":
-        started = _start_time(pid)
+        started = start_time(pid)
         if started is None:  # gone or a zombie; alive as far as we know without /proc
             return not Path(f"/proc/{pid}").exists()
         return started == parts[1]
-    return _start_time(pid) is not None or not Path(f"/proc/{pid}").exists()
+    return start_time(pid) is not None or not Path(f"/proc/{pid}").exists()
 
 
 def _pid_alive(tmp: Path) -> bool:

@@ -4,6 +4,7 @@ taken as finished, bad input gets one ``error:`` line and exit 2."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -21,7 +22,8 @@ from rse.demos import Demos
 from rse.errors import RseInputError
 from rse.models import fit_state_model
 from rse.rewards import EstimatedReward, EstimatedRewardWrapper
-from rse.store import LOCK_FILE, ResultsStore, _start_time
+from rse.store import LOCK_FILE, ResultsStore
+from rse.watchdog import start_time
 from tests.test_cli import _one_error_line, run_cli
 
 # -- workers of a --jobs 2 run: stopped with their parent ------------------------------
@@ -586,17 +588,70 @@ def test_a_zombie_is_not_alive():
 
     child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     try:
-        started = _start_time(child.pid)
+        started = start_time(child.pid)
         assert started is not None and writer_alive(f"{child.pid}.{started}.0")
         os.kill(child.pid, signal.SIGKILL)
         deadline = time.time() + 10
         while time.time() < deadline and "Z" not in Path(f"/proc/{child.pid}/stat").read_text():
             time.sleep(0.05)
-        assert _start_time(child.pid) is None
+        assert start_time(child.pid) is None
         assert not writer_alive(f"{child.pid}.{started}.0")
     finally:
         child.kill()
         child.wait()
+
+
+WATCHED_TREE = """
+import subprocess, sys, time
+grandchild = "import time; time.sleep(60)"
+child = (
+    "import subprocess, sys, time; time.sleep(1);"
+    f"g = subprocess.Popen([sys.executable, '-c', {grandchild!r}]);"
+    "print('grandchild', g.pid, flush=True); time.sleep(60)"
+)
+c = subprocess.Popen([sys.executable, "-c", child])
+print("child", c.pid, flush=True)
+time.sleep(3)
+"""
+
+
+@pytest.mark.skipif(not hasattr(os, "pidfd_open"), reason="learns of a death by a pidfd")
+def test_the_watchdog_kills_what_was_born_after_its_last_look():
+    """A process started between the watchdog's looks (as a raylet on a loaded machine
+    starts its idle workers seconds late) dies with the rest: the watchdog learns of the
+    death at once, not at its next look, and stops and searches the noted processes'
+    trees before it kills."""
+    from rse.watchdog import watch
+
+    parent = subprocess.Popen(
+        [sys.executable, "-c", WATCHED_TREE], stdout=subprocess.PIPE, text=True
+    )
+    pids: dict[str, int] = {}
+    try:
+        name, pid = parent.stdout.readline().split()
+        pids[name] = int(pid)
+        killed: list[int] = []
+        looked = threading.Event()
+        watcher = threading.Thread(
+            target=lambda: killed.extend(watch(parent.pid, every=60, on_ready=looked.set))
+        )
+        watcher.start()
+        assert looked.wait(10)
+        name, pid = parent.stdout.readline().split()  # born after the watchdog's first look
+        pids[name] = int(pid)
+        watcher.join(30)
+        assert not watcher.is_alive(), "the watchdog waited for its next look"
+        assert sorted(killed) == sorted(pids.values())
+        deadline = time.time() + 10
+        while time.time() < deadline and any(start_time(p) for p in pids.values()):
+            time.sleep(0.1)
+        assert not any(start_time(p) for p in pids.values())
+    finally:
+        for p in pids.values():
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(p, signal.SIGKILL)
+        parent.kill()
+        parent.wait()
 
 
 @pytest.mark.xdist_group("ray")
@@ -623,7 +678,7 @@ def test_kill_9_of_a_ray_driver_takes_its_local_cluster_with_it(tmp_path):
         alive = ray_processes
         while time.time() < deadline and alive:
             time.sleep(0.5)
-            alive = {p: t for p, t in ray_processes.items() if _start_time(p) == t}
+            alive = {p: t for p, t in ray_processes.items() if start_time(p) == t}
         assert alive == {}, "Ray processes outlived their driver"
     finally:
         if proc.poll() is None:
