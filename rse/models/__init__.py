@@ -175,6 +175,7 @@ def fit_state_model(
             "are the states' values in a sane range?"
         )
     model.hyper["losses"] = losses
+    model.hyper["optimizer"] = "Adam, fused"  # earlier fits: Adam, foreach (rounds differently)
     model.hyper["seed"] = seed
     model.hyper["demos"] = demos.source
     return model
