@@ -73,10 +73,10 @@ display(Markdown(page.opening("paper")))
 #    roboschool, whose pybullet port no longer imports. Position control (gain 1) puts
 #    each joint at θ + 0.05·a within one 0.01 s physics step. The elbow stops at
 #    ±3.0 rad (the model's limit; the paper writes [-π, π]).
-# 6. **DDPG details the paper leaves open** take stable-baselines3's defaults (the
-#    config table's `ddpg` row): the learning rate of actor and critic, τ, γ, the batch,
-#    and `learning_starts`, the first steps, which act uniformly at random; SB3's OU
-#    process has dt = 0.01.
+# 6. **DDPG details the paper leaves open** (the config table's `ddpg` row): the
+#    learning rate of actor and critic, τ and γ are stable-baselines3's defaults; the
+#    batch (64) and `learning_starts` (1,000 first steps, which act uniformly at random)
+#    are ours, not SB3's (256 and 100); SB3's OU process has dt = 0.01.
 # 7. **GM training.** Inputs are standardized with the demonstrations' statistics
 #    (saved with the model); the loss is the squared error in the environment's units
 #    (eq. 2), and the reward's norm is taken in those units too. Adam, learning rate 1e-3.

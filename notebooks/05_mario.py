@@ -138,13 +138,15 @@ display(Markdown(page.opening("paper")))
 #     On 20 windows the emulation gives native autocast's outputs to within bfloat16
 #     roundings, far closer than float32 (`benchmarks/bfloat16_emulation.py`, its table
 #     on the reproducibility page).
-# 13. **Two claims.** §4.4 says the 3D-CNN (28) "learns relatively faster as compared to
-#     the curiosity-based agent" (tested on the first third of training, the `early`
-#     window) and that the naïve reward (27) "converged to a solution of remaining
-#     fixed at the initial state". It does not compare their final distances, so neither
-#     does this page (an earlier version of this book also tested 3D-CNN above curiosity
-#     on final scores; §2's "advantage over it in terms of the learned behaviors" names
-#     no measure).
+# 13. **The claims as §4.4 words them.** The 3D-CNN (28) "learns relatively faster as
+#     compared to the curiosity-based agent" is tested on the first third of training
+#     (the `early` window). The naïve reward (27) "converged to a solution of remaining
+#     fixed at the initial state" is tested on the naïve agents' own positions: the
+#     share of each seed's late training episodes that never pass x = `stuck_below`
+#     (an earlier version of this book tested "3D-CNN above naïve" instead, which is
+#     not the paper's sentence). The paper compares no final distances, so neither does
+#     this page. The margin of "not reproduced" is Mario's own, smaller than the other
+#     pages' (the findings' **Margin** line gives it in px, with its reason).
 
 # %% [markdown]
 # **Scale of this profile**: every field where it departs from the `paper` profile.

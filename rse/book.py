@@ -12,7 +12,7 @@ from pathlib import Path
 
 from rse import pipeline as ex
 from rse.configs import CONFIGS, make_config
-from rse.report.claims import VERDICTS, check_claims, load_curves
+from rse.report.claims import UNTESTED, VERDICTS, claims_on_store
 from rse.report.tables import SCOREBOARD_HEADER, scoreboard_rows, verdict_badge
 from rse.store import PROVENANCE_FILE, REPO_ROOT
 
@@ -37,17 +37,22 @@ def scoreboard_tally(results: Path, profile: str = "default") -> str:
     """The scoreboard's verdicts counted (:func:`tally`), what the book says first."""
     verdicts: list[str] = []
     for config, store in _experiments(results, profile):
-        curves = load_curves(config, store, range(config.book_seeds))
-        tested = {c["claim"]: c["verdict"] for c in check_claims(config, curves)}
-        verdicts += [tested.get(claim.text, "pending") for claim in config.claims]
+        tested = {
+            c["claim"]: c["verdict"]
+            for c in claims_on_store(config, store, range(config.book_seeds))
+        }
+        verdicts += [
+            UNTESTED if claim.test == "untested" else tested.get(claim.text, "pending")
+            for claim in config.claims
+        ]
     return tally(verdicts) + "\n"
 
 
 def tally(verdicts: list[str]) -> str:
     """One line: how many claims got each verdict (``"pending"``: not all runs in),
     each level with its badge, the levels in the rule's order."""
-    counts = {v: verdicts.count(v) for v in (*VERDICTS, "pending") if v in verdicts}
-    parts = [f"{verdict_badge(v) if v in VERDICTS else v} **{n}**" for v, n in counts.items()]
+    counts = {v: verdicts.count(v) for v in (*VERDICTS, UNTESTED, "pending") if v in verdicts}
+    parts = [f"{verdict_badge(v) if v != 'pending' else v} **{n}**" for v, n in counts.items()]
     return f"**{len(verdicts)} claims:** " + " · ".join(parts)
 
 

@@ -228,7 +228,7 @@ class Page:
         from rse.store import REWARD_CHECK
 
         check = self.store.result(REWARD_CHECK) if self.store.is_done(REWARD_CHECK) else None
-        claims = report.check_claims(self.config, self.curves())
+        claims = report.claims_on_store(self.config, self.store, self.seeds, self.curves())
         return report.findings(self.config, self.store, self.seeds, claims, check)
 
     def episode_table(self) -> str:

@@ -10,9 +10,10 @@ cluster. Every second it notes the descendants of ``PID`` (pid and start time, s
 reused pid is never taken for one); it learns of the driver's death at once (a pidfd,
 where the kernel has them). Then it stops (SIGSTOP) the processes it noted that still
 run and every descendant of theirs, those born since its last look included, until no
-new one appears; kills them all (SIGKILL); removes the Ray workers' scratch folders left
-behind (:func:`rse.cluster.remove_stale_scratch`) and exits. A driver that ends normally
-stops its watchdog first (:func:`rse.cluster.shutdown`).
+new one appears; kills them all (SIGKILL); removes the Ray workers' scratch folders
+left behind (:func:`rse.cluster.remove_stale_scratch`, in a process of its own) and
+exits. A driver that ends normally stops its watchdog first
+(:func:`rse.cluster.shutdown`).
 
 This module imports only the standard library (it is run as a script, so that it starts
 in milliseconds rather than after the package's imports); :mod:`rse.store` takes its
@@ -24,6 +25,7 @@ from __future__ import annotations
 import os
 import select
 import signal
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -144,12 +146,13 @@ def _say_ready() -> None:
 
 def main(argv: list[str]) -> int:
     watch(int(argv[0]), argv[1] if len(argv) > 1 else None, on_ready=_say_ready)
-    # run as a script: the package is imported from the folder above this one
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from rse.cluster import remove_stale_scratch
-
     time.sleep(EVERY_S)  # the killed workers' pids are gone before their folders go
-    remove_stale_scratch()
+    # in a process of its own, so that this script imports nothing of the package
+    subprocess.run(
+        [sys.executable, "-c", "from rse.cluster import remove_stale_scratch as r; r()"],
+        cwd=Path(__file__).resolve().parents[1],
+        check=False,
+    )
     return 0
 
 

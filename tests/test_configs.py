@@ -68,7 +68,7 @@ def test_claims_and_scales_are_values():
         config = make_config(cls.experiment, "smoke")
         names = {v.name for v in cls.variants}
         for c in cls.claims:
-            assert isinstance(c, Claim) and {c.a, c.b} <= names
+            assert isinstance(c, Claim) and {c.a, c.b} - {None} <= names
         for v in cls.variants:
             if v.model is not None:
                 assert config.reward_scale(v) > 0
@@ -91,7 +91,7 @@ def test_each_reward_has_a_budget_and_only_mario_gives_its_claims_more(experimen
         if experiment != "mario":
             assert set(budgets.values()) == {config.agent_steps_total}, profile
     mario = make_config("mario", "default")
-    claimed = {x for c in mario.claims for x in (c.a, c.b)}
+    claimed = mario.compared
     assert claimed == {"cnn3d", "cnn3d_naive", "curiosity"}
     budgets = mario.budgets
     assert {budgets[v] for v in claimed} == {mario.claim_agent_steps} == {300_000}

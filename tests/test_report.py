@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -226,10 +228,12 @@ def test_findings_flag_a_claim_on_a_reward_that_failed_its_check(tmp_path):
         "claim": "LSTM (s') (20) is above dense (18)",
         "a": "lstm_selected",
         "b": "dense",
+        "test": "above",
         "window": "final",
         "difference": 0.1,
         "interval": 0.05,
         "verdict": "reproduced",
+        "reason": None,
     }
     check = {"rewards": {"lstm_selected": {"expert_first": False}, "lstm": {"expert_first": True}}}
     text = findings(config, store, range(3), [claim], check)
@@ -261,8 +265,9 @@ def test_scoreboard_rows_test_each_claim_or_count_its_missing_runs(tmp_path):
         curve = {"episode": [0, 1, 2, 3, 4], "score": [0.0, 0.5, 0.9, 0.9, 0.9 + 0.01 * seed]}
         _write_run(path, curve)
     _, *rows = scoreboard_rows(config, store, range(3)).splitlines()
+    assert rows[2].startswith("| “The LSTM based prediction method learns to reach")
     assert (
-        "| LSTM (s') (20) is above dense (18) | A: the best overall · "
+        "(§4.2) *Tested as*: LSTM (s') (20) is above dense (18) | A: the best overall · "
         "B: slower than LSTM |" in rows[2]
     )
     assert "✓ reproduced</span> |" in rows[2] and "final" in rows[2]
@@ -591,7 +596,10 @@ def test_tables_of_a_store_with_missing_runs_say_what_is_pending(tmp_path):
     assert claims_table([]).startswith("*No claim has all its runs")
     text = findings(config, store, range(5), [], None)
     assert "- 3D-CNN (28) learns faster than curiosity (26): pending (2 of 10 runs done)." in text
-    assert "naïve (27), which stays at the start: pending (0 of 10 runs done)." in text
+    stays = "naïve (27) stays at the start: most late episodes never pass x = 100"
+    assert f"{stays}: pending (0 of 5 runs done)." in text
+    untested = "- The distance reward (24) does not reach large distances: **not tested**"
+    assert f"{untested}: the paper's runs" in text
 
 
 def test_the_tally_counts_each_verdict_with_its_badge():
@@ -679,3 +687,94 @@ def test_a_pages_cost_and_the_books_are_the_cost_tables():
 
     total = sum(agent_core_hours(n, "default", Path("/nonexistent"))[1] or 0 for n in CONFIGS)
     assert f"about {total:,.0f} core-hours" in book_cost_sentence(Path("/nonexistent"))
+
+
+PAPER_TEXT = Path(__file__).resolve().parents[2] / "shared" / "paper"
+
+
+def _squash(text: str) -> str:
+    return " ".join(text.split())
+
+
+@pytest.mark.skipif(not PAPER_TEXT.is_dir(), reason="the paper's text is not beside the checkout")
+def test_every_claim_quotes_the_paper_verbatim():
+    """Each claim's `quote` is a sentence of the paper as printed (whitespace aside), in
+    the section its `source` names; the three §4.1.2 sentences the audit found untested
+    (LSTM best, every estimated reward above sparse) and §4.1.1's faster convergence have
+    their rows."""
+    from rse.configs import CONFIGS
+
+    paper = _squash(" ".join(p.read_text() for p in PAPER_TEXT.glob("*.txt")))
+    for experiment in CONFIGS:
+        config = make_config(experiment, "default")
+        for c in config.claims:
+            assert _squash(c.quote) in paper, (experiment, c.text)
+            assert c.source == f"§{config.section}", (experiment, c.text)
+    rows = {(c.a, c.b, c.window) for c in make_config("reacher_random", "default").claims}
+    assert {("lstm", "ns", "final")} | {
+        (x, "sparse", "final") for x in ("gm", "ns", "lstm", "fm")
+    } <= rows
+    rows = {(c.a, c.b, c.window) for c in make_config("reacher_fixed", "default").claims}
+    assert {("gm_env", "dense", "early"), ("gm_env", "sparse", "early")} <= rows
+
+
+def test_a_claim_validates_itself():
+    from rse.configs import Claim
+
+    with pytest.raises(ValueError, match="quote the paper"):
+        Claim("A above B", "a", "b", "above", "final")
+    with pytest.raises(ValueError, match="says why"):
+        Claim("A above B", "a", "b", "untested", "final", quote="q", source="§1")
+    with pytest.raises(ValueError, match="B is None"):
+        Claim("A stays", "a", "b", "stays", "late", quote="q", source="§1")
+
+
+def test_a_claim_on_agents_that_learned_nothing_is_not_testable():
+    """The rule: "above" needs A or B above a random policy (normalized 0); "near" needs
+    its reference at the learned level. Below them the verdict is "not testable", with
+    the reason; above them the usual verdict."""
+    config = make_config("reacher_random", "smoke")
+    by = lambda claims: {(c["a"], c["b"], c["window"]): c for c in claims}  # noqa: E731
+    # both at a random policy's level: GM above sparse is not testable, whatever the gap
+    curves = _curves(
+        {"gm": -0.05, "sparse": -0.2, "lstm": 0.9, "dense": 0.95, "ns": 0.5, "fm": 0.2}
+    )
+    got = by(check_claims(config, curves))
+    gm = got[("gm", "sparse", "final")]
+    assert gm["verdict"] == "not testable" and "neither A nor B" in gm["reason"]
+    assert gm["difference"] > 0.1  # the gap alone would have said "reproduced"
+    assert got[("lstm", "sparse", "final")]["verdict"] == "reproduced"  # A learned
+    assert got[("lstm", "dense", "final")]["verdict"] == "reproduced"  # dense at its level
+    assert got[("lstm", "sparse", "final")]["reason"] is None
+    # the reference of a "near" claim below its learned level (0.7): not testable
+    low = _curves({"lstm": 0.3, "dense": 0.35, "sparse": 0.0, "gm": 0.0, "ns": 0.3, "fm": 0.1})
+    near = by(check_claims(config, low))[("lstm", "dense", "final")]
+    assert near["verdict"] == "not testable" and "learned level 0.7" in near["reason"]
+    assert "not testable" in VERDICTS
+
+
+def test_a_stays_claim_reads_the_agents_own_late_episodes(tmp_path):
+    """Mario's naïve 3D-CNN "converged to a solution of remaining fixed at the initial
+    state": reproduced where most of each seed's late training episodes never pass
+    `stuck_below`, contradicted where most do; episodes of the first two thirds do not
+    count."""
+    from rse.report.claims import late_stuck_shares
+    from rse.store import ResultsStore
+
+    config = make_config("mario", "smoke")
+    steps = config.agent_steps_of("cnn3d_naive")
+    verdicts = {}
+    for name, late_x in (("stuck", 60), ("moving", 400)):
+        store = ResultsStore(tmp_path / name, "mario", "smoke", config.hash())
+        for seed in range(4):
+            path = store.path(f"cnn3d_naive/seed-{seed}")
+            path.mkdir(parents=True)
+            # early episodes go far, late ones (past 2/3 of the budget) stay at late_x
+            t = [steps * f for f in (0.1, 0.3, 0.5, 0.7, 0.8, 0.9, 1.0)]
+            x = [900, 800, 700, late_x, late_x, late_x + seed, 900 if seed == 0 else late_x]
+            run = {"episode_timesteps": t, "episode_values": x, "episode_lengths": [50] * 7}
+            _write_run(path, {**run, "score": [0.0] * 7})
+        shares = late_stuck_shares(config, store, range(4))
+        (c,) = [c for c in check_claims(config, {}, shares) if c["test"] == "stays"]
+        verdicts[name] = c["verdict"]
+    assert verdicts == {"stuck": "reproduced", "moving": "contradicted"}

@@ -77,20 +77,39 @@ class StateModelSpec:
 
 @dataclass(frozen=True)
 class Claim:
-    """A finding of the paper, tested on the normalized scores of two variants.
+    """A statement of the paper about a result, quoted, and how the store tests it.
 
     Attributes:
-        text: the claim in a few words. a, b: the variants compared (A − B).
-        test: "above" (A's interval lies above B's), "near" (A within ``NEAR`` of B) or
-            "at least" (A above B − ``NEAR``); see ``rse.pipeline.check_claims``.
-        window: "final" (the last evaluations) or "early" (the first third).
+        text: our test of it in a few words (A and B by their labels).
+        a, b: the variants compared (A − B); ``b`` is ``None`` for "stays".
+        test: "above" (A's interval lies above B's), "near" (A within the experiment's
+            ``near_margin`` of B), "at least" (A above B − ``near_margin``), "stays" (most
+            of A's late training episodes never leave the start: ``stuck_below``), or
+            "untested" (the store cannot test it: ``why`` says why); see
+            :func:`rse.report.verdict`.
+        window: "final" (the last evaluations), "early" (the first third) or "late" (the
+            last third of the training episodes, for "stays").
+        quote: the paper's sentence, verbatim (a test checks it against the paper's text).
+        source: where the paper says it ("§4.1.1").
+        why: for "untested", why the store cannot test it.
     """
 
     text: str
     a: str
-    b: str
-    test: Literal["above", "near", "at least"]
-    window: Literal["final", "early"]
+    b: str | None
+    test: Literal["above", "near", "at least", "stays", "untested"]
+    window: Literal["final", "early", "late"]
+    quote: str = ""
+    source: str = ""
+    why: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.quote or not self.source:
+            raise ValueError(f"claim {self.text!r}: quote the paper's sentence and its section")
+        if (self.test == "untested") != bool(self.why):
+            raise ValueError(f"claim {self.text!r}: an untested claim, and only it, says why")
+        if (self.b is None) != (self.test in ("stays", "untested")):
+            raise ValueError(f"claim {self.text!r}: B is None for stays and untested only")
 
 
 def param(default: Any, source: str, affects_runs: bool = True) -> Any:
@@ -172,6 +191,12 @@ class ExperimentConfig:
     learned_on: ClassVar[str] = "score"
     #: what clearing ``learned_level`` means, as the findings say it
     learned_means: ClassVar[str] = "the task is learned at this budget"
+    #: two normalized scores within this of each other count as "near" in the claims
+    #: (:func:`rse.report.verdict`), in the experiment's own units, with the reason
+    near_margin: ClassVar[float] = 0.1
+    near_margin_means: ClassVar[str] = (
+        "a tenth of the expert's lead over a random policy (the scores' unit)"
+    )
     #: a hand-designed reward (an ablation variant) that is maximal at the goal only,
     #: trained at the baseline's budget, or ``None``: where the baseline misses
     #: ``learned_level``, it tells a budget too short from a baseline reward that does not
@@ -291,6 +316,11 @@ class ExperimentConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
+
+    @property
+    def compared(self) -> set[str]:
+        """The variants the claims test (those of "untested" claims left out)."""
+        return {x for c in self.claims if c.test != "untested" for x in (c.a, c.b) if x}
 
     def hash(self) -> str:
         """Hash of the fields that determine the runs (the store folder's suffix), and of

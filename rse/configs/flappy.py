@@ -62,8 +62,26 @@ class FlappyConfig(StepBudget, ExperimentConfig):
     )
     state_models = (StateModelSpec("lstm", "cnn_lstm"),)
     claims = (
-        Claim("LSTM (22) is above the dense reward (21)", "lstm", "dense", "above", "final"),
-        Claim("LSTM (22) is above behaviour cloning", "lstm", "bc", "above", "final"),
+        Claim(
+            "LSTM (22) is above the dense reward (21)",
+            "lstm",
+            "dense",
+            "above",
+            "final",
+            quote='Figure 6 shows the result of LSTM reward is better than normal "hand-crafted" '
+            "reward.",
+            source="§4.3",
+        ),
+        Claim(
+            "LSTM (22) is above behaviour cloning",
+            "lstm",
+            "bc",
+            "above",
+            "final",
+            quote="Also, LSTM has better convergence than BC result; the reason is the number "
+            "of demonstrations is not enough for behavior cloning method.",
+            source="§4.3",
+        ),
     )
 
     @property

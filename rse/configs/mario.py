@@ -85,6 +85,12 @@ class MarioConfig(StepBudget, ExperimentConfig):
     measure_reduce = "max"
     measure_label = "distance travelled (Mario's farthest x)"
     stuck_below = 100  # Mario starts at x = 40: an episode never past 100 stayed put
+    near_margin = 0.02
+    near_margin_means = (
+        "a fiftieth of the way from a random policy's farthest x to the flag, a few of the "
+        "game's 16-px blocks (a tenth would be wider than the paper's whole range for the "
+        "distance reward)"
+    )
     curve_x = "timesteps"
     curve_source = "training"
     variants = (
@@ -114,22 +120,44 @@ class MarioConfig(StepBudget, ExperimentConfig):
     state_models = (StateModelSpec("cnn3d", "cnn3d"),)
     claims = (
         Claim(
-            "3D-CNN (28) learns faster than curiosity (26)", "cnn3d", "curiosity", "above", "early"
+            "3D-CNN (28) learns faster than curiosity (26)",
+            "cnn3d",
+            "curiosity",
+            "above",
+            "early",
+            quote="As observed from the average curves of Figure 7, the proposed 3D-CNN method "
+            "learns relatively faster as compared to the curiosity-based agent (Pathak et al. "
+            "(2017)).",
+            source="§4.4",
         ),
         Claim(
-            "3D-CNN (28) is above 3D-CNN naïve (27), which stays at the start",
-            "cnn3d",
+            "3D-CNN naïve (27) stays at the start: most late episodes never pass x = 100",
             "cnn3d_naive",
-            "above",
+            None,
+            "stays",
+            "late",
+            quote="As expected the 3D-CNN (naïve) method converged to a solution of remaining "
+            "fixed at the initial state.",
+            source="§4.4",
+        ),
+        Claim(
+            "The distance reward (24) does not reach large distances",
+            "distance",
+            None,
+            "untested",
             "final",
+            quote="As observed, the agent was unable to reach large distances even while using "
+            '"hand-crafted" dense rewards and did not converge to the goal every time',
+            source="§4.4",
+            why="the paper's runs are 3M steps (its footnote 14: 600-700 px on average) and "
+            "ours 40k: the page's Baseline line gives ours, which say nothing of theirs",
         ),
     )
 
     def agent_steps_of(self, variant: str) -> int:
         """The claims' rewards (3D-CNN, naïve 3D-CNN, curiosity) train for
         ``claim_agent_steps``, the others (distance, score, zero) for ``agent_steps``."""
-        claimed = {x for c in self.claims for x in (c.a, c.b)}
-        return self.claim_agent_steps if variant in claimed else self.agent_steps
+        return self.claim_agent_steps if variant in self.compared else self.agent_steps
 
     @property
     def n_envs(self) -> int:  # type: ignore[override]

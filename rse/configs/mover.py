@@ -15,6 +15,12 @@ from rse.configs.base import (
     param,
 )
 
+_Q_MOVER = (
+    "The LSTM based prediction method learns to reach the target faster than the dense "
+    "reward, while LSTM (s') has the best overall performance by learning with human-guided "
+    "demonstration data."
+)
+
 
 @dataclass(frozen=True)
 class MoverConfig(DDPGExperimentConfig):
@@ -87,10 +93,32 @@ class MoverConfig(DDPGExperimentConfig):
     state_models = (StateModelSpec("lstm", "lstm"), StateModelSpec("lstm_selected", "lstm"))
     claims = (
         Claim(
-            "LSTM (19) reaches the target faster than dense (18)", "lstm", "dense", "above", "early"
+            "LSTM (19) reaches the target faster than dense (18)",
+            "lstm",
+            "dense",
+            "above",
+            "early",
+            quote=_Q_MOVER,
+            source="§4.2",
         ),
-        Claim("LSTM (s') (20) is above LSTM (19)", "lstm_selected", "lstm", "above", "final"),
-        Claim("LSTM (s') (20) is above dense (18)", "lstm_selected", "dense", "above", "final"),
+        Claim(
+            "LSTM (s') (20) is above LSTM (19)",
+            "lstm_selected",
+            "lstm",
+            "above",
+            "final",
+            quote=_Q_MOVER,
+            source="§4.2",
+        ),
+        Claim(
+            "LSTM (s') (20) is above dense (18)",
+            "lstm_selected",
+            "dense",
+            "above",
+            "final",
+            quote=_Q_MOVER,
+            source="§4.2",
+        ),
     )
 
     def scripted_expert(self, seed: int) -> Any:

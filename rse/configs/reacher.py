@@ -15,6 +15,20 @@ from rse.configs.base import (
     param,
 )
 
+_Q_NEAR_DENSE = (
+    'The proposed method, especially "GM with r_t^{env} ", manages to achieve a score nearing '
+    "that of the dense reward, with the performance being much better as compared to the "
+    "sparse reward setting."
+)
+_Q_FASTER = (
+    "Moreover, the learning curves based on the rewards estimated with the generative model "
+    "show a faster convergence rate."
+)
+_Q_BEST = (
+    "The LSTM based prediction method gives the best results, reaching close to the "
+    "performance obtained with dense hand engineered reward function."
+)
+
 
 @dataclass(frozen=True)
 class ReacherConfig(DDPGExperimentConfig):
@@ -112,6 +126,8 @@ class ReacherFixedConfig(ReacherConfig):
             "dense",
             "near",
             "final",
+            quote=_Q_NEAR_DENSE,
+            source="§4.1.1",
         ),
         Claim(
             "GM with $r^{env}$ (9) is far above the sparse reward (7)",
@@ -119,14 +135,26 @@ class ReacherFixedConfig(ReacherConfig):
             "sparse",
             "above",
             "final",
+            quote=_Q_NEAR_DENSE,
+            source="§4.1.1",
         ),
-        Claim("GM on τ^2k (9) is above GM on τ^1k (10)", "gm_env", "gm_1k", "above", "final"),
         Claim(
-            "GM with $r^{env}$ (9) is above GM [state, action] (11)",
+            "GM with $r^{env}$ (9) converges faster than the dense reward (6): above it early",
             "gm_env",
-            "gm_action",
+            "dense",
             "above",
-            "final",
+            "early",
+            quote=_Q_FASTER,
+            source="§4.1.1",
+        ),
+        Claim(
+            "GM with $r^{env}$ (9) converges faster than the sparse reward (7): above it early",
+            "gm_env",
+            "sparse",
+            "above",
+            "early",
+            quote=_Q_FASTER,
+            source="§4.1.1",
         ),
         Claim(
             "GM with $r^{env}$ (9) learns faster than GM without it (8)",
@@ -134,6 +162,31 @@ class ReacherFixedConfig(ReacherConfig):
             "gm",
             "above",
             "early",
+            quote="However, the result without environment specific reward, i.e. with the "
+            "additional action regularization term, takes a longer time to converge.",
+            source="§4.1.1",
+        ),
+        Claim(
+            "GM on τ^2k (9) is above GM on τ^1k (10)",
+            "gm_env",
+            "gm_1k",
+            "above",
+            "final",
+            quote="The GM reward based on τ^{1k} underperforms as compared with GM reward "
+            "based on τ^{2k} because of the lack of demonstration data.",
+            source="§4.1.1",
+        ),
+        Claim(
+            "GM on τ^2k has the better reward map (Fig. 3)",
+            "gm_env",
+            None,
+            "untested",
+            "final",
+            quote="GM estimated reward using τ^{2k} has better reward map as compared to GM "
+            "estimated reward using τ^{1k} .",
+            source="§4.1.1",
+            why="the page draws both maps (Fig. 3) but the paper gives no measure of a "
+            "map's quality to test",
         ),
         Claim(
             "Behaviour cloning achieves good performance (read: at least near dense (6))",
@@ -141,6 +194,20 @@ class ReacherFixedConfig(ReacherConfig):
             "dense",
             "at least",
             "final",
+            quote="If the demonstrations contain the action information in addition to state "
+            "information, behavior cloning achieves good performance.",
+            source="§4.1.1",
+        ),
+        Claim(
+            "GM with $r^{env}$ (9) is above GM [state, action] (11)",
+            "gm_env",
+            "gm_action",
+            "above",
+            "final",
+            quote="Surprisingly, however, when using both state and action information in the "
+            'generative model, "GM [state, action]", the performance of the agent is '
+            "comparatively poor.",
+            source="§4.1.1",
         ),
     )
 
@@ -185,25 +252,82 @@ class ReacherRandomConfig(ReacherConfig):
         StateModelSpec("fm", "fm"),
     )
     claims = (
-        Claim(
-            "LSTM (16) reaches a score near the dense reward (12)", "lstm", "dense", "near", "final"
+        *(
+            Claim(
+                f"{label} is above the sparse reward (13)",
+                name,
+                "sparse",
+                "above",
+                "final",
+                quote="In all cases using estimated rewards performances significantly better "
+                "than the sparse reward case.",
+                source="§4.1.2",
+            )
+            for name, label in (
+                ("gm", "GM (14)"),
+                ("ns", "NS (15)"),
+                ("lstm", "LSTM (16)"),
+                ("fm", "FM (17)"),
+            )
         ),
-        Claim("LSTM (16) is above the sparse reward (13)", "lstm", "sparse", "above", "final"),
-        Claim("LSTM (16) is above GM (14), which fails", "lstm", "gm", "above", "final"),
+        Claim(
+            "LSTM (16) reaches a score near the dense reward (12)",
+            "lstm",
+            "dense",
+            "near",
+            "final",
+            quote=_Q_BEST,
+            source="§4.1.2",
+        ),
+        Claim(
+            "LSTM (16) is above NS (15): the best of the estimated rewards",
+            "lstm",
+            "ns",
+            "above",
+            "final",
+            quote=_Q_BEST,
+            source="§4.1.2",
+        ),
+        Claim(
+            "LSTM (16) is above GM (14), which fails",
+            "lstm",
+            "gm",
+            "above",
+            "final",
+            quote="As expected, the GM based reward estimation fails to work well in this "
+            "relatively complex experimental setting.",
+            source="§4.1.2",
+        ),
         Claim(
             "NS (15) is comparable to LSTM (16) in the first episodes",
             "ns",
             "lstm",
             "near",
             "early",
+            quote="The NS model estimated reward, which predicts next state given only the "
+            "current state information, has comparable performance with LSTM based "
+            "prediction model during the initial episodes.",
+            source="§4.1.2",
         ),
-        Claim("LSTM (16) is above FM (17), which performs poorly", "lstm", "fm", "above", "final"),
+        Claim(
+            "LSTM (16) is above FM (17), which performs poorly",
+            "lstm",
+            "fm",
+            "above",
+            "final",
+            quote="The FM based reward function also performs poorly in this experiment.",
+            source="§4.1.2",
+        ),
         Claim(
             "Behaviour cloning is above LSTM (16), the paper's best estimated reward",
             "bc",
             "lstm",
             "above",
             "final",
+            quote="Comparatively, the direct BC works relatively well. This indicates that it "
+            "is better to use behavior cloning than reward prediction when both state and "
+            "action information are available from demonstration data.",
+            source="§4.1.2",
         ),
     )
 

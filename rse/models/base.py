@@ -187,10 +187,10 @@ class StateModel(nn.Module):
         progress: bool = True,
     ) -> list[float]:
         """Minimize the mean squared error in environment units (eq. 2 / eq. 4 with a
-        Gaussian likelihood) with Adam (PyTorch's fused implementation). Sets the normalization from ``x`` and ``y``:
-        inputs are standardized per dimension; the network's output is de-standardized
-        by the mean and spread of what it predicts (``s_{t+1}``, or the change
-        ``s_{t+1} − s_t`` for a :attr:`residual` model).
+        Gaussian likelihood) with Adam (PyTorch's fused implementation). Sets the
+        normalization from ``x`` and ``y``: inputs are standardized per dimension; the
+        network's output is de-standardized by the mean and spread of what it predicts
+        (``s_{t+1}``, or the change ``s_{t+1} − s_t`` for a :attr:`residual` model).
 
         Returns:
             The mean training loss of every epoch.

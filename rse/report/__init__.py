@@ -11,11 +11,14 @@ notebooks (scoreboard file, cost table, checks of the executed pages) is :mod:`r
 """
 
 from rse.report.claims import (
+    MOST,
     NEAR,
     PAPER_REFERENCE,
+    UNTESTED,
     VERDICTS,
     PaperSays,
     check_claims,
+    claims_on_store,
     difference,
     final_scores,
     headline,
@@ -40,14 +43,17 @@ from rse.report.tables import (
 )
 
 __all__ = [
+    "MOST",
     "NEAR",
     "PAPER_REFERENCE",
     "SCOREBOARD_HEADER",
+    "UNTESTED",
     "VERDICTS",
     "PaperSays",
     "budget_text",
     "budget_to_level",
     "check_claims",
+    "claims_on_store",
     "claims_table",
     "config_table",
     "difference",

@@ -14,11 +14,14 @@ from scipy import stats
 
 from rse.configs import Claim, ExperimentConfig
 from rse.errors import RseInputError
-from rse.stats import mean_interval
+from rse.stats import bootstrap_interval, mean_interval
 from rse.store import EXPERT, ResultsStore, ScoreReferences, run_key
 
-#: Two normalized scores within this of each other count as "near" in the claim checks.
+#: Two normalized scores within this of each other count as "near" in the claim checks
+#: (the default of ``ExperimentConfig.near_margin``, which each experiment may set).
 NEAR = 0.1
+#: "stays": the share of late episodes at the start the claim needs to exceed
+MOST = 0.5
 
 
 #: what the paper's text says of each curve of its figures (:func:`paper_reference`)
@@ -114,8 +117,11 @@ def difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     return float(mean[0]), float(half[0])
 
 
-#: the four verdicts, from the claim holding to its opposite holding
-VERDICTS = ("reproduced", "not reproduced", "inconclusive", "contradicted")
+#: the verdicts: from the claim holding to its opposite holding, then a claim the
+#: agents of this budget cannot test (:func:`untestable`)
+VERDICTS = ("reproduced", "not reproduced", "inconclusive", "contradicted", "not testable")
+#: what a claim row shows that the store cannot test at all (its ``Claim.why``)
+UNTESTED = "not tested"
 
 
 def verdict(test: str, low: float, high: float, margin: float = NEAR) -> str:
@@ -132,15 +138,20 @@ def verdict(test: str, low: float, high: float, margin: float = NEAR) -> str:
       inconclusive.
     - "at least" (A − B ≥ −margin): **reproduced** if ``low ≥ −margin``;
       **contradicted** if ``high < −margin``; otherwise inconclusive.
+    - "stays" (the interval is of A's share of late episodes at the start, minus
+      :data:`MOST`): **reproduced** if ``low > 0`` (most stay), **contradicted** if
+      ``high < 0``, otherwise inconclusive.
+
+    "not testable" is decided before, on the agents' own scores (:func:`untestable`).
     """
     if low > high:
         raise ValueError(f"interval [{low}, {high}] is empty")
-    if test == "above":
+    if test in ("above", "stays"):
         if low > 0:
             return "reproduced"
         if high < 0:
             return "contradicted"
-        if high <= margin and low >= -margin:
+        if test == "above" and high <= margin and low >= -margin:
             return "not reproduced"
         return "inconclusive"
     if test == "near":
@@ -155,41 +166,132 @@ def verdict(test: str, low: float, high: float, margin: float = NEAR) -> str:
         if high < -margin:
             return "contradicted"
         return "inconclusive"
-    raise ValueError(f"unknown claim test {test!r}; known: above, near, at least")
+    raise ValueError(f"unknown claim test {test!r}; known: above, near, at least, stays")
+
+
+def untestable(
+    config: ExperimentConfig,
+    claim: Claim,
+    window: dict[str, np.ndarray],
+    final: dict[str, np.ndarray],
+) -> str | None:
+    """Why the agents of this budget cannot test ``claim``, or ``None`` where they can
+    (the rule on the reproducibility page): a comparison needs agents that learned
+    something.
+
+    - "above": at least one of A and B has its ``window`` scores' 95% bootstrap interval
+      over seeds above a random policy's (normalized score 0).
+    - "near", "at least": the reference B reached its learned level: its final scores'
+      interval at or above ``config.learned_level`` (where that level is a normalized
+      score; otherwise above a random policy's).
+    - "stays": always testable (it is about an agent that does not move).
+
+    ``window``, ``final``: variant → ``(n_seeds,)`` scores.
+    """
+    if claim.test == "above":
+        lows = {x: bootstrap_interval(window[x])[0] for x in (claim.a, claim.b)}
+        if max(lows.values()) <= 0:
+            return (
+                f"neither A nor B is above a random policy in the {claim.window} scores "
+                f"(interval lower ends {lows[claim.a]:+.2f}, {lows[claim.b]:+.2f}): "
+                "no agent learned to compare"
+            )
+    elif claim.test in ("near", "at least"):
+        level = config.learned_level if config.learned_on == "score" else 0.0
+        low = bootstrap_interval(final[claim.b])[0]
+        if low < level:
+            return (
+                f"B's final score does not clearly reach its learned level {level:g} "
+                f"(interval lower end {low:.2f}): nothing to be near"
+            )
+    return None
 
 
 def check_claims(
-    config: ExperimentConfig, curves: dict[str, tuple[np.ndarray, np.ndarray]]
+    config: ExperimentConfig,
+    curves: dict[str, tuple[np.ndarray, np.ndarray]],
+    stays: dict[str, np.ndarray] | None = None,
 ) -> list[dict[str, Any]]:
     """The paper's findings (``config.claims``), each tested on normalized scores by
-    :func:`verdict` on the 95% t-interval of the paired (by seed) difference A − B.
+    :func:`verdict` on the 95% t-interval of the paired (by seed) difference A − B, with
+    ``config.near_margin``; "not testable" where :func:`untestable` gives a ``reason``.
 
     "final": the mean of each seed's last ``config.final_evaluations`` evaluations;
-    "early": the mean of each seed's evaluations over the first third of training.
-    ``holds`` is ``verdict == "reproduced"``.
+    "early": the mean of each seed's evaluations over the first third of training;
+    "stays" claims read ``stays`` (variant → ``(n_seeds,)`` share of each seed's late
+    training episodes at the start: :func:`late_stuck_shares`). Claims whose runs are
+    missing, and "untested" ones, are left out. ``holds`` is ``verdict == "reproduced"``.
     """
     final = final_scores(curves, config.final_evaluations)
     early = {k: y[:, : max(1, y.shape[1] // 3)].mean(1) for k, (_, y) in curves.items()}
     out = []
     for c in config.claims:
-        values = final if c.window == "final" else early
-        if c.a in values and c.b in values:
+        if c.test == "untested":
+            continue
+        if c.test == "stays":
+            if stays is None or c.a not in stays:
+                continue
+            m, h = difference(stays[c.a], np.full_like(stays[c.a], MOST))
+            reason = None
+        else:
+            values = final if c.window == "final" else early
+            if c.a not in values or c.b not in values:
+                continue
             m, h = difference(values[c.a], values[c.b])
-            v = verdict(c.test, m - h, m + h)
-            out.append(
-                {
-                    "claim": c.text,
-                    "a": c.a,
-                    "b": c.b,
-                    "test": c.test,
-                    "window": c.window,
-                    "difference": m,
-                    "interval": h,
-                    "verdict": v,
-                    "holds": v == "reproduced",
-                }
-            )
+            reason = untestable(config, c, values, final)
+        v = "not testable" if reason else verdict(c.test, m - h, m + h, config.near_margin)
+        out.append(
+            {
+                "claim": c.text,
+                "a": c.a,
+                "b": c.b,
+                "test": c.test,
+                "window": c.window,
+                "difference": m,
+                "interval": h,
+                "verdict": v,
+                "reason": reason,
+                "holds": v == "reproduced",
+            }
+        )
     return out
+
+
+def late_episodes(
+    config: ExperimentConfig, result: dict[str, Any], variant: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """A run's training episodes in the last third of its budget (runs whose curves are
+    their training episodes): ``(measures (n,), lengths (n,))``."""
+    late = np.asarray(result["episode_timesteps"]) > config.agent_steps_of(variant) * 2 / 3
+    return np.asarray(result["episode_values"])[late], np.asarray(result["episode_lengths"])[late]
+
+
+def late_stuck_shares(
+    config: ExperimentConfig, store: ResultsStore, seeds: Sequence[int]
+) -> dict[str, np.ndarray]:
+    """variant → ``(n_seeds,)``: each seed's share of late training episodes
+    (:func:`late_episodes`) whose measure stayed at most ``config.stuck_below``, for the
+    variants of "stays" claims whose runs are all done."""
+    out = {}
+    for name in {c.a for c in config.claims if c.test == "stays"}:
+        names = [run_key(name, s) for s in seeds]
+        if all(map(store.is_done, names)):
+            values = [late_episodes(config, store.result(n), name)[0] for n in names]
+            out[name] = np.array([np.mean(v <= config.stuck_below) for v in values])
+    return out
+
+
+def claims_on_store(
+    config: ExperimentConfig,
+    store: ResultsStore,
+    seeds: Sequence[int],
+    curves: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
+) -> list[dict[str, Any]]:
+    """:func:`check_claims` on the store's runs of ``seeds`` (``curves``: their score
+    curves, where already loaded)."""
+    if curves is None:
+        curves = load_curves(config, store, seeds)
+    return check_claims(config, curves, late_stuck_shares(config, store, seeds))
 
 
 def seeds_to_decide(
@@ -221,7 +323,7 @@ def seeds_to_decide(
 
 def _runs_done(claim: Claim, store: ResultsStore, seeds: Sequence[int]) -> str:
     """How many of the runs a claim compares (both rewards, every seed) are stored."""
-    names = [run_key(v, s) for v in (claim.a, claim.b) for s in seeds]
+    names = [run_key(v, s) for v in (claim.a, claim.b) if v for s in seeds]
     return f"{sum(map(store.is_done, names))} of {len(names)} runs done"
 
 
@@ -250,5 +352,5 @@ def headline(
             k: {"mean": float(v.mean()), "per_seed": v.tolist()} for k, v in final.items()
         },
         f"final_{m}": {k: float(v.mean()) for k, v in measure.items()},
-        "claims": check_claims(config, curves),
+        "claims": claims_on_store(config, store, seeds, curves),
     }

@@ -10,13 +10,15 @@ import numpy as np
 
 from rse.configs import ExperimentConfig, make_config
 from rse.report.claims import (
+    MOST,
+    UNTESTED,
     _runs_done,
     final_scores,
     load_curves,
     seeds_to_decide,
 )
 from rse.stats import bootstrap_interval, mean_interval
-from rse.store import ResultsStore
+from rse.store import EXPERT, ResultsStore, ScoreReferences
 
 
 def budget_text(config: ExperimentConfig) -> str:
@@ -55,7 +57,10 @@ def findings(
     and each claim's verdict with its difference, with a warning where a reward in it failed
     its reward check (then a failure is the reward's, not the agent's)."""
 
-    lines = [f"- **Budget**: {budget_text(config)}; {len(seeds)} seeds."]
+    lines = [
+        f"- **Budget**: {budget_text(config)}; {len(seeds)} seeds.",
+        margin_line(config, store),
+    ]
     labels = {v.name: v.label for v in config.variants}
     key = config.learned_on
     unit = "normalized score" if key == "score" else key
@@ -119,10 +124,14 @@ def findings(
                 f"expert more than random play and {config.still_label} (their intervals "
                 "overlap or are above it): this is the reward's result, not the agent's."
             )
+        if c["reason"]:
+            note += f" Not testable at this budget: {c['reason']}."
         if c["verdict"] == "inconclusive":
-            if c["window"] == "final":
+            if c["window"] == "final" and c["b"] is not None:
                 note += _difference_trend_sentence(scores, c["a"], c["b"])
-            decided = seeds_to_decide(c["test"], c["difference"], c["interval"], len(seeds))
+            decided = seeds_to_decide(
+                c["test"], c["difference"], c["interval"], len(seeds), config.near_margin
+            )
             if len(seeds) < 2 or c["interval"] <= 0:
                 note += " Without a spread over seeds, the seeds that would decide it are unknown."
             elif decided is None:
@@ -135,15 +144,32 @@ def findings(
                     f" At the spread of these seeds, about {decided[0]} seeds would decide it "
                     f"(as {decided[1]}), were the mean difference to stay where it is."
                 )
-        lines.append(
-            f"- {c['claim']}: **{c['verdict']}** ({c['window']} scores, A − B = "
-            f"{c['difference']:+.2f} ± {c['interval']:.2f}).{note}"
-        )
+        if c["test"] == "stays":
+            numbers = (
+                f"late training episodes at the start: {c['difference'] + MOST:.2f} ± "
+                f"{c['interval']:.2f} of them"
+            )
+        else:
+            numbers = f"{c['window']} scores, A − B = {c['difference']:+.2f} ± {c['interval']:.2f}"
+        lines.append(f"- {c['claim']}: **{c['verdict']}** ({numbers}).{note}")
     tested = {c["claim"] for c in claims}
     for claim in config.claims:
-        if claim.text not in tested:
+        if claim.test == "untested":
+            lines.append(f"- {claim.text}: **{UNTESTED}**: {claim.why}.")
+        elif claim.text not in tested:
             lines.append(f"- {claim.text}: pending ({_runs_done(claim, store, seeds)}).")
     return "\n".join(lines) + "\n"
+
+
+def margin_line(config: ExperimentConfig, store: ResultsStore) -> str:
+    """The findings' line on the claims' margin (``config.near_margin``), in normalized
+    score and in the measure's units (from the expert's stored score references)."""
+    m = config.near_margin
+    text = f'- **Margin** of "near" and of "not reproduced": ±{m:g} of the normalized score'
+    if store.is_done(EXPERT):
+        refs = ScoreReferences.of(store.result(EXPERT), config.measure)
+        text += f", {m * abs(refs.expert - refs.random):.3g} in {config.measure_label}"
+    return text + f": {config.near_margin_means}."
 
 
 def _x_unit(config: ExperimentConfig) -> str:

@@ -10,13 +10,20 @@ from typing import Any
 import numpy as np
 
 from rse.configs import ExperimentConfig, make_config
-from rse.report.claims import _runs_done, check_claims, load_curves, paper_reference
+from rse.report.claims import (
+    MOST,
+    UNTESTED,
+    _runs_done,
+    claims_on_store,
+    late_episodes,
+    paper_reference,
+)
 from rse.stats import mean_interval
 from rse.store import DEMOS, EXPERT, ResultsStore, model_key, run_key
 
 SCOREBOARD_HEADER = (
-    "| the paper's claim | the paper's text on A and B | ours: A − B (95% interval) "
-    "| verdict |\n|---|---|---|---|"
+    "| the paper's sentence, and our test of it | the paper's text on A and B "
+    "| ours: A − B (95% interval) | verdict |\n|---|---|---|---|"
 )
 
 
@@ -26,6 +33,8 @@ VERDICT_MARKS = {
     "not reproduced": "✗",
     "inconclusive": "?",
     "contradicted": "↯",
+    "not testable": "∅",
+    "not tested": "–",
 }
 
 
@@ -43,10 +52,14 @@ def scoreboard_rows(config: ExperimentConfig, store: ResultsStore, seeds: Sequen
     ``seeds`` (:func:`check_claims`), or how many of its runs are still missing."""
 
     paper_config = make_config(config.experiment, "paper")
-    tested = {c["claim"]: c for c in check_claims(config, load_curves(config, store, seeds))}
+    tested = {c["claim"]: c for c in claims_on_store(config, store, seeds)}
     _, paper = paper_reference(config)
     shares = sorted(
-        {config.agent_steps_of(c.a) / paper_config.agent_steps_of(c.a) for c in config.claims}
+        {
+            config.agent_steps_of(c.a) / paper_config.agent_steps_of(c.a)
+            for c in config.claims
+            if c.test != "untested"
+        }
     )
     source = (
         "the paper's own" if paper_config.paper_gives_budget else "our guess: the paper gives none"
@@ -58,18 +71,34 @@ def scoreboard_rows(config: ExperimentConfig, store: ResultsStore, seeds: Sequen
     ]
     for claim in config.claims:
         c = tested.get(claim.text)
-        if c is None:
+        if claim.test == "untested":
+            ours, verdict = "—", f"{verdict_badge(UNTESTED)}: {claim.why}"
+        elif c is None:
             ours, verdict = f"pending: {_runs_done(claim, store, seeds)}", "—"
         else:
-            low, high = c["difference"] - c["interval"], c["difference"] + c["interval"]
-            ours = f"{c['difference']:+.2f} ({low:+.2f}, {high:+.2f}), {c['window']}"
-            verdict = verdict_badge(c["verdict"])
+            ours, verdict = claim_numbers(c), verdict_badge(c["verdict"])
+            if c["reason"]:
+                verdict += f": {c['reason']}"
         says = " · ".join(
             f"{x}: {paper[name].says if name in paper else '—'}"
             for x, name in (("A", claim.a), ("B", claim.b))
+            if name
         )
-        rows.append(f"| {claim.text} | {says} | {ours} | {verdict} |")
+        sentence = f"“{claim.quote}” ({claim.source}) *Tested as*: {claim.text}"
+        rows.append(f"| {sentence} | {says} | {ours} | {verdict} |")
     return "\n".join(rows)
+
+
+def claim_numbers(c: dict[str, Any]) -> str:
+    """A tested claim's numbers as the tables show them: A − B with its 95% interval and
+    window, or for "stays" A's share of late episodes at the start."""
+    low, high = c["difference"] - c["interval"], c["difference"] + c["interval"]
+    if c["test"] == "stays":
+        return (
+            f"{c['difference'] + MOST:.2f} ({low + MOST:.2f}, {high + MOST:.2f}) of late "
+            f"episodes at the start (the claim: above {MOST:g})"
+        )
+    return f"{c['difference']:+.2f} ({low:+.2f}, {high:+.2f}), {c['window']}"
 
 
 def config_table(config: ExperimentConfig) -> str:
@@ -134,15 +163,14 @@ def score_table(
 
 
 def claims_table(claims: list[dict[str, Any]]) -> str:
-    """Markdown: each claim, its window, A − B with its 95% interval, the verdict."""
+    """Markdown: each tested claim, its numbers (:func:`claim_numbers`), the verdict (and
+    why a claim is not testable at this budget)."""
     if not claims:
         return "*No claim has all its runs in the store yet (the scoreboard rows count them).*"
-    rows = ["| claim of the paper | scores | A − B | verdict |", "|---|---|---|---|"]
+    rows = ["| claim of the paper | ours | verdict |", "|---|---|---|"]
     for c in claims:
-        v = verdict_badge(c["verdict"])
-        rows.append(
-            f"| {c['claim']} | {c['window']} | {c['difference']:+.3f} ± {c['interval']:.3f} | {v} |"
-        )
+        v = verdict_badge(c["verdict"]) + (f": {c['reason']}" if c["reason"] else "")
+        rows.append(f"| {c['claim']} | {claim_numbers(c)} | {v} |")
     return "\n".join(rows)
 
 
@@ -214,12 +242,9 @@ def episode_table(config: ExperimentConfig, store: ResultsStore, seeds: Sequence
         if done < len(names):
             rows.append(f"| {v.label} | pending: {done} of {len(names)} runs done | | | |")
             continue
-        values, lengths = [], []
-        for r in map(store.result, names):
-            late = np.asarray(r["episode_timesteps"]) > config.agent_steps_of(v.name) * 2 / 3
-            values += list(np.asarray(r["episode_values"])[late])
-            lengths += list(np.asarray(r["episode_lengths"])[late])
-        values = np.array(values)
+        late = [late_episodes(config, r, v.name) for r in map(store.result, names)]
+        values = np.concatenate([m for m, _ in late])
+        lengths = np.concatenate([n for _, n in late])
         rows.append(
             f"| {v.label} | {len(values)} | {values.mean():.0f} | "
             f"{np.mean(values <= config.stuck_below):.0%} | {np.mean(lengths):.0f} |"
