@@ -197,6 +197,25 @@ class EstimatedRewardWrapper(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
+class ConstantReward(gym.Wrapper):
+    """A control for an estimated reward whose ψ pays every step (the Gaussian ψ of eq.
+    19-22 lies in (0, 1]): every step pays ``value`` instead of the env's reward, which
+    moves to ``info["env_reward"]``. With ``value`` the estimated reward's mean per step
+    on the held-out expert (the reward check), what an agent learns from it alone is to
+    prolong (or end) its episodes: the part of the estimated reward's result that its
+    shape does not explain."""
+
+    def __init__(self, env: gym.Env, value: float):
+        super().__init__(env)
+        if not math.isfinite(value):
+            raise RseInputError(f"a constant reward must be a finite number, got {value!r}")
+        self.value = float(value)
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        obs, env_reward, terminated, truncated, info = self.env.step(action)
+        return obs, self.value, terminated, truncated, {**info, "env_reward": env_reward}
+
+
 class VecEstimatedReward(VecEnvWrapper):
     """The VecEnv form of :class:`EstimatedRewardWrapper`: one batched model call per
     step for all envs. Uses ``infos[i]["terminal_observation"]`` as ``s_{t+1}`` of an

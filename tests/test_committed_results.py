@@ -17,13 +17,14 @@ from rse.configs import CONFIGS, make_config
 COMMITTED = {
     "reacher_fixed": range(5),
     "reacher_random": range(5),
-    "mover": range(5),
-    "flappy": range(5),
     "mario": range(5),
 }
 #: Experiments whose `default` results are being regenerated, and why: their store may
 #: hold some finished runs (checked as the others), or none yet.
-REGENERATING: dict[str, str] = {}
+REGENERATING: dict[str, str] = {
+    "mover": "the constant controls of LSTM (19) and LSTM (s') (20) are being added (issue 29)",
+    "flappy": "the constant control of LSTM (22) is being added (issue 29)",
+}
 
 
 def test_committed_and_regenerating_are_experiments():

@@ -108,3 +108,41 @@ def test_recorder_saves_state_only_episodes_headless(tmp_path, monkeypatch):
     back = Demos.load(tmp_path / "d.npz", state_shape=(12,))
     assert back.n_episodes == 2 and [len(s) for s in back.states] == [16, 16]
     assert back.checksum() == demos.checksum()
+
+
+def test_a_constant_control_pays_the_estimated_rewards_expert_mean(tmp_path):
+    """The control of LSTM (19) trains on the env as LSTM does, but every step pays the
+    mean per step that LSTM's reward paid the held-out expert (the stored reward check);
+    the env's own reward moves to info, and the episode ends where the env's does."""
+    import json
+
+    from rse.configs import make_config
+    from rse.errors import RseInputError
+    from rse.pipeline.context import make_env, store_for
+    from rse.store import REWARD_CHECK
+
+    config = make_config("mover", "smoke")
+    by = {v.name: v for v in config.variants}
+    store = store_for(config, "smoke", tmp_path)
+    with pytest.raises(ValueError, match="needs the store"):
+        make_env(config, by["lstm_control"])
+    check = store.path(REWARD_CHECK)
+    check.mkdir(parents=True)
+    (check / "result.json").write_text(
+        json.dumps({"rewards": {"lstm": {"expert": {"mean": 0.37}}}})
+    )
+    (check / "provenance.json").write_text(json.dumps({"git_commit": "t", "wall_time_s": 0.0}))
+    plain, control = make_env(config), make_env(config, by["lstm_control"], store)
+    plain.reset(seed=3)
+    control.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        a = rng.uniform(-1, 1, size=2).astype(np.float32)
+        s1, r1, term1, trunc1, _ = plain.step(a)
+        s2, r2, term2, trunc2, info = control.step(a)
+        assert np.array_equal(s1, s2) and (term1, trunc1) == (term2, trunc2)
+        assert r2 == 0.37 and info["env_reward"] == r1
+        if term1 or trunc1:
+            break
+    with pytest.raises(RseInputError, match="no reward check of 'lstm_selected'"):
+        make_env(config, by["lstm_selected_control"], store)

@@ -49,6 +49,9 @@ class RewardVariant:
         offset: the reward's offset (1 of eq. 27, ζ of eq. 28): a number or the name of
             a config method of the model's stored result (:data:`Offset`).
         curiosity: the curiosity baseline (eq. 26): ICM's reward, trained online.
+        control_of: a control (an ablation) for the estimated reward of that variant:
+            a constant reward per step, the one it pays the held-out expert on average
+            (the stored reward check; :class:`rse.rewards.ConstantReward`).
     """
 
     name: str
@@ -63,6 +66,7 @@ class RewardVariant:
     scale: Scale = 1.0
     offset: Offset = 0.0
     curiosity: bool = False
+    control_of: str | None = None
 
 
 @dataclass(frozen=True)

@@ -59,6 +59,12 @@ class FlappyConfig(StepBudget, ExperimentConfig):
         RewardVariant("dense", "Dense (21)", env_reward="dense"),
         RewardVariant("lstm", "LSTM (22)", model="lstm", psi="gaussian", scale="lstm_scale"),
         RewardVariant("bc", "Behaviour cloning", behaviour_cloning=True),
+        RewardVariant(
+            "lstm_control",
+            "Constant: LSTM (22)'s mean on the expert",
+            control_of="lstm",
+            ablation=True,
+        ),
     )
     state_models = (StateModelSpec("lstm", "cnn_lstm"),)
     claims = (

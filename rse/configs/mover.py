@@ -89,6 +89,18 @@ class MoverConfig(DDPGExperimentConfig):
             env_reward="target",
             ablation=True,
         ),
+        RewardVariant(
+            "lstm_control",
+            "Constant: LSTM (19)'s mean on the expert",
+            control_of="lstm",
+            ablation=True,
+        ),
+        RewardVariant(
+            "lstm_selected_control",
+            "Constant: LSTM (s') (20)'s mean on the expert",
+            control_of="lstm_selected",
+            ablation=True,
+        ),
     )
     state_models = (StateModelSpec("lstm", "lstm"), StateModelSpec("lstm_selected", "lstm"))
     claims = (

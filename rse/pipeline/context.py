@@ -12,8 +12,9 @@ import numpy as np
 
 from rse.configs import ExperimentConfig, RewardVariant
 from rse.demos import Demos
+from rse.errors import RseInputError
 from rse.evaluation import evaluate
-from rse.rewards import normalized_score
+from rse.rewards import ConstantReward, normalized_score
 from rse.store import (
     DEMOS,
     EXPERT,
@@ -49,11 +50,33 @@ def step_names(config: ExperimentConfig, seeds: Sequence[int]) -> list[str]:
     return [EXPERT, DEMOS, *models, REWARD_CHECK, *run_names(config, seeds)]
 
 
-def make_env(config: ExperimentConfig, variant: RewardVariant | None = None) -> gym.Env:
-    """The experiment's env as a variant trains on it (``None``: as it is evaluated)."""
-    return gym.make(
+def make_env(
+    config: ExperimentConfig,
+    variant: RewardVariant | None = None,
+    store: ResultsStore | None = None,
+) -> gym.Env:
+    """The experiment's env as a variant trains on it (``None``: as it is evaluated); a
+    constant control (``variant.control_of``) reads its value from ``store``."""
+    env = gym.make(
         config.env_id, max_episode_steps=config.episode_steps, **config.env_kwargs(variant)
     )
+    if variant is not None and variant.control_of is not None:
+        if store is None:
+            raise ValueError(f"{variant.name}: a constant control needs the store's reward check")
+        env = ConstantReward(env, control_value(store, variant))
+    return env
+
+
+def control_value(store: ResultsStore, variant: RewardVariant) -> float:
+    """A constant control's reward per step: the mean per step that the estimated reward
+    of ``variant.control_of`` pays the held-out expert, from the stored reward check."""
+    check = store.result(REWARD_CHECK)["rewards"]
+    if variant.control_of not in check:
+        raise RseInputError(
+            f"{store.path(REWARD_CHECK)}: no reward check of {variant.control_of!r}, which "
+            f"{variant.name!r} controls"
+        )
+    return float(check[variant.control_of]["expert"]["mean"])
 
 
 def state_shape(config: ExperimentConfig) -> tuple[int, ...]:

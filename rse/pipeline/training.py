@@ -102,7 +102,7 @@ def train_variant(
                 and not variant.curiosity
             )
             venv = make_vec_env(
-                lambda: make_env(config, variant),
+                lambda: make_env(config, variant, store),
                 n_envs=config.n_envs,
                 seed=seed,
                 vec_env_cls=SubprocVecEnv if config.subprocess_envs else DummyVecEnv,
@@ -219,7 +219,7 @@ def train_ddpg_agents(
     """
     from rse.batched import AgentRewards, BatchedDDPG, evaluate_agents, run_agents
 
-    envs = [make_env(config, v) for v, _ in runs]
+    envs = [make_env(config, v, store) for v, _ in runs]
     eval_envs = [make_env(config) for _ in runs]
     models: dict[str, StateModel] = {}  # one object per model: one model call per step
     shared: dict[str, tuple] = {}

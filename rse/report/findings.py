@@ -13,6 +13,7 @@ from rse.report.claims import (
     MOST,
     UNTESTED,
     _runs_done,
+    difference,
     final_scores,
     load_curves,
     seeds_to_decide,
@@ -112,6 +113,7 @@ def findings(
                 )
             )
     scores = curves if key == "score" else load_curves(config, store, seeds, "score")
+    lines += constant_control_lines(config, scores, check)
     failed = set()
     if check is not None:
         failed = {name for name, cells in check["rewards"].items() if not cells["expert_first"]}
@@ -159,6 +161,39 @@ def findings(
         elif claim.text not in tested:
             lines.append(f"- {claim.text}: pending ({_runs_done(claim, store, seeds)}).")
     return "\n".join(lines) + "\n"
+
+
+def constant_control_lines(
+    config: ExperimentConfig,
+    scores: dict[str, tuple[np.ndarray, np.ndarray]],
+    check: dict[str, Any] | None,
+) -> list[str]:
+    """A line per constant control (``control_of``) whose runs and estimated reward's
+    are in: how far the estimated reward's final score is above its control's (paired by
+    seed, 95% t-interval), and the constant it pays."""
+    labels = {v.name: v.label for v in config.variants}
+    lines = []
+    for v in config.variants:
+        if v.control_of is None or v.name not in scores or v.control_of not in scores:
+            continue
+        final = final_scores(
+            {k: scores[k] for k in (v.control_of, v.name)}, config.final_evaluations
+        )
+        m, h = difference(final[v.control_of], final[v.name])
+        paid = ""
+        if check is not None and v.control_of in check["rewards"]:
+            paid = f", {check['rewards'][v.control_of]['expert']['mean']:.3g} per step"
+        lines.append(
+            f"- **Constant control** of {labels[v.control_of]} ({labels[v.name]}{paid}): "
+            f"the estimated reward's final score is {m:+.2f} ({m - h:+.2f}, {m + h:+.2f}) "
+            "above its control's (paired by seed, 95% t-interval): "
+            + (
+                "its shape, not only its paying every step, teaches the task."
+                if m - h > 0
+                else "not clearly more than a reward that pays every step alike."
+            )
+        )
+    return lines
 
 
 def margin_line(config: ExperimentConfig, store: ResultsStore) -> str:
