@@ -15,13 +15,13 @@ from rse.configs import CONFIGS, make_config
 
 #: Experiments whose `default` runs are committed (the book shows them), and their seeds.
 COMMITTED = {
-    "reacher_fixed": range(5),
     "reacher_random": range(5),
     "mario": range(5),
 }
 #: Experiments whose `default` results are being regenerated, and why: their store may
 #: hold some finished runs (checked as the others), or none yet.
 REGENERATING: dict[str, str] = {
+    "reacher_fixed": "GM (9) at r_env's weight as printed, −‖a‖, is being added (issue 29)",
     "mover": "the constant controls of LSTM (19) and LSTM (s') (20) are being added (issue 29)",
     "flappy": "the constant control of LSTM (22) is being added (issue 29)",
 }

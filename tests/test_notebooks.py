@@ -90,7 +90,10 @@ def test_notebook_writes_headline_and_figures(executed):
     assert set(headline["final_score"]) == {v.name for v in config.variants}
     for v in headline["final_score"].values():
         assert len(v["per_seed"]) == 2 and np.all(np.isfinite(v["per_seed"]))
-    assert len(headline["claims"]) == len(config.claims)
+    # every claim the store can test has its verdict ("untested" ones say why elsewhere)
+    assert [c["claim"] for c in headline["claims"]] == [
+        c.text for c in config.claims if c.test != "untested"
+    ]
     assert all(isinstance(c["holds"], bool) for c in headline["claims"])
     from PIL import Image
 

@@ -24,6 +24,10 @@ _Q_FASTER = (
     "Moreover, the learning curves based on the rewards estimated with the generative model "
     "show a faster convergence rate."
 )
+_Q_ENV = (
+    "However, the result without environment specific reward, i.e. with the additional "
+    "action regularization term, takes a longer time to converge."
+)
 _Q_BEST = (
     "The LSTM based prediction method gives the best results, reaching close to the "
     "performance obtained with dense hand engineered reward function."
@@ -113,6 +117,15 @@ class ReacherFixedConfig(ReacherConfig):
             action_cost_weight=1.0,
             ablation=True,
         ),
+        RewardVariant(
+            "gm_env_paper_cost",
+            "GM with $r^{env}$ (9), $r^{env}$ = −‖a‖ as written",
+            model="gm_2k",
+            env_term=True,
+            scale="beta",
+            action_cost_weight=1.0,
+            ablation=True,
+        ),
     )
     state_models = (
         StateModelSpec("gm_2k", "gm", "all"),
@@ -162,8 +175,16 @@ class ReacherFixedConfig(ReacherConfig):
             "gm",
             "above",
             "early",
-            quote="However, the result without environment specific reward, i.e. with the "
-            "additional action regularization term, takes a longer time to converge.",
+            quote=_Q_ENV,
+            source="§4.1.1",
+        ),
+        Claim(
+            "GM with $r^{env}$ = −‖a‖ as written (9) learns faster than GM without it (8)",
+            "gm_env_paper_cost",
+            "gm",
+            "above",
+            "early",
+            quote=_Q_ENV,
             source="§4.1.1",
         ),
         Claim(
