@@ -254,7 +254,7 @@ plt.show()
 
 # %% [markdown]
 # **Final scores** of every curve, ablations included: each seed, the mean and its 95%
-# bootstrap interval, against what the paper's text says of each curve of Fig. 6
+# t-interval over seeds, against what the paper's text says of each curve of Fig. 6
 # (grey; `rse/paper_reference.toml` says how that was read).
 
 # %% tags=["hide-input"]

@@ -1,5 +1,7 @@
-"""The intervals the book draws: a Student-t interval of a mean over seeds, and the one
-percentile bootstrap every other interval over seeds or episodes uses."""
+"""The intervals the book draws: a Student-t interval of a mean over seeds (every
+decision on seeds: the claims, a baseline's level, whether an agent learned; it keeps
+its coverage at 5 seeds, where a percentile bootstrap is too narrow), and a percentile
+bootstrap for the curves' bands and for means over episodes."""
 
 from __future__ import annotations
 
@@ -53,3 +55,10 @@ def mean_interval(values: np.ndarray, confidence: float = 0.95) -> tuple[np.ndar
         return mean, np.zeros_like(mean)
     sem = values.std(0, ddof=1) / np.sqrt(n)
     return mean, sem * stats.t.ppf(0.5 + confidence / 2, n - 1)
+
+
+def seed_interval(values: np.ndarray, confidence: float = 0.95) -> tuple[float, float]:
+    """The Student-t interval ``(low, high)`` of the mean of ``values`` ``(n_seeds,)``
+    (:func:`mean_interval`): what every decision on seeds reads."""
+    mean, half = mean_interval(np.asarray(values, dtype=np.float64)[:, None], confidence)
+    return float(mean[0] - half[0]), float(mean[0] + half[0])

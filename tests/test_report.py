@@ -185,7 +185,7 @@ def _store_with_dense(tmp_path, final: list[float], variant: str = "dense"):
     "final, learned", [([0.9, 0.8, 0.85], True), ([0.9, 0.4, 0.6], False), ([0.6] * 3, False)]
 )
 def test_findings_say_whether_the_baseline_learned_by_its_interval(tmp_path, final, learned):
-    """Learned when the bootstrap interval of the baseline's final scores clears the
+    """Learned when the t-interval of the baseline's final scores clears the
     config's level (0.7 on the mover): a mean above it with a wide interval does not."""
     from rse.report import findings
 

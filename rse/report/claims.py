@@ -14,7 +14,7 @@ from scipy import stats
 
 from rse.configs import Claim, ExperimentConfig
 from rse.errors import RseInputError
-from rse.stats import bootstrap_interval, mean_interval
+from rse.stats import mean_interval, seed_interval
 from rse.store import EXPERT, ResultsStore, ScoreReferences, run_key
 
 #: Two normalized scores within this of each other count as "near" in the claim checks
@@ -179,8 +179,8 @@ def untestable(
     (the rule on the reproducibility page): a comparison needs agents that learned
     something.
 
-    - "above": at least one of A and B has its ``window`` scores' 95% bootstrap interval
-      over seeds above a random policy's (normalized score 0).
+    - "above": at least one of A and B has its ``window`` scores' 95% t-interval over
+      seeds above a random policy's (normalized score 0).
     - "near", "at least": the reference B reached its learned level: its final scores'
       interval at or above ``config.learned_level`` (where that level is a normalized
       score; otherwise above a random policy's).
@@ -189,7 +189,7 @@ def untestable(
     ``window``, ``final``: variant → ``(n_seeds,)`` scores.
     """
     if claim.test == "above":
-        lows = {x: bootstrap_interval(window[x])[0] for x in (claim.a, claim.b)}
+        lows = {x: seed_interval(window[x])[0] for x in (claim.a, claim.b)}
         if max(lows.values()) <= 0:
             return (
                 f"neither A nor B is above a random policy in the {claim.window} scores "
@@ -198,7 +198,7 @@ def untestable(
             )
     elif claim.test in ("near", "at least"):
         level = config.learned_level if config.learned_on == "score" else 0.0
-        low = bootstrap_interval(final[claim.b])[0]
+        low = seed_interval(final[claim.b])[0]
         if low < level:
             return (
                 f"B's final score does not clearly reach its learned level {level:g} "

@@ -14,7 +14,7 @@ from matplotlib.ticker import FuncFormatter, MaxNLocator
 from rse.configs import ExperimentConfig
 from rse.plots import plot_curves, provenance_caption
 from rse.report.claims import final_scores, paper_reference
-from rse.stats import bootstrap_interval
+from rse.stats import seed_interval
 from rse.store import EXPERT, ResultsStore, ScoreReferences, model_key, run_key
 
 
@@ -213,7 +213,7 @@ def forest_figure(
     xlabel: str = "final normalized score",
 ):
     """Final scores, one row per curve of ``curves`` (ablations last): each seed, the
-    mean and its 95% bootstrap interval over seeds, dotted lines at the random policy's
+    mean and its 95% t-interval over seeds, dotted lines at the random policy's
     and the expert's level, and at the right what the paper's text says of the curve
     (``rse/report/paper_reference.toml``), grey."""
 
@@ -225,7 +225,7 @@ def forest_figure(
     fig.subplots_adjust(left=0.25, right=0.66)  # the paper's words sit right of the axes
     for i, name in enumerate(names):
         values = final[name]
-        low, high = bootstrap_interval(values)
+        low, high = seed_interval(values)
         c = colours[name]
         ax.plot(values, np.full(len(values), i), "o", color=c, ms=3, alpha=0.45)
         ax.plot([low, high], [i, i], "-", color=c, lw=2.5, solid_capstyle="butt")
@@ -265,7 +265,7 @@ def forest_figure(
         ax.text(0.5, 0.5, "no reward has all its runs yet", ha="center", transform=ax.transAxes)
     ax.set_xlabel(
         f"{xlabel} (mean of the last {config.final_evaluations} evaluations per seed; "
-        "dots: seeds, bar: 95% bootstrap interval, tick: mean)",
+        "dots: seeds, bar: 95% t-interval, tick: mean)",
         fontsize=8,
     )
     ax.set_title(f"Final scores and what the paper says of {figure}", fontsize=10)

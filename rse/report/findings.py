@@ -18,7 +18,7 @@ from rse.report.claims import (
     load_curves,
     seeds_to_decide,
 )
-from rse.stats import bootstrap_interval, mean_interval
+from rse.stats import mean_interval, seed_interval
 from rse.store import EXPERT, ResultsStore, ScoreReferences
 
 
@@ -72,10 +72,10 @@ def findings(
         if name not in curves:
             return None
         values = final_scores({name: curves[name]}, config.final_evaluations)[name]
-        low, high = bootstrap_interval(values)
+        low, high = seed_interval(values)
         text = (
             f"{labels[name]} ends at {values.mean():.2f} [{low:.2f}, {high:.2f}] ({unit}, "
-            "95% bootstrap interval over seeds)"
+            "95% t-interval over seeds)"
         )
         return text, bool(low >= config.learned_level)
 
