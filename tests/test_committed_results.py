@@ -15,13 +15,13 @@ from rse.configs import CONFIGS, make_config
 
 #: Experiments whose `default` runs are committed (the book shows them), and their seeds.
 COMMITTED = {
+    "reacher_fixed": range(5),
     "reacher_random": range(5),
     "mario": range(5),
 }
 #: Experiments whose `default` results are being regenerated, and why: their store may
 #: hold some finished runs (checked as the others), or none yet.
 REGENERATING: dict[str, str] = {
-    "reacher_fixed": "GM (9) at r_env's weight as printed, −‖a‖, is being added (issue 29)",
     "mover": "the constant controls of LSTM (19) and LSTM (s') (20) are being added (issue 29)",
     "flappy": "the constant control of LSTM (22) is being added (issue 29)",
 }
@@ -182,3 +182,41 @@ def test_the_committed_reward_check_is_what_the_committed_models_give(experiment
                 atol=1e-7,
                 err_msg=f"{experiment} {reward} {policy}",
             )
+
+
+def test_a_reward_check_lacking_a_reward_gets_it_and_keeps_the_others(tmp_path):
+    """A variant added after the check was stored (as the fixed reacher's GM (9) at
+    r_env's printed weight was) is checked before any agent trains on it: the stored
+    check gets its cells, the same as a whole new check gives them; the other rewards'
+    cells are kept as they were."""
+    import json
+    import shutil
+
+    from rse.store import EXPERT, PROVENANCE_FILE, RESULT_FILE, REWARD_CHECK, model_key
+
+    config = make_config("mover", "default")
+    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+    fresh = ex.store_for(config, "default", tmp_path)
+    for name in (EXPERT, REWARD_CHECK, *(model_key(m.name) for m in config.state_models)):
+        shutil.copytree(store.path(name), fresh.path(name))
+    stored = store.result(REWARD_CHECK)
+    lacking = json.loads(json.dumps(stored))
+    del lacking["rewards"]["lstm_selected"]
+    (fresh.path(REWARD_CHECK) / RESULT_FILE).write_text(json.dumps(lacking))
+    provenance = (fresh.path(REWARD_CHECK) / PROVENANCE_FILE).read_text()
+    expert, _ = ex.ensure_expert(config, fresh, progress=False)
+    again = ex.ensure_reward_check(config, fresh, expert, progress=False)
+    assert list(again["rewards"]) == [v.name for v in config.variants if v.model is not None]
+    assert again["rewards"]["lstm"] == stored["rewards"]["lstm"]  # kept, not recomputed
+    assert (fresh.path(REWARD_CHECK) / PROVENANCE_FILE).read_text() != provenance
+    for policy in ("expert", "expert_moving", "random", "still"):
+        np.testing.assert_allclose(
+            again["rewards"]["lstm_selected"][policy]["per_episode"],
+            stored["rewards"]["lstm_selected"][policy]["per_episode"],
+            rtol=1e-2,
+            atol=1e-7,
+        )
+    # a complete check is left alone
+    before = (fresh.path(REWARD_CHECK) / PROVENANCE_FILE).read_text()
+    ex.ensure_reward_check(config, fresh, expert, progress=False)
+    assert (fresh.path(REWARD_CHECK) / PROVENANCE_FILE).read_text() == before

@@ -100,9 +100,17 @@ def ensure_reward_check(
     that fails on that reward fails on the reward, not as an agent. For a video expert
     (Mario) the held-out expert episodes are the runner's next cleared games, read from
     their videos at the agent's frame spacing (what the agent's reward reads), and the
-    seeds stored for them are the runner's."""
+    seeds stored for them are the runner's.
+
+    A stored check that lacks an estimated reward of the config (a variant added since)
+    gets it: the same rollouts again, the missing rewards' cells computed and stored
+    beside the others, which are kept as they were."""
     name = REWARD_CHECK
-    if not store.is_done(name):
+    estimated = [v for v in config.variants if v.model is not None]
+    kept: dict[str, Any] = {}
+    if store.is_done(name):
+        kept = store.result(name)["rewards"]
+    if not store.is_done(name) or any(v.name not in kept for v in estimated):
         with store.writing(name) as tmp:
             policies = check_policies(config, expert)
             rollouts = {}
@@ -114,10 +122,10 @@ def ensure_reward_check(
                     policies[k] = (policy, seeds)
                 else:
                     rollouts[k] = rollout(config, policy, seeds, progress=False)
-            rows: dict[str, Any] = {}
+            rows: dict[str, Any] = dict(kept)
             errors: dict[tuple[str, str], list] = {}  # (model, policy): shared by its rewards
-            for v in config.variants:
-                if v.model is None:
+            for v in estimated:
+                if v.name in rows:
                     continue
                 reward = estimated_reward(config, store, v)
                 cells = {}
@@ -141,6 +149,7 @@ def ensure_reward_check(
                     e["low"] > cells["random"]["high"] and e["low"] > cells["still"]["high"]
                 )
                 rows[v.name] = cells
+            rows = {v.name: rows[v.name] for v in estimated}  # the config's order
             seeds = {k: s for k, (_, s) in policies.items()}
             store.finish(tmp, {"seeds": seeds, "still_below": config.still_below, "rewards": rows})
     return store.result(name)
