@@ -96,7 +96,10 @@ def test_regenerated_runs_so_far_are_from_committed_code(experiment):
 @pytest.mark.parametrize("experiment", sorted(CONFIGS))
 def test_committed_checkpoints_are_of_unfinished_runs(experiment):
     """A checkpoint is committed only so that another session resumes its run
-    (:mod:`rse.resume`): one of a finished run, or of no run of the figure, is stale."""
+    (:mod:`rse.resume`) or its state model's fit: one of a finished run or model, or of
+    none of the config's, is stale."""
+    from rse.store import model_key
+
     config = make_config(experiment, "default")
     store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
     root = store.dir / "checkpoints"
@@ -105,6 +108,11 @@ def test_committed_checkpoints_are_of_unfinished_runs(experiment):
         assert name in ex.run_names(config, range(10)), f"{state.parent}: no such run"
         assert not store.is_done(name), f"{state.parent}: its run is finished"
         assert json.loads(state.read_text())["num_timesteps"] > 0
+    for fit in root.glob("**/fit.pt"):  # a state model's fit in progress
+        name = fit.parent.relative_to(root).as_posix()
+        names = [model_key(m.name) for m in config.state_models]
+        assert name in names, f"{fit.parent}: no such state model"
+        assert not store.is_done(name), f"{fit.parent}: its model is stored"
 
 
 @pytest.mark.parametrize("experiment", sorted(CONFIGS))

@@ -293,3 +293,35 @@ def test_residual_predictors_beat_copying(name, fitted, expert_demos, heldout_ex
     error = model.prediction_error(w, a, n).mean()
     still = np.linalg.norm(n - w[:, -1], axis=-1).mean()
     assert error < 0.75 * still
+
+
+@pytest.mark.parametrize("kind", ["gm", "lstm"])
+def test_a_fit_cut_short_resumes_from_its_checkpoint_bitwise(
+    expert_demos, tmp_path, kind, monkeypatch
+):
+    """A fit stopped after 2 of its 4 epochs (a session's end) and fitted again with its
+    checkpoint takes only the 2 epochs left and ends with the weights and losses of one
+    uninterrupted 4-epoch fit, the LSTM's dropout included; a checkpoint of another fit
+    is refused by name."""
+    steps = []
+    adam_step = torch.optim.Adam.step
+    monkeypatch.setattr(
+        torch.optim.Adam, "step", lambda self, *a, **k: steps.append(1) or adam_step(self, *a, **k)
+    )
+    hyper = {"batch_size": 64, "learning_rate": 1e-3}
+    whole = fit_state_model(kind, expert_demos, seed=1, progress=False, epochs=4, **hyper)
+    per_epoch, steps[:] = len(steps) // 4, []
+    ckpt = tmp_path / "fit.pt"
+    fit_state_model(kind, expert_demos, seed=1, progress=False, epochs=2, checkpoint=ckpt, **hyper)
+    steps[:] = []
+    resumed = fit_state_model(
+        kind, expert_demos, seed=1, progress=False, epochs=4, checkpoint=ckpt, **hyper
+    )
+    assert len(steps) == 2 * per_epoch  # the epochs left, not a new fit
+    assert resumed.hyper["losses"] == whole.hyper["losses"]
+    for (k, a), b in zip(whole.state_dict().items(), resumed.state_dict().values()):
+        assert torch.equal(a, b), k
+    with pytest.raises(RseInputError, match="a checkpoint of another fit"):
+        fit_state_model(
+            kind, expert_demos, seed=2, progress=False, epochs=4, checkpoint=ckpt, **hyper
+        )

@@ -111,7 +111,13 @@ def _build(kind: str, state_dim: int, hyper: dict[str, Any]) -> StateModel:
 
 
 def fit_state_model(
-    kind: str, demos: Demos, *, seed: int = 0, progress: bool = True, **hyper: Any
+    kind: str,
+    demos: Demos,
+    *,
+    seed: int = 0,
+    progress: bool = True,
+    checkpoint: str | os.PathLike | None = None,
+    **hyper: Any,
 ) -> StateModel:
     """Fit a state model of ``kind`` to expert demonstrations.
 
@@ -122,6 +128,8 @@ def fit_state_model(
         demos: the expert's state trajectories (and actions, for ``use_action``).
         seed: seeds initialization and minibatch order.
         progress: show a progress bar.
+        checkpoint: a file to keep the fit in after every epoch and to resume it from
+            (:meth:`StateModel.fit_arrays`).
         **hyper: overrides of the kind's defaults (see :data:`STATE_MODELS`).
 
     Returns:
@@ -166,7 +174,14 @@ def fit_state_model(
     else:
         x, y = model.inputs_and_targets(history, action, next_state)
     losses = model.fit_arrays(
-        x, y, h["epochs"], h["batch_size"], h["learning_rate"], seed=seed, progress=progress
+        x,
+        y,
+        h["epochs"],
+        h["batch_size"],
+        h["learning_rate"],
+        seed=seed,
+        progress=progress,
+        checkpoint=checkpoint,
     )
     bad = next((i for i, loss in enumerate(losses) if not math.isfinite(loss)), None)
     if bad is not None:

@@ -185,12 +185,17 @@ class StateModel(nn.Module):
         learning_rate: float,
         seed: int,
         progress: bool = True,
+        checkpoint: str | os.PathLike | None = None,
     ) -> list[float]:
         """Minimize the mean squared error in environment units (eq. 2 / eq. 4 with a
         Gaussian likelihood) with Adam (PyTorch's fused implementation). Sets the
         normalization from ``x`` and ``y``: inputs are standardized per dimension; the
         network's output is de-standardized by the mean and spread of what it predicts
         (``s_{t+1}``, or the change ``s_{t+1} − s_t`` for a :attr:`residual` model).
+
+        ``checkpoint``: a file that holds the fit after every epoch (weights, Adam's
+        state, the random states, the losses so far) and that a fit of the same data and
+        settings resumes from, to the same result bitwise (a fit longer than a session).
 
         Returns:
             The mean training loss of every epoch.
@@ -208,9 +213,24 @@ class StateModel(nn.Module):
         self.out_std.copy_(rel.std(0).clamp_min(1e-6))
         # fused: Adam's update in one kernel per step, ~1.8× faster at the paper's batch of 16
         opt = torch.optim.Adam(self.parameters(), lr=learning_rate, fused=True)
-        losses = []
+        losses: list[float] = []
+        fit = [float(batch_size), float(learning_rate), float(seed), *map(float, xt.shape)]
+        if checkpoint is not None and Path(checkpoint).is_file():
+            saved = torch.load(checkpoint, map_location="cpu", weights_only=True)
+            if saved["fit"] != fit:
+                raise RseInputError(
+                    f"{checkpoint}: a checkpoint of another fit (batch, learning rate, seed, "
+                    f"data shape {saved['fit']}, not {fit}); remove it to start over"
+                )
+            self.load_state_dict(saved["model"])
+            opt.load_state_dict(saved["optimizer"])
+            gen.set_state(saved["generator"])
+            torch.set_rng_state(saved["torch_rng"])
+            losses = list(saved["losses"])
         self.train()
-        bar = tqdm(range(epochs), desc=f"fit {self.kind}", disable=not progress, leave=False)
+        bar = tqdm(
+            range(len(losses), epochs), desc=f"fit {self.kind}", disable=not progress, leave=False
+        )
         for _ in bar:
             perm = torch.randperm(len(xt), generator=gen)
             total = 0.0
@@ -223,6 +243,17 @@ class StateModel(nn.Module):
                 total += float(loss.detach()) * len(idx)
             losses.append(total / len(xt))
             bar.set_postfix(loss=f"{losses[-1]:.3g}")
+            if checkpoint is not None:
+                state = {
+                    "fit": fit,
+                    "model": self.state_dict(),
+                    "optimizer": opt.state_dict(),
+                    "generator": gen.get_state(),
+                    "torch_rng": torch.get_rng_state(),
+                    "losses": losses,
+                }
+                Path(checkpoint).parent.mkdir(parents=True, exist_ok=True)
+                save_torch(state, Path(checkpoint))
         self.eval()
         return losses
 

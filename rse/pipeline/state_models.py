@@ -3,6 +3,8 @@ of them (eq. 3, 5, 8-28 with the config's ψ, scale and offset)."""
 
 from __future__ import annotations
 
+import shutil
+
 import torch
 
 from rse.configs import ExperimentConfig, RewardVariant, StateModelSpec
@@ -32,9 +34,15 @@ def ensure_state_model(
     if not store.is_done(name):
         torch.set_num_threads(1)
         data = demos if spec.demos == "all" else demo_subset(config, demos)
+        checkpoint = store.checkpoint_path(name)
         with store.writing(name) as tmp:
             model = fit_state_model(
-                spec.kind, data, seed=0, progress=progress, **config.model_hyper(spec)
+                spec.kind,
+                data,
+                seed=0,
+                progress=progress,
+                checkpoint=checkpoint / "fit.pt",  # a fit longer than a session resumes
+                **config.model_hyper(spec),
             )
             model.save(tmp / "model.pt")
             store.finish(
@@ -45,6 +53,7 @@ def ensure_state_model(
                     **config.model_calibration(model),
                 },
             )
+        shutil.rmtree(checkpoint, ignore_errors=True)  # the model is stored
     return load_state_model(store.path(name) / "model.pt")
 
 
