@@ -131,7 +131,8 @@ class MarioConfig(StepBudget, ExperimentConfig):
             source="§4.4",
         ),
         Claim(
-            "3D-CNN naïve (27) stays at the start: most late episodes never pass x = 100",
+            f"3D-CNN naïve (27) stays at the start: most late episodes never pass "
+            f"x = {stuck_below}",
             "cnn3d_naive",
             None,
             "stays",
@@ -149,8 +150,9 @@ class MarioConfig(StepBudget, ExperimentConfig):
             quote="As observed, the agent was unable to reach large distances even while using "
             '"hand-crafted" dense rewards and did not converge to the goal every time',
             source="§4.4",
-            why="the paper's runs are 3M steps (its footnote 14: 600-700 px on average) and "
-            "ours 40k: the page's Baseline line gives ours, which say nothing of theirs",
+            why="the paper's runs are 3.0M steps (footnote 14: around 600-700 on average); "
+            "ours are a small share of that (the budget row) and say nothing of them (the "
+            "page's Baseline line gives ours)",
         ),
     )
 

@@ -211,7 +211,8 @@ class StateModel(nn.Module):
         rel = yt if base is None else yt - base
         self.out_mean.copy_(rel.mean(0))
         self.out_std.copy_(rel.std(0).clamp_min(1e-6))
-        # fused: Adam's update in one kernel per step, ~1.8× faster at the paper's batch of 16
+        # fused: Adam's update in one kernel per step (the per-step overhead dominates at
+        # the paper's batch of 16)
         opt = torch.optim.Adam(self.parameters(), lr=learning_rate, fused=True)
         losses: list[float] = []
         fit = [float(batch_size), float(learning_rate), float(seed), *map(float, xt.shape)]

@@ -10,7 +10,6 @@ import numpy as np
 
 from rse.configs import ExperimentConfig, make_config
 from rse.report.claims import (
-    MOST,
     UNTESTED,
     _runs_done,
     difference,
@@ -18,6 +17,7 @@ from rse.report.claims import (
     load_curves,
     seeds_to_decide,
 )
+from rse.report.tables import claim_numbers
 from rse.stats import mean_interval, seed_interval
 from rse.store import EXPERT, ResultsStore, ScoreReferences
 
@@ -147,10 +147,7 @@ def findings(
                     f"(as {decided[1]}), were the mean difference to stay where it is."
                 )
         if c["test"] == "stays":
-            numbers = (
-                f"late training episodes at the start: {c['difference'] + MOST:.2f} ± "
-                f"{c['interval']:.2f} of them"
-            )
+            numbers = claim_numbers(c)
         else:
             numbers = f"{c['window']} scores, A − B = {c['difference']:+.2f} ± {c['interval']:.2f}"
         lines.append(f"- {c['claim']}: **{c['verdict']}** ({numbers}).{note}")

@@ -49,7 +49,7 @@ def scoreboard_rows(config: ExperimentConfig, store: ResultsStore, seeds: Sequen
     """Markdown rows of the scoreboard for one experiment: a first row naming it (its
     section and figure), its seeds and its agents' budget as a share of the ``paper``
     profile's, then each claim of ``config.claims``, tested on the store's runs of
-    ``seeds`` (:func:`check_claims`), or how many of its runs are still missing."""
+    ``seeds`` (:func:`claims_on_store`), or how many of its runs are still missing."""
 
     paper_config = make_config(config.experiment, "paper")
     tested = {c["claim"]: c for c in claims_on_store(config, store, seeds)}
