@@ -25,6 +25,13 @@ REGENERATING: dict[str, str] = {
     "mover": "the constant controls of LSTM (19) and LSTM (s') (20) are being added (issue 29)",
     "flappy": "the constant control of LSTM (22) is being added (issue 29)",
 }
+#: Profiles being trained to replace an experiment's `default` (issue 29: the paper's
+#: expert, demonstrations and state models): their stores are checked as a regenerating
+#: one's (finished steps from committed code, checkpoints of unfinished steps only,
+#: demonstrations that replay).
+PENDING: dict[str, str] = {"reacher_fixed": "faithful", "reacher_random": "faithful"}
+#: every committed or pending store: (experiment, profile)
+STORES = [(e, "default") for e in sorted(CONFIGS)] + sorted(PENDING.items())
 
 
 def test_committed_and_regenerating_are_experiments():
@@ -64,10 +71,12 @@ def _check_finished(experiment, store, names):
 
 @pytest.mark.parametrize("experiment", sorted(CONFIGS))
 def test_only_the_current_store_is_committed(experiment):
-    config = make_config(experiment, "default")
-    current = ex.store_for(config, "default", ex.DEFAULT_RESULTS).dir.name
-    found = [p.name for p in (ex.DEFAULT_RESULTS / experiment).glob("default-*")]
-    assert set(found) <= {current}, f"{experiment}: stale stores {sorted(set(found) - {current})}"
+    profiles = ["default", *([PENDING[experiment]] if experiment in PENDING else [])]
+    current = {
+        ex.store_for(make_config(experiment, p), p, ex.DEFAULT_RESULTS).dir.name for p in profiles
+    }
+    found = [p.name for p in (ex.DEFAULT_RESULTS / experiment).glob("*") if p.is_dir()]
+    assert set(found) <= current, f"{experiment}: stale stores {sorted(set(found) - current)}"
 
 
 @pytest.mark.parametrize("experiment", sorted(COMMITTED))
@@ -86,22 +95,25 @@ def test_default_results_are_complete(experiment):
             assert result["timesteps"][-1] == config.agent_steps_of(v.name)
 
 
-@pytest.mark.parametrize("experiment", sorted(REGENERATING))
-def test_regenerated_runs_so_far_are_from_committed_code(experiment):
-    config = make_config(experiment, "default")
-    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+@pytest.mark.parametrize(
+    ("experiment", "profile"),
+    [(e, "default") for e in sorted(REGENERATING)] + sorted(PENDING.items()),
+)
+def test_regenerated_runs_so_far_are_from_committed_code(experiment, profile):
+    config = make_config(experiment, profile)
+    store = ex.store_for(config, profile, ex.DEFAULT_RESULTS)
     _check_finished(experiment, store, _names(config, range(10)))
 
 
-@pytest.mark.parametrize("experiment", sorted(CONFIGS))
-def test_committed_checkpoints_are_of_unfinished_runs(experiment):
+@pytest.mark.parametrize(("experiment", "profile"), STORES)
+def test_committed_checkpoints_are_of_unfinished_runs(experiment, profile):
     """A checkpoint is committed only so that another session resumes its run
     (:mod:`rse.resume`) or its state model's fit: one of a finished run or model, or of
     none of the config's, is stale."""
     from rse.store import model_key
 
-    config = make_config(experiment, "default")
-    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+    config = make_config(experiment, profile)
+    store = ex.store_for(config, profile, ex.DEFAULT_RESULTS)
     root = store.dir / "checkpoints"
     for state in root.glob("**/state.json"):
         name = state.parent.relative_to(root).as_posix()
@@ -115,8 +127,8 @@ def test_committed_checkpoints_are_of_unfinished_runs(experiment):
         assert not store.is_done(name), f"{fit.parent}: its model is stored"
 
 
-@pytest.mark.parametrize("experiment", sorted(CONFIGS))
-def test_the_committed_demonstrations_are_recorded_or_documented(experiment):
+@pytest.mark.parametrize(("experiment", "profile"), STORES)
+def test_the_committed_demonstrations_are_recorded_or_documented(experiment, profile):
     """Every store commits its demonstrations: the file has the recorded sha256, or is a
     re-recording with its note (and then not the recording's sha256). Those with actions
     replay: from ``reset(seed)``, the recorded actions give the recorded states (to
@@ -124,8 +136,8 @@ def test_the_committed_demonstrations_are_recorded_or_documented(experiment):
     from rse.demos import Demos
     from rse.store import DEMOS, RE_RECORDED_FILE
 
-    config = make_config(experiment, "default")
-    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+    config = make_config(experiment, profile)
+    store = ex.store_for(config, profile, ex.DEFAULT_RESULTS)
     if not store.is_done(DEMOS):
         pytest.skip(f"{experiment}: no committed demonstrations")
     assert store.demos_path.is_file(), f"{store.demos_path}: not committed"

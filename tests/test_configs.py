@@ -115,3 +115,16 @@ def test_only_marios_budget_is_the_papers():
 
     gives = {name: make_config(name, "paper").paper_gives_budget for name in CONFIGS}
     assert gives == {name: name == "mario" for name in CONFIGS}
+
+
+def test_a_field_added_at_none_leaves_older_stores_their_folder():
+    """``lstm_epochs`` came after the random reacher's `default` store: at ``None`` (the
+    GM's epochs, what that store did) it is not hashed, set it is."""
+    config = make_config("reacher_random", "default")
+    assert config.lstm_epochs is None
+    assert config.hash() == DEFAULT_HASHES["reacher_random"]
+    lstm = next(s for s in config.state_models if s.kind == "lstm")
+    assert config.model_hyper(lstm)["epochs"] == config.gm_epochs
+    same = make_config("reacher_random", "default", lstm_epochs=config.gm_epochs)
+    assert same.hash() != config.hash()
+    assert same.model_hyper(lstm)["epochs"] == config.gm_epochs

@@ -116,13 +116,18 @@ class Claim:
             raise ValueError(f"claim {self.text!r}: B is None for stays and untested only")
 
 
-def param(default: Any, source: str, affects_runs: bool = True) -> Any:
+def param(
+    default: Any, source: str, affects_runs: bool = True, hashed_when_none: bool = True
+) -> Any:
     """A config field that says where its value comes from (shown in the book).
 
     ``affects_runs=False`` marks fields that only change how results are drawn: they are
     left out of the config hash, so changing them reuses the stored runs.
+    ``hashed_when_none=False`` marks a field added after stores were made whose ``None``
+    means what those stores did: at ``None`` it is left out of the hash, so they keep
+    their folders.
     """
-    meta = {"source": source, "affects_runs": affects_runs}
+    meta = {"source": source, "affects_runs": affects_runs, "hashed_when_none": hashed_when_none}
     if isinstance(default, DDPGSettings | DQNSettings | A2CSettings | tuple):
         return field(default_factory=lambda: default, metadata=meta)
     return field(default=default, metadata=meta)
@@ -332,7 +337,9 @@ class ExperimentConfig:
         (:data:`RECORDER_VERSION`)."""
         d = self.to_dict()
         for f in dataclasses.fields(self):
-            if not f.metadata.get("affects_runs", True):
+            if not f.metadata.get("affects_runs", True) or (
+                d[f.name] is None and not f.metadata.get("hashed_when_none", True)
+            ):
                 d.pop(f.name)
         if self.expert_kind != "video":
             d["demos_recorder"] = RECORDER_VERSION

@@ -248,6 +248,11 @@ class ReacherRandomConfig(ReacherConfig):
     lstm_layers: int = param(2, "§4.1.2, footnote 5")
     lstm_dropout: float = param(0.3, "§4.1.2, footnote 5: 30% dropout")
     lstm_dense: int = param(40, "§4.1.2: then a 40-unit ReLU layer")
+    lstm_epochs: int | None = param(
+        None,
+        "§4.1.2, footnotes 4 and 6: as the GM (§4.1.1); None: gm_epochs",
+        hashed_when_none=False,
+    )
     predictor_residual: bool = param(
         False,
         "§3.2.2: NS, LSTM and FM predict s_{t+1}; True: s_t plus a learned change (ablation)",
@@ -356,6 +361,8 @@ class ReacherRandomConfig(ReacherConfig):
         hyper = super().model_hyper(spec)
         if spec.kind == "lstm":
             hyper |= lstm_hyper(self, dense=self.lstm_dense)
+            if self.lstm_epochs is not None:
+                hyper["epochs"] = self.lstm_epochs
         if spec.kind != "gm":
             hyper["residual"] = self.predictor_residual
         return hyper
@@ -394,6 +401,14 @@ PROFILES["reacher_fixed"] = {
     # the paper's scale where it states one (§4.1.1, §6.1)
     "paper": {},
 }
+# `default`'s agents with the paper's expert, demonstrations and state models (§4.1.1:
+# 1k expert episodes, the GMs at batch 16 for 50 epochs; issue 29): being trained, it
+# becomes `default` once its store is complete
+PROFILES["reacher_fixed"]["faithful"] = {
+    k: v
+    for k, v in PROFILES["reacher_fixed"]["default"].items()
+    if k not in ("expert_episodes", "gm_batch_size", "gm_epochs")
+}
 # The random-target reacher is sized as the fixed one, episodes of 400 steps, but its
 # expert needs longer: a probe (seed 0) stayed at a mean distance of 0.16-0.20 for 80
 # episodes, then reached 0.06-0.09 from episode 130 to 200.
@@ -409,6 +424,13 @@ PROFILES["reacher_random"] = {
         "eval_every_episodes": 5,
     },
     "paper": {},
+}
+# as the fixed reacher's; the LSTM at 20 of its 50 epochs (50 cost about 2.5 h of a core)
+PROFILES["reacher_random"]["faithful"] = {
+    **PROFILES["reacher_fixed"]["faithful"],
+    "agent_episodes": 300,
+    "eval_every_episodes": 5,
+    "lstm_epochs": 20,
 }
 
 #: the experiments this module defines (collected by ``rse.configs``)
