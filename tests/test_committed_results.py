@@ -29,7 +29,7 @@ REGENERATING: dict[str, str] = {
 #: expert, demonstrations and state models): their stores are checked as a regenerating
 #: one's (finished steps from committed code, checkpoints of unfinished steps only,
 #: demonstrations that replay).
-PENDING: dict[str, str] = {"reacher_fixed": "faithful", "reacher_random": "faithful"}
+PENDING: dict[str, str] = {e: "faithful" for e in ("reacher_fixed", "reacher_random", "mover")}
 #: every committed or pending store: (experiment, profile)
 STORES = [(e, "default") for e in sorted(CONFIGS)] + sorted(PENDING.items())
 

@@ -189,6 +189,13 @@ PROFILES["mover"] = {
     },
     "paper": {},
 }
+# `default`'s agents with the LSTMs at batch 16 for 50 epochs (as the reacher's GM; about
+# an hour of a core each; issue 29): being trained, it becomes `default` once complete
+PROFILES["mover"]["faithful"] = {
+    k: v
+    for k, v in PROFILES["mover"]["default"].items()
+    if k not in ("model_batch_size", "model_epochs")
+}
 
 #: the experiments this module defines (collected by ``rse.configs``)
 CONFIGS = {"mover": MoverConfig}
