@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -59,9 +60,17 @@ def fast_numerics(enabled: bool = True) -> dict:
     return {}
 
 
-def make_ddpg(env: VecEnv | gym.Env, settings: DDPGSettings, seed: int, fast: bool = True) -> DDPG:
+def make_ddpg(
+    env: VecEnv | gym.Env,
+    settings: DDPGSettings,
+    seed: int,
+    fast: bool = True,
+    replay_buffer_class: type | None = None,
+    replay_buffer_kwargs: dict | None = None,
+) -> DDPG:
     """A DDPG agent with tanh actor output (SB3's default for DDPG) and OU noise;
-    ``fast``: see :func:`fast_numerics`."""
+    ``fast``: see :func:`fast_numerics`; ``replay_buffer_class``/``_kwargs``: SB3's
+    (GAIfO's relabelled replay, :class:`rse.lfo.RelabelledReplayBuffer`)."""
     n_actions = int(np.prod(env.action_space.shape))
     noise = OrnsteinUhlenbeckActionNoise(
         mean=np.zeros(n_actions),
@@ -80,6 +89,8 @@ def make_ddpg(env: VecEnv | gym.Env, settings: DDPGSettings, seed: int, fast: bo
         train_freq=settings.train_freq,
         gradient_steps=settings.gradient_steps,
         action_noise=noise,
+        replay_buffer_class=replay_buffer_class,
+        replay_buffer_kwargs=replay_buffer_kwargs,
         policy_kwargs={
             "net_arch": list(settings.net_arch),
             "optimizer_kwargs": fast_numerics(fast),
@@ -230,10 +241,15 @@ def make_a2c(env: VecEnv, settings: A2CSettings, seed: int) -> A2C:
     )
 
 
-def make_agent(env: VecEnv, settings: DDPGSettings | DQNSettings | A2CSettings, seed: int):
-    """The stable-baselines3 agent that ``settings`` configure (DDPG, DQN or A2C)."""
+def make_agent(
+    env: VecEnv, settings: DDPGSettings | DQNSettings | A2CSettings, seed: int, **ddpg: Any
+):
+    """The stable-baselines3 agent that ``settings`` configure (DDPG, DQN or A2C);
+    ``ddpg``: :func:`make_ddpg`'s replay buffer options."""
     if isinstance(settings, DDPGSettings):
-        return make_ddpg(env, settings, seed=seed)
+        return make_ddpg(env, settings, seed=seed, **ddpg)
+    if ddpg:
+        raise TypeError(f"replay buffer options are DDPG's: {sorted(ddpg)}")
     if isinstance(settings, DQNSettings):
         return make_dqn(env, settings, seed=seed)
     if isinstance(settings, A2CSettings):

@@ -62,3 +62,15 @@ def seed_interval(values: np.ndarray, confidence: float = 0.95) -> tuple[float, 
     (:func:`mean_interval`): what every decision on seeds reads."""
     mean, half = mean_interval(np.asarray(values, dtype=np.float64)[:, None], confidence)
     return float(mean[0] - half[0]), float(mean[0] + half[0])
+
+
+def probability_of_improvement(a: np.ndarray, b: np.ndarray) -> float:
+    """P(X > Y), X a seed's value of ``a`` ``(n,)`` and Y one of ``b`` ``(m,)``, over
+    every pair of seeds, a tie counting half: the probability of improvement that
+    rliable reports beside a difference (Agarwal et al. 2021, *Deep Reinforcement
+    Learning at the Edge of the Statistical Precipice*, §4)."""
+    a = np.asarray(a, dtype=np.float64)[:, None]
+    b = np.asarray(b, dtype=np.float64)[None, :]
+    if a.size == 0 or b.size == 0:
+        raise ValueError("probability_of_improvement needs a value on each side")
+    return float(((a > b) + 0.5 * (a == b)).mean())

@@ -778,3 +778,14 @@ def test_a_stays_claim_reads_the_agents_own_late_episodes(tmp_path):
         (c,) = [c for c in check_claims(config, {}, shares) if c["test"] == "stays"]
         verdicts[name] = c["verdict"]
     assert verdicts == {"stuck": "reproduced", "moving": "contradicted"}
+
+
+def test_probability_of_improvement_counts_seed_pairs_and_ties_half():
+    from rse.stats import probability_of_improvement
+
+    assert probability_of_improvement([3.0, 4.0], [1.0, 2.0]) == 1.0
+    assert probability_of_improvement([1.0, 2.0], [3.0, 4.0]) == 0.0
+    # pairs (1,1) tie, (1,3) lose, (5,1) win, (5,3) win: (0.5 + 0 + 1 + 1) / 4
+    assert probability_of_improvement([1.0, 5.0], [1.0, 3.0]) == 0.625
+    a, b = np.random.default_rng(0).normal(size=(2, 7))
+    assert probability_of_improvement(a, b) + probability_of_improvement(b, a) == 1.0

@@ -10,6 +10,7 @@ from typing import Any, ClassVar, Literal
 
 from rse.agents import A2CSettings, DDPGSettings, DQNSettings
 from rse.errors import RseInputError
+from rse.lfo import DEFAULT_LFO, LfOSettings
 from rse.store import config_hash
 
 #: The version of the recorder of expert rollouts (``rse.experts.record_episodes``), in
@@ -52,6 +53,10 @@ class RewardVariant:
         control_of: a control (an ablation) for the estimated reward of that variant:
             a constant reward per step, the one it pays the held-out expert on average
             (the stored reward check; :class:`rse.rewards.ConstantReward`).
+        lfo: a learning-from-observation method after the paper on the same
+            demonstrations (:mod:`rse.lfo`): ``"gaifo"`` (DDPG on a discriminator's
+            reward) or ``"bco"`` (behavioural cloning from observation); DDPG
+            experiments only.
     """
 
     name: str
@@ -67,6 +72,7 @@ class RewardVariant:
     offset: Offset = 0.0
     curiosity: bool = False
     control_of: str | None = None
+    lfo: Literal["gaifo", "bco"] | None = None
 
 
 @dataclass(frozen=True)
@@ -369,6 +375,16 @@ class DDPGExperimentConfig(ExperimentConfig):
     )
     agent_episodes: int = param(1000, "not in the paper: training episodes per curve")
     eval_every_episodes: int = param(10, "not in the paper")
+    lfo: LfOSettings | None = param(
+        None,
+        "GAIfO's and BCO's settings (rse.lfo.LfOSettings, the later methods of "
+        "RewardVariant.lfo); None: rse.lfo.DEFAULT_LFO, unhashed (a test pins it)",
+        hashed_when_none=False,
+    )
+
+    @property
+    def lfo_settings(self) -> LfOSettings:
+        return DEFAULT_LFO if self.lfo is None else self.lfo
 
     @property
     def agent_settings(self) -> DDPGSettings:

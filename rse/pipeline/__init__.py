@@ -51,6 +51,7 @@ from rse.pipeline.experts import (
 from rse.pipeline.planning import batches, plan_tasks, task_memory_bytes
 from rse.pipeline.reward_check import (
     check_policies,
+    discriminator_check,
     ensure_reward_check,
     episode_errors,
     per_episode_reward,
@@ -83,6 +84,7 @@ __all__ = [
     "demos_note",
     "ensure_demos",
     "ensure_expert",
+    "discriminator_check",
     "ensure_reward_check",
     "ensure_state_model",
     "estimated_reward",

@@ -3,22 +3,27 @@ episodes, a random policy and standing still, stored before any agent trains on 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch
 
 from rse.configs import ExperimentConfig
 from rse.demos import Demos
+from rse.lfo import TransitionDiscriminator
 from rse.models.base import StateModel
-from rse.pipeline.context import make_env, rollout
+from rse.pipeline.context import make_env, rollout, state_shape
 from rse.pipeline.experts import expert_for
 from rse.pipeline.state_models import estimated_reward
+from rse.pipeline.training import DISCRIMINATOR_FILE
 from rse.rewards import EstimatedReward
 from rse.stats import bootstrap_interval
 from rse.store import (
     REWARD_CHECK,
     ResultsStore,
+    run_key,
 )
 
 
@@ -153,3 +158,36 @@ def ensure_reward_check(
             seeds = {k: s for k, (_, s) in policies.items()}
             store.finish(tmp, {"seeds": seeds, "still_below": config.still_below, "rewards": rows})
     return store.result(name)
+
+
+def discriminator_check(
+    config: ExperimentConfig, store: ResultsStore, expert, variant: str, seeds: Sequence[int]
+) -> dict[str, Any]:
+    """What GAIfO's learned reward pays the reward check's policies at the end of
+    training: each stored run's discriminator (``variant``'s seeds) on the same episodes
+    of the held-out expert, a random policy and standing still (:func:`check_policies`,
+    rolled out once), the mean reward (logit) per episode.
+
+    Returns:
+        ``{"seeds": [...], policy: (n_seeds, n_episodes) list, "expert_first": per seed,
+        whether the expert's mean is above both others'}`` (seeds without a stored run
+        are left out).
+    """
+    episodes = {
+        name: [(s[:-1], s[1:]) for s in rollout(config, policy, run_seeds, progress=False).states]
+        for name, (policy, run_seeds) in check_policies(config, expert).items()
+    }
+    out: dict[str, Any] = {"seeds": [], **{name: [] for name in episodes}, "expert_first": []}
+    dim = state_shape(config)[0]
+    for seed in seeds:
+        path = store.path(run_key(variant, seed)) / DISCRIMINATOR_FILE
+        if not store.is_done(run_key(variant, seed)) or not path.is_file():
+            continue
+        disc = TransitionDiscriminator(dim, config.lfo_settings.disc_hidden)
+        disc.load_state_dict(torch.load(path, weights_only=True))
+        out["seeds"].append(seed)
+        for name, eps in episodes.items():
+            out[name].append([float(disc.predict(o, n).mean()) for o, n in eps])
+        means = {name: np.mean(out[name][-1]) for name in episodes}
+        out["expert_first"].append(bool(means["expert"] > max(means["random"], means["still"])))
+    return out

@@ -12,6 +12,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
+from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
@@ -20,6 +21,14 @@ from rse.bc import fit_bc, fit_bc_classifier
 from rse.configs import ExperimentConfig, RewardVariant
 from rse.demos import Demos
 from rse.evaluation import EpisodeCurveCallback, EvalCurveCallback
+from rse.lfo import (
+    DiscriminatorTrainer,
+    GAIfOCallback,
+    RelabelledReplayBuffer,
+    TransitionDiscriminator,
+    discriminator_reward,
+    run_bco,
+)
 from rse.models import StateModel, load_state_model
 from rse.pipeline.context import make_env, policy_measure, run_name, score_of, state_shape
 from rse.pipeline.state_models import estimated_reward
@@ -93,6 +102,23 @@ def train_variant(
             )
             steps = config.agent_steps_of(variant.name)
             rows = [(0, 0, value), (steps // config.episode_steps, steps, value)]
+        elif variant.lfo == "bco":
+            learner = "BCO(alpha) (rse.lfo)"
+            obs, nxt = _expert_transitions(config, store)
+            rows, extras = run_bco(
+                lambda: make_env(config, variant, store),
+                obs,
+                nxt,
+                config.agent_steps_of(variant.name),
+                lambda pol: policy_measure(config, eval_env, pol),
+                config.ddpg.net_arch,
+                config.bc_epochs,
+                config.bc_batch_size,
+                config.bc_learning_rate,
+                config.lfo_settings,
+                seed,
+                config.episode_steps,
+            )
         else:
             # an on-policy run on the training episodes' curve can resume (rse.resume);
             # curiosity's ICM keeps state a checkpoint does not hold
@@ -120,8 +146,9 @@ def train_variant(
                 from rse.curiosity import VecCuriosityReward
 
                 venv = VecCuriosityReward(venv, seed=seed)
-            agent = make_agent(venv, config.agent_settings, seed)
-            learner = learner_name(config)
+            gaifo = _gaifo(config, store, seed) if variant.lfo == "gaifo" else None
+            agent = make_agent(venv, config.agent_settings, seed, **(gaifo or {}).get("agent", {}))
+            learner = learner_name(config, variant)
             if config.curve_source == "training":
                 cb = EpisodeCurveCallback(
                     config.measure, config.eval_every["every_steps"], progress=progress
@@ -133,6 +160,7 @@ def train_variant(
                     progress=progress,
                 )
             steps = config.agent_steps_of(variant.name)
+            callback = cb if gaifo is None else CallbackList([cb, gaifo["callback"]])
             try:
                 if resumable:
                     extras = learn_resumable(
@@ -143,10 +171,13 @@ def train_variant(
                         config.checkpoint_every_steps,
                     )
                 else:
-                    agent.learn(steps, callback=cb)
+                    agent.learn(steps, callback=callback)
             finally:
                 venv.close()
             rows = cb.rows
+            if gaifo is not None:  # its reward at the end: rse.pipeline.discriminator_check
+                torch.save(gaifo["discriminator"].state_dict(), tmp / DISCRIMINATOR_FILE)
+                extras["discriminator"] = gaifo["callback"].history
             if isinstance(cb, EpisodeCurveCallback):
                 extras |= {
                     "episode_values": cb.episode_values,
@@ -184,10 +215,41 @@ def run_result(
     }
 
 
-def learner_name(config: ExperimentConfig) -> str:
-    """The learner a config's agents train with, as the store records it."""
+def _expert_transitions(config: ExperimentConfig, store: ResultsStore) -> tuple[np.ndarray, ...]:
+    """The demonstrations' transitions, states only: ``(N, obs_dim)`` s_t and s_{t+1}."""
+    demos = Demos.load(store.demos_path, state_shape=state_shape(config))
+    windows, nxt, _ = demos.transitions()
+    return windows[:, -1], nxt
+
+
+#: a GAIfO run's discriminator at the end of training (its state dict), in the run's folder
+DISCRIMINATOR_FILE = "discriminator.pt"
+
+
+def _gaifo(config: ExperimentConfig, store: ResultsStore, seed: int) -> dict[str, Any]:
+    """GAIfO's parts for one run: the discriminator, its trainer's callback and the
+    agent's relabelled replay (:mod:`rse.lfo`)."""
+    settings = config.lfo_settings
+    obs, nxt = _expert_transitions(config, store)
+    torch.manual_seed(seed)
+    disc = TransitionDiscriminator(obs.shape[1], settings.disc_hidden)
+    trainer = DiscriminatorTrainer(disc, obs, nxt, settings, seed)
+    return {
+        "discriminator": disc,
+        "callback": GAIfOCallback(trainer, config.ddpg.learning_starts),
+        "agent": {
+            "replay_buffer_class": RelabelledReplayBuffer,
+            "replay_buffer_kwargs": {"reward_fn": discriminator_reward(disc)},
+        },
+    }
+
+
+def learner_name(config: ExperimentConfig, variant: RewardVariant | None = None) -> str:
+    """The learner a config's agents (or a variant's) train with, as the store records it."""
     import stable_baselines3
 
+    if variant is not None and variant.lfo == "gaifo":
+        return f"stable-baselines3 {stable_baselines3.__version__} DDPG, GAIfO (rse.lfo)"
     if config.learner == "batched":
         from rse.batched import LEARNER
 
@@ -197,7 +259,7 @@ def learner_name(config: ExperimentConfig) -> str:
 
 def uses_batched_learner(config: ExperimentConfig, variant: RewardVariant) -> bool:
     """Whether a run trains in a :class:`rse.batched.BatchedDDPG` batch."""
-    return config.learner == "batched" and not variant.behaviour_cloning
+    return config.learner == "batched" and not variant.behaviour_cloning and variant.lfo is None
 
 
 def train_ddpg_agents(

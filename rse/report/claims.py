@@ -14,7 +14,7 @@ from scipy import stats
 
 from rse.configs import Claim, ExperimentConfig
 from rse.errors import RseInputError
-from rse.stats import mean_interval, seed_interval
+from rse.stats import mean_interval, probability_of_improvement, seed_interval
 from rse.store import EXPERT, ResultsStore, ScoreReferences, run_key
 
 #: Two normalized scores within this of each other count as "near" in the claim checks
@@ -232,13 +232,15 @@ def check_claims(
             if stays is None or c.a not in stays:
                 continue
             m, h = difference(stays[c.a], np.full_like(stays[c.a], MOST))
-            reason = None
+            reason, improvement, n = None, None, len(stays[c.a])
         else:
             values = final if c.window == "final" else early
             if c.a not in values or c.b not in values:
                 continue
             m, h = difference(values[c.a], values[c.b])
             reason = untestable(config, c, values, final)
+            improvement = probability_of_improvement(values[c.a], values[c.b])
+            n = len(values[c.a])
         v = "not testable" if reason else verdict(c.test, m - h, m + h, config.near_margin)
         out.append(
             {
@@ -249,6 +251,8 @@ def check_claims(
                 "window": c.window,
                 "difference": m,
                 "interval": h,
+                "p_improvement": improvement,
+                "seeds": n,
                 "verdict": v,
                 "reason": reason,
                 "holds": v == "reproduced",

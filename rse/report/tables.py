@@ -91,14 +91,18 @@ def scoreboard_rows(config: ExperimentConfig, store: ResultsStore, seeds: Sequen
 
 def claim_numbers(c: dict[str, Any]) -> str:
     """A tested claim's numbers as the tables show them: A − B with its 95% interval and
-    window, or for "stays" A's share of late episodes at the start."""
+    window and P(A > B) over seed pairs, or for "stays" A's share of late episodes at the
+    start; then the seeds."""
     low, high = c["difference"] - c["interval"], c["difference"] + c["interval"]
     if c["test"] == "stays":
         return (
             f"{c['difference'] + MOST:.2f} ({low + MOST:.2f}, {high + MOST:.2f}) of late "
-            f"episodes at the start (the claim: above {MOST:g})"
+            f"episodes at the start (the claim: above {MOST:g}); {c['seeds']} seeds"
         )
-    return f"{c['difference']:+.2f} ({low:+.2f}, {high:+.2f}), {c['window']}"
+    return (
+        f"{c['difference']:+.2f} ({low:+.2f}, {high:+.2f}), {c['window']}; "
+        f"P(A > B) {c['p_improvement']:.2f}; {c['seeds']} seeds"
+    )
 
 
 def config_table(config: ExperimentConfig) -> str:
