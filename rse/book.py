@@ -48,6 +48,20 @@ def scoreboard_tally(results: Path, profile: str = "default") -> str:
     return tally(verdicts) + "\n"
 
 
+def later_methods(results: Path, profile: str = "default") -> str:
+    """The paper's best estimated rewards against the state-only methods after it
+    (GAIfO, BCO), with BC and the baseline, for every experiment that has them
+    (:func:`rse.report.later.later_table`), at the book's seeds."""
+    from rse.report import later
+
+    rows = [later.HEADER]
+    for config, store in _experiments(results, profile):
+        if later.compared_methods(config):
+            table = later.later_table(config, store, range(config.book_seeds), header=False)
+            rows.append(table.rstrip("\n"))
+    return "\n".join(rows) + "\n"
+
+
 def tally(verdicts: list[str]) -> str:
     """One line: how many claims got each verdict (``"pending"``: not all runs in),
     each level with its badge, the levels in the rule's order."""

@@ -62,6 +62,11 @@ class LfOSettings:
     bco_noise: float = 0.1
     #: BCO: epochs of each inverse dynamics fit (its hidden layers are the actor's); ours
     idm_epochs: int = 10
+    #: BCO: each cloning's epochs on the demonstrations, and both fits' batch and Adam
+    #: step (the reacher's behaviour cloning at `default`)
+    bc_epochs: int = 3
+    bc_batch_size: int = 256
+    bc_learning_rate: float = 1e-3
 
 
 #: The settings every experiment's GAIfO and BCO runs use (``ExperimentConfig.lfo``
@@ -284,9 +289,6 @@ def run_bco(
     steps: int,
     evaluate: Callable[[Callable[[np.ndarray], np.ndarray]], float],
     hidden: Sequence[int],
-    bc_epochs: int,
-    bc_batch_size: int,
-    bc_learning_rate: float,
     settings: LfOSettings,
     seed: int,
     episode_steps: int,
@@ -318,16 +320,23 @@ def run_bco(
     k = 0
     while True:
         idm = fit_inverse_dynamics(
-            obs, nxt, act, hidden, settings.idm_epochs, bc_batch_size, bc_learning_rate, seed + k
+            obs,
+            nxt,
+            act,
+            hidden,
+            settings.idm_epochs,
+            settings.bc_batch_size,
+            settings.bc_learning_rate,
+            seed + k,
         )
         guessed = infer_actions(idm, expert_obs, expert_next)
         policy = fit_bc(
             expert_obs,
             guessed,
             hidden,
-            bc_epochs,
-            bc_batch_size,
-            bc_learning_rate,
+            settings.bc_epochs,
+            settings.bc_batch_size,
+            settings.bc_learning_rate,
             seed=seed + k,
             progress=False,
         )

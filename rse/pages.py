@@ -231,6 +231,20 @@ class Page:
         claims = report.claims_on_store(self.config, self.store, self.seeds, self.curves())
         return report.findings(self.config, self.store, self.seeds, claims, check)
 
+    def later_methods(self, expert) -> str:
+        """Markdown: the paper's best estimated reward against GAIfO and BCO, behaviour
+        cloning and the baseline (:func:`rse.report.later.later_table`), then what GAIfO's
+        reward pays the reward check's policies at the end of training (``expert``: the
+        stored expert's policy; :func:`rse.pipeline.discriminator_check`)."""
+        from rse.report import later
+
+        check = ex.discriminator_check(self.config, self.store, expert, "gaifo", self.seeds)
+        return (
+            later.later_table(self.config, self.store, self.seeds)
+            + "\n"
+            + later.discriminator_table(self.config, check)
+        )
+
     def episode_table(self) -> str:
         """Markdown of the training episodes' late measures (curves from training)."""
         return report.episode_table(self.config, self.store, self.seeds)

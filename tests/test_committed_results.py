@@ -30,12 +30,16 @@ REGENERATING: dict[str, str] = {
 #: one's (finished steps from committed code, checkpoints of unfinished steps only,
 #: demonstrations that replay).
 PENDING: dict[str, str] = {e: "faithful" for e in ("reacher_fixed", "reacher_random", "mover")}
+#: Variants added after an experiment's committed `default` store, trained in its
+#: PENDING store, which replaces it complete (issue 30's later methods).
+ADDED_SINCE_DEFAULT: dict[str, set[str]] = {"reacher_random": {"gaifo", "bco"}}
 #: every committed or pending store: (experiment, profile)
 STORES = [(e, "default") for e in sorted(CONFIGS)] + sorted(PENDING.items())
 
 
 def test_committed_and_regenerating_are_experiments():
     assert set(COMMITTED) | set(REGENERATING) <= set(CONFIGS)
+    assert set(ADDED_SINCE_DEFAULT) <= set(PENDING)
     assert not set(COMMITTED) & set(REGENERATING)
 
 
@@ -84,11 +88,18 @@ def test_default_results_are_complete(experiment):
     config = make_config(experiment, "default")
     store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
     seeds = COMMITTED[experiment]
-    names = _names(config, seeds)
+    added = {
+        ex.run_name(config.variant(v), s)
+        for v in ADDED_SINCE_DEFAULT.get(experiment, ())
+        for s in seeds
+    }
+    names = [n for n in _names(config, seeds) if n not in added]
     missing = [n for n in names if not store.is_done(n)]
     assert not missing, f"{store.dir}: not finished: {missing}"
     _check_finished(experiment, store, names)
     for v in config.variants:
+        if v.name in ADDED_SINCE_DEFAULT.get(experiment, ()):
+            continue
         for s in seeds:
             result = store.result(ex.run_name(v, s))
             assert len(result["score"]) == len(result["episode"]) >= 2

@@ -155,7 +155,7 @@ def test_bco_spends_exactly_its_budget_and_improves_on_random(expert_episodes):
     """BCO(α) on 4,000 steps: half random exploration, rounds of α of that; one curve row
     per round at the steps used so far, the last at the budget; the rows' measure comes
     from the evaluation it is given."""
-    settings = dataclasses.replace(DEFAULT_LFO, bco_alpha=0.25, idm_epochs=5)
+    settings = dataclasses.replace(DEFAULT_LFO, bco_alpha=0.25, idm_epochs=5, bc_epochs=2)
     obs = np.concatenate([o for o, _ in expert_episodes[:20]])
     nxt = np.concatenate([n for _, n in expert_episodes[:20]])
     calls = []
@@ -166,9 +166,6 @@ def test_bco_spends_exactly_its_budget_and_improves_on_random(expert_episodes):
         4_000,
         lambda pol: calls.append(pol(np.zeros((1, 9), np.float32)).shape) or float(len(calls)),
         (64, 64),
-        2,
-        256,
-        1e-3,
         settings,
         seed=0,
         episode_steps=CONFIG.episode_steps,
@@ -182,7 +179,7 @@ def test_bco_spends_exactly_its_budget_and_improves_on_random(expert_episodes):
 def test_the_default_lfo_settings_are_pinned():
     """They are in no config hash (ExperimentConfig.lfo None): a changed default would
     reuse stored GAIfO and BCO runs made with the old one, so it must change this pin."""
-    assert config_hash(dataclasses.asdict(DEFAULT_LFO)) == "ccd65793"
+    assert config_hash(dataclasses.asdict(DEFAULT_LFO)) == "c76387df"
 
 
 @pytest.fixture(scope="module")

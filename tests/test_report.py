@@ -789,3 +789,24 @@ def test_probability_of_improvement_counts_seed_pairs_and_ties_half():
     assert probability_of_improvement([1.0, 5.0], [1.0, 3.0]) == 0.625
     a, b = np.random.default_rng(0).normal(size=(2, 7))
     assert probability_of_improvement(a, b) + probability_of_improvement(b, a) == 1.0
+
+
+def test_the_later_methods_table_sets_each_method_against_the_papers_reward(tmp_path):
+    """On the mover: LSTM (s') at 0.8, GAIfO at 0.3, dense at 0.8 (3 seeds each, a little
+    spread), BCO missing. LSTM (s') is above GAIfO (P = 1), neither is above against
+    dense, BCO's row is pending with its count; the table prints all of it."""
+    from rse.report.later import later_rows, later_table
+
+    for variant, level in (("lstm_selected", 0.8), ("gaifo", 0.3), ("dense", 0.8)):
+        config, store = _store_with_dense(
+            tmp_path, [level + d for d in (-0.02, 0.0, 0.03)], variant
+        )
+    rows = {r["method"]: r for r in later_rows(config, store, range(3))}
+    assert list(rows) == ["lstm_selected", "gaifo", "bco", "dense"]
+    assert rows["gaifo"]["above"] == "LSTM (s') (20)" and rows["gaifo"]["p_improvement"] == 1.0
+    assert rows["gaifo"]["difference"] == pytest.approx(0.5)
+    assert rows["dense"]["above"] == "neither"
+    assert rows["bco"]["pending"] == "0 of 3 runs done"
+    table = later_table(config, store, range(3))
+    assert "| mover avoiding an obstacle | GAIfO | 0.30 (" in table
+    assert "+0.50 (" in table and "pending: 0 of 3 runs done" in table

@@ -220,6 +220,9 @@ class ExperimentConfig:
     #: the fields that set the agents' budget (:meth:`agent_steps_of`); whether the
     #: paper gives it is read from their sources (:attr:`paper_gives_budget`)
     budget_fields: ClassVar[tuple[str, ...]] = ()
+    #: the paper's estimated reward the later methods (``RewardVariant.lfo``) are set
+    #: against, its best by its own words (:mod:`rse.report.later`)
+    later_against: ClassVar[str | None] = None
     #: episodes of each policy in :func:`rse.pipeline.ensure_reward_check`
     reward_check_episodes: ClassVar[int] = 20
     #: what action 0, the reward check's "standing still" policy, does in this task

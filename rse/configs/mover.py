@@ -101,7 +101,11 @@ class MoverConfig(DDPGExperimentConfig):
             control_of="lstm_selected",
             ablation=True,
         ),
+        # the state-only methods after the paper (issue 30; rse.lfo), not in Fig. 5
+        RewardVariant("gaifo", "GAIfO", lfo="gaifo", ablation=True),
+        RewardVariant("bco", "BCO(α)", lfo="bco", ablation=True),
     )
+    later_against = "lstm_selected"  # §4.2: "LSTM (s') has the best overall performance"
     state_models = (StateModelSpec("lstm", "lstm"), StateModelSpec("lstm_selected", "lstm"))
     claims = (
         Claim(

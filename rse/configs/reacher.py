@@ -259,6 +259,7 @@ class ReacherRandomConfig(ReacherConfig):
     )
 
     experiment = "reacher_random"
+    later_against = "lstm"  # §4.1.2: "The LSTM based prediction method gives the best results"
     section = "4.1.2"
     paper_figure = "Fig. 2b"
     title = "reacher to a random point"
@@ -270,6 +271,9 @@ class ReacherRandomConfig(ReacherConfig):
         RewardVariant("lstm", "LSTM (16)", model="lstm", env_term=True, scale="gamma"),
         RewardVariant("fm", "FM (17)", model="fm", env_term=True, scale="gamma"),
         RewardVariant("bc", "Behaviour cloning", behaviour_cloning=True),
+        # the state-only methods after the paper (issue 30; rse.lfo), not in Fig. 2b
+        RewardVariant("gaifo", "GAIfO", lfo="gaifo", ablation=True),
+        RewardVariant("bco", "BCO(α)", lfo="bco", ablation=True),
     )
     state_models = (
         StateModelSpec("gm", "gm"),
