@@ -810,3 +810,27 @@ def test_the_later_methods_table_sets_each_method_against_the_papers_reward(tmp_
     table = later_table(config, store, range(3))
     assert "| mover avoiding an obstacle | GAIfO | 0.30 (" in table
     assert "+0.50 (" in table and "pending: 0 of 3 runs done" in table
+
+
+def test_caveats_say_what_decides_how_to_read_a_verdict():
+    """Dense at 0.5 on the mover: every "above" claim has "baseline not learned"; all at
+    0.1: a floor on each claim; on the random reacher dense at 1.3: "expert below the
+    baseline" on the claims involving dense or nearness, not on the others."""
+    mover = make_config("mover", "smoke")
+    curves = _curves({"dense": 0.5, "lstm": 0.6, "lstm_selected": 0.9})
+    for c in check_claims(mover, curves):
+        assert any(x.startswith("baseline not learned (0.4") for x in c["caveats"]), c
+        assert not any("floor" in x for x in c["caveats"])
+    low = _curves({"dense": 0.1, "lstm": 0.1, "lstm_selected": 0.15})
+    assert all("floor: A and B below 0.2" in c["caveats"] for c in check_claims(mover, low))
+    reacher = make_config("reacher_random", "smoke")
+    names = {v.name for v in reacher.variants}
+    by = {
+        c["claim"]: c
+        for c in check_claims(reacher, _curves({n: 0.8 for n in names} | {"dense": 1.3}))
+    }
+    for claim in reacher.claims:
+        if claim.text not in by:
+            continue
+        flagged = any(x.startswith("expert below the baseline") for x in by[claim.text]["caveats"])
+        assert flagged == ("dense" in (claim.a, claim.b) or claim.test in ("near", "at least"))

@@ -207,6 +207,38 @@ def untestable(
     return None
 
 
+#: final normalized scores below this, on both sides of a claim, are a floor: two
+#: agents that learned little of the task (a caveat, not a verdict)
+FLOOR = 0.2
+
+
+def caveats(config: ExperimentConfig, claim: Claim, final: dict[str, np.ndarray]) -> list[str]:
+    """What decides how to read a tested claim's verdict, a few words each (the
+    scoreboard's caveat column); ``final``: variant → ``(n_seeds,)`` final scores.
+
+    - **expert below the baseline**: the baseline's final mean is above 1 (our expert's
+      level), on a claim that involves the baseline or tests nearness: a reward that
+      imitates the expert is capped below the baseline.
+    - **baseline not learned**: the baseline's final t-interval is below its learned
+      level (``learned_on == "score"``), on an "above" claim (a "near" or "at least"
+      claim is then not testable, :func:`untestable`).
+    - **floor**: A's and B's final means both below :data:`FLOOR`.
+    """
+    out = []
+    base = final.get(config.baseline)
+    involves = config.baseline in (claim.a, claim.b) or claim.test in ("near", "at least")
+    if base is not None and config.learned_on == "score":
+        if involves and base.mean() > 1:
+            out.append(f"expert below the baseline ({config.baseline} at {base.mean():.2f})")
+        low = seed_interval(base)[0]
+        if claim.test == "above" and low < config.learned_level:
+            out.append(f"baseline not learned ({low:.2f} < {config.learned_level:g})")
+    sides = [final[x].mean() for x in (claim.a, claim.b) if x in final]
+    if claim.test != "stays" and len(sides) == 2 and max(sides) < FLOOR:
+        out.append(f"floor: A and B below {FLOOR:g}")
+    return out
+
+
 def check_claims(
     config: ExperimentConfig,
     curves: dict[str, tuple[np.ndarray, np.ndarray]],
@@ -253,6 +285,7 @@ def check_claims(
                 "interval": h,
                 "p_improvement": improvement,
                 "seeds": n,
+                "caveats": caveats(config, c, final),
                 "verdict": v,
                 "reason": reason,
                 "holds": v == "reproduced",

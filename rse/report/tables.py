@@ -23,7 +23,7 @@ from rse.store import DEMOS, EXPERT, ResultsStore, model_key, run_key
 
 SCOREBOARD_HEADER = (
     "| the paper's sentence, and our test of it | the paper's text on A and B "
-    "| ours: A − B (95% interval) | verdict |\n|---|---|---|---|"
+    "| ours: A − B (95% interval) | verdict | caveats |\n|---|---|---|---|---|"
 )
 
 
@@ -67,10 +67,11 @@ def scoreboard_rows(config: ExperimentConfig, store: ResultsStore, seeds: Sequen
     budget = " or ".join(f"{s:.1%}" for s in shares)
     rows = [
         f"| **§{config.section} {config.title}** ({config.paper_figure}): {len(seeds)} seeds; "
-        f"agents' budget {budget} of the `paper` profile's ({source}) | | | |"
+        f"agents' budget {budget} of the `paper` profile's ({source}) | | | | |"
     ]
     for claim in config.claims:
         c = tested.get(claim.text)
+        notes = "; ".join(c["caveats"]) if c is not None else ""
         if claim.test == "untested":
             ours, verdict = "—", f"{verdict_badge(UNTESTED)}: {claim.why}"
         elif c is None:
@@ -85,7 +86,7 @@ def scoreboard_rows(config: ExperimentConfig, store: ResultsStore, seeds: Sequen
             if name
         )
         sentence = f"“{claim.quote}” ({claim.source}) *Tested as*: {claim.text}"
-        rows.append(f"| {sentence} | {says} | {ours} | {verdict} |")
+        rows.append(f"| {sentence} | {says} | {ours} | {verdict} | {notes} |")
     return "\n".join(rows)
 
 
