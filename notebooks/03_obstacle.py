@@ -55,9 +55,9 @@ display(Markdown(page.opening("paper")))
 #    whichever side it happens to be, and plays imperfectly: a wandering heading and a
 #    speed of its own each episode. Each demonstration ends when the mover reaches the
 #    target (distance < 0.05), as the paper's demonstrations guide the mover *to* it; the
-#    guide does not pause. (Until 2026-12-15 it paused at random and rested at the target to the
-#    episode's end, so that about 80% of its states stood still:
-#    `guide_pause_rate` and `demos_end_at_target` keep that as an ablation.)
+#    guide does not pause (`guide_pause_rate` and `demos_end_at_target` make a guide that
+#    pauses at random and rests at the target to the episode's end, about 80% of its
+#    states standing still, as an ablation).
 #    `python -m rse.recorders mover` lets a person record their own (see the end of this
 #    page).
 # 2. **The environment's geometry is ours**: the paper gives none. Arena [-1, 1]², steps
@@ -278,9 +278,7 @@ display(Markdown(page.later_methods(guide)))
 # Generated from the store each time this page runs (`page.findings()`): the budget, the
 # level the hand-designed baseline reached (this book counts the task learned when the
 # 95% interval of its final score is at or above `config.learned_level`), and each
-# claim's verdict by the rule of the reproducibility page. Every run here was trained
-# after the demonstrations recorder was fixed (recorder version 2, in the store's config
-# hash); the verdicts this page gave before were withdrawn with their runs.
+# claim's verdict by the rule of the reproducibility page.
 
 # %% tags=["hide-input"]
 display(Markdown(page.findings()))

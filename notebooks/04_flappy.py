@@ -271,9 +271,7 @@ headline = page.report()
 # Generated from the store each time this page runs (`page.findings()`): the budget, the
 # level the hand-designed baseline reached (this book counts the task learned when the
 # 95% interval of its final score is at or above `config.learned_level`), and each
-# claim's verdict by the rule of the reproducibility page. Every run here was trained
-# after the demonstrations recorder was fixed (recorder version 2, in the store's config
-# hash); the verdicts this page gave before were withdrawn with their runs. A claim
+# claim's verdict by the rule of the reproducibility page. A claim
 # whose runs the store lacks (at other seeds or profiles) is not listed.
 
 # %% tags=["hide-input"]

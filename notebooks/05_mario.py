@@ -142,9 +142,8 @@ display(Markdown(page.opening("paper")))
 #     compared to the curiosity-based agent" is tested on the first third of training
 #     (the `early` window). The naïve reward (27) "converged to a solution of remaining
 #     fixed at the initial state" is tested on the naïve agents' own positions: the
-#     share of each seed's late training episodes that never pass x = `stuck_below`
-#     (an earlier version of this book tested "3D-CNN above naïve" instead, which is
-#     not the paper's sentence). The paper compares no final distances, so neither does
+#     share of each seed's late training episodes that never pass x = `stuck_below`.
+#     The paper compares no final distances, so neither does
 #     this page. The margin of "not reproduced" is Mario's own, smaller than the other
 #     pages' (the findings' **Margin** line gives it in px, with its reason).
 

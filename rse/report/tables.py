@@ -191,7 +191,8 @@ def wall_time_table(config: ExperimentConfig, store: ResultsStore, seeds: Sequen
         **{f"agents: {v.name}": [run_key(v.name, s) for s in seeds] for v in config.variants},
     }
     rows = [
-        "| step | runs done | wall time (s; a batch's shared among its runs) |",
+        "| step | runs done | core-seconds (a process's wall time on its core; a batch's "
+        "shared among its runs) |",
         "|---|---|---|",
     ]
     total = 0.0
