@@ -173,16 +173,21 @@ def discriminator_check(
         whether the expert's mean is above both others'}`` (seeds without a stored run
         are left out).
     """
+    policies = check_policies(config, expert)
+    out: dict[str, Any] = {"seeds": [], **{name: [] for name in policies}, "expert_first": []}
+    paths = {
+        seed: store.path(run_key(variant, seed)) / DISCRIMINATOR_FILE
+        for seed in seeds
+        if store.is_done(run_key(variant, seed))
+    }
+    if not paths:
+        return out
     episodes = {
         name: [(s[:-1], s[1:]) for s in rollout(config, policy, run_seeds, progress=False).states]
-        for name, (policy, run_seeds) in check_policies(config, expert).items()
+        for name, (policy, run_seeds) in policies.items()
     }
-    out: dict[str, Any] = {"seeds": [], **{name: [] for name in episodes}, "expert_first": []}
     dim = state_shape(config)[0]
-    for seed in seeds:
-        path = store.path(run_key(variant, seed)) / DISCRIMINATOR_FILE
-        if not store.is_done(run_key(variant, seed)) or not path.is_file():
-            continue
+    for seed, path in paths.items():
         disc = TransitionDiscriminator(dim, config.lfo_settings.disc_hidden)
         disc.load_state_dict(torch.load(path, weights_only=True))
         out["seeds"].append(seed)
