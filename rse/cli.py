@@ -1,4 +1,4 @@
-"""``python -m rse``: run, fit, imitate, demos, status (see each command's --help).
+"""``python -m rse``: run, fit, imitate, demos, status, plan (see each command's --help).
 
 Run an experiment, fit a state model, imitate on your own env, record an experiment's
 demonstrations, or list what a store holds.
@@ -94,7 +94,35 @@ def _parser() -> argparse.ArgumentParser:
     status.add_argument("--profile", default="default")
     status.add_argument("--seeds", default=None, help="as for run")
     status.add_argument("--results", type=Path, default=None)
+
+    plan = sub.add_parser(
+        "plan", help="the seed plan of an experiment's inconclusive claims (written once)"
+    )
+    plan.add_argument("experiment")
+    plan.add_argument("--profile", default="default")
+    plan.add_argument("--budget", type=float, required=True, help="core-hours it may add")
+    plan.add_argument("--results", type=Path, default=None)
+    plan.add_argument("--out", type=Path, default=None, help="folder (default: data/plans)")
     return p
+
+
+def _cmd_plan(args: argparse.Namespace) -> None:
+    from rse import pipeline as ex
+    from rse.configs import make_config
+    from rse.report.plan import PLANS, seed_plan, write_plan
+    from rse.store import git_commit
+
+    if not args.budget >= 0:
+        raise RseInputError(f"--budget must be core-hours ≥ 0, got {args.budget}")
+    config = make_config(args.experiment, args.profile)
+    store = ex.store_for(config, args.profile, args.results or ex.DEFAULT_RESULTS)
+    plan = seed_plan(config, store, range(config.book_seeds), args.budget)
+    plan |= {"profile": args.profile, "planned_at_commit": git_commit()}
+    path = write_plan(plan, args.out or PLANS)
+    for c in plan["claims"]:
+        k = c["planned_seeds"]
+        print(f"  {c['claim']}: " + (f"{k} seeds" if k else f"not extended ({c['why_not']})"))
+    print(f"wrote {path}: {plan['cost_core_h']:.2f} core-h of runs; commit it before they train")
 
 
 def _cmd_run(args: argparse.Namespace) -> None:
@@ -246,6 +274,7 @@ def main(argv: list[str] | None = None) -> int:
             "imitate": _cmd_imitate,
             "demos": _cmd_demos,
             "status": _cmd_status,
+            "plan": _cmd_plan,
         }
         commands[args.command](args)
     except RseInputError as e:

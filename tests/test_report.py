@@ -834,3 +834,85 @@ def test_caveats_say_what_decides_how_to_read_a_verdict():
             continue
         flagged = any(x.startswith("expert below the baseline") for x in by[claim.text]["caveats"])
         assert flagged == ("dense" in (claim.a, claim.b) or claim.test in ("near", "at least"))
+
+
+def _planned_store(tmp_path):
+    """The mover's three claims on hand-made runs, 5 seeds, every curve flat at its
+    seed's value, each variant with its own cost per run (provenance wall time)."""
+    import json
+
+    from rse.store import ResultsStore
+
+    config = make_config("mover", "default")
+    store = ResultsStore(tmp_path, "mover", "default", config.hash())
+    dense = np.array([0.5, 0.6, 0.4, 0.55, 0.45])
+    values = {
+        "dense": (dense, 360.0),
+        "lstm": (dense + [0.0, 0.1, -0.1, 0.05, -0.05], 3600.0),
+        "lstm_selected": (dense + [0.15, 0.0, 0.2, -0.05, 0.1], 7200.0),
+    }
+    for variant, (finals, seconds) in values.items():
+        for seed, value in enumerate(finals):
+            path = store.path(f"{variant}/seed-{seed}")
+            path.mkdir(parents=True)
+            (path / "result.json").write_text(
+                json.dumps({"episode": list(range(6)), "score": [float(value)] * 6})
+            )
+            (path / "provenance.json").write_text(
+                json.dumps({"git_commit": "test", "wall_time_s": seconds})
+            )
+    return config, store
+
+
+def test_the_seed_plan_extends_the_cheapest_decidable_claims_within_its_budget(tmp_path):
+    """Every inconclusive claim is listed with the seeds that would decide it (those of
+    seeds_to_decide); with room for all, each variant gets the most seeds its claims
+    need and the cost is the runs added at each variant's own rate, a variant shared by
+    two claims counted once; with room for the cheapest only, it alone is planned and
+    the others say they are over the budget; a plan is written once."""
+    import json
+
+    from rse.errors import RseInputError
+    from rse.report import claims_on_store, seeds_to_decide
+    from rse.report.plan import seed_plan, write_plan
+
+    config, store = _planned_store(tmp_path / "store")
+    tested = {c["claim"]: c for c in claims_on_store(config, store, range(5))}
+    plan = seed_plan(config, store, range(5), budget_core_h=1e6)
+    rows = {r["claim"]: r for r in plan["claims"]}
+    assert set(rows) == {t for t, c in tested.items() if c["verdict"] == "inconclusive"}
+    assert len(rows) >= 2
+    for text, r in rows.items():
+        c = tested[text]
+        want = seeds_to_decide(c["test"], c["difference"], c["interval"], 5, config.near_margin)
+        assert r["seeds_to_decide"] == (want and want[0])
+    planned = [r for r in rows.values() if r["planned_seeds"] is not None]
+    assert planned and all(r["seeds_to_decide"] <= 20 for r in planned)
+    rate = {"dense": 360.0, "lstm": 3600.0, "lstm_selected": 7200.0}
+    want_seeds: dict[str, int] = {}
+    for r in planned:
+        for v in (r["a"], r["b"]):
+            want_seeds[v] = max(want_seeds.get(v, 5), r["planned_seeds"])
+    assert plan["variants"] == want_seeds
+    cost = sum((k - 5) * rate[v] / 3600 for v, k in want_seeds.items())
+    assert plan["cost_core_h"] == pytest.approx(cost)
+    assert sum(r["cost_core_h"] for r in planned) == pytest.approx(cost)
+    assert all(
+        r["expected_half_width"] < (r["pilot"]["high"] - r["pilot"]["low"]) / 2 for r in planned
+    )
+
+    cheapest = min(planned, key=lambda r: r["cost_core_h"])
+    tight = seed_plan(config, store, range(5), budget_core_h=cheapest["cost_core_h"] + 1e-9)
+    chosen = [r["claim"] for r in tight["claims"] if r["planned_seeds"] is not None]
+    assert chosen == [cheapest["claim"]]
+    others = [
+        r for r in tight["claims"] if r["claim"] != cheapest["claim"] and r["seeds_to_decide"]
+    ]
+    assert all(
+        r["why_not"].startswith("over the budget") for r in others if r["seeds_to_decide"] <= 20
+    )
+
+    path = write_plan(plan, tmp_path / "plans")
+    assert json.loads(path.read_text())["variants"] == want_seeds
+    with pytest.raises(RseInputError, match="written once"):
+        write_plan(plan, tmp_path / "plans")

@@ -1,0 +1,165 @@
+"""The seed plan (issue 33): which inconclusive claims get more seeds, decided from the
+pilot (the store's first seeds) and committed before any of those seeds trains.
+
+For every inconclusive claim the pilot's spread gives the seeds that would decide it
+either way (:func:`rse.report.seeds_to_decide`), were the mean difference to stay as
+measured; its cost is the core-hours of the runs it adds, at each variant's measured
+rate (the mean core-seconds of its pilot runs, a batch's shared among its runs). The
+plan takes the claims decided within :data:`MAX_SEEDS` seeds, cheapest per claim first
+(a variant already extended for another claim costs nothing again), while the total
+stays within the budget. The final verdict is taken at the planned seed count, whatever
+it shows: a plan is written once (:func:`write_plan` refuses to replace one).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+from rse.configs import ExperimentConfig
+from rse.errors import RseInputError
+from rse.report.claims import claims_on_store, seeds_to_decide
+from rse.store import ResultsStore, run_key, write_json
+
+#: the most seeds a plan gives any variant of one experiment
+MAX_SEEDS = 20
+#: where the committed plans live, one per experiment
+PLANS = Path(__file__).resolve().parents[2] / "data" / "plans"
+
+
+def variant_rates(
+    config: ExperimentConfig, store: ResultsStore, seeds: Sequence[int]
+) -> dict[str, float]:
+    """variant → the mean core-seconds of one of its stored runs of ``seeds``."""
+    out = {}
+    for v in config.variants:
+        status = [r for r in store.status([run_key(v.name, s) for s in seeds]) if r.state == "done"]
+        if status:
+            out[v.name] = float(np.mean([r.wall_share_s for r in status]))
+    return out
+
+
+def half_width_at(half: float, n: int, k: int) -> float:
+    """The 95% t half-width over ``k`` seeds at the spread that gave ``half`` over ``n``."""
+    sd = half * np.sqrt(n) / stats.t.ppf(0.975, n - 1)
+    return float(stats.t.ppf(0.975, k - 1) * sd / np.sqrt(k))
+
+
+def seed_plan(
+    config: ExperimentConfig,
+    store: ResultsStore,
+    pilot: Sequence[int],
+    budget_core_h: float,
+    max_seeds: int = MAX_SEEDS,
+) -> dict[str, Any]:
+    """The plan for one experiment from its ``pilot`` seeds (see the module docstring).
+
+    Returns:
+        ``claims``: per inconclusive claim its pilot numbers, the seeds that would decide
+        it and as what, the planned seed count (``None``: not extended, and why), the
+        half-width expected there and the core-hours it adds; ``variants``: the seeds
+        planned per variant; ``cost_core_h``; the pilot, budget and store.
+    """
+    n = len(pilot)
+    rates = variant_rates(config, store, pilot)
+    rows = []
+    for c in claims_on_store(config, store, pilot):
+        if c["verdict"] != "inconclusive":
+            continue
+        decided = seeds_to_decide(c["test"], c["difference"], c["interval"], n, config.near_margin)
+        rows.append(
+            {
+                "claim": c["claim"],
+                "a": c["a"],
+                "b": c["b"],
+                "test": c["test"],
+                "pilot": {
+                    "seeds": n,
+                    "difference": c["difference"],
+                    "low": c["difference"] - c["interval"],
+                    "high": c["difference"] + c["interval"],
+                },
+                "seeds_to_decide": None if decided is None else decided[0],
+                "would_be": None if decided is None else decided[1],
+            }
+        )
+    planned: dict[str, int] = {}
+
+    def added_cost(row: dict[str, Any]) -> float:
+        k = row["seeds_to_decide"]
+        return sum(
+            max(0, k - max(planned.get(v, n), n)) * rates[v] / 3600
+            for v in (row["a"], row["b"])
+            if v
+        )
+
+    total = 0.0
+    todo = [
+        r for r in rows if r["seeds_to_decide"] is not None and r["seeds_to_decide"] <= max_seeds
+    ]
+    for r in rows:
+        r["planned_seeds"], r["cost_core_h"] = None, 0.0
+        if r["seeds_to_decide"] is None:
+            r["why_not"] = "more seeds at this spread would not decide it"
+        elif r["seeds_to_decide"] > max_seeds:
+            r["why_not"] = f"it needs {r['seeds_to_decide']} seeds, over {max_seeds}"
+        elif any(v not in rates for v in (r["a"], r["b"]) if v):
+            r["why_not"] = "a variant has no stored pilot run to price it"
+            todo.remove(r)
+    while todo:
+        best = min(todo, key=added_cost)
+        todo.remove(best)
+        cost = added_cost(best)
+        if total + cost > budget_core_h:
+            best["why_not"] = f"over the budget: it adds {cost:.2f} core-h"
+            continue
+        total += cost
+        k = best["seeds_to_decide"]
+        for v in (best["a"], best["b"]):
+            if v:
+                planned[v] = max(planned.get(v, n), k)
+        best["planned_seeds"], best["cost_core_h"] = k, cost
+    for r in rows:
+        if r["planned_seeds"] is not None:
+            r["expected_half_width"] = half_width_at(
+                (r["pilot"]["high"] - r["pilot"]["low"]) / 2, n, r["planned_seeds"]
+            )
+    return {
+        "experiment": config.experiment,
+        "store": store.dir.name,
+        "pilot_seeds": list(pilot),
+        "max_seeds": max_seeds,
+        "budget_core_h": budget_core_h,
+        "rates_core_s": rates,
+        "claims": rows,
+        "variants": planned,
+        "cost_core_h": total,
+        "commands": [
+            f"python -m rse run {config.experiment} --rewards {v} --seeds "
+            + ",".join(str(s) for s in range(n, k))
+            for v, k in sorted(planned.items())
+        ],
+    }
+
+
+def write_plan(plan: dict[str, Any], folder: str | os.PathLike = PLANS) -> Path:
+    """Write ``<folder>/<experiment>.json`` (atomically); a plan already there is never
+    replaced: the verdicts are taken at the seeds it planned."""
+    path = Path(folder) / f"{plan['experiment']}.json"
+    if path.exists():
+        raise RseInputError(f"{path}: a plan is written once; its seeds decide the verdicts")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_json(path, plan)
+    return path
+
+
+def load_plan(experiment: str, folder: str | os.PathLike = PLANS) -> dict[str, Any] | None:
+    """The committed plan of ``experiment``, or ``None``."""
+    path = Path(folder) / f"{experiment}.json"
+    return json.loads(path.read_text()) if path.is_file() else None
