@@ -117,10 +117,7 @@ expert, expert_result = ex.ensure_expert(config, store)
 demos = ex.ensure_demos(config, store, expert)
 demos_1k = ex.demo_subset(config, demos)
 page.describe_demos(demos)  # and, for a re-recording, what it is
-print(
-    f"expert: mean distance {expert_result['expert_distance']:.4f}, "
-    f"random policy: {expert_result['random_distance']:.4f}"
-)
+page.describe_expert(expert_result)
 
 # %% [markdown]
 # **Fig. 8**: end-effector positions of every demonstrated state (blue, α = 0.01) and the

@@ -83,10 +83,7 @@ display(Markdown(page.config_table()))
 expert, expert_result = ex.ensure_expert(config, store)
 demos = ex.ensure_demos(config, store, expert)
 page.describe_demos(demos)  # and, for a re-recording, what it is
-print(
-    f"expert: mean distance {expert_result['expert_distance']:.4f}, "
-    f"random policy: {expert_result['random_distance']:.4f}"
-)
+page.describe_expert(expert_result)
 
 # %% [markdown]
 # Where the expert's episodes end: the end effector after the last step (blue) against

@@ -91,6 +91,23 @@ class Page:
         display(Markdown(f"*{fig.rse_caption}*"))
         plt.close(fig)
 
+    def describe_expert(self, expert_result: dict[str, Any]) -> None:
+        """Print the expert's and a random policy's measure (score 1 and 0) and, for a
+        trained expert, its training evaluations' best and last: the final actor is the
+        expert (the paper's: an agent trained so many episodes), not the best one."""
+        m = self.config.measure
+        expert, random = expert_result[f"expert_{m}"], expert_result[f"random_{m}"]
+        print(f"expert: mean {m} {expert:.4f}, random policy: {random:.4f}")
+        curve = expert_result.get("curve")
+        if curve:
+            values = np.asarray(curve[m], dtype=float)
+            best = int(values.argmin()) if expert < random else int(values.argmax())
+            print(
+                f"its training evaluations: best {values[best]:.4f} at episode "
+                f"{curve['episode'][best]:,}, last {values[-1]:.4f} at episode "
+                f"{curve['episode'][-1]:,} (the last actor is the expert)"
+            )
+
     def describe_demos(self, demos: Demos) -> None:
         """Print the demonstrations and, where the committed file is a re-recording,
         what :func:`rse.pipeline.demos_note` says of it."""
