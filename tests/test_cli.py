@@ -179,3 +179,15 @@ def test_run_trains_only_the_rewards_asked(tmp_path):
     }
     assert done == {"sparse"}
     assert store.is_done("checks/rewards")
+
+
+def test_plan_writes_once_and_refuses_a_bad_budget(tmp_path, capsys):
+    """`rse plan` on the committed Flappy store writes its plan; a second call and a
+    negative budget are one error line each, exit 2, the plan left as it was."""
+    assert main(["plan", "flappy", "--budget", "-1", "--out", str(tmp_path)]) == 2
+    assert "--budget" in capsys.readouterr().err and not list(tmp_path.iterdir())
+    assert main(["plan", "flappy", "--budget", "6", "--out", str(tmp_path)]) == 0
+    written = (tmp_path / "flappy.json").read_text()
+    assert main(["plan", "flappy", "--budget", "100", "--out", str(tmp_path)]) == 2
+    assert "written once" in capsys.readouterr().err
+    assert (tmp_path / "flappy.json").read_text() == written
