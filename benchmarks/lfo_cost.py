@@ -65,8 +65,9 @@ def main(experiments: list[str]) -> None:
         "# GAIfO and BCO: the cost of one run",
         "",
         f"`python benchmarks/lfo_cost.py` on {os.cpu_count()} cores, one torch thread; load "
-        f"average {load:.1f} before, {os.getloadavg()[0]:.1f} after (2.0: both cores busy "
-        "with other work, which slows these timings about twofold).",
+        f"average {load:.1f} before, {os.getloadavg()[0]:.1f} after: above {os.cpu_count()}, "
+        "processes share cores, and these timings are slower than idle by about the load "
+        "over the cores.",
         "",
         "| experiment | method | steps timed | seconds | one run at `default` (s) "
         "| `default` steps | 5 seeds (core-h) |",
