@@ -815,7 +815,7 @@ def test_the_later_methods_table_sets_each_method_against_the_papers_reward(tmp_
 def test_caveats_say_what_decides_how_to_read_a_verdict():
     """Dense at 0.5 on the mover: every "above" claim has "baseline not learned"; all at
     0.1: a floor on each claim; on the random reacher dense at 1.3: "expert below the
-    baseline" on the claims involving dense or nearness, not on the others."""
+    baseline" on the claims involving dense, not on the others."""
     mover = make_config("mover", "smoke")
     curves = _curves({"dense": 0.5, "lstm": 0.6, "lstm_selected": 0.9})
     for c in check_claims(mover, curves):
@@ -833,7 +833,7 @@ def test_caveats_say_what_decides_how_to_read_a_verdict():
         if claim.text not in by:
             continue
         flagged = any(x.startswith("expert below the baseline") for x in by[claim.text]["caveats"])
-        assert flagged == ("dense" in (claim.a, claim.b) or claim.test in ("near", "at least"))
+        assert flagged == ("dense" in (claim.a, claim.b))
 
 
 def _planned_store(tmp_path):

@@ -217,8 +217,8 @@ def caveats(config: ExperimentConfig, claim: Claim, final: dict[str, np.ndarray]
     scoreboard's caveat column); ``final``: variant → ``(n_seeds,)`` final scores.
 
     - **expert below the baseline**: the baseline's final mean is above 1 (our expert's
-      level), on a claim that involves the baseline or tests nearness: a reward that
-      imitates the expert is capped below the baseline.
+      level), on a claim that involves the baseline: a reward that imitates the expert
+      is capped below it.
     - **baseline not learned**: the baseline's final t-interval is below its learned
       level (``learned_on == "score"``), on an "above" claim (a "near" or "at least"
       claim is then not testable, :func:`untestable`).
@@ -226,7 +226,7 @@ def caveats(config: ExperimentConfig, claim: Claim, final: dict[str, np.ndarray]
     """
     out = []
     base = final.get(config.baseline)
-    involves = config.baseline in (claim.a, claim.b) or claim.test in ("near", "at least")
+    involves = config.baseline in (claim.a, claim.b)
     if base is not None and config.learned_on == "score":
         if involves and base.mean() > 1:
             out.append(f"expert below the baseline ({config.baseline} at {base.mean():.2f})")
