@@ -53,11 +53,8 @@ def later_rows(config: ExperimentConfig, store: ResultsStore, seeds: Sequence[in
             m, h = difference(final[ref], final[name])
             row["difference"], row["half"] = m, h
             row["p_improvement"] = probability_of_improvement(final[ref], final[name])
-            row["above"] = (
-                config.variant(ref).label if m - h > 0 else name if m + h < 0 else "neither"
-            )
-            if row["above"] == name:
-                row["above"] = config.variant(name).label
+            above = ref if m - h > 0 else name if m + h < 0 else None
+            row["above"] = config.variant(above).label if above else "neither"
         rows.append(row)
     return rows
 
