@@ -12,7 +12,8 @@ from pathlib import Path
 
 from rse import pipeline as ex
 from rse.configs import CONFIGS, make_config
-from rse.report.claims import UNTESTED, VERDICTS, claims_on_store
+from rse.report.claims import UNTESTED, VERDICTS
+from rse.report.plan import claims_as_planned, plan_for
 from rse.report.tables import SCOREBOARD_HEADER, scoreboard_rows, verdict_badge
 from rse.store import PROVENANCE_FILE, REPO_ROOT
 
@@ -29,7 +30,8 @@ def scoreboard(results: Path, profile: str = "default") -> str:
     at its book seeds, in the paper's order."""
     rows = [SCOREBOARD_HEADER]
     for config, store in _experiments(results, profile):
-        rows.append(scoreboard_rows(config, store, range(config.book_seeds)))
+        seeds = range(config.book_seeds)
+        rows.append(scoreboard_rows(config, store, seeds, plan_for(config, store, seeds)))
     return "\n".join(rows) + "\n"
 
 
@@ -39,7 +41,12 @@ def scoreboard_tally(results: Path, profile: str = "default") -> str:
     for config, store in _experiments(results, profile):
         tested = {
             c["claim"]: c["verdict"]
-            for c in claims_on_store(config, store, range(config.book_seeds))
+            for c in claims_as_planned(
+                config,
+                store,
+                range(config.book_seeds),
+                plan_for(config, store, range(config.book_seeds)),
+            )
         }
         verdicts += [
             UNTESTED if claim.test == "untested" else tested.get(claim.text, "pending")

@@ -236,7 +236,10 @@ class Page:
 
     def scoreboard(self) -> str:
         """Markdown: this experiment's rows of the book's scoreboard."""
-        rows = report.scoreboard_rows(self.config, self.store, self.seeds)
+        from rse.report.plan import plan_for
+
+        plan = plan_for(self.config, self.store, self.seeds)
+        rows = report.scoreboard_rows(self.config, self.store, self.seeds, plan)
         return report.SCOREBOARD_HEADER + "\n" + rows + "\n"
 
     def findings(self) -> str:

@@ -916,3 +916,39 @@ def test_the_seed_plan_extends_the_cheapest_decidable_claims_within_its_budget(t
     assert json.loads(path.read_text())["variants"] == want_seeds
     with pytest.raises(RseInputError, match="written once"):
         write_plan(plan, tmp_path / "plans")
+
+
+def test_a_planned_claim_is_judged_at_its_planned_seeds_once_they_are_in(tmp_path):
+    """Before the planned seeds are stored, the pilot's verdict stands with how many
+    planned runs are in (and the scoreboard says so); once they are, the claim is taken
+    at the planned count, the others stay at the pilot's; a plan of another store is an
+    error."""
+    import json
+
+    from rse.errors import RseInputError
+    from rse.report.plan import claims_as_planned, seed_plan
+    from rse.report.tables import scoreboard_rows
+
+    config, store = _planned_store(tmp_path)
+    plan = seed_plan(config, store, range(5), budget_core_h=1e6)
+    (row,) = [r for r in plan["claims"] if r["planned_seeds"]]
+    k = row["planned_seeds"]
+    before = {c["claim"]: c for c in claims_as_planned(config, store, range(5), plan)}
+    assert before[row["claim"]]["planned_pending"] == f"planned {k} seeds: 10 of {2 * k} runs in"
+    assert before[row["claim"]]["seeds"] == 5
+    assert "(the pilot's; planned" in scoreboard_rows(config, store, range(5), plan)
+    for variant, level in ((row["a"], 0.7), (row["b"], 0.5)):
+        for seed in range(5, k):
+            path = store.path(f"{variant}/seed-{seed}")
+            path.mkdir(parents=True)
+            value = level + 0.01 * (seed % 3)
+            (path / "result.json").write_text(
+                json.dumps({"episode": list(range(6)), "score": [value] * 6})
+            )
+            (path / "provenance.json").write_text(json.dumps({"git_commit": "t", "wall_time_s": 1}))
+    after = {c["claim"]: c for c in claims_as_planned(config, store, range(5), plan)}
+    assert after[row["claim"]]["planned"] == k and after[row["claim"]]["seeds"] == k
+    others = [t for t in after if t != row["claim"]]
+    assert all(after[t]["seeds"] == 5 and "planned" not in after[t] for t in others)
+    with pytest.raises(RseInputError, match="is for store"):
+        claims_as_planned(config, store, range(5), plan | {"store": "default-00000000"})

@@ -163,3 +163,48 @@ def load_plan(experiment: str, folder: str | os.PathLike = PLANS) -> dict[str, A
     """The committed plan of ``experiment``, or ``None``."""
     path = Path(folder) / f"{experiment}.json"
     return json.loads(path.read_text()) if path.is_file() else None
+
+
+def plan_for(
+    config: ExperimentConfig, store: ResultsStore, seeds: Sequence[int]
+) -> dict[str, Any] | None:
+    """The committed plan that applies to ``store`` at ``seeds``: the experiment's, made
+    on this store's config with ``seeds`` as its pilot; ``None`` otherwise (another
+    profile, other seeds, no plan)."""
+    plan = load_plan(config.experiment)
+    if plan is None or plan["store"].rsplit("-", 1)[-1] != store.config_hash:
+        return None
+    return plan if list(seeds) == plan["pilot_seeds"] else None
+
+
+def claims_as_planned(
+    config: ExperimentConfig,
+    store: ResultsStore,
+    seeds: Sequence[int],
+    plan: dict[str, Any] | None,
+) -> list[dict[str, Any]]:
+    """:func:`claims_on_store` at ``seeds`` (the pilot), each claim that ``plan`` extends
+    taken at its planned seeds instead once all their runs are stored (``"planned"``:
+    the count), or, until then, the pilot's with ``"planned_pending"`` saying how many
+    of its planned runs are in. A plan of another config's store is an error."""
+    out = claims_on_store(config, store, seeds)
+    if plan is None:
+        return out
+    if plan["store"].rsplit("-", 1)[-1] != store.config_hash:
+        raise RseInputError(
+            f"the plan of {config.experiment} is for store {plan['store']}, not {store.dir.name}"
+        )
+    planned = {r["claim"]: r for r in plan["claims"] if r["planned_seeds"]}
+    for i, c in enumerate(out):
+        r = planned.get(c["claim"])
+        if r is None:
+            continue
+        k = r["planned_seeds"]
+        at_k = {x["claim"]: x for x in claims_on_store(config, store, range(k))}
+        if c["claim"] in at_k:
+            out[i] = at_k[c["claim"]] | {"planned": k}
+        else:
+            names = [run_key(v, s) for v in (r["a"], r["b"]) if v for s in range(k)]
+            done = sum(map(store.is_done, names))
+            out[i] = c | {"planned_pending": f"planned {k} seeds: {done} of {len(names)} runs in"}
+    return out

@@ -14,10 +14,10 @@ from rse.report.claims import (
     MOST,
     UNTESTED,
     _runs_done,
-    claims_on_store,
     late_episodes,
     paper_reference,
 )
+from rse.report.plan import claims_as_planned
 from rse.stats import mean_interval
 from rse.store import DEMOS, EXPERT, ResultsStore, model_key, run_key
 
@@ -45,14 +45,21 @@ def verdict_badge(verdict: str) -> str:
     return f'<span class="verdict verdict-{slug}">{VERDICT_MARKS[verdict]} {verdict}</span>'
 
 
-def scoreboard_rows(config: ExperimentConfig, store: ResultsStore, seeds: Sequence[int]) -> str:
+def scoreboard_rows(
+    config: ExperimentConfig,
+    store: ResultsStore,
+    seeds: Sequence[int],
+    plan: dict[str, Any] | None = None,
+) -> str:
     """Markdown rows of the scoreboard for one experiment: a first row naming it (its
     section and figure), its seeds and its agents' budget as a share of the ``paper``
     profile's, then each claim of ``config.claims``, tested on the store's runs of
-    ``seeds`` (:func:`claims_on_store`), or how many of its runs are still missing."""
+    ``seeds`` (:func:`claims_on_store`), or how many of its runs are still missing; a
+    claim the seed ``plan`` extends at its planned seeds once they are in
+    (:func:`rse.report.plan.claims_as_planned`)."""
 
     paper_config = make_config(config.experiment, "paper")
-    tested = {c["claim"]: c for c in claims_on_store(config, store, seeds)}
+    tested = {c["claim"]: c for c in claims_as_planned(config, store, seeds, plan)}
     _, paper = paper_reference(config)
     shares = sorted(
         {
@@ -80,6 +87,8 @@ def scoreboard_rows(config: ExperimentConfig, store: ResultsStore, seeds: Sequen
             ours, verdict = claim_numbers(c), verdict_badge(c["verdict"])
             if c["reason"]:
                 verdict += f": {c['reason']}"
+            if "planned_pending" in c:
+                verdict += f" (the pilot's; {c['planned_pending']})"
         says = " · ".join(
             f"{x}: {paper[name].says if name in paper else '—'}"
             for x, name in (("A", claim.a), ("B", claim.b))
