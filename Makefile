@@ -16,14 +16,15 @@ venv: .venv/.installed
 
 # A fresh venv from the lock, the Mario emulator (its own lock: it needs
 # --ignore-requires-python on 3.11), Ray for `--backend ray` (its own lock: its other
-# requirements are in environment.lock), then the package itself (no dependency
-# resolution).
-.venv/.installed: environment.lock environment-mario.lock environment-ray.lock pyproject.toml
+# requirements are in environment.lock), Minari and TensorBoard for `rse imitate` (the
+# same way: environment-extras.lock), then the package itself (no dependency resolution).
+.venv/.installed: environment.lock environment-mario.lock environment-ray.lock environment-extras.lock pyproject.toml
 	python3 -m venv .venv
 	.venv/bin/pip install --quiet --require-hashes -r environment.lock
 	.venv/bin/pip install --quiet --require-hashes --no-deps --ignore-requires-python \
 	  -r environment-mario.lock
 	.venv/bin/pip install --quiet --require-hashes --no-deps -r environment-ray.lock
+	.venv/bin/pip install --quiet --require-hashes --no-deps -r environment-extras.lock
 	.venv/bin/pip install --quiet --no-deps --no-build-isolation -e .
 	touch $@
 

@@ -70,9 +70,13 @@ def _parser() -> argparse.ArgumentParser:
         "imitate", help="from demonstrations of your own env to an agent trained on their reward"
     )
     imitate.add_argument("env_id", help="a gymnasium id with a Box observation")
-    imitate.add_argument("--demos", type=Path, required=True, help="a Demos .npz")
+    imitate.add_argument(
+        "--demos", required=True, help="a Demos .npz, or minari:ID (a Minari dataset here)"
+    )
     imitate.add_argument("--results", type=Path, required=True, help="the folder to write")
-    imitate.add_argument("--model", default="ns", help="gm, ns or lstm (default ns)")
+    imitate.add_argument(
+        "--model", default="ns", help="gm, ns, lstm (the paper's), gaifo or bco (default ns)"
+    )
     imitate.add_argument("--model-file", type=Path, default=None, help="a fitted model (.pt)")
     imitate.add_argument("--agent", default="auto", help="ddpg, td3, sac, dqn, a2c or auto")
     imitate.add_argument("--steps", type=int, default=20_000)
@@ -82,6 +86,18 @@ def _parser() -> argparse.ArgumentParser:
     imitate.add_argument("--evaluations", type=int, default=10)
     imitate.add_argument("--eval-episodes", type=int, default=5)
     imitate.add_argument("--flatten", action="store_true", help="flatten Dict observations")
+    imitate.add_argument(
+        "--shift", type=float, default=0.0, help="a constant added to every step's reward"
+    )
+    imitate.add_argument(
+        "--absorbing",
+        choices=("worst", "best"),
+        default=None,
+        help="at a termination, an absorbing state paying ψ's worst or best value",
+    )
+    imitate.add_argument(
+        "--tensorboard", type=Path, default=None, help="a folder for TensorBoard logs"
+    )
 
     demos = sub.add_parser("demos", help="record an experiment's expert demonstrations")
     demos.add_argument("experiment")
@@ -201,6 +217,9 @@ def _cmd_imitate(args: argparse.Namespace) -> None:
         evaluations=args.evaluations,
         eval_episodes=args.eval_episodes,
         flatten=args.flatten,
+        shift=args.shift,
+        absorbing=args.absorbing,
+        tensorboard=args.tensorboard,
     )
 
 

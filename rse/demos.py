@@ -74,6 +74,16 @@ def _shape(state_shape: object, source: object) -> tuple[int, ...] | None:
     return shape
 
 
+def _index(tree: object, t: int) -> object:
+    """Step ``t`` of a Minari episode's structured observations (dicts and tuples of
+    arrays with the step first), in the structure of one observation."""
+    if isinstance(tree, dict):
+        return {k: _index(v, t) for k, v in tree.items()}
+    if isinstance(tree, tuple):
+        return tuple(_index(v, t) for v in tree)
+    return tree[t]
+
+
 def history_windows(items: np.ndarray, n: int) -> np.ndarray:
     """The last ``n`` items up to each item, oldest first, the first item repeated
     before the start (as the reward wrappers and the envs' frame stacks do at reset):
@@ -201,6 +211,60 @@ class Demos:
             states.append(np.asarray(obs))
             acts = getattr(t, "acts", None)
             actions.append(None if acts is None else np.asarray(acts))
+        keep = all(a is not None for a in actions)
+        return cls.from_trajectories(states, actions if keep else None, source=source)
+
+    @classmethod
+    def from_minari(cls, dataset: object, flatten: bool = False) -> Demos:
+        """Demonstrations from a Minari dataset (``minari.MinariDataset``, or the id of
+        one already on this machine: ``minari.load_dataset(id)``, which downloads
+        nothing). Each episode's ``observations`` ``(T + 1, *state_shape)`` become its
+        states and its ``actions`` ``(T, *action_shape)`` its actions; the source names
+        the dataset's id.
+
+        ``Dict``/``Tuple`` observations are an error naming the keys unless ``flatten``:
+        then each observation is flattened with ``gymnasium.spaces.flatten`` of the
+        dataset's observation space (what ``FlattenObservation`` gives the env), so the
+        env must be wrapped the same way. Needs the ``minari`` extra (with h5py;
+        ``environment-extras.lock``)."""
+        try:
+            import minari
+        except ImportError as e:
+            raise RseInputError(
+                "Minari datasets need the minari package (pip install 'rse[minari]')"
+            ) from e
+        from gymnasium import spaces
+
+        if isinstance(dataset, str):
+            try:
+                dataset = minari.load_dataset(dataset)
+            except (FileNotFoundError, ValueError) as e:
+                raise RseInputError(f"minari dataset {dataset!r}: not on this machine ({e})") from e
+        source = f"minari:{dataset.spec.dataset_id}"
+        space = dataset.observation_space
+        structured = isinstance(space, spaces.Dict | spaces.Tuple)
+        if structured and not flatten:
+            keys = ", ".join(
+                map(
+                    str,
+                    space.spaces.keys()
+                    if isinstance(space, spaces.Dict)
+                    else range(len(space.spaces)),
+                )
+            )
+            raise RseInputError(
+                f"{source}: {type(space).__name__} observations (keys {keys}); pass "
+                "flatten=True (--flatten) to flatten them as gymnasium's FlattenObservation does"
+            )
+        states, actions = [], []
+        for episode in dataset.iterate_episodes():
+            obs = episode.observations
+            if structured:
+                n = len(episode.actions) + 1
+                obs = np.stack([spaces.flatten(space, _index(obs, t)) for t in range(n)])
+            states.append(np.asarray(obs))
+            acts = episode.actions
+            actions.append(None if isinstance(acts, dict | tuple) else np.asarray(acts))
         keep = all(a is not None for a in actions)
         return cls.from_trajectories(states, actions if keep else None, source=source)
 

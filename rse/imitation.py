@@ -20,6 +20,8 @@ from __future__ import annotations
 import math
 import os
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -29,12 +31,22 @@ import torch
 
 from rse.demos import Demos
 from rse.errors import RseInputError
+from rse.lfo import (
+    DEFAULT_LFO,
+    DiscriminatorTrainer,
+    GAIfOCallback,
+    RelabelledReplayBuffer,
+    TransitionDiscriminator,
+    discriminator_reward,
+    run_bco,
+)
 from rse.models import STATE_MODELS, StateModel, fit_state_model, load_state_model
 from rse.rewards import (
     PSI,
     PSI_RANGE,
     EstimatedReward,
     EstimatedRewardWrapper,
+    Termination,
     VecEstimatedReward,
 )
 from rse.stats import bootstrap_interval
@@ -51,6 +63,15 @@ AGENTS: dict[str, tuple[str, tuple[type, ...]]] = {
 #: the state models that learn from states alone (``fm`` and the GM with actions need
 #: the demonstrations' actions; the frame models need stacked frames)
 MODELS = ("gm", "ns", "lstm")
+#: the later methods on the same state-only demonstrations (:mod:`rse.lfo`)
+LFO_MODELS = ("gaifo", "bco")
+#: the agents' discount (stable-baselines3's default for every agent of :data:`AGENTS`),
+#: also that of an absorbing state's value (:class:`rse.rewards.Termination`)
+GAMMA = 0.99
+#: BCO's hidden layers (its inverse dynamics model's and its policy's)
+BCO_HIDDEN = (256, 256)
+#: the prefix of ``demos`` that names a Minari dataset on this machine (``minari:ID``)
+MINARI = "minari:"
 #: ψ whose scale :func:`calibrated_scale` can set (the others have an offset to choose)
 CALIBRATED = ("tanh", "gaussian")
 
@@ -125,29 +146,97 @@ def reward_check(
     return cells
 
 
-def _make_agent(agent: str, venv, seed: int):
+def _make_agent(agent: str, venv, seed: int, tensorboard: str | None, **kwargs: Any):
     import stable_baselines3
 
     cls = getattr(stable_baselines3, AGENTS[agent][0])
-    return cls("MlpPolicy", venv, seed=seed, verbose=0, device="cpu")
+    return cls(
+        "MlpPolicy",
+        venv,
+        seed=seed,
+        verbose=0,
+        device="cpu",
+        gamma=GAMMA,
+        tensorboard_log=tensorboard,
+        **kwargs,
+    )
 
 
-def _returns(model, env: gym.Env, seeds: list[int]) -> tuple[float, float]:
-    """Mean return of the agent's deterministic policy on the env's own reward and on
-    the estimated one (``env`` is an :class:`EstimatedRewardWrapper`)."""
-    env_total, est_total = [], []
+def _returns(
+    act: Callable[[np.ndarray], np.ndarray],
+    env: gym.Env,
+    seeds: list[int],
+    score: Callable[[np.ndarray, np.ndarray], float] | None = None,
+) -> tuple[float, float | None]:
+    """Mean return of the policy ``act`` on the env's own reward and on the learned one:
+    ``env`` is an :class:`EstimatedRewardWrapper` (its reward is the estimated one and
+    ``info["env_reward"]`` the env's) or, with ``score`` (a transition's learned reward),
+    the env itself; ``None`` where there is neither."""
+    env_total, learned_total = [], []
     for seed in seeds:
         obs, _ = env.reset(seed=int(seed))
-        done, r_env, r_est = False, 0.0, 0.0
+        done, r_env, r_learned = False, 0.0, 0.0
         while not done:
-            action, _ = model.predict(obs, deterministic=True)
-            obs, estimated, terminated, truncated, info = env.step(action)
-            r_env += float(info["env_reward"])
-            r_est += float(estimated)
-            done = terminated or truncated
+            nxt, reward, terminated, truncated, info = env.step(act(obs))
+            r_env += float(info.get("env_reward", reward))
+            r_learned += float(reward) if score is None else score(obs, nxt)
+            obs, done = nxt, terminated or truncated
         env_total.append(r_env)
-        est_total.append(r_est)
-    return float(np.mean(env_total)), float(np.mean(est_total))
+        learned_total.append(r_learned)
+    learned = None if score is None and "env_reward" not in info else float(np.mean(learned_total))
+    return float(np.mean(env_total)), learned
+
+
+class _Evaluate:
+    """The agent's evaluations at the due env steps (the first before training), and
+    with ``tensorboard``, the env's and the estimated reward per step through
+    stable-baselines3's logger (``reward/env``, ``reward/estimated``, ``eval/env_return``)."""
+
+    def __init__(self, env, seeds, due, score=None) -> None:
+        self.env, self.seeds, self.due, self.score = env, seeds, due, score
+        self.rows: list[tuple[int, float, float | None]] = []
+
+    def callback(self):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        outer = self
+
+        class Evaluate(BaseCallback):
+            def _on_training_start(self) -> None:
+                outer._evaluate(self, 0)
+
+            def _on_step(self) -> bool:
+                for info in self.locals.get("infos", []):
+                    if "env_reward" in info:
+                        self.logger.record_mean("reward/env", info["env_reward"])
+                        self.logger.record_mean("reward/estimated", info["estimated_reward"])
+                if self.num_timesteps in outer.due[1:]:
+                    outer._evaluate(self, self.num_timesteps)
+                return True
+
+        return Evaluate()
+
+    def _evaluate(self, cb, steps: int) -> None:
+        def act(obs: np.ndarray) -> np.ndarray:
+            return cb.model.predict(obs, deterministic=True)[0]
+
+        row = (steps, *_returns(act, self.env, self.seeds, self.score))
+        self.rows.append(row)
+        cb.logger.record("eval/env_return", row[1])
+        cb.logger.dump(steps)  # each evaluation at its own step, not at the next log
+
+
+class _TransitionScore:
+    """A learned reward of transitions (GAIfO's discriminator) in the form
+    :func:`reward_check` reads: ``(B, n, obs)`` windows and ``(B, obs)`` next states."""
+
+    history_length = 1
+
+    def __init__(self, discriminator) -> None:
+        self.discriminator = discriminator
+
+    def __call__(self, history: np.ndarray, action, next_state: np.ndarray) -> np.ndarray:
+        return self.discriminator.predict(history[:, -1], next_state).astype(np.float64)
 
 
 def _figure(result: dict[str, Any], path: Path) -> None:
@@ -181,21 +270,31 @@ def imitate(
     eval_episodes: int = 5,
     held_out: float = 0.1,
     flatten: bool = False,
+    shift: float = 0.0,
+    absorbing: str | None = None,
+    tensorboard: str | os.PathLike | None = None,
     log=print,
 ) -> dict[str, Any]:
     """Fit (or load) a state model of ``demos``, check its reward, train an agent on it
     and evaluate it on ``env_id``'s own reward; the result is also written under
-    ``results`` (see the module docstring).
+    ``results`` (see the module docstring). With ``model`` ``"gaifo"`` or ``"bco"``, the
+    same on the same demonstrations with a method after the paper's (:mod:`rse.lfo`).
 
     Args:
         env_id: a registered gymnasium id with a ``Box`` observation (a ``Dict`` one
             with ``flatten=True``: gymnasium's ``FlattenObservation``).
-        demos: state-only demonstrations (``Demos`` or a ``.npz`` of :meth:`Demos.save`).
+        demos: state-only demonstrations: ``Demos``, a ``.npz`` of :meth:`Demos.save`, or
+            ``"minari:ID"``, a Minari dataset on this machine (:meth:`Demos.from_minari`;
+            with ``flatten``, its structured observations flattened).
         results: the folder to write (replaced if it exists).
-        model: a state model that reads states alone (:data:`MODELS`).
+        model: a state model that reads states alone (:data:`MODELS`), or a later
+            method (:data:`LFO_MODELS`): ``"gaifo"``, the agent rewarded by a
+            discriminator of expert and agent transitions trained beside it (an
+            off-policy ``agent``); ``"bco"``, BCO(α) (``Box`` actions; ``agent`` must be
+            ``"auto"``: it is its own learner, evaluated after each of its rounds).
         agent: a stable-baselines3 algorithm (:data:`AGENTS`); ``"auto"``: TD3 for a
             ``Box`` action, DQN for a ``Discrete`` one.
-        steps: the agent's env steps.
+        steps: the agent's env steps (BCO's exploration included).
         psi: ψ of the estimated reward (``rse.rewards.PSI``).
         scale: ψ's scale; ``None``: :func:`calibrated_scale`.
         model_file: a model saved by ``StateModel.save`` (or ``rse fit``) instead of
@@ -204,17 +303,34 @@ def imitate(
         eval_episodes: episodes per evaluation and per policy of the reward check.
         held_out: the share of demonstration episodes kept out of the fit for the
             reward check and the calibration (at least one, where there are two or more).
+        shift, absorbing: what a terminating env's episodes pay
+            (:class:`rse.rewards.Termination`): a constant added to every step's reward,
+            and ``"worst"`` or ``"best"``: an absorbing state at ψ's worst or best value.
+        tensorboard: a folder for stable-baselines3's TensorBoard logs (the env's and
+            the estimated reward per step, each evaluation's return); needs the
+            ``tensorboard`` extra.
 
     Returns:
         The stored result: ``steps`` and ``env_return`` (the env's mean return at each
-        evaluation), ``estimated_return``, ``scale`` and how it was set, the reward
-        check, and the settings.
+        evaluation), ``estimated_return`` (the learned reward's return on the same
+        episodes; for GAIfO the discriminator's of that moment; ``None`` for BCO, which
+        has no reward), ``scale`` and how it was set, the reward check, and the settings.
     """
     start = time.time()
     if agent != "auto" and agent not in AGENTS:
         raise RseInputError(f"unknown agent {agent!r}; known: auto, {', '.join(AGENTS)}")
-    if model not in MODELS:
-        raise RseInputError(f"model {model!r} does not learn from states alone; one of {MODELS}")
+    if model not in MODELS + LFO_MODELS:
+        raise RseInputError(
+            f"model {model!r} does not learn from states alone; one of {MODELS + LFO_MODELS}"
+        )
+    if model in LFO_MODELS and model_file is not None:
+        raise RseInputError(f"--model-file is a state model's; {model} fits its own")
+    if model == "bco" and agent != "auto":
+        raise RseInputError(f"bco is its own learner; --agent {agent} does not apply")
+    if model == "gaifo" and agent == "a2c":
+        raise RseInputError("gaifo relabels an off-policy replay; a2c has none")
+    if model in LFO_MODELS and (shift != 0 or absorbing is not None):
+        raise RseInputError(f"--shift and --absorbing treat the paper's ψ rewards, not {model}")
     if psi not in PSI:
         raise RseInputError(f"unknown psi {psi!r}; known: {', '.join(PSI)}")
     for name, value, low in (("steps", steps, 1), ("evaluations", evaluations, 2)):
@@ -226,6 +342,14 @@ def imitate(
         raise RseInputError(f"seed must be from 0 to 2**32 - 1, got {seed}")
     if not 0 < held_out < 1:
         raise RseInputError(f"held_out must be a share in (0, 1), got {held_out}")
+    if tensorboard is not None:
+        try:
+            import tensorboard as _  # noqa: F401
+        except ImportError as e:
+            raise RseInputError(
+                "--tensorboard needs the tensorboard package (pip install 'rse[tensorboard]')"
+            ) from e
+        tensorboard = str(tensorboard)
     import rse  # noqa: F401  (registers the package's ids)
 
     if env_id not in gym.registry:
@@ -251,10 +375,18 @@ def imitate(
     kind = agent
     if agent == "auto":
         kind = "dqn" if isinstance(env.action_space, gym.spaces.Discrete) else "td3"
-    if not isinstance(env.action_space, AGENTS[kind][1]):
+    if model == "bco":
+        kind = "bco"
+        if not isinstance(env.action_space, gym.spaces.Box):
+            raise RseInputError(
+                f"{env_id}: bco here takes Box actions, not {type(env.action_space).__name__}"
+            )
+    elif not isinstance(env.action_space, AGENTS[kind][1]):
         raise RseInputError(
             f"{env_id}: {kind} cannot act in a {type(env.action_space).__name__} action space"
         )
+    if isinstance(demos, str) and demos.startswith(MINARI):
+        demos = Demos.from_minari(demos[len(MINARI) :], flatten=flatten)
     if not isinstance(demos, Demos):
         demos = Demos.load(demos, state_shape=env.observation_space.shape)
     elif demos.state_shape != env.observation_space.shape:
@@ -270,6 +402,68 @@ def imitate(
         [demos.states[i] for i in (heldout_idx or fit_idx)], source=f"{demos.source} (held out)"
     )
     torch.set_num_threads(1)
+    eval_seeds = list(range(1_000 + seed, 1_000 + seed + eval_episodes))
+    due = sorted({round(i * steps / (evaluations - 1)) for i in range(evaluations)})
+    settings = {
+        "env_id": env_id,
+        "seed": seed,
+        "demos": demos.source,
+        "fit_episodes": fit_demos.n_episodes,
+        "held_out_episodes": len(heldout_idx),
+    }
+    run = _Run(make, env, kind, fit_demos, heldout, steps, seed, eval_seeds, due, tensorboard, log)
+    if model == "gaifo":
+        result, save = _run_gaifo(run)
+    elif model == "bco":
+        result, save = _run_bco(run)
+    else:
+        result, save = _run_paper_reward(run, model, psi, scale, model_file, shift, absorbing)
+    result = {**settings, **result}
+    with building(Path(results)) as tmp:
+        save(tmp)
+        write_json(tmp / "result.json", result)
+        _figure(result, tmp / "curve.png")
+        write_json(tmp / "provenance.json", provenance(time.time() - start))
+    first, last = result["env_return"][0], result["env_return"][-1]
+    log(f"wrote {results}: the env's return {first:.4g} → {last:.4g}")
+    return result
+
+
+def _check_line(check: dict[str, Any]) -> str:
+    return (
+        "reward check, per step: "
+        + ", ".join(f"{k} {v['mean']:.3f}" for k, v in check.items() if isinstance(v, dict))
+        + ("" if check["expert_first"] else " (the held-out expert is not first)")
+    )
+
+
+@dataclass(frozen=True)
+class _Run:
+    """What every method's run of :func:`imitate` reads."""
+
+    make: Callable[[], gym.Env]
+    env: gym.Env
+    kind: str
+    fit_demos: Demos
+    heldout: Demos
+    steps: int
+    seed: int
+    eval_seeds: list[int]
+    due: list[int]
+    tensorboard: str | None
+    log: Callable[[str], None]
+
+
+def _run_paper_reward(
+    run: _Run,
+    model: str,
+    psi: str,
+    scale: float | None,
+    model_file: str | os.PathLike | None,
+    shift: float,
+    absorbing: str | None,
+) -> tuple[dict[str, Any], Callable[[Path], None]]:
+    """The paper's Algorithm 1: a state model, its reward checked, an agent trained on it."""
     if model_file is not None:
         state_model: StateModel = load_state_model(model_file)
         if state_model.uses_action:
@@ -279,64 +473,136 @@ def imitate(
             )
     else:
         epochs = STATE_MODELS[model][1]["epochs"]
-        log(f"fitting {model} on {fit_demos.n_episodes} episodes ({epochs} epochs)")
-        state_model = fit_state_model(model, fit_demos, seed=seed, progress=False)
-    windows, nexts, _ = heldout.transitions(history=max(state_model.history_length, 1))
+        run.log(f"fitting {model} on {run.fit_demos.n_episodes} episodes ({epochs} epochs)")
+        state_model = fit_state_model(model, run.fit_demos, seed=run.seed, progress=False)
+    windows, nexts, _ = run.heldout.transitions(history=max(state_model.history_length, 1))
     errors = state_model.prediction_error(windows, None, nexts)
     rule = "given"
     if scale is None:
         scale, rule = calibrated_scale(psi, errors), "1 / median held-out error ** p"
     reward = EstimatedReward(state_model, psi=psi, scale=scale)
-    wrapped = EstimatedRewardWrapper(make(), reward)  # checks the model against the env
-    log(f"reward: ψ={psi}, scale {scale:.4g} ({rule}), rewards {PSI_RANGE[psi]}")
-    check = reward_check(env, reward, heldout, eval_episodes, seed)
-    log(
-        "reward check, per step: "
-        + ", ".join(f"{k} {v['mean']:.3f}" for k, v in check.items() if isinstance(v, dict))
-        + ("" if check["expert_first"] else " (the held-out expert is not first)")
-    )
+    termination = Termination.of_psi(reward, absorbing, shift, GAMMA)
+    # checks the model against the env
+    wrapped = EstimatedRewardWrapper(run.make(), reward, termination=termination)
+    run.log(f"reward: ψ={psi}, scale {scale:.4g} ({rule}), rewards {PSI_RANGE[psi]}")
+    check = reward_check(run.env, reward, run.heldout, len(run.eval_seeds), run.seed)
+    run.log(_check_line(check))
 
-    from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_util import make_vec_env
 
-    venv = VecEstimatedReward(make_vec_env(make, n_envs=1, seed=seed), reward)
-    learner = _make_agent(kind, venv, seed)
-    eval_seeds = list(range(1_000 + seed, 1_000 + seed + eval_episodes))
-    due = sorted({round(i * steps / (evaluations - 1)) for i in range(evaluations)})
-    rows: list[tuple[int, float, float]] = []
-
-    class Evaluate(BaseCallback):
-        def _on_training_start(self) -> None:
-            rows.append((0, *_returns(self.model, wrapped, eval_seeds)))
-
-        def _on_step(self) -> bool:
-            if self.num_timesteps in due[1:]:
-                rows.append((self.num_timesteps, *_returns(self.model, wrapped, eval_seeds)))
-            return True
-
-    learner.learn(steps, callback=Evaluate())
+    venv = VecEstimatedReward(
+        make_vec_env(run.make, n_envs=1, seed=run.seed), reward, termination=termination
+    )
+    learner = _make_agent(run.kind, venv, run.seed, run.tensorboard)
+    evaluate = _Evaluate(wrapped, run.eval_seeds, run.due)
+    learner.learn(run.steps, callback=evaluate.callback(), tb_log_name=f"{model}-seed{run.seed}")
     venv.close()
+    rows = evaluate.rows
     result = {
-        "env_id": env_id,
         "model": model if model_file is None else f"{state_model.kind} from {model_file}",
-        "agent": f"stable-baselines3 {AGENTS[kind][0]}",
+        "agent": f"stable-baselines3 {AGENTS[run.kind][0]}",
         "psi": psi,
         "scale": float(scale),
         "scale_rule": rule,
-        "seed": seed,
-        "demos": demos.source,
-        "fit_episodes": fit_demos.n_episodes,
-        "held_out_episodes": len(heldout_idx),
+        "termination": {
+            "shift": termination.shift,
+            "absorbing": absorbing,
+            "absorbing_reward": termination.absorbing,
+            "gamma": termination.gamma,
+        },
         "median_held_out_error": float(np.median(errors)),
         "steps": [r[0] for r in rows],
         "env_return": [r[1] for r in rows],
         "estimated_return": [r[2] for r in rows],
         "reward_check": check,
     }
-    with building(Path(results)) as tmp:
-        state_model.save(tmp / "model.pt")
-        write_json(tmp / "result.json", result)
-        _figure(result, tmp / "curve.png")
-        write_json(tmp / "provenance.json", provenance(time.time() - start))
-    log(f"wrote {results}: the env's return {rows[0][1]:.4g} → {rows[-1][1]:.4g}")
-    return result
+    return result, lambda folder: state_model.save(folder / "model.pt")
+
+
+def _run_gaifo(run: _Run) -> tuple[dict[str, Any], Callable[[Path], None]]:
+    """GAIfO (:mod:`rse.lfo`): the agent's replay relabelled by a discriminator trained
+    beside it; its reward checked at the end as the paper's are before training."""
+    from stable_baselines3.common.callbacks import CallbackList
+    from stable_baselines3.common.env_util import make_vec_env
+
+    lfo = DEFAULT_LFO
+    obs, nxt, _ = run.fit_demos.transitions()
+    obs = obs[:, -1].reshape(len(obs), -1)
+    torch.manual_seed(run.seed)
+    disc = TransitionDiscriminator(obs.shape[1], lfo.disc_hidden)
+    trainer = DiscriminatorTrainer(disc, obs, nxt.reshape(len(nxt), -1), lfo, run.seed)
+    venv = make_vec_env(run.make, n_envs=1, seed=run.seed)
+    learner = _make_agent(
+        run.kind,
+        venv,
+        run.seed,
+        run.tensorboard,
+        replay_buffer_class=RelabelledReplayBuffer,
+        replay_buffer_kwargs={"reward_fn": discriminator_reward(disc)},
+    )
+    gaifo = GAIfOCallback(trainer, learner.learning_starts)
+
+    def score(o: np.ndarray, n: np.ndarray) -> float:
+        return float(disc.predict(np.asarray(o)[None], np.asarray(n)[None])[0])
+
+    evaluate = _Evaluate(run.make(), run.eval_seeds, run.due, score)
+    callbacks = CallbackList([evaluate.callback(), gaifo])
+    learner.learn(run.steps, callback=callbacks, tb_log_name=f"gaifo-seed{run.seed}")
+    venv.close()
+    check = reward_check(
+        run.env, _TransitionScore(disc), run.heldout, len(run.eval_seeds), run.seed
+    )
+    run.log("GAIfO's discriminator at the end, " + _check_line(check))
+    rows = evaluate.rows
+    result = {
+        "model": "gaifo",
+        "agent": f"stable-baselines3 {AGENTS[run.kind][0]}, GAIfO (rse.lfo)",
+        "reward": "the discriminator's logit log D - log(1 - D)",
+        "steps": [r[0] for r in rows],
+        "env_return": [r[1] for r in rows],
+        "estimated_return": [r[2] for r in rows],
+        "reward_check": check,
+        "discriminator": gaifo.history,
+    }
+    return result, lambda folder: torch.save(disc.state_dict(), folder / "discriminator.pt")
+
+
+def _run_bco(run: _Run) -> tuple[dict[str, Any], Callable[[Path], None]]:
+    """BCO(α) (:func:`rse.lfo.run_bco`) on the env with its actions rescaled to [-1, 1]
+    (the inverse dynamics model's and the cloned policy's tanh range)."""
+
+    def make_scaled() -> gym.Env:
+        return gym.wrappers.RescaleAction(run.make(), -1.0, 1.0)
+
+    obs, nxt, _ = run.fit_demos.transitions()
+    obs = obs[:, -1].reshape(len(obs), -1)
+    scaled = make_scaled()
+
+    def evaluate(act: Callable[[np.ndarray], np.ndarray]) -> float:
+        return _returns(act, scaled, run.eval_seeds)[0]
+
+    limit = getattr(scaled.spec, "max_episode_steps", None) or 1
+    rows, extras = run_bco(
+        make_scaled,
+        obs,
+        nxt.reshape(len(nxt), -1),
+        run.steps,
+        evaluate,
+        BCO_HIDDEN,
+        DEFAULT_LFO,
+        run.seed,
+        limit,
+    )
+    run.log(
+        f"BCO: {extras['bco_rounds']} rounds after {extras['bco_pre_steps']} steps of exploration"
+    )
+    result = {
+        "model": "bco",
+        "agent": f"BCO(alpha) (rse.lfo), hidden layers {list(BCO_HIDDEN)}, actions in [-1, 1]",
+        "steps": [r[1] for r in rows],
+        "env_return": [r[2] for r in rows],
+        "estimated_return": [None for _ in rows],
+        "reward_check": None,
+        **extras,
+    }
+    return result, lambda folder: None

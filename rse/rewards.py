@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -125,13 +126,83 @@ PSI_RANGE: dict[str, str] = {
 }
 
 
+#: the least and the most each ψ pays, ``(low, high)`` (``None``: unbounded; ``"offset"``:
+#: the reward's offset, ζ of eq. 28): the absorbing state's reward of :class:`Termination`
+PSI_BOUNDS: dict[str, tuple[float | str | None, float | str | None]] = {
+    "tanh": (-1.0, 0.0),
+    "gaussian": (0.0, 1.0),
+    "gaussian_unsquared": (0.0, 1.0),
+    "linear": (None, 1.0),
+    "relu": (0.0, "offset"),
+}
+
+
+@dataclass(frozen=True)
+class Termination:
+    """What an episode that the env *terminates* (not a time limit) pays, for rewards
+    whose sign would otherwise make ending episodes pay (ψ = tanh, in (−1, 0]) or
+    prolonging them (the Gaussian ψ, in (0, 1]).
+
+    - ``shift``: a constant added to every step's estimated reward (tanh with shift 1
+      pays in (0, 1], a bonus for surviving; the Gaussian with shift −1 in (−1, 0]).
+    - ``absorbing``: the reward ``r_abs`` of an absorbing state entered at termination
+      and never left (Kostrikov et al. 2019, *Discriminator-Actor-Critic*, §4.2), paid at
+      the terminal step as its discounted return ``γ·r_abs / (1 − γ)``. The agent's
+      update does not bootstrap past a termination, so that is exactly the value of
+      staying there. ψ's worst value (an expert that never terminates: a fall) makes
+      ending worse than any step; its best (an expert whose episodes end at a goal)
+      makes reaching the end as good as the demonstrations (:meth:`of_psi`).
+    - ``gamma``: the agent's discount.
+    """
+
+    shift: float = 0.0
+    absorbing: float | None = None
+    gamma: float = 0.99
+
+    def __post_init__(self) -> None:
+        for what, value in (("shift", self.shift), ("absorbing", self.absorbing)):
+            if value is not None and not math.isfinite(value):
+                raise RseInputError(f"{what} must be a finite number, got {value!r}")
+        if not 0 <= self.gamma < 1:
+            raise RseInputError(f"gamma must be in [0, 1), got {self.gamma}")
+
+    @classmethod
+    def of_psi(
+        cls, reward: EstimatedReward, absorbing: str | None, shift: float = 0.0, gamma: float = 0.99
+    ) -> Termination:
+        """``absorbing`` ``"worst"`` or ``"best"``: ψ's bound (:data:`PSI_BOUNDS`) plus
+        ``shift``; ``None``: no absorbing state."""
+        if absorbing is None:
+            return cls(shift=float(shift), gamma=gamma)
+        if absorbing not in ("worst", "best"):
+            raise RseInputError(f"absorbing must be 'worst' or 'best', got {absorbing!r}")
+        bound = PSI_BOUNDS[reward.psi][0 if absorbing == "worst" else 1]
+        if bound is None:
+            raise RseInputError(f"ψ={reward.psi} has no {absorbing} value for an absorbing state")
+        value = reward.offset if bound == "offset" else float(bound)
+        return cls(shift=float(shift), absorbing=value + float(shift), gamma=gamma)
+
+    @property
+    def treated(self) -> bool:
+        """Whether termination is treated at all (else the wrappers warn at the first)."""
+        return self.shift != 0 or self.absorbing is not None
+
+    @property
+    def at_termination(self) -> float:
+        """What the terminal step pays on top of its reward: ``γ·r_abs / (1 − γ)``, or 0."""
+        if self.absorbing is None:
+            return 0.0
+        return self.gamma * self.absorbing / (1 - self.gamma)
+
+
 def _warn_termination(reward: EstimatedReward) -> None:
     """Said once per wrapper, at the first episode the env terminates (not truncates):
     what the estimated reward's sign does to an agent that can end its episodes."""
     warnings.warn(
         f"the env terminated an episode: the estimated reward (ψ={reward.psi}) is "
         f"{PSI_RANGE[reward.psi]}. Check that the agent is not rewarded for ending or "
-        "prolonging episodes (an absorbing state, or a constant shift of the reward).",
+        "prolonging episodes (rse.rewards.Termination: an absorbing state, or a constant "
+        "shift of the reward).",
         stacklevel=3,
     )
 
@@ -162,6 +233,8 @@ class EstimatedRewardWrapper(gym.Wrapper):
     for the r_env of eq. 9-11), that value is added to the estimated reward. If
     ``target_key`` names an ``info`` key, the model's prediction is compared with that
     value of the new step (the bird's position of eq. 22) instead of the observation.
+    ``termination`` (:class:`Termination`) shifts the reward and pays an absorbing state
+    at a termination; without it the first termination warns what ψ's sign pays.
     """
 
     def __init__(
@@ -170,12 +243,14 @@ class EstimatedRewardWrapper(gym.Wrapper):
         reward: EstimatedReward,
         env_term: str | None = None,
         target_key: str | None = None,
+        termination: Termination | None = None,
     ):
         super().__init__(env)
         reward.check_spaces(env.observation_space, env.action_space)
         self.reward_fn, self.env_term, self.target_key = reward, env_term, target_key
+        self.termination = termination or Termination()
         self._history = HistoryWindows(reward.history_length)
-        self._warned = False
+        self._warned = self.termination.treated
 
     def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
@@ -190,6 +265,9 @@ class EstimatedRewardWrapper(gym.Wrapper):
         )
         info = {**info, "env_reward": env_reward, "estimated_reward": estimated}
         reward = estimated + (float(info[self.env_term]) if self.env_term else 0.0)
+        reward += self.termination.shift
+        if terminated:
+            reward += self.termination.at_termination
         self._history.push(obs[None])
         if terminated and not self._warned:
             self._warned = True
@@ -220,7 +298,7 @@ class VecEstimatedReward(VecEnvWrapper):
     """The VecEnv form of :class:`EstimatedRewardWrapper`: one batched model call per
     step for all envs. Uses ``infos[i]["terminal_observation"]`` as ``s_{t+1}`` of an
     episode's last step, and restarts that env's history at the reset observation;
-    ``env_term`` and ``target_key`` as there."""
+    ``env_term``, ``target_key`` and ``termination`` as there."""
 
     def __init__(
         self,
@@ -228,13 +306,15 @@ class VecEstimatedReward(VecEnvWrapper):
         reward: EstimatedReward,
         env_term: str | None = None,
         target_key: str | None = None,
+        termination: Termination | None = None,
     ):
         super().__init__(venv)
         reward.check_spaces(venv.observation_space, venv.action_space)
         self.reward_fn, self.env_term, self.target_key = reward, env_term, target_key
+        self.termination = termination or Termination()
         self._history = HistoryWindows(reward.history_length)
         self._actions: np.ndarray | None = None
-        self._warned = False
+        self._warned = self.termination.treated
 
     def reset(self) -> np.ndarray:
         obs = self.venv.reset()
@@ -255,12 +335,14 @@ class VecEstimatedReward(VecEnvWrapper):
         if self.target_key is not None:  # an episode's last info is that of its last step
             target = np.stack([np.asarray(info[self.target_key]) for info in infos])
         estimated = self.reward_fn(self._history.buf, self._actions, target)
-        rewards = estimated.copy()
+        rewards = estimated + self.termination.shift
         for i, info in enumerate(infos):
             info["env_reward"] = float(env_rewards[i])
             info["estimated_reward"] = float(estimated[i])
             if self.env_term:
                 rewards[i] += float(info[self.env_term])
+            if dones[i] and not info.get("TimeLimit.truncated", False):
+                rewards[i] += self.termination.at_termination
         self._history.push(next_state)
         if np.any(dones):
             self._history.reset(obs, which=np.asarray(dones, dtype=bool))

@@ -140,3 +140,216 @@ def test_a_terminating_env_warns_once_with_the_rewards_sign():
             env.reset()
     said = [str(w.message) for w in caught if "terminated an episode" in str(w.message)]
     assert len(said) == 1 and "ending episodes early" in said[0]
+
+
+def _constant_episode(env, action, seed: int = 0) -> tuple[list[float], list[dict], bool]:
+    env.reset(seed=seed)
+    rewards, infos, terminated, truncated = [], [], False, False
+    while not (terminated or truncated):
+        _, r, terminated, truncated, info = env.step(action)
+        rewards.append(r)
+        infos.append(info)
+    return rewards, infos, terminated
+
+
+def test_a_shift_and_an_absorbing_state_pay_as_documented():
+    """CartPole pushed one way falls (a termination): every step pays the estimated
+    reward plus the shift, and the terminal step also γ·r_abs/(1 − γ); a time limit
+    pays no absorbing value; no warning once termination is treated."""
+    rng = np.random.default_rng(0)
+    demos = Demos.from_trajectories([rng.normal(size=(30, 4)) for _ in range(3)])
+    reward = rse.EstimatedReward(fit_state_model("ns", demos, epochs=1, progress=False))
+    treat = rse.rewards.Termination.of_psi(reward, "worst", shift=0.5, gamma=0.9)
+    assert treat.absorbing == pytest.approx(-0.5)  # tanh's worst, −1, shifted by 0.5
+    assert treat.at_termination == pytest.approx(0.9 * -0.5 / 0.1)
+    env = rse.EstimatedRewardWrapper(gym.make("CartPole-v1"), reward, termination=treat)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a treated termination does not warn
+        rewards, infos, terminated = _constant_episode(env, 1)
+    assert terminated and len(rewards) < 50
+    paid = np.array(rewards) - np.array([i["estimated_reward"] for i in infos])
+    np.testing.assert_allclose(paid[:-1], 0.5, rtol=1e-6)
+    assert paid[-1] == pytest.approx(0.5 + treat.at_termination)
+    # the VecEnv form pays the same, step by step
+    from stable_baselines3.common.env_util import make_vec_env
+
+    venv = rse.VecEstimatedReward(
+        make_vec_env("CartPole-v1", n_envs=1, seed=0), reward, termination=treat
+    )
+    venv.reset()
+    vec_rewards = []
+    for _ in rewards:
+        _, r, _, _ = venv.step(np.array([1]))
+        vec_rewards.append(float(r[0]))
+    np.testing.assert_allclose(vec_rewards, rewards, rtol=1e-5)
+    # a time limit is not a termination: Pendulum's 200 steps pay no absorbing value
+    pend = rse.Demos.from_trajectories([rng.normal(size=(30, 3)) for _ in range(3)])
+    pend_reward = rse.EstimatedReward(fit_state_model("ns", pend, epochs=1, progress=False))
+    best = rse.rewards.Termination.of_psi(pend_reward, "best")
+    env = rse.EstimatedRewardWrapper(gym.make("Pendulum-v1"), pend_reward, termination=best)
+    rewards, infos, terminated = _constant_episode(env, np.zeros(1, np.float32))
+    assert not terminated and len(rewards) == 200
+    np.testing.assert_allclose(rewards, [i["estimated_reward"] for i in infos])
+    assert (
+        rse.rewards.Termination.of_psi(
+            rse.EstimatedReward(reward.model, "gaussian"), "best"
+        ).absorbing
+        == 1.0
+    )
+    with pytest.raises(RseInputError, match="no worst value"):
+        rse.rewards.Termination.of_psi(rse.EstimatedReward(reward.model, "linear"), "worst")
+
+
+def test_imitate_with_gaifo_checks_its_discriminator_at_the_end(tmp_path, pendulum_demos):
+    out = tmp_path / "gaifo"
+    result = rse.imitate(
+        "Pendulum-v1",
+        pendulum_demos,
+        results=out,
+        model="gaifo",
+        steps=2_100,
+        evaluations=2,
+        eval_episodes=3,
+        log=lambda _: None,
+    )
+    assert result["agent"] == "stable-baselines3 TD3, GAIfO (rse.lfo)"
+    assert result["steps"] == [0, 2_100] and len(result["discriminator"]) == 2
+    assert all(isinstance(r, float) for r in result["estimated_return"])
+    check = result["reward_check"]
+    # two discriminator phases against a barely trained agent: the held-out swing-up
+    # reads as the expert's, random torques and doing nothing as the agent's
+    assert check["expert"]["mean"] > 0 > max(check["random"]["mean"], check["still"]["mean"])
+    assert sorted(p.name for p in out.iterdir()) == [
+        "curve.png",
+        "discriminator.pt",
+        "provenance.json",
+        "result.json",
+    ]
+
+
+def test_imitate_with_bco_counts_its_exploration_and_recovers_actions(tmp_path, pendulum_demos):
+    result = rse.imitate(
+        "Pendulum-v1",
+        pendulum_demos,
+        results=tmp_path / "bco",
+        model="bco",
+        steps=2_000,
+        eval_episodes=2,
+        log=lambda _: None,
+    )
+    # half the steps explore at random, then rounds of α = 0.1 of that: 10 rounds
+    assert result["bco_pre_steps"] == 1_000 and result["bco_rounds"] == 10
+    assert result["steps"] == list(range(1_000, 2_001, 100))
+    assert result["reward_check"] is None and result["estimated_return"] == [None] * 11
+    # the inverse dynamics model predicts the cloned policy's actions (in [-1, 1]) on
+    # exploration it had not seen better than the zero guess does (RMSE ≈ 0.58 on
+    # uniform actions; the cloned policy's are noisier than that or saturated)
+    assert np.all(np.isfinite(result["idm_rmse_on_new"]))
+    assert result["idm_rmse_on_new"][-1] < 0.3
+    for kwargs, message in (
+        ({"agent": "td3"}, "its own learner"),
+        ({"model_file": "x.pt"}, "fits its own"),
+        ({"shift": 1.0}, "not bco"),
+    ):
+        with pytest.raises(RseInputError, match=message):
+            rse.imitate(
+                "Pendulum-v1", pendulum_demos, results=tmp_path / "x", model="bco", **kwargs
+            )
+    with pytest.raises(RseInputError, match="a2c has none"):
+        rse.imitate(
+            "Pendulum-v1", pendulum_demos, results=tmp_path / "x", model="gaifo", agent="a2c"
+        )
+
+
+def _minari_dataset(dataset_id: str, env: gym.Env, episodes: list[tuple]) -> None:
+    """A Minari dataset written by Minari itself (``create_dataset_from_buffers``: its
+    ``DataCollector`` needs jax, which the lock does not hold)."""
+    import minari
+    from minari.data_collector.episode_buffer import EpisodeBuffer
+
+    buffers = [
+        EpisodeBuffer(
+            id=i,
+            observations=obs,
+            actions=acts,
+            rewards=[0.0] * len(acts),
+            terminations=[False] * len(acts),
+            truncations=[False] * (len(acts) - 1) + [True],
+            infos={},
+        )
+        for i, (obs, acts) in enumerate(episodes)
+    ]
+    with warnings.catch_warnings():  # that no author, description, code link is given
+        warnings.simplefilter("ignore", UserWarning)
+        minari.create_dataset_from_buffers(dataset_id, buffers, env=env, algorithm_name="test")
+
+
+def test_minari_datasets_are_demonstrations(tmp_path, monkeypatch, pendulum_demos):
+    pytest.importorskip("minari")
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    episodes = [(s, np.zeros((len(s) - 1, 1), np.float32)) for s in pendulum_demos.states[:4]]
+    _minari_dataset("rse-test/pendulum-v0", gym.make("Pendulum-v1"), episodes)
+    demos = Demos.from_minari("rse-test/pendulum-v0")
+    assert demos.source == "minari:rse-test/pendulum-v0" and demos.n_episodes == 4
+    for mine, theirs in zip(pendulum_demos.states, demos.states):
+        np.testing.assert_array_equal(mine, theirs)
+    assert demos.actions is not None and demos.actions[0].shape == (200, 1)
+    with pytest.raises(RseInputError, match="not on this machine"):
+        Demos.from_minari("rse-test/absent-v0")
+    # Dict observations: an error naming the keys, or flattened as FlattenObservation does
+    # (Minari keeps the env's spec: a registered entry point, not a class)
+    gym.register("rse-test/DictObs-v0", entry_point="tests.test_imitate:_DictEnv")
+    try:
+        dict_env = gym.make("rse-test/DictObs-v0")
+        obs = {"pos": np.full((3, 2), 0.5, np.float32), "vel": np.full((3, 1), -0.5, np.float32)}
+        _minari_dataset("rse-test/dict-v0", dict_env, [(obs, np.zeros((2, 1), np.float32))])
+        with pytest.raises(RseInputError, match="Dict observations.*keys pos, vel"):
+            Demos.from_minari("rse-test/dict-v0")
+        flat = Demos.from_minari("rse-test/dict-v0", flatten=True)
+        flattened = gym.wrappers.FlattenObservation(dict_env).observation_space
+        assert flat.state_shape == flattened.shape == (3,)
+        np.testing.assert_array_equal(flat.states[0][0], [0.5, 0.5, -0.5])
+    finally:
+        del gym.registry["rse-test/DictObs-v0"]
+    # and through the CLI, by id
+    proc = run_cli(
+        "imitate",
+        "Pendulum-v1",
+        "--demos",
+        "minari:rse-test/pendulum-v0",
+        "--results",
+        str(tmp_path / "r"),
+        "--steps",
+        "100",
+        "--evaluations",
+        "2",
+        "--eval-episodes",
+        "1",
+    )  # MINARI_DATASETS_PATH is set for it too
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads((tmp_path / "r" / "result.json").read_text())["fit_episodes"] == 3
+
+
+def test_tensorboard_logs_the_env_and_the_estimated_reward(tmp_path, pendulum_demos):
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    result = rse.imitate(
+        "Pendulum-v1",
+        pendulum_demos,
+        results=tmp_path / "run",
+        steps=1_000,
+        evaluations=2,
+        eval_episodes=1,
+        tensorboard=tmp_path / "tb",
+        log=lambda _: None,
+    )
+    (events,) = (tmp_path / "tb").glob("ns-seed0_1/events.out.tfevents.*")
+    logged = EventAccumulator(str(events)).Reload()
+    tags = set(logged.Tags()["scalars"])
+    assert {"reward/env", "reward/estimated", "eval/env_return"} <= tags
+    evaluations = [(e.step, e.value) for e in logged.Scalars("eval/env_return")]
+    assert evaluations == [
+        (s, pytest.approx(r, rel=1e-5)) for s, r in zip(result["steps"], result["env_return"])
+    ]
+    assert all(-1 < e.value <= 0 for e in logged.Scalars("reward/estimated"))  # tanh
