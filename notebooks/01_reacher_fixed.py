@@ -66,7 +66,7 @@ display(Markdown(page.opening("paper")))
 #    We map the mean end-effector distance of a uniformly random policy to 0 and that of
 #    our expert to 1, both over the same fixed evaluation episodes; above 1 is better
 #    than the expert. The raw mean distances are reported too.
-# 4. **Seeds.** Each curve is drawn per seed with their mean and a 95% bootstrap band
+# 4. **Seeds.** Each curve is drawn per seed with their mean and a 95% t-band
 #    over seeds; the claims use the 95% t-interval of the paired differences. The paper
 #    shows one run per curve.
 # 5. **Simulator.** pybullet's `mjcf/reacher.xml` (the roboschool model) instead of
@@ -234,7 +234,7 @@ curves = page.train(jobs)
 # %% [markdown]
 # **Fig. 2a**: normalized score against training episodes; one panel per estimated
 # reward, each with the hand-designed rewards and BC dashed behind it, sharing axes; the
-# estimated reward's seeds thin, every curve's mean and 95% bootstrap band over seeds;
+# estimated reward's seeds thin, every curve's mean and 95% t-band over seeds;
 # dotted: a random policy's and the expert's level.
 
 # %% tags=["hide-input"]

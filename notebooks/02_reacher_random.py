@@ -148,7 +148,7 @@ curves = page.train(jobs)
 # %% [markdown]
 # **Fig. 2b**: normalized score against training episodes; one panel per estimated
 # reward, each with the hand-designed rewards and BC dashed behind it, sharing axes; the
-# estimated reward's seeds thin, every curve's mean and 95% bootstrap band over seeds;
+# estimated reward's seeds thin, every curve's mean and 95% t-band over seeds;
 # dotted: a random policy's and the expert's level.
 
 # %% tags=["hide-input"]

@@ -172,7 +172,7 @@ curves = page.train(jobs)
 # %% [markdown]
 # **Fig. 5**: normalized score against training episodes; one panel per estimated
 # reward, each with the hand-designed rewards dashed behind it, sharing axes; the
-# estimated reward's seeds thin, every curve's mean and 95% bootstrap band over seeds;
+# estimated reward's seeds thin, every curve's mean and 95% t-band over seeds;
 # dotted: a random policy's and the expert's level.
 
 # %% tags=["hide-input"]

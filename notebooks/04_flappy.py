@@ -95,7 +95,7 @@ display(Markdown(page.opening("paper")))
 # 8. **Behaviour cloning** uses the DQN's network with a logit per action, trained by
 #    cross-entropy on the demonstrations (`bc_epochs`, `bc_batch_size`, Adam 1e-4).
 # 9. **Seeds** (`book_seeds`; the scoreboard says how many): figures show each seed,
-#    the mean and a 95% bootstrap band over seeds; the claims use the 95% t-interval of
+#    the mean and a 95% t-band over seeds; the claims use the 95% t-interval of
 #    the paired differences.
 # 10. **The `paper` profile** keeps §6.4's replay memory of 2M transitions. SB3's
 #     buffer would store both observations of each (2 × 25.6 kB, about 100 GB); ours
@@ -245,7 +245,7 @@ curves = page.train(jobs)
 # **Fig. 6**: pipes passed per evaluation episode against agent steps (one per frame);
 # one panel per estimated reward, each with the hand-designed rewards and BC dashed
 # behind it, sharing axes; the estimated reward's seeds thin, every curve's mean and 95%
-# bootstrap band over seeds; dotted: a random policy's and the expert's level.
+# t-band over seeds; dotted: a random policy's and the expert's level.
 
 # %% tags=["hide-input"]
 fig = page.score_figure("Flappy Bird (Fig. 6)", key=config.measure)

@@ -112,7 +112,7 @@ display(Markdown(page.opening("paper")))
 #    envs, and its reward alone (η = 0.01) trains the agent, as in their "no extrinsic
 #    reward" runs.
 # 10. **Seeds** (`book_seeds`; the scoreboard says how many): figures show each seed,
-#     the mean and a 95% bootstrap band over seeds; the claims use the 95% t-interval of
+#     the mean and a 95% t-band over seeds; the claims use the 95% t-interval of
 #     the paired differences.
 # 11. **The 3D-CNN is residual**: it predicts the next frame as the last input frame
 #     plus a change, where the paper's "final layer" reconstructs the image outright.
@@ -320,7 +320,7 @@ curves = page.train(jobs)
 # steps (each six frames); one panel per estimated reward, each with the hand-designed
 # rewards and the model-free baselines (zero, distance, score, curiosity) dashed behind
 # it, sharing axes; the estimated reward's seeds thin, every curve's mean and 95%
-# bootstrap band over seeds; dotted: a random policy's and the expert's level. Mario
+# t-band over seeds; dotted: a random policy's and the expert's level. Mario
 # starts at x = 40; the first pipe is at about x = 450; the grey bar is the paper's
 # footnote 14 (the distance reward's x after the paper's 3.0M steps, drawn at the axis'
 # right end: our curves stop far short of the paper's budget). The rewards no claim compares (zero,

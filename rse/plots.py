@@ -9,15 +9,14 @@ from collections.abc import Callable, Sequence
 import matplotlib.pyplot as plt
 import numpy as np
 
-from rse.stats import bootstrap_mean
+from rse.stats import mean_interval
 
 
-def bootstrap_band(
-    values: np.ndarray, confidence: float = 0.95, resamples: int = 2000, seed: int = 0
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mean over seeds and a percentile bootstrap interval of it, resampling seeds: the
-    band stays within the range the seeds span (a Student-t band of a few seeds reaches
-    values no run had, such as negative pipes).
+def seed_band(values: np.ndarray, confidence: float = 0.95) -> tuple[np.ndarray, ...]:
+    """Mean over seeds and its Student-t interval at every point
+    (:func:`rse.stats.mean_interval`), the interval every decision on seeds reads: a
+    band that clears another curve says what a verdict's interval says. Near a floor it
+    can reach values no run had (a t-interval of few seeds is wide).
 
     Args:
         values: ``(n_seeds, n_points)``.
@@ -25,7 +24,8 @@ def bootstrap_band(
     Returns:
         ``(mean, low, high)``, each ``(n_points,)``; ``low == high == mean`` for one seed.
     """
-    return bootstrap_mean(values, confidence, resamples, seed)
+    mean, half = mean_interval(values, confidence)
+    return mean, mean - half, mean + half
 
 
 def plot_curves(
@@ -35,8 +35,8 @@ def plot_curves(
     colors: dict[str, str] | None = None,
     seed_lines: Sequence[str] | None = None,
 ) -> None:
-    """Each labelled curve: its seeds as thin lines, their mean, and a 95% percentile
-    bootstrap band of the mean over seeds (:func:`bootstrap_band`).
+    """Each labelled curve: its seeds as thin lines, their mean, and the 95% t-band of
+    the mean over seeds (:func:`seed_band`).
 
     Args:
         curves: label → ``(x (n_points,), y (n_seeds, n_points))``.
@@ -45,7 +45,7 @@ def plot_curves(
         seed_lines: the labels whose seeds are drawn (``None``: all).
     """
     for label, (x, y) in curves.items():
-        mean, low, high = bootstrap_band(y)
+        mean, low, high = seed_band(y)
         style = (styles or {}).get(label, "-")
         color = (colors or {}).get(label)
         (line,) = ax.plot(x, mean, style, label=label, color=color)

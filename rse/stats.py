@@ -1,7 +1,8 @@
 """The intervals the book draws: a Student-t interval of a mean over seeds (every
-decision on seeds: the claims, a baseline's level, whether an agent learned; it keeps
-its coverage at 5 seeds, where a percentile bootstrap is too narrow), and a percentile
-bootstrap for the curves' bands and for means over episodes."""
+decision on seeds: the claims, a baseline's level, whether an agent learned, and the
+curves' bands; it keeps its coverage at 5 seeds, where a percentile bootstrap is too
+narrow), and a percentile bootstrap for means over episodes (tens of them: the reward
+checks)."""
 
 from __future__ import annotations
 

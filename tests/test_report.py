@@ -82,20 +82,20 @@ def test_claims_skip_missing_variants_and_final_uses_the_last_evaluations():
     assert final_scores(curves, 1)["dense"].tolist() == [1.0, 1.0, 1.0]
 
 
-def test_bootstrap_band_stays_within_the_seeds_range():
-    """Three seeds near a floor of 0: the t-band reaches below 0, the bootstrap band
-    does not (it lies within what the seeds span) and holds the mean."""
-    from rse.plots import bootstrap_band
-    from rse.stats import mean_interval
+def test_the_curves_band_is_the_verdicts_t_interval():
+    """The band at a point is the 95% t-interval of the seeds' values there, the
+    interval the claims and the baseline check read; one seed draws no band."""
+    from rse.plots import seed_band
+    from rse.stats import seed_interval
 
     y = np.array([[0.0, 0.1], [0.0, 2.0], [0.3, 0.2]])
-    mean, low, high = bootstrap_band(y)
-    assert np.all(low >= y.min(0)) and np.all(high <= y.max(0))
-    assert np.all(low <= mean) and np.all(mean <= high)
-    t_mean, half = mean_interval(y)
-    assert np.any(t_mean - half < 0)
-    one = bootstrap_band(y[:1])
-    assert np.array_equal(one[1], one[2])
+    mean, low, high = seed_band(y)
+    for j in range(y.shape[1]):
+        assert (low[j], high[j]) == pytest.approx(seed_interval(y[:, j]))
+    # t at 2 degrees of freedom: 4.30 standard errors each side
+    assert high[1] - mean[1] == pytest.approx(4.303 * y[:, 1].std(ddof=1) / np.sqrt(3), rel=1e-3)
+    one = seed_band(y[:1])
+    assert np.array_equal(one[1], one[2]) and np.array_equal(one[0], y[0])
 
 
 def test_measured_rate_shares_a_batchs_wall_time_among_its_runs(tmp_path):

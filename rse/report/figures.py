@@ -99,7 +99,7 @@ def score_figure(
     """The paper's score figure as small multiples: one panel per estimated reward of
     ``curves`` (normalized scores, or the raw measure ``key``), every panel with the
     hand-designed rewards, BC and model-free baselines dashed behind it, sharing axes;
-    each seed thin, the mean, a 95% bootstrap band over seeds; dotted lines at the
+    each seed thin, the mean, a 95% t-band over seeds; dotted lines at the
     random policy's and the expert's level; where the paper's text gives a number for a
     curve (``rse/report/paper_reference.toml``) it is drawn as a grey bar at its step count, or
     at the axis' right end when that is beyond it.
