@@ -75,10 +75,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     imitate.add_argument("--results", type=Path, required=True, help="the folder to write")
     imitate.add_argument(
-        "--model", default="ns", help="gm, ns, lstm (the paper's), gaifo or bco (default ns)"
+        "--model",
+        default="ns",
+        help="gm, ns, lstm (the paper's), gaifo, bco, or a control: env, zero (default ns)",
     )
     imitate.add_argument("--model-file", type=Path, default=None, help="a fitted model (.pt)")
-    imitate.add_argument("--agent", default="auto", help="ddpg, td3, sac, dqn, a2c or auto")
+    imitate.add_argument("--agent", default="auto", help="ddpg, td3, sac, dqn, a2c, ppo or auto")
     imitate.add_argument("--steps", type=int, default=20_000)
     imitate.add_argument("--seed", type=int, default=0)
     imitate.add_argument("--psi", default="tanh")
@@ -97,6 +99,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     imitate.add_argument(
         "--tensorboard", type=Path, default=None, help="a folder for TensorBoard logs"
+    )
+    imitate.add_argument(
+        "--net-arch", type=int, nargs="+", default=None, help="the agent's hidden layers"
     )
 
     demos = sub.add_parser("demos", help="record an experiment's expert demonstrations")
@@ -220,6 +225,7 @@ def _cmd_imitate(args: argparse.Namespace) -> None:
         shift=args.shift,
         absorbing=args.absorbing,
         tensorboard=args.tensorboard,
+        net_arch=args.net_arch,
     )
 
 

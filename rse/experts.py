@@ -215,6 +215,30 @@ def pendulum_swing_up(obs: np.ndarray) -> np.ndarray:
     return np.array([np.clip(u, -2.0, 2.0)], np.float32)
 
 
+def mountain_car_pump(obs: np.ndarray) -> np.ndarray:
+    """A scripted expert of gymnasium's MountainCarContinuous-v0: full force in the
+    direction of the car's velocity (energy pumping), rightwards from rest.
+    ``(2,)`` observation (position, velocity) → ``(1,)`` force in [-1, 1]."""
+    _, velocity = obs
+    return np.array([1.0 if velocity >= 0 else -1.0], np.float32)
+
+
+def cartpole_balance(obs: np.ndarray) -> int:
+    """A scripted expert of gymnasium's CartPole-v1: push towards where the pole falls,
+    by the sign of a PD term on its angle plus a small one on the cart's position.
+    ``(4,)`` observation → action 0 (left) or 1 (right)."""
+    x, x_dot, theta, theta_dot = obs
+    return int(theta + 0.5 * theta_dot + 0.01 * x + 0.05 * x_dot > 0)
+
+
+def acrobot_swing(obs: np.ndarray) -> int:
+    """A scripted expert of gymnasium's Acrobot-v1: torque on the second joint in the
+    direction of its own angular velocity, which pumps energy into the swing (the tip
+    reaches the line in about 80 steps). ``(6,)`` observation (cos, sin of both angles,
+    both angular velocities) → action 0 (−1 torque), 1 (none) or 2 (+1)."""
+    return 2 if obs[5] > 0 else 0
+
+
 def play_mario(player: MarioRunner, video: str | None = None, max_frames: int = 6000) -> dict:
     """Play 1-1 from the start, one decision per emulator frame, until Mario dies,
     reaches the flag or ``max_frames`` pass; optionally record every frame to ``video``

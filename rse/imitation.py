@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -59,12 +59,20 @@ AGENTS: dict[str, tuple[str, tuple[type, ...]]] = {
     "sac": ("SAC", (gym.spaces.Box,)),
     "dqn": ("DQN", (gym.spaces.Discrete,)),
     "a2c": ("A2C", (gym.spaces.Box, gym.spaces.Discrete)),
+    "ppo": ("PPO", (gym.spaces.Box, gym.spaces.Discrete)),
 }
+#: the agents that learn from a replay (GAIfO relabels it)
+OFF_POLICY = ("ddpg", "td3", "sac", "dqn")
+#: DDPG's and TD3's exploration: Gaussian noise of this share of the action range
+#: (stable-baselines3 adds none by default; RL Baselines3 Zoo's TD3 uses 0.1)
+ACTION_NOISE = 0.1
 #: the state models that learn from states alone (``fm`` and the GM with actions need
 #: the demonstrations' actions; the frame models need stacked frames)
 MODELS = ("gm", "ns", "lstm")
 #: the later methods on the same state-only demonstrations (:mod:`rse.lfo`)
 LFO_MODELS = ("gaifo", "bco")
+#: the controls at equal steps: the agent on the env's own reward, and on zero reward
+CONTROLS = ("env", "zero")
 #: the agents' discount (stable-baselines3's default for every agent of :data:`AGENTS`),
 #: also that of an absorbing state's value (:class:`rse.rewards.Termination`)
 GAMMA = 0.99
@@ -148,7 +156,13 @@ def reward_check(
 
 def _make_agent(agent: str, venv, seed: int, tensorboard: str | None, **kwargs: Any):
     import stable_baselines3
+    from stable_baselines3.common.noise import NormalActionNoise
 
+    if agent in ("ddpg", "td3"):
+        half = (venv.action_space.high - venv.action_space.low) / 2
+        kwargs.setdefault(
+            "action_noise", NormalActionNoise(np.zeros_like(half), ACTION_NOISE * half)
+        )
     cls = getattr(stable_baselines3, AGENTS[agent][0])
     return cls(
         "MlpPolicy",
@@ -207,9 +221,9 @@ class _Evaluate:
 
             def _on_step(self) -> bool:
                 for info in self.locals.get("infos", []):
-                    if "env_reward" in info:
-                        self.logger.record_mean("reward/env", info["env_reward"])
-                        self.logger.record_mean("reward/estimated", info["estimated_reward"])
+                    for key, tag in (("env_reward", "env"), ("estimated_reward", "estimated")):
+                        if key in info:
+                            self.logger.record_mean(f"reward/{tag}", info[key])
                 if self.num_timesteps in outer.due[1:]:
                     outer._evaluate(self, self.num_timesteps)
                 return True
@@ -273,6 +287,7 @@ def imitate(
     shift: float = 0.0,
     absorbing: str | None = None,
     tensorboard: str | os.PathLike | None = None,
+    net_arch: Sequence[int] | None = None,
     log=print,
 ) -> dict[str, Any]:
     """Fit (or load) a state model of ``demos``, check its reward, train an agent on it
@@ -291,9 +306,12 @@ def imitate(
             method (:data:`LFO_MODELS`): ``"gaifo"``, the agent rewarded by a
             discriminator of expert and agent transitions trained beside it (an
             off-policy ``agent``); ``"bco"``, BCO(α) (``Box`` actions; ``agent`` must be
-            ``"auto"``: it is its own learner, evaluated after each of its rounds).
-        agent: a stable-baselines3 algorithm (:data:`AGENTS`); ``"auto"``: TD3 for a
-            ``Box`` action, DQN for a ``Discrete`` one.
+            ``"auto"``: it is its own learner, evaluated after each of its rounds); or a
+            control (:data:`CONTROLS`): ``"env"``, the agent on the env's own reward,
+            ``"zero"``, on zero reward (the demonstrations are then only split).
+        agent: a stable-baselines3 algorithm (:data:`AGENTS`; DDPG and TD3 explore with
+            Gaussian noise of :data:`ACTION_NOISE` of the action range); ``"auto"``: TD3
+            for a ``Box`` action, DQN for a ``Discrete`` one.
         steps: the agent's env steps (BCO's exploration included).
         psi: ψ of the estimated reward (``rse.rewards.PSI``).
         scale: ψ's scale; ``None``: :func:`calibrated_scale`.
@@ -309,6 +327,8 @@ def imitate(
         tensorboard: a folder for stable-baselines3's TensorBoard logs (the env's and
             the estimated reward per step, each evaluation's return); needs the
             ``tensorboard`` extra.
+        net_arch: the agent's hidden layers (its actor's and critic's), e.g. ``(64, 64)``;
+            ``None``: stable-baselines3's default for the agent.
 
     Returns:
         The stored result: ``steps`` and ``env_return`` (the env's mean return at each
@@ -319,17 +339,16 @@ def imitate(
     start = time.time()
     if agent != "auto" and agent not in AGENTS:
         raise RseInputError(f"unknown agent {agent!r}; known: auto, {', '.join(AGENTS)}")
-    if model not in MODELS + LFO_MODELS:
-        raise RseInputError(
-            f"model {model!r} does not learn from states alone; one of {MODELS + LFO_MODELS}"
-        )
-    if model in LFO_MODELS and model_file is not None:
-        raise RseInputError(f"--model-file is a state model's; {model} fits its own")
+    known = MODELS + LFO_MODELS + CONTROLS
+    if model not in known:
+        raise RseInputError(f"model {model!r} does not learn from states alone; one of {known}")
+    if model not in MODELS and model_file is not None:
+        raise RseInputError(f"--model-file is a state model's; {model} has none")
     if model == "bco" and agent != "auto":
         raise RseInputError(f"bco is its own learner; --agent {agent} does not apply")
-    if model == "gaifo" and agent == "a2c":
-        raise RseInputError("gaifo relabels an off-policy replay; a2c has none")
-    if model in LFO_MODELS and (shift != 0 or absorbing is not None):
+    if model == "gaifo" and agent not in ("auto", *OFF_POLICY):
+        raise RseInputError(f"gaifo relabels an off-policy replay; {agent} has none")
+    if model not in MODELS and (shift != 0 or absorbing is not None):
         raise RseInputError(f"--shift and --absorbing treat the paper's ψ rewards, not {model}")
     if psi not in PSI:
         raise RseInputError(f"unknown psi {psi!r}; known: {', '.join(PSI)}")
@@ -342,6 +361,12 @@ def imitate(
         raise RseInputError(f"seed must be from 0 to 2**32 - 1, got {seed}")
     if not 0 < held_out < 1:
         raise RseInputError(f"held_out must be a share in (0, 1), got {held_out}")
+    if net_arch is not None:
+        net_arch = list(net_arch)
+        if not net_arch or any(
+            isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in net_arch
+        ):
+            raise RseInputError(f"net_arch must be positive layer sizes, got {net_arch!r}")
     if tensorboard is not None:
         try:
             import tensorboard as _  # noqa: F401
@@ -410,9 +435,26 @@ def imitate(
         "demos": demos.source,
         "fit_episodes": fit_demos.n_episodes,
         "held_out_episodes": len(heldout_idx),
+        "net_arch": net_arch,
     }
-    run = _Run(make, env, kind, fit_demos, heldout, steps, seed, eval_seeds, due, tensorboard, log)
-    if model == "gaifo":
+    agent_kwargs = {} if net_arch is None else {"policy_kwargs": {"net_arch": net_arch}}
+    run = _Run(
+        make,
+        env,
+        kind,
+        fit_demos,
+        heldout,
+        steps,
+        seed,
+        eval_seeds,
+        due,
+        tensorboard,
+        agent_kwargs,
+        log,
+    )
+    if model in CONTROLS:
+        result, save = _run_control(run, model)
+    elif model == "gaifo":
         result, save = _run_gaifo(run)
     elif model == "bco":
         result, save = _run_bco(run)
@@ -451,6 +493,7 @@ class _Run:
     eval_seeds: list[int]
     due: list[int]
     tensorboard: str | None
+    agent_kwargs: dict[str, Any]
     log: Callable[[str], None]
 
 
@@ -493,7 +536,7 @@ def _run_paper_reward(
     venv = VecEstimatedReward(
         make_vec_env(run.make, n_envs=1, seed=run.seed), reward, termination=termination
     )
-    learner = _make_agent(run.kind, venv, run.seed, run.tensorboard)
+    learner = _make_agent(run.kind, venv, run.seed, run.tensorboard, **run.agent_kwargs)
     evaluate = _Evaluate(wrapped, run.eval_seeds, run.due)
     learner.learn(run.steps, callback=evaluate.callback(), tb_log_name=f"{model}-seed{run.seed}")
     venv.close()
@@ -519,6 +562,39 @@ def _run_paper_reward(
     return result, lambda folder: state_model.save(folder / "model.pt")
 
 
+class _ZeroReward(gym.Wrapper):
+    """Zero reward at every step; the env's in ``info["env_reward"]``."""
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, 0.0, terminated, truncated, {**info, "env_reward": reward}
+
+
+def _run_control(run: _Run, which: str) -> tuple[dict[str, Any], Callable[[Path], None]]:
+    """The same agent at the same steps on the env's own reward (``"env"``: what the
+    estimated reward stands in for) or on zero reward (``"zero"``: what the agent does
+    with no reward at all)."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    wrap = _ZeroReward if which == "zero" else None
+    venv = make_vec_env(run.make, n_envs=1, seed=run.seed, wrapper_class=wrap)
+    learner = _make_agent(run.kind, venv, run.seed, run.tensorboard, **run.agent_kwargs)
+    evaluate = _Evaluate(run.make(), run.eval_seeds, run.due)
+    learner.learn(run.steps, callback=evaluate.callback(), tb_log_name=f"{which}-seed{run.seed}")
+    venv.close()
+    rows = evaluate.rows
+    result = {
+        "model": which,
+        "agent": f"stable-baselines3 {AGENTS[run.kind][0]}",
+        "reward": "the env's own" if which == "env" else "zero at every step",
+        "steps": [r[0] for r in rows],
+        "env_return": [r[1] for r in rows],
+        "estimated_return": [None for _ in rows],
+        "reward_check": None,
+    }
+    return result, lambda folder: None
+
+
 def _run_gaifo(run: _Run) -> tuple[dict[str, Any], Callable[[Path], None]]:
     """GAIfO (:mod:`rse.lfo`): the agent's replay relabelled by a discriminator trained
     beside it; its reward checked at the end as the paper's are before training."""
@@ -539,6 +615,7 @@ def _run_gaifo(run: _Run) -> tuple[dict[str, Any], Callable[[Path], None]]:
         run.tensorboard,
         replay_buffer_class=RelabelledReplayBuffer,
         replay_buffer_kwargs={"reward_fn": discriminator_reward(disc)},
+        **run.agent_kwargs,
     )
     gaifo = GAIfOCallback(trainer, learner.learning_starts)
 

@@ -248,7 +248,7 @@ def test_imitate_with_bco_counts_its_exploration_and_recovers_actions(tmp_path, 
     assert result["idm_rmse_on_new"][-1] < 0.3
     for kwargs, message in (
         ({"agent": "td3"}, "its own learner"),
-        ({"model_file": "x.pt"}, "fits its own"),
+        ({"model_file": "x.pt"}, "bco has none"),
         ({"shift": 1.0}, "not bco"),
     ):
         with pytest.raises(RseInputError, match=message):
@@ -353,3 +353,48 @@ def test_tensorboard_logs_the_env_and_the_estimated_reward(tmp_path, pendulum_de
         (s, pytest.approx(r, rel=1e-5)) for s, r in zip(result["steps"], result["env_return"])
     ]
     assert all(-1 < e.value <= 0 for e in logged.Scalars("reward/estimated"))  # tanh
+
+
+@pytest.mark.parametrize(
+    "env_id, expert, level",
+    [
+        ("CartPole-v1", "cartpole_balance", 500.0),  # the episode's limit, never falling
+        ("Acrobot-v1", "acrobot_swing", -150.0),  # random: -500 (never reaching the line)
+        ("MountainCarContinuous-v0", "mountain_car_pump", 85.0),  # random: below 0
+        ("Pendulum-v1", "pendulum_swing_up", -400.0),  # random: about -1200
+    ],
+)
+def test_the_scripted_classic_control_experts_do_their_task(env_id, expert, level):
+    import rse.experts
+
+    policy = getattr(rse.experts, expert)
+    env = gym.make(env_id)
+    for seed in range(5):
+        obs, _ = env.reset(seed=seed)
+        total, done = 0.0, False
+        while not done:
+            obs, r, terminated, truncated, _ = env.step(policy(obs))
+            total += float(r)
+            done = terminated or truncated
+        assert total >= level, (env_id, seed, total)
+
+
+def test_the_controls_train_the_same_agent_on_the_envs_reward_and_on_zero(tmp_path, pendulum_demos):
+    out = {}
+    for model in ("env", "zero"):
+        out[model] = rse.imitate(
+            "Pendulum-v1",
+            pendulum_demos,
+            results=tmp_path / model,
+            model=model,
+            agent="ppo",
+            steps=256,
+            evaluations=2,
+            eval_episodes=1,
+            log=lambda _: None,
+        )
+    assert out["env"]["agent"] == out["zero"]["agent"] == "stable-baselines3 PPO"
+    assert out["zero"]["reward"] == "zero at every step"
+    # the same seed, and the same first evaluation (before any update)
+    assert out["env"]["env_return"][0] == out["zero"]["env_return"][0]
+    assert out["env"]["reward_check"] is None and out["env"]["estimated_return"] == [None] * 2
