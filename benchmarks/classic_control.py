@@ -41,7 +41,8 @@ TASKS: dict[str, dict] = {
     },
     "CartPole-v1": {  # the expert never falls: falling is the worst, for ever after
         "expert": cartpole_balance,
-        "args": ["--agent", "ppo", "--steps", "50000", "--absorbing", "worst"],
+        "args": ["--agent", "ppo", "--steps", "50000"],
+        "reward_args": ["--absorbing", "worst"],
     },
     "Acrobot-v1": {  # the expert's episodes end at the goal: tanh's ≤ 0 pays ending
         "expert": acrobot_swing,
@@ -93,8 +94,10 @@ def record(env_id: str, expert) -> tuple[Path, dict]:
 
 def command(env_id: str, model: str, seed: int, demos: Path) -> list[str]:
     results = OUT / env_id / f"{model}-seed{seed}"
-    args = ["imitate", env_id, "--demos", str(demos), "--model", model]
-    return args + TASKS[env_id]["args"] + ["--seed", str(seed), "--results", str(results)]
+    args = ["imitate", env_id, "--demos", str(demos), "--model", model, *TASKS[env_id]["args"]]
+    if model == "ns":  # a termination's treatment is the estimated reward's
+        args += TASKS[env_id].get("reward_args", [])
+    return args + ["--seed", str(seed), "--results", str(results)]
 
 
 def table(env_id: str, levels: dict) -> list[str]:
