@@ -173,13 +173,8 @@ headline = page.report()
 # ## Against later methods
 #
 # Not in the paper: the state-only methods that came after it, on the same
-# demonstrations (states only), seeds and budget (`rse.lfo`). **GAIfO** (Torabi et al.
-# 2018): SB3's DDPG on a discriminator $D(s, s')$'s logit, $\log D - \log(1 - D)$, the
-# discriminator trained with a gradient penalty on the agent's replay against the
-# demonstrations, the replay's rewards relabelled at every sample. **BCO(α)** (Torabi
-# et al. 2018): half the budget random exploration to fit an inverse dynamics model, the
-# demonstrations' actions inferred by it and cloned, then rounds of α = 0.1 of that
-# exploration with the cloned policy. Final normalized scores with their 95% t-intervals
+# demonstrations (states only), seeds and budget (`rse.lfo`; how each runs, with its
+# settings, opens the section). Final normalized scores with their 95% t-intervals
 # over seeds; each method's paired difference from the paper's best estimated reward,
 # P(paper's > method) over seed pairs, and which is above (an interval clear of 0). Then
 # what GAIfO's learned reward pays the reward check's policies at the end of training.

@@ -252,15 +252,18 @@ class Page:
         return report.findings(self.config, self.store, self.seeds, claims, check)
 
     def later_methods(self, expert) -> str:
-        """Markdown: the paper's best estimated reward against GAIfO and BCO, behaviour
-        cloning and the baseline (:func:`rse.report.later.later_table`), then what GAIfO's
+        """Markdown: how GAIfO and BCO run (:func:`rse.report.later.methods_description`),
+        the paper's best estimated reward against them, behaviour cloning and the baseline
+        (:func:`rse.report.later.later_table`), then what GAIfO's
         reward pays the reward check's policies at the end of training (``expert``: the
         stored expert's policy; :func:`rse.pipeline.discriminator_check`)."""
         from rse.report import later
 
         check = ex.discriminator_check(self.config, self.store, expert, "gaifo", self.seeds)
         return (
-            later.later_table(self.config, self.store, self.seeds)
+            later.methods_description(self.config)
+            + "\n"
+            + later.later_table(self.config, self.store, self.seeds)
             + "\n"
             + later.discriminator_table(self.config, check)
         )

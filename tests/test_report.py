@@ -952,3 +952,19 @@ def test_a_planned_claim_is_judged_at_its_planned_seeds_once_they_are_in(tmp_pat
     assert all(after[t]["seeds"] == 5 and "planned" not in after[t] for t in others)
     with pytest.raises(RseInputError, match="is for store"):
         claims_as_planned(config, store, range(5), plan | {"store": "default-00000000"})
+
+
+def test_the_later_methods_description_states_the_runs_settings():
+    """No page types GAIfO's or BCO's settings: they come from the config's."""
+    import dataclasses
+
+    from rse.configs import make_config
+    from rse.lfo import LfOSettings
+    from rse.report.later import methods_description
+
+    config = make_config("mover", "smoke")
+    text = methods_description(config)
+    assert "α = 0.1" in text and "50% of the budget" in text and "λ = 10" in text
+    other = dataclasses.replace(config, lfo=LfOSettings(bco_alpha=0.25, bco_pre_share=0.4))
+    text = methods_description(other)
+    assert "α = 0.25" in text and "40% of the budget" in text

@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import shutil
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -144,7 +145,9 @@ def train_variant(
 
                 venv = VecCuriosityReward(venv, seed=seed)
             gaifo = _gaifo(config, store, seed) if variant.lfo == "gaifo" else None
-            agent = make_agent(venv, config.agent_settings, seed, **(gaifo or {}).get("agent", {}))
+            agent = make_agent(
+                venv, config.agent_settings, seed, **(gaifo.agent_kwargs if gaifo else {})
+            )
             learner = learner_name(config, variant)
             if config.curve_source == "training":
                 cb = EpisodeCurveCallback(
@@ -157,7 +160,7 @@ def train_variant(
                     progress=progress,
                 )
             steps = config.agent_steps_of(variant.name)
-            callback = cb if gaifo is None else CallbackList([cb, gaifo["callback"]])
+            callback = cb if gaifo is None else CallbackList([cb, gaifo.callback])
             try:
                 if resumable:
                     extras = learn_resumable(
@@ -173,8 +176,8 @@ def train_variant(
                 venv.close()
             rows = cb.rows
             if gaifo is not None:  # its reward at the end: rse.pipeline.discriminator_check
-                torch.save(gaifo["discriminator"].state_dict(), tmp / DISCRIMINATOR_FILE)
-                extras["discriminator"] = gaifo["callback"].history
+                torch.save(gaifo.discriminator.state_dict(), tmp / DISCRIMINATOR_FILE)
+                extras["discriminator"] = gaifo.callback.history
             if isinstance(cb, EpisodeCurveCallback):
                 extras |= {
                     "episode_values": cb.episode_values,
@@ -223,22 +226,32 @@ def _expert_transitions(config: ExperimentConfig, store: ResultsStore) -> tuple[
 DISCRIMINATOR_FILE = "discriminator.pt"
 
 
-def _gaifo(config: ExperimentConfig, store: ResultsStore, seed: int) -> dict[str, Any]:
-    """GAIfO's parts for one run: the discriminator, its trainer's callback and the
-    agent's relabelled replay (:mod:`rse.lfo`)."""
+@dataclass(frozen=True)
+class GAIfOParts:
+    """GAIfO's parts for one run (:mod:`rse.lfo`): the discriminator, the callback that
+    trains it on the agent's replay, and the agent's keyword arguments for its
+    relabelled replay."""
+
+    discriminator: TransitionDiscriminator
+    callback: GAIfOCallback
+    agent_kwargs: dict[str, Any]
+
+
+def _gaifo(config: ExperimentConfig, store: ResultsStore, seed: int) -> GAIfOParts:
+    """:class:`GAIfOParts` of one run, on the store's demonstrations (states only)."""
     settings = config.lfo_settings
     obs, nxt = _expert_transitions(config, store)
     torch.manual_seed(seed)
     disc = TransitionDiscriminator(obs.shape[1], settings.disc_hidden)
     trainer = DiscriminatorTrainer(disc, obs, nxt, settings, seed)
-    return {
-        "discriminator": disc,
-        "callback": GAIfOCallback(trainer, config.ddpg.learning_starts),
-        "agent": {
+    return GAIfOParts(
+        disc,
+        GAIfOCallback(trainer, config.ddpg.learning_starts),
+        {
             "replay_buffer_class": RelabelledReplayBuffer,
             "replay_buffer_kwargs": {"reward_fn": discriminator_reward(disc)},
         },
-    }
+    )
 
 
 def learner_name(config: ExperimentConfig, variant: RewardVariant | None = None) -> str:

@@ -31,6 +31,25 @@ def compared_methods(config: ExperimentConfig) -> list[str]:
     return [config.later_against, *later, *bc, config.baseline] if later else []
 
 
+def methods_description(config: ExperimentConfig) -> str:
+    """Markdown: how GAIfO and BCO run here, with the settings this config's runs use
+    (:attr:`ExperimentConfig.lfo_settings`), so no page types them."""
+    s = config.lfo_settings
+    return (
+        "**GAIfO** (Torabi et al. 2018): SB3's DDPG on a discriminator $D(s, s')$'s logit, "
+        "$\\log D - \\log(1 - D)$, the discriminator "
+        f"({'-'.join(map(str, s.disc_hidden))} units) trained every {s.disc_every:,} env "
+        f"steps for {s.disc_updates} Adam steps of {s.disc_batch_size} transitions (half "
+        f"the demonstrations', half the agent's replay), with a gradient penalty of "
+        f"λ = {s.gradient_penalty:g}; the replay's rewards are relabelled at every "
+        f"sample. **BCO(α)** (Torabi et al. 2018): {s.bco_pre_share:.0%} of the budget "
+        "random exploration to fit an inverse dynamics model, the demonstrations' actions "
+        f"inferred by it and cloned, then rounds of α = {s.bco_alpha:g} of that "
+        f"exploration with the cloned policy (noise σ = {s.bco_noise:g}), both models "
+        "refitted after each round.\n"
+    )
+
+
 def later_rows(config: ExperimentConfig, store: ResultsStore, seeds: Sequence[int]) -> list[dict]:
     """Per method of :func:`compared_methods`: its final normalized scores' mean and
     t-interval over ``seeds``, and, against the paper's reward, the paired difference
