@@ -398,3 +398,33 @@ def test_the_controls_train_the_same_agent_on_the_envs_reward_and_on_zero(tmp_pa
     # the same seed, and the same first evaluation (before any update)
     assert out["env"]["env_return"][0] == out["zero"]["env_return"][0]
     assert out["env"]["reward_check"] is None and out["env"]["estimated_return"] == [None] * 2
+
+
+def test_the_committed_classic_control_demonstrations_replay():
+    """``data/imitate/demos`` (benchmarks/classic_control.py): each episode's first
+    state is its reset seed's observation, and its scripted expert, acting on its
+    states, reproduces every next one."""
+    from pathlib import Path
+
+    import rse.experts as experts
+
+    policies = {
+        "CartPole-v1": experts.cartpole_balance,
+        "Acrobot-v1": experts.acrobot_swing,
+        "MountainCarContinuous-v0": experts.mountain_car_pump,
+        "Pendulum-v1": experts.pendulum_swing_up,
+    }
+    files = sorted((Path(__file__).parents[1] / "data" / "imitate" / "demos").glob("*.npz"))
+    if not files:
+        pytest.skip("no committed classic control demonstrations")
+    for path in files:
+        env_id = path.stem
+        demos = Demos.load(path)
+        env = gym.make(env_id)
+        assert demos.n_episodes == 50 and demos.seeds == tuple(range(50))
+        for states, seed in zip(demos.states[:5], demos.seeds[:5]):
+            obs, _ = env.reset(seed=seed)
+            np.testing.assert_array_equal(states[0], obs)
+            for t in range(len(states) - 1):
+                obs, *_ = env.step(policies[env_id](states[t]))
+                np.testing.assert_allclose(states[t + 1], obs, rtol=0, atol=1e-6)
