@@ -239,7 +239,10 @@ class Demos:
             try:
                 dataset = minari.load_dataset(dataset)
             except (FileNotFoundError, ValueError) as e:
-                raise RseInputError(f"minari dataset {dataset!r}: not on this machine ({e})") from e
+                raise RseInputError(
+                    f"minari dataset {dataset!r}: not on this machine (`minari download "
+                    f"{dataset}` fetches a remote one)"
+                ) from e
         source = f"minari:{dataset.spec.dataset_id}"
         space = dataset.observation_space
         structured = isinstance(space, spaces.Dict | spaces.Tuple)
@@ -260,7 +263,7 @@ class Demos:
         for episode in dataset.iterate_episodes():
             obs = episode.observations
             if structured:
-                n = len(episode.actions) + 1
+                n = len(episode.rewards) + 1  # (actions may be a Dict too)
                 obs = np.stack([spaces.flatten(space, _index(obs, t)) for t in range(n)])
             states.append(np.asarray(obs))
             acts = episode.actions

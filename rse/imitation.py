@@ -48,6 +48,7 @@ from rse.rewards import (
     EstimatedRewardWrapper,
     Termination,
     VecEstimatedReward,
+    check_absorbing,
 )
 from rse.stats import bootstrap_interval
 from rse.store import building, provenance, write_json
@@ -63,8 +64,9 @@ AGENTS: dict[str, tuple[str, tuple[type, ...]]] = {
 }
 #: the agents that learn from a replay (GAIfO relabels it)
 OFF_POLICY = ("ddpg", "td3", "sac", "dqn")
-#: DDPG's and TD3's exploration: Gaussian noise of this share of the action range
-#: (stable-baselines3 adds none by default; RL Baselines3 Zoo's TD3 uses 0.1)
+#: DDPG's and TD3's exploration: Gaussian noise of this σ on actions scaled to [-1, 1],
+#: a tenth of the half-range (stable-baselines3 adds none by default; RL Baselines3
+#: Zoo's TD3 uses 0.1)
 ACTION_NOISE = 0.1
 #: the state models that learn from states alone (``fm`` and the GM with actions need
 #: the demonstrations' actions; the frame models need stacked frames)
@@ -158,11 +160,9 @@ def _make_agent(agent: str, venv, seed: int, tensorboard: str | None, **kwargs: 
     import stable_baselines3
     from stable_baselines3.common.noise import NormalActionNoise
 
-    if agent in ("ddpg", "td3"):
-        half = (venv.action_space.high - venv.action_space.low) / 2
-        kwargs.setdefault(
-            "action_noise", NormalActionNoise(np.zeros_like(half), ACTION_NOISE * half)
-        )
+    if agent in ("ddpg", "td3"):  # SB3 adds it to actions scaled to [-1, 1]
+        n = int(np.prod(venv.action_space.shape))
+        kwargs.setdefault("action_noise", NormalActionNoise(np.zeros(n), np.full(n, ACTION_NOISE)))
     cls = getattr(stable_baselines3, AGENTS[agent][0])
     return cls(
         "MlpPolicy",
@@ -305,8 +305,11 @@ def imitate(
         model: a state model that reads states alone (:data:`MODELS`), or a later
             method (:data:`LFO_MODELS`): ``"gaifo"``, the agent rewarded by a
             discriminator of expert and agent transitions trained beside it (an
-            off-policy ``agent``); ``"bco"``, BCO(α) (``Box`` actions; ``agent`` must be
-            ``"auto"``: it is its own learner, evaluated after each of its rounds); or a
+            off-policy ``agent``; its logit has no sign of its own, but once the
+            discriminator tells the agent's transitions apart they score below 0, so on
+            an env that terminates, ending early can pay); ``"bco"``, BCO(α) (``Box``
+            actions; ``agent`` must be ``"auto"``: it is its own learner, evaluated
+            after each of its rounds); or a
             control (:data:`CONTROLS`): ``"env"``, the agent on the env's own reward,
             ``"zero"``, on zero reward (the demonstrations are then only split).
         agent: a stable-baselines3 algorithm (:data:`AGENTS`; DDPG and TD3 explore with
@@ -350,8 +353,19 @@ def imitate(
         raise RseInputError(f"gaifo relabels an off-policy replay; {agent} has none")
     if model not in MODELS and (shift != 0 or absorbing is not None):
         raise RseInputError(f"--shift and --absorbing treat the paper's ψ rewards, not {model}")
+    if model not in MODELS and (psi != "tanh" or scale is not None):
+        raise RseInputError(f"--psi and --scale shape the paper's ψ rewards; {model} has none")
+    if model == "bco" and (net_arch is not None or tensorboard is not None):
+        raise RseInputError(
+            f"bco trains no stable-baselines3 agent: its layers are {list(BCO_HIDDEN)}, "
+            "and it logs nothing to TensorBoard"
+        )
     if psi not in PSI:
         raise RseInputError(f"unknown psi {psi!r}; known: {', '.join(PSI)}")
+    if model in MODELS:
+        check_absorbing(psi, absorbing)
+        if scale is None and psi not in CALIBRATED:
+            raise RseInputError(f"psi {psi!r} has no calibration rule; give --scale")
     for name, value, low in (("steps", steps, 1), ("evaluations", evaluations, 2)):
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise RseInputError(f"{name} must be an integer ≥ {low}, got {value!r}")
@@ -382,12 +396,14 @@ def imitate(
 
     def make() -> gym.Env:
         env = gym.make(env_id)
-        if isinstance(env.observation_space, gym.spaces.Dict):
+        space = env.observation_space
+        if isinstance(space, gym.spaces.Dict | gym.spaces.Tuple):
             if not flatten:
-                keys = ", ".join(env.observation_space.spaces)
+                names = space.spaces if isinstance(space, gym.spaces.Dict) else range(len(space))
+                keys = ", ".join(map(str, names))
                 raise RseInputError(
-                    f"{env_id}: Dict observations (keys {keys}); flatten them with "
-                    "--flatten (gymnasium's FlattenObservation) or give a Box env"
+                    f"{env_id}: {type(space).__name__} observations (keys {keys}); flatten "
+                    "them with --flatten (gymnasium's FlattenObservation) or give a Box env"
                 )
             env = gym.wrappers.FlattenObservation(env)
         if not isinstance(env.observation_space, gym.spaces.Box):
@@ -435,7 +451,7 @@ def imitate(
         "demos": demos.source,
         "fit_episodes": fit_demos.n_episodes,
         "held_out_episodes": len(heldout_idx),
-        "net_arch": net_arch,
+        "net_arch": net_arch if model != "bco" else list(BCO_HIDDEN),
     }
     agent_kwargs = {} if net_arch is None else {"policy_kwargs": {"net_arch": net_arch}}
     run = _Run(
@@ -562,6 +578,12 @@ def _run_paper_reward(
     return result, lambda folder: state_model.save(folder / "model.pt")
 
 
+def _state_pairs(demos: Demos) -> tuple[np.ndarray, np.ndarray]:
+    """The demonstrations' transitions as ``(N, obs_dim)`` ``s`` and ``s′`` (states only)."""
+    windows, nexts, _ = demos.transitions()
+    return windows[:, -1].reshape(len(windows), -1), nexts.reshape(len(nexts), -1)
+
+
 class _ZeroReward(gym.Wrapper):
     """Zero reward at every step; the env's in ``info["env_reward"]``."""
 
@@ -602,11 +624,10 @@ def _run_gaifo(run: _Run) -> tuple[dict[str, Any], Callable[[Path], None]]:
     from stable_baselines3.common.env_util import make_vec_env
 
     lfo = DEFAULT_LFO
-    obs, nxt, _ = run.fit_demos.transitions()
-    obs = obs[:, -1].reshape(len(obs), -1)
+    obs, nxt = _state_pairs(run.fit_demos)
     torch.manual_seed(run.seed)
     disc = TransitionDiscriminator(obs.shape[1], lfo.disc_hidden)
-    trainer = DiscriminatorTrainer(disc, obs, nxt.reshape(len(nxt), -1), lfo, run.seed)
+    trainer = DiscriminatorTrainer(disc, obs, nxt, lfo, run.seed)
     venv = make_vec_env(run.make, n_envs=1, seed=run.seed)
     learner = _make_agent(
         run.kind,
@@ -651,8 +672,7 @@ def _run_bco(run: _Run) -> tuple[dict[str, Any], Callable[[Path], None]]:
     def make_scaled() -> gym.Env:
         return gym.wrappers.RescaleAction(run.make(), -1.0, 1.0)
 
-    obs, nxt, _ = run.fit_demos.transitions()
-    obs = obs[:, -1].reshape(len(obs), -1)
+    obs, nxt = _state_pairs(run.fit_demos)
     scaled = make_scaled()
 
     def evaluate(act: Callable[[np.ndarray], np.ndarray]) -> float:
@@ -662,7 +682,7 @@ def _run_bco(run: _Run) -> tuple[dict[str, Any], Callable[[Path], None]]:
     rows, extras = run_bco(
         make_scaled,
         obs,
-        nxt.reshape(len(nxt), -1),
+        nxt,
         run.steps,
         evaluate,
         BCO_HIDDEN,

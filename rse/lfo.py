@@ -41,8 +41,10 @@ class LfOSettings:
     GAIfO's reward is the discriminator's logit, ``log D − log(1 − D)`` (positive where
     D takes a transition for the expert's, negative where for the agent's): unlike
     ``−log(1 − D)`` (always > 0, a bonus for surviving) or ``log D`` (always < 0, a bonus
-    for ending early) it has no sign of its own, so neither an episode's length nor its
-    end pays by itself (Kostrikov et al. 2019, §4.1, on this bias).
+    for ending early) it has no sign of its own (Kostrikov et al. 2019, §4.1, on this
+    bias). It is not free of it: once D tells the agent's transitions apart they score
+    below 0, and where an env terminates, ending early then pays. The reacher's and the
+    mover's episodes end by their time limit only, where no end is the agent's to choose.
     """
 
     disc_hidden: tuple[int, ...] = (256, 256)  # ours (GAIfO's is a TRPO-sized MLP)

@@ -14,9 +14,10 @@ from rse.stats import mean_interval
 
 def seed_band(values: np.ndarray, confidence: float = 0.95) -> tuple[np.ndarray, ...]:
     """Mean over seeds and its Student-t interval at every point
-    (:func:`rse.stats.mean_interval`), the interval every decision on seeds reads: a
-    band that clears another curve says what a verdict's interval says. Near a floor it
-    can reach values no run had (a t-interval of few seeds is wide).
+    (:func:`rse.stats.mean_interval`), the interval every decision on a curve's own
+    seeds reads (a baseline's level, whether an agent learned). A verdict between two
+    curves reads the paired difference's interval instead, which two bands' overlap
+    does not show. Near a floor a band can reach values no run had.
 
     Args:
         values: ``(n_seeds, n_points)``.

@@ -126,15 +126,26 @@ PSI_RANGE: dict[str, str] = {
 }
 
 
-#: the least and the most each ψ pays, ``(low, high)`` (``None``: unbounded; ``"offset"``:
-#: the reward's offset, ζ of eq. 28): the absorbing state's reward of :class:`Termination`
-PSI_BOUNDS: dict[str, tuple[float | str | None, float | str | None]] = {
-    "tanh": (-1.0, 0.0),
-    "gaussian": (0.0, 1.0),
-    "gaussian_unsquared": (0.0, 1.0),
-    "linear": (None, 1.0),
-    "relu": (0.0, "offset"),
+#: the least each ψ pays, its infimum over all errors (``None``: unbounded below); the
+#: most is ψ at zero error, ``ψ(offset)`` (:meth:`Termination.of_psi`)
+PSI_WORST: dict[str, float | None] = {
+    "tanh": -1.0,
+    "gaussian": 0.0,
+    "gaussian_unsquared": 0.0,
+    "linear": None,
+    "relu": 0.0,
 }
+
+
+def check_absorbing(psi: str, absorbing: str | None) -> None:
+    """That ``absorbing`` is ``None``, ``"worst"`` or ``"best"``, and that ψ has that
+    value (the linear ψ of eq. 27 has no worst): one line, before anything is fitted."""
+    if absorbing is None:
+        return
+    if absorbing not in ("worst", "best"):
+        raise RseInputError(f"absorbing must be 'worst' or 'best', got {absorbing!r}")
+    if absorbing == "worst" and PSI_WORST[psi] is None:
+        raise RseInputError(f"ψ={psi} is unbounded below: it has no worst value to absorb at")
 
 
 @dataclass(frozen=True)
@@ -151,7 +162,8 @@ class Termination:
       update does not bootstrap past a termination, so that is exactly the value of
       staying there. ψ's worst value (an expert that never terminates: a fall) makes
       ending worse than any step; its best (an expert whose episodes end at a goal)
-      makes reaching the end as good as the demonstrations (:meth:`of_psi`).
+      makes reaching the end as good as the demonstrations (:meth:`of_psi`). For
+      ψ = tanh at offset 0 the best is 0, what a termination pays untreated.
     - ``gamma``: the agent's discount.
     """
 
@@ -170,16 +182,15 @@ class Termination:
     def of_psi(
         cls, reward: EstimatedReward, absorbing: str | None, shift: float = 0.0, gamma: float = 0.99
     ) -> Termination:
-        """``absorbing`` ``"worst"`` or ``"best"``: ψ's bound (:data:`PSI_BOUNDS`) plus
-        ``shift``; ``None``: no absorbing state."""
+        """``absorbing`` ``"worst"`` (ψ's infimum, :data:`PSI_WORST`) or ``"best"`` (ψ at
+        zero error, ``ψ(offset)``), plus ``shift``; ``None``: no absorbing state."""
+        check_absorbing(reward.psi, absorbing)
         if absorbing is None:
             return cls(shift=float(shift), gamma=gamma)
-        if absorbing not in ("worst", "best"):
-            raise RseInputError(f"absorbing must be 'worst' or 'best', got {absorbing!r}")
-        bound = PSI_BOUNDS[reward.psi][0 if absorbing == "worst" else 1]
-        if bound is None:
-            raise RseInputError(f"ψ={reward.psi} has no {absorbing} value for an absorbing state")
-        value = reward.offset if bound == "offset" else float(bound)
+        if absorbing == "worst":
+            value = float(PSI_WORST[reward.psi])
+        else:
+            value = float(PSI[reward.psi][0](np.float64(reward.offset)))
         return cls(shift=float(shift), absorbing=value + float(shift), gamma=gamma)
 
     @property

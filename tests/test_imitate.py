@@ -84,6 +84,10 @@ def test_imitate_refuses_what_it_cannot_do(tmp_path, pendulum_demos):
         ({"model": "fm"}, "states alone"),
         ({"steps": 0}, "steps must be"),
         ({"psi": "bogus"}, "unknown psi"),
+        # before any model is fitted: ψ without a calibration rule, a worst it lacks
+        ({"psi": "relu"}, "give --scale"),
+        ({"psi": "linear", "scale": 1.0, "absorbing": "worst"}, "unbounded below"),
+        ({"absorbing": "always"}, "'worst' or 'best'"),
     ):
         with pytest.raises(RseInputError, match=message):
             rse.imitate("Pendulum-v1", pendulum_demos, results=tmp_path / "x", **kwargs)
@@ -182,22 +186,31 @@ def test_a_shift_and_an_absorbing_state_pay_as_documented():
         _, r, _, _ = venv.step(np.array([1]))
         vec_rewards.append(float(r[0]))
     np.testing.assert_allclose(vec_rewards, rewards, rtol=1e-5)
-    # a time limit is not a termination: Pendulum's 200 steps pay no absorbing value
+    # a time limit is not a termination: Pendulum's 200 steps pay no absorbing value,
+    # in either wrapper (the VecEnv's over two episodes: its reset at the limit)
     pend = rse.Demos.from_trajectories([rng.normal(size=(30, 3)) for _ in range(3)])
     pend_reward = rse.EstimatedReward(fit_state_model("ns", pend, epochs=1, progress=False))
-    best = rse.rewards.Termination.of_psi(pend_reward, "best")
-    env = rse.EstimatedRewardWrapper(gym.make("Pendulum-v1"), pend_reward, termination=best)
+    worst = rse.rewards.Termination.of_psi(pend_reward, "worst")
+    assert worst.at_termination == pytest.approx(-99.0)
+    env = rse.EstimatedRewardWrapper(gym.make("Pendulum-v1"), pend_reward, termination=worst)
     rewards, infos, terminated = _constant_episode(env, np.zeros(1, np.float32))
     assert not terminated and len(rewards) == 200
     np.testing.assert_allclose(rewards, [i["estimated_reward"] for i in infos])
-    assert (
-        rse.rewards.Termination.of_psi(
-            rse.EstimatedReward(reward.model, "gaussian"), "best"
-        ).absorbing
-        == 1.0
+    venv = rse.VecEstimatedReward(
+        make_vec_env("Pendulum-v1", n_envs=1, seed=0), pend_reward, termination=worst
     )
-    with pytest.raises(RseInputError, match="no worst value"):
-        rse.rewards.Termination.of_psi(rse.EstimatedReward(reward.model, "linear"), "worst")
+    venv.reset()
+    for t in range(250):
+        _, r, done, infos = venv.step(np.zeros((1, 1), np.float32))
+        assert done[0] == (t == 199) and r[0] == pytest.approx(infos[0]["estimated_reward"])
+    # ψ's best is ψ at zero error, ψ(offset)
+    of_psi = rse.rewards.Termination.of_psi
+    assert of_psi(rse.EstimatedReward(reward.model, "gaussian"), "best").absorbing == 1.0
+    linear = rse.EstimatedReward(reward.model, "linear", offset=1.0)
+    assert of_psi(linear, "best").absorbing == 1.0
+    assert of_psi(rse.EstimatedReward(reward.model, "linear"), "best").absorbing == 0.0
+    with pytest.raises(RseInputError, match="unbounded below"):
+        of_psi(linear, "worst")
 
 
 def test_imitate_with_gaifo_checks_its_discriminator_at_the_end(tmp_path, pendulum_demos):
@@ -250,6 +263,8 @@ def test_imitate_with_bco_counts_its_exploration_and_recovers_actions(tmp_path, 
         ({"agent": "td3"}, "its own learner"),
         ({"model_file": "x.pt"}, "bco has none"),
         ({"shift": 1.0}, "not bco"),
+        ({"scale": 2.0}, "bco has none"),
+        ({"net_arch": (64, 64)}, "its layers are"),
     ):
         with pytest.raises(RseInputError, match=message):
             rse.imitate(
@@ -380,6 +395,11 @@ def test_the_scripted_classic_control_experts_do_their_task(env_id, expert, leve
 
 
 def test_the_controls_train_the_same_agent_on_the_envs_reward_and_on_zero(tmp_path, pendulum_demos):
+    from rse.imitation import _ZeroReward
+
+    env = _ZeroReward(gym.make("Pendulum-v1"))
+    rewards, infos, _ = _constant_episode(env, np.ones(1, np.float32))
+    assert set(rewards) == {0.0} and all(i["env_reward"] < 0 for i in infos)
     out = {}
     for model in ("env", "zero"):
         out[model] = rse.imitate(
@@ -388,15 +408,17 @@ def test_the_controls_train_the_same_agent_on_the_envs_reward_and_on_zero(tmp_pa
             results=tmp_path / model,
             model=model,
             agent="ppo",
-            steps=256,
+            steps=4096,  # evaluated after the first of two PPO rollouts and its update
             evaluations=2,
             eval_episodes=1,
             log=lambda _: None,
         )
     assert out["env"]["agent"] == out["zero"]["agent"] == "stable-baselines3 PPO"
     assert out["zero"]["reward"] == "zero at every step"
-    # the same seed, and the same first evaluation (before any update)
+    # the same seed: the same first evaluation (before any update), then the update on
+    # zero reward (zero advantages) and on the env's reward part ways
     assert out["env"]["env_return"][0] == out["zero"]["env_return"][0]
+    assert out["env"]["env_return"][1] != out["zero"]["env_return"][1]
     assert out["env"]["reward_check"] is None and out["env"]["estimated_return"] == [None] * 2
 
 
