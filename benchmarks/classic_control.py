@@ -155,6 +155,50 @@ def table(env_id: str, levels: dict) -> list[str]:
     return lines + [""]
 
 
+def figure(tasks: list[str]) -> str:
+    """Each task's env return over the agent's steps, per reward: every seed thin, the
+    mean and its 95% t-band over seeds (``rse.plots.plot_curves``); saved beside the
+    tables. Returns the caption: the seeds and the commits the runs were made at."""
+    from matplotlib.figure import Figure
+
+    from rse.plots import plot_curves
+    from rse.store import git_commit
+
+    shown = [t for t in tasks if (OUT / t).is_dir()]
+    if not shown:
+        return ""
+    fig = Figure(figsize=(3.4 * len(shown), 3.2), layout="constrained")
+    commits: set[str] = set()
+    labels = {"ns": "NS (estimated)", "env": "env's reward", "zero": "zero reward"}
+    colors = {"ns": "tab:blue", "env": "black", "zero": "tab:grey"}
+    for ax, env_id in zip(np.atleast_1d(fig.subplots(1, len(shown))), shown):
+        curves, styles, palette = {}, {}, {}
+        for model in MODELS:
+            folders = [OUT / env_id / f"{model}-seed{s}" for s in SEEDS]
+            if not all((f / "result.json").exists() for f in folders):
+                continue
+            runs = [json.loads((f / "result.json").read_text()) for f in folders]
+            commits |= {
+                json.loads((f / "provenance.json").read_text())["git_commit"] for f in folders
+            }
+            x = np.array(runs[0]["steps"])
+            curves[labels[model]] = (x, np.array([r["env_return"] for r in runs]))
+            styles[labels[model]] = "-" if model == "ns" else "--"
+            palette[labels[model]] = colors[model]
+        plot_curves(ax, curves, styles, palette, seed_lines=[labels["ns"]])
+        ax.set_title(env_id, fontsize=10)
+        ax.set_xlabel("agent steps")
+        ax.set_ylabel("the env's return")
+        ax.legend(fontsize=7)
+    fig.savefig(ROOT / "benchmarks" / "classic_control.png", dpi=110)
+    made = ", ".join(sorted(c[:12] for c in commits))
+    return (
+        f"Each task's env return at each evaluation, {len(SEEDS)} seeds per reward: the NS "
+        "reward's seeds thin, every reward's mean and 95% t-band over seeds; runs made at "
+        f"commit {made}, drawn at commit {git_commit()[:12]}."
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
@@ -182,6 +226,9 @@ def main() -> None:
         "by `benchmarks/classic_control.py` from `data/imitate/`.",
         "",
     ]
+    caption = figure(args.tasks)
+    if caption:
+        lines += ["![classic control curves](classic_control.png)", "", caption, ""]
     for env_id in args.tasks:
         lines += table(env_id, levels[env_id])
     load = os.getloadavg()[0]

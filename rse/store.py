@@ -161,7 +161,12 @@ def code_version() -> str:
 
 
 #: the lock files ``make venv`` installs from, hashed into every run's provenance
-LOCKS = ("environment.lock", "environment-mario.lock", "environment-ray.lock")
+LOCKS = (
+    "environment.lock",
+    "environment-mario.lock",
+    "environment-ray.lock",
+    "environment-extras.lock",
+)
 
 
 def _lock_hash(name: str = "environment.lock") -> str:
