@@ -110,9 +110,18 @@ def table(env_id: str, levels: dict) -> list[str]:
                 values.append(json.loads(path.read_text())["env_return"][-1])
         if len(values) == len(SEEDS):
             finals[model] = np.array(values)
-    if not finals:
-        return []
     demos = OUT / "demos" / f"{env_id}.npz"
+    done = sum(
+        (OUT / env_id / f"{m}-seed{s}" / "result.json").exists() for m in MODELS for s in SEEDS
+    )
+    if len(finals) < len(MODELS):
+        total = len(MODELS) * len(SEEDS)
+        return [
+            f"### {env_id}",
+            "",
+            f"{done} of {total} runs done; its table follows when all are.",
+            "",
+        ]
     lines = [
         f"### {env_id}",
         "",
@@ -164,7 +173,10 @@ def figure(tasks: list[str]) -> str:
     from rse.plots import plot_curves
     from rse.store import git_commit
 
-    shown = [t for t in tasks if (OUT / t).is_dir()]
+    def complete(env_id: str, model: str) -> bool:
+        return all((OUT / env_id / f"{model}-seed{s}" / "result.json").exists() for s in SEEDS)
+
+    shown = [t for t in tasks if any(complete(t, m) for m in MODELS)]
     if not shown:
         return ""
     fig = Figure(figsize=(3.4 * len(shown), 3.2), layout="constrained")
@@ -174,9 +186,9 @@ def figure(tasks: list[str]) -> str:
     for ax, env_id in zip(np.atleast_1d(fig.subplots(1, len(shown))), shown):
         curves, styles, palette = {}, {}, {}
         for model in MODELS:
-            folders = [OUT / env_id / f"{model}-seed{s}" for s in SEEDS]
-            if not all((f / "result.json").exists() for f in folders):
+            if not complete(env_id, model):
                 continue
+            folders = [OUT / env_id / f"{model}-seed{s}" for s in SEEDS]
             runs = [json.loads((f / "result.json").read_text()) for f in folders]
             commits |= {
                 json.loads((f / "provenance.json").read_text())["git_commit"] for f in folders

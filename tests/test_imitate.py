@@ -395,7 +395,7 @@ def test_the_scripted_classic_control_experts_do_their_task(env_id, expert, leve
 
 
 def test_the_controls_train_the_same_agent_on_the_envs_reward_and_on_zero(tmp_path, pendulum_demos):
-    from rse.imitation import _ZeroReward
+    from rse.imitation_methods import _ZeroReward
 
     env = _ZeroReward(gym.make("Pendulum-v1"))
     rewards, infos, _ = _constant_episode(env, np.ones(1, np.float32))

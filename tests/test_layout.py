@@ -169,3 +169,13 @@ def test_every_import_is_a_declared_dependency():
     assert {"numpy", "torch", "scipy"} <= imported  # the scan sees the imports
     assert sorted(imported - declared) == []
     assert not any("==" in spec for spec in project["dependencies"])  # the locks pin
+
+
+def test_every_file_the_book_includes_exists():
+    """A missing included file (a benchmark's table not yet written) breaks the book."""
+    import re
+
+    book = RSE.parent / "book"
+    for page in book.glob("*.md"):
+        for target in re.findall(r"```\{include\}\s+(\S+)", page.read_text()):
+            assert (book / target).is_file(), f"{page.name} includes {target}, which is missing"

@@ -1,0 +1,456 @@
+"""The methods :func:`rse.imitate` runs on a user's env, one function each: the paper's
+Algorithm 1 (a state model's estimated reward, checked before an agent trains on it:
+:func:`train_paper_reward`), the later state-only methods (:func:`train_gaifo`,
+:func:`train_bco`; :mod:`rse.lfo`) and the controls at equal steps
+(:func:`train_control`), with the agents, the reward check and the calibration of ψ's
+scale they share."""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from rse.demos import Demos
+from rse.errors import RseInputError
+from rse.lfo import (
+    DEFAULT_LFO,
+    DiscriminatorTrainer,
+    GAIfOCallback,
+    RelabelledReplayBuffer,
+    TransitionDiscriminator,
+    discriminator_reward,
+    run_bco,
+)
+from rse.models import STATE_MODELS, StateModel, fit_state_model, load_state_model
+from rse.rewards import (
+    PSI,
+    PSI_RANGE,
+    EstimatedReward,
+    EstimatedRewardWrapper,
+    Termination,
+    VecEstimatedReward,
+)
+from rse.stats import bootstrap_interval
+
+#: the stable-baselines3 algorithms ``agent`` names, and the action spaces they take
+AGENTS: dict[str, tuple[str, tuple[type, ...]]] = {
+    "ddpg": ("DDPG", (gym.spaces.Box,)),
+    "td3": ("TD3", (gym.spaces.Box,)),
+    "sac": ("SAC", (gym.spaces.Box,)),
+    "dqn": ("DQN", (gym.spaces.Discrete,)),
+    "a2c": ("A2C", (gym.spaces.Box, gym.spaces.Discrete)),
+    "ppo": ("PPO", (gym.spaces.Box, gym.spaces.Discrete)),
+}
+#: the agents that learn from a replay (GAIfO relabels it)
+OFF_POLICY = ("ddpg", "td3", "sac", "dqn")
+#: DDPG's and TD3's exploration: Gaussian noise of this σ on actions scaled to [-1, 1],
+#: a tenth of the half-range (stable-baselines3 adds none by default; RL Baselines3
+#: Zoo's TD3 uses 0.1)
+ACTION_NOISE = 0.1
+#: the state models that learn from states alone (``fm`` and the GM with actions need
+#: the demonstrations' actions; the frame models need stacked frames)
+MODELS = ("gm", "ns", "lstm")
+#: the later methods on the same state-only demonstrations (:mod:`rse.lfo`)
+LFO_MODELS = ("gaifo", "bco")
+#: the controls at equal steps: the agent on the env's own reward, and on zero reward
+CONTROLS = ("env", "zero")
+#: the agents' discount (stable-baselines3's default for every agent of :data:`AGENTS`),
+#: also that of an absorbing state's value (:class:`rse.rewards.Termination`)
+GAMMA = 0.99
+#: BCO's hidden layers (its inverse dynamics model's and its policy's)
+BCO_HIDDEN = (256, 256)
+#: ψ whose scale :func:`calibrated_scale` can set (the others have an offset to choose)
+CALIBRATED = ("tanh", "gaussian")
+
+
+def calibrated_scale(psi: str, heldout_errors: np.ndarray) -> float:
+    """The scale that puts ψ's argument at 1 for the median held-out expert error:
+    ``scale · median(‖e‖)^p = 1`` (``p`` = 2 for the Gaussian ψ, else 1). So a
+    typical expert transition earns ``-tanh(1) ≈ -0.76`` (tanh) or ``exp(-1) ≈ 0.37``
+    (Gaussian), and transitions far from the demonstrations earn about ``-1`` or 0.
+
+    Args:
+        psi: ``"tanh"`` or ``"gaussian"`` (:data:`CALIBRATED`).
+        heldout_errors: ``(n,)``, the model's ``‖e‖`` on held-out expert transitions.
+    """
+    if psi not in CALIBRATED:
+        raise RseInputError(f"psi {psi!r} has no calibration rule; give --scale")
+    median = float(np.median(np.asarray(heldout_errors, dtype=np.float64)))
+    if not math.isfinite(median) or median <= 0:
+        raise RseInputError(
+            f"the median held-out error is {median}: the model reproduces the held-out "
+            "demonstrations exactly, so no scale can be calibrated; give --scale"
+        )
+    return 1.0 / median ** PSI[psi][1]
+
+
+def _episodes(env: gym.Env, policy, seeds: list[int]) -> Demos:
+    """One episode of ``policy`` (observation → action) per reset seed, as ``Demos``."""
+    states = []
+    for seed in seeds:
+        obs, _ = env.reset(seed=int(seed))
+        episode, done = [np.array(obs, dtype=np.float32, copy=True)], False
+        while not done:
+            obs, _, terminated, truncated, _ = env.step(policy(obs))
+            episode.append(np.array(obs, dtype=np.float32, copy=True))
+            done = terminated or truncated
+        if len(episode) >= 2:
+            states.append(np.stack(episode))
+    return Demos.from_trajectories(states, source="rollouts")
+
+
+def _per_step(reward: EstimatedReward, demos: Demos) -> dict[str, Any]:
+    """The estimated reward per step of each episode: mean over episodes, its 95%
+    bootstrap interval, and the per-episode values."""
+    values = []
+    for states in demos.states:
+        one = Demos.from_trajectories([states])
+        windows, nexts, _ = one.transitions(history=max(reward.history_length, 1))
+        values.append(float(reward(windows, None, nexts).mean()))
+    v = np.array(values)
+    low, high = bootstrap_interval(v)
+    return {"mean": float(v.mean()), "low": low, "high": high, "per_episode": values}
+
+
+def reward_check(
+    env: gym.Env, reward: EstimatedReward, heldout: Demos, episodes: int, seed: int
+) -> dict[str, Any]:
+    """The estimated reward per step on held-out expert episodes, a uniformly random
+    policy and standing still (the zero action, or action 0 of a ``Discrete`` space;
+    left out where the zero action is not in the space), and ``expert_first``: whether
+    the held-out expert earns more than each of the others by intervals that do not
+    overlap."""
+    space = env.action_space
+    space.seed(seed)
+    seeds = list(range(10_000 + seed, 10_000 + seed + episodes))
+    cells = {"expert": _per_step(reward, heldout)}
+    cells["random"] = _per_step(reward, _episodes(env, lambda _: space.sample(), seeds))
+    still = 0 if isinstance(space, gym.spaces.Discrete) else np.zeros(space.shape, space.dtype)
+    if space.contains(still):
+        cells["still"] = _per_step(reward, _episodes(env, lambda _: still, seeds))
+    others = [c for k, c in cells.items() if k != "expert"]
+    cells["expert_first"] = bool(all(cells["expert"]["low"] > c["high"] for c in others))
+    return cells
+
+
+def _make_agent(agent: str, venv, seed: int, tensorboard: str | None, **kwargs: Any):
+    import stable_baselines3
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    if agent in ("ddpg", "td3"):  # SB3 adds it to actions scaled to [-1, 1]
+        n = int(np.prod(venv.action_space.shape))
+        kwargs.setdefault("action_noise", NormalActionNoise(np.zeros(n), np.full(n, ACTION_NOISE)))
+    cls = getattr(stable_baselines3, AGENTS[agent][0])
+    return cls(
+        "MlpPolicy",
+        venv,
+        seed=seed,
+        verbose=0,
+        device="cpu",
+        gamma=GAMMA,
+        tensorboard_log=tensorboard,
+        **kwargs,
+    )
+
+
+def _returns(
+    act: Callable[[np.ndarray], np.ndarray],
+    env: gym.Env,
+    seeds: list[int],
+    score: Callable[[np.ndarray, np.ndarray], float] | None = None,
+) -> tuple[float, float | None]:
+    """Mean return of the policy ``act`` on the env's own reward and on the learned one:
+    ``env`` is an :class:`EstimatedRewardWrapper` (its reward is the estimated one and
+    ``info["env_reward"]`` the env's) or, with ``score`` (a transition's learned reward),
+    the env itself; ``None`` where there is neither."""
+    env_total, learned_total = [], []
+    for seed in seeds:
+        obs, _ = env.reset(seed=int(seed))
+        done, r_env, r_learned = False, 0.0, 0.0
+        while not done:
+            nxt, reward, terminated, truncated, info = env.step(act(obs))
+            r_env += float(info.get("env_reward", reward))
+            r_learned += float(reward) if score is None else score(obs, nxt)
+            obs, done = nxt, terminated or truncated
+        env_total.append(r_env)
+        learned_total.append(r_learned)
+    learned = None if score is None and "env_reward" not in info else float(np.mean(learned_total))
+    return float(np.mean(env_total)), learned
+
+
+class _Evaluate:
+    """The agent's evaluations at the due env steps (the first before training), and
+    with ``tensorboard``, the env's and the estimated reward per step through
+    stable-baselines3's logger (``reward/env``, ``reward/estimated``, ``eval/env_return``)."""
+
+    def __init__(self, env, seeds, due, score=None) -> None:
+        self.env, self.seeds, self.due, self.score = env, seeds, due, score
+        self.rows: list[tuple[int, float, float | None]] = []
+
+    def callback(self):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        outer = self
+
+        class Evaluate(BaseCallback):
+            def _on_training_start(self) -> None:
+                outer._evaluate(self, 0)
+
+            def _on_step(self) -> bool:
+                for info in self.locals.get("infos", []):
+                    for key, tag in (("env_reward", "env"), ("estimated_reward", "estimated")):
+                        if key in info:
+                            self.logger.record_mean(f"reward/{tag}", info[key])
+                if self.num_timesteps in outer.due[1:]:
+                    outer._evaluate(self, self.num_timesteps)
+                return True
+
+        return Evaluate()
+
+    def _evaluate(self, cb, steps: int) -> None:
+        def act(obs: np.ndarray) -> np.ndarray:
+            return cb.model.predict(obs, deterministic=True)[0]
+
+        row = (steps, *_returns(act, self.env, self.seeds, self.score))
+        self.rows.append(row)
+        cb.logger.record("eval/env_return", row[1])
+        cb.logger.dump(steps)  # each evaluation at its own step, not at the next log
+
+
+class _TransitionScore:
+    """A learned reward of transitions (GAIfO's discriminator) in the form
+    :func:`reward_check` reads: ``(B, n, obs)`` windows and ``(B, obs)`` next states."""
+
+    history_length = 1
+
+    def __init__(self, discriminator) -> None:
+        self.discriminator = discriminator
+
+    def __call__(self, history: np.ndarray, action, next_state: np.ndarray) -> np.ndarray:
+        return self.discriminator.predict(history[:, -1], next_state).astype(np.float64)
+
+
+def _check_line(check: dict[str, Any]) -> str:
+    return (
+        "reward check, per step: "
+        + ", ".join(f"{k} {v['mean']:.3f}" for k, v in check.items() if isinstance(v, dict))
+        + ("" if check["expert_first"] else " (the held-out expert is not first)")
+    )
+
+
+@dataclass(frozen=True)
+class Run:
+    """What every method's run of :func:`imitate` reads."""
+
+    make: Callable[[], gym.Env]
+    env: gym.Env
+    kind: str
+    fit_demos: Demos
+    heldout: Demos
+    steps: int
+    seed: int
+    eval_seeds: list[int]
+    due: list[int]
+    tensorboard: str | None
+    agent_kwargs: dict[str, Any]
+    log: Callable[[str], None]
+
+
+def train_paper_reward(
+    run: Run,
+    model: str,
+    psi: str,
+    scale: float | None,
+    model_file: str | os.PathLike | None,
+    shift: float,
+    absorbing: str | None,
+) -> tuple[dict[str, Any], Callable[[Path], None]]:
+    """The paper's Algorithm 1: a state model, its reward checked, an agent trained on it."""
+    if model_file is not None:
+        state_model: StateModel = load_state_model(model_file)
+        if state_model.uses_action:
+            raise RseInputError(
+                f"{model_file}: a {state_model.kind} model reads actions, which state-only "
+                "demonstrations do not have"
+            )
+    else:
+        epochs = STATE_MODELS[model][1]["epochs"]
+        run.log(f"fitting {model} on {run.fit_demos.n_episodes} episodes ({epochs} epochs)")
+        state_model = fit_state_model(model, run.fit_demos, seed=run.seed, progress=False)
+    windows, nexts, _ = run.heldout.transitions(history=max(state_model.history_length, 1))
+    errors = state_model.prediction_error(windows, None, nexts)
+    rule = "given"
+    if scale is None:
+        scale, rule = calibrated_scale(psi, errors), "1 / median held-out error ** p"
+    reward = EstimatedReward(state_model, psi=psi, scale=scale)
+    termination = Termination.of_psi(reward, absorbing, shift, GAMMA)
+    # checks the model against the env
+    wrapped = EstimatedRewardWrapper(run.make(), reward, termination=termination)
+    run.log(f"reward: ψ={psi}, scale {scale:.4g} ({rule}), rewards {PSI_RANGE[psi]}")
+    check = reward_check(run.env, reward, run.heldout, len(run.eval_seeds), run.seed)
+    run.log(_check_line(check))
+
+    from stable_baselines3.common.env_util import make_vec_env
+
+    venv = VecEstimatedReward(
+        make_vec_env(run.make, n_envs=1, seed=run.seed), reward, termination=termination
+    )
+    learner = _make_agent(run.kind, venv, run.seed, run.tensorboard, **run.agent_kwargs)
+    evaluate = _Evaluate(wrapped, run.eval_seeds, run.due)
+    learner.learn(run.steps, callback=evaluate.callback(), tb_log_name=f"{model}-seed{run.seed}")
+    venv.close()
+    rows = evaluate.rows
+    result = {
+        "model": model if model_file is None else f"{state_model.kind} from {model_file}",
+        "agent": f"stable-baselines3 {AGENTS[run.kind][0]}",
+        "psi": psi,
+        "scale": float(scale),
+        "scale_rule": rule,
+        "termination": {
+            "shift": termination.shift,
+            "absorbing": absorbing,
+            "absorbing_reward": termination.absorbing,
+            "gamma": termination.gamma,
+        },
+        "median_held_out_error": float(np.median(errors)),
+        "steps": [r[0] for r in rows],
+        "env_return": [r[1] for r in rows],
+        "estimated_return": [r[2] for r in rows],
+        "reward_check": check,
+    }
+    return result, lambda folder: state_model.save(folder / "model.pt")
+
+
+def _state_pairs(demos: Demos) -> tuple[np.ndarray, np.ndarray]:
+    """The demonstrations' transitions as ``(N, obs_dim)`` ``s`` and ``s′`` (states only)."""
+    windows, nexts, _ = demos.transitions()
+    return windows[:, -1].reshape(len(windows), -1), nexts.reshape(len(nexts), -1)
+
+
+class _ZeroReward(gym.Wrapper):
+    """Zero reward at every step; the env's in ``info["env_reward"]``."""
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, 0.0, terminated, truncated, {**info, "env_reward": reward}
+
+
+def train_control(run: Run, which: str) -> tuple[dict[str, Any], Callable[[Path], None]]:
+    """The same agent at the same steps on the env's own reward (``"env"``: what the
+    estimated reward stands in for) or on zero reward (``"zero"``: what the agent does
+    with no reward at all)."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    wrap = _ZeroReward if which == "zero" else None
+    venv = make_vec_env(run.make, n_envs=1, seed=run.seed, wrapper_class=wrap)
+    learner = _make_agent(run.kind, venv, run.seed, run.tensorboard, **run.agent_kwargs)
+    evaluate = _Evaluate(run.make(), run.eval_seeds, run.due)
+    learner.learn(run.steps, callback=evaluate.callback(), tb_log_name=f"{which}-seed{run.seed}")
+    venv.close()
+    rows = evaluate.rows
+    result = {
+        "model": which,
+        "agent": f"stable-baselines3 {AGENTS[run.kind][0]}",
+        "reward": "the env's own" if which == "env" else "zero at every step",
+        "steps": [r[0] for r in rows],
+        "env_return": [r[1] for r in rows],
+        "estimated_return": [None for _ in rows],
+        "reward_check": None,
+    }
+    return result, lambda folder: None
+
+
+def train_gaifo(run: Run) -> tuple[dict[str, Any], Callable[[Path], None]]:
+    """GAIfO (:mod:`rse.lfo`): the agent's replay relabelled by a discriminator trained
+    beside it; its reward checked at the end as the paper's are before training."""
+    from stable_baselines3.common.callbacks import CallbackList
+    from stable_baselines3.common.env_util import make_vec_env
+
+    lfo = DEFAULT_LFO
+    obs, nxt = _state_pairs(run.fit_demos)
+    torch.manual_seed(run.seed)
+    disc = TransitionDiscriminator(obs.shape[1], lfo.disc_hidden)
+    trainer = DiscriminatorTrainer(disc, obs, nxt, lfo, run.seed)
+    venv = make_vec_env(run.make, n_envs=1, seed=run.seed)
+    learner = _make_agent(
+        run.kind,
+        venv,
+        run.seed,
+        run.tensorboard,
+        replay_buffer_class=RelabelledReplayBuffer,
+        replay_buffer_kwargs={"reward_fn": discriminator_reward(disc)},
+        **run.agent_kwargs,
+    )
+    gaifo = GAIfOCallback(trainer, learner.learning_starts)
+
+    def score(o: np.ndarray, n: np.ndarray) -> float:
+        return float(disc.predict(np.asarray(o)[None], np.asarray(n)[None])[0])
+
+    evaluate = _Evaluate(run.make(), run.eval_seeds, run.due, score)
+    callbacks = CallbackList([evaluate.callback(), gaifo])
+    learner.learn(run.steps, callback=callbacks, tb_log_name=f"gaifo-seed{run.seed}")
+    venv.close()
+    check = reward_check(
+        run.env, _TransitionScore(disc), run.heldout, len(run.eval_seeds), run.seed
+    )
+    run.log("GAIfO's discriminator at the end, " + _check_line(check))
+    rows = evaluate.rows
+    result = {
+        "model": "gaifo",
+        "agent": f"stable-baselines3 {AGENTS[run.kind][0]}, GAIfO (rse.lfo)",
+        "reward": "the discriminator's logit log D - log(1 - D)",
+        "steps": [r[0] for r in rows],
+        "env_return": [r[1] for r in rows],
+        "estimated_return": [r[2] for r in rows],
+        "reward_check": check,
+        "discriminator": gaifo.history,
+    }
+    return result, lambda folder: torch.save(disc.state_dict(), folder / "discriminator.pt")
+
+
+def train_bco(run: Run) -> tuple[dict[str, Any], Callable[[Path], None]]:
+    """BCO(α) (:func:`rse.lfo.run_bco`) on the env with its actions rescaled to [-1, 1]
+    (the inverse dynamics model's and the cloned policy's tanh range)."""
+
+    def make_scaled() -> gym.Env:
+        return gym.wrappers.RescaleAction(run.make(), -1.0, 1.0)
+
+    obs, nxt = _state_pairs(run.fit_demos)
+    scaled = make_scaled()
+
+    def evaluate(act: Callable[[np.ndarray], np.ndarray]) -> float:
+        return _returns(act, scaled, run.eval_seeds)[0]
+
+    limit = getattr(scaled.spec, "max_episode_steps", None) or 1
+    rows, extras = run_bco(
+        make_scaled,
+        obs,
+        nxt,
+        run.steps,
+        evaluate,
+        BCO_HIDDEN,
+        DEFAULT_LFO,
+        run.seed,
+        limit,
+    )
+    run.log(
+        f"BCO: {extras['bco_rounds']} rounds after {extras['bco_pre_steps']} steps of exploration"
+    )
+    result = {
+        "model": "bco",
+        "agent": f"BCO(alpha) (rse.lfo), hidden layers {list(BCO_HIDDEN)}, actions in [-1, 1]",
+        "steps": [r[1] for r in rows],
+        "env_return": [r[2] for r in rows],
+        "estimated_return": [None for _ in rows],
+        "reward_check": None,
+        **extras,
+    }
+    return result, lambda folder: None
