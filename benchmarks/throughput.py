@@ -456,9 +456,13 @@ def pipeline_rows(experiments: list[str], rates: dict) -> tuple[list[str], list[
         pipeline, learner, updates, parts = pipeline_over_learner(name, PIPELINE_STEPS[name])
         rates[name] = PIPELINE_STEPS[name] * len(pipeline_runs(name)) / pipeline
         share = ", ".join(f"{k} {v:.1f} s ({v / pipeline:.0%})" for k, v in parts.items())
+        # what the ratio could reach were everything but the estimated rewards' model
+        # calls free: their FLOPs are the paper's models', not overhead
+        ceiling = learner / (learner + parts.get("reward model", 0.0))
         rows.append(
             f"| {name} | {PIPELINE_STEPS[name]:,} steps in {pipeline:.1f} s | "
-            f"{updates:,} updates in {learner:.1f} s | {learner / pipeline:.2f} | {share} |"
+            f"{updates:,} updates in {learner:.1f} s | {learner / pipeline:.2f} "
+            f"(at most {ceiling:.2f} beside its reward model) | {share} |"
         )
         ratios.append(f"pipeline over learner: {learner / pipeline:.2f} ({name})")
     return rows, ratios

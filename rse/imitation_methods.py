@@ -294,7 +294,12 @@ def train_paper_reward(
     termination = Termination.of_psi(reward, absorbing, shift, GAMMA)
     # checks the model against the env
     wrapped = EstimatedRewardWrapper(run.make(), reward, termination=termination)
-    run.log(f"reward: ψ={psi}, scale {scale:.4g} ({rule}), rewards {PSI_RANGE[psi]}")
+    treated = (
+        f"; at a termination an absorbing state at {absorbing} ({termination.at_termination:+.3g})"
+        if absorbing
+        else ""
+    ) + (f"; every step shifted by {shift:+g}" if shift else "")
+    run.log(f"reward: ψ={psi}, scale {scale:.4g} ({rule}), rewards {PSI_RANGE[psi]}{treated}")
     check = reward_check(run.env, reward, run.heldout, len(run.eval_seeds), run.seed)
     run.log(_check_line(check))
 
