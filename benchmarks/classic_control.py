@@ -37,7 +37,7 @@ DEMO_EPISODES = 50
 TASKS: dict[str, dict] = {
     "Pendulum-v1": {
         "expert": pendulum_swing_up,
-        "args": ["--agent", "td3", "--net-arch", "64", "64", "--steps", "10000"],
+        "args": ["--agent", "td3", "--net-arch", "64", "64", "--steps", "20000"],
     },
     "CartPole-v1": {  # the expert never falls: falling is the worst, for ever after
         "expert": cartpole_balance,
