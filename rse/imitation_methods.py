@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -373,6 +374,26 @@ def train_control(run: Run, which: str) -> tuple[dict[str, Any], Callable[[Path]
     return result, lambda folder: None
 
 
+class _WarnAtTermination(gym.Wrapper):
+    """Says once, at the first episode the env terminates (not truncates), what GAIfO's
+    logit pays there: transitions the discriminator takes for the agent's score below
+    0, so ending early can pay (Kostrikov et al. 2019, §4.1)."""
+
+    warned = False
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        out = self.env.step(action)
+        if out[2] and not self.warned:
+            self.warned = True
+            warnings.warn(
+                "the env terminated an episode: GAIfO's reward, the discriminator's logit, "
+                "is below 0 on transitions it takes for the agent's, so ending episodes "
+                "early can pay; the paper's rewards can treat this (--absorbing)",
+                stacklevel=2,
+            )
+        return out
+
+
 def train_gaifo(run: Run) -> tuple[dict[str, Any], Callable[[Path], None]]:
     """GAIfO (:mod:`rse.lfo`): the agent's replay relabelled by a discriminator trained
     beside it; its reward checked at the end as the paper's are before training."""
@@ -384,7 +405,7 @@ def train_gaifo(run: Run) -> tuple[dict[str, Any], Callable[[Path], None]]:
     torch.manual_seed(run.seed)
     disc = TransitionDiscriminator(obs.shape[1], lfo.disc_hidden)
     trainer = DiscriminatorTrainer(disc, obs, nxt, lfo, run.seed)
-    venv = make_vec_env(run.make, n_envs=1, seed=run.seed)
+    venv = make_vec_env(run.make, n_envs=1, seed=run.seed, wrapper_class=_WarnAtTermination)
     learner = _make_agent(
         run.kind,
         venv,

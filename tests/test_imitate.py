@@ -450,3 +450,15 @@ def test_the_committed_classic_control_demonstrations_replay():
             for t in range(len(states) - 1):
                 obs, *_ = env.step(policies[env_id](states[t]))
                 np.testing.assert_allclose(states[t + 1], obs, rtol=0, atol=1e-6)
+
+
+def test_gaifo_on_a_terminating_env_warns_once_what_ending_pays():
+    from rse.imitation_methods import _WarnAtTermination
+
+    env = _WarnAtTermination(gym.make("CartPole-v1"))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for seed in range(3):  # three falls, one warning
+            _constant_episode(env, 1, seed)
+    said = [str(w.message) for w in caught if "GAIfO's reward" in str(w.message)]
+    assert len(said) == 1 and "ending episodes early can pay" in said[0]
