@@ -199,6 +199,7 @@ def figure(tasks: list[str]) -> str:
             palette[labels[model]] = colors[model]
         plot_curves(ax, curves, styles, palette, seed_lines=[labels["ns"]])
         ax.set_title(env_id, fontsize=10)
+        ax.xaxis.set_major_formatter(lambda x, _: f"{x / 1000:g}k")  # labels apart
         ax.set_xlabel("agent steps")
         ax.set_ylabel("the env's return")
         ax.legend(fontsize=7)
