@@ -14,6 +14,7 @@ so the script resumes. Writes ``data/imitate/<task>/<model>-seed<k>/`` and
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import os
 import shlex
@@ -33,6 +34,8 @@ OUT = Path("data/imitate")  # relative to the repository: the commands as printe
 SEEDS = list(range(5))
 MODELS = ("ns", "env", "zero")
 DEMO_EPISODES = 50
+#: imitate's evaluation episodes at its default (what every run here uses)
+EVAL_EPISODES = inspect.signature(rse.imitate).parameters["eval_episodes"].default
 #: per task: the scripted expert, the agent and its steps, and imitate's other options
 TASKS: dict[str, dict] = {
     "Pendulum-v1": {
@@ -74,7 +77,7 @@ def record(env_id: str, expert) -> tuple[Path, dict]:
 
     def returns(policy) -> list[float]:
         out = []
-        for seed in range(1_000, 1_005):  # imitate's evaluation seeds at seed 0
+        for seed in range(1_000, 1_000 + EVAL_EPISODES):  # imitate's evaluation seeds at 0
             obs, _ = env.reset(seed=seed)
             total, done = 0.0, False
             while not done:
@@ -126,7 +129,8 @@ def table(env_id: str, levels: dict) -> list[str]:
         f"### {env_id}",
         "",
         f"Expert {levels['expert']:.1f}, random policy {levels['random']:.1f} (mean return "
-        "on imitate's 5 evaluation seeds). Commands (seed 0; seeds 0-4 ran):",
+        f"on imitate's evaluation seeds at seed 0). Commands (seed {SEEDS[0]}; seeds "
+        f"{', '.join(map(str, SEEDS))} ran):",
         "",
         "```",
         *(f"python -m rse {shlex.join(command(env_id, m, 0, demos))}" for m in MODELS),
@@ -231,11 +235,13 @@ def main() -> None:
                 if rse_main(cmd) != 0:
                     raise SystemExit(f"failed: python -m rse {shlex.join(cmd)}")
     lines = [
-        "Gymnasium's classic control with scripted experts (`rse.experts`): 50 state-only "
-        "demonstration episodes each, `python -m rse imitate` at its defaults (NS model, "
+        f"Gymnasium's classic control with scripted experts (`rse.experts`): {DEMO_EPISODES} "
+        "state-only "
+        f"demonstration episodes each, `python -m rse imitate` at its defaults (NS model, "
         "ψ = tanh, ψ's scale calibrated from the held-out demonstrations) against the same "
-        "agent at the same steps on the env's own reward and on zero reward, 5 seeds; the "
-        "final return is the last evaluation's (5 episodes, deterministic policy). Written "
+        f"agent at the same steps on the env's own reward and on zero reward, {len(SEEDS)} "
+        f"seeds; the final return is the last evaluation's ({EVAL_EPISODES} episodes, "
+        "deterministic policy). Written "
         "by `benchmarks/classic_control.py` from `data/imitate/`.",
         "",
     ]
