@@ -176,6 +176,12 @@ def test_every_file_the_book_includes_exists():
     import re
 
     book = RSE.parent / "book"
+    makefile = (RSE.parent / "Makefile").read_text()
+    written = set(re.findall(r"Path\('book/(_generated/[^']+)'\)\.write_text", makefile))
+    assert written  # the scan sees the Makefile's generated pages
     for page in book.glob("*.md"):
         for target in re.findall(r"```\{include\}\s+(\S+)", page.read_text()):
-            assert (book / target).is_file(), f"{page.name} includes {target}, which is missing"
+            if target.startswith("_generated/"):  # written by `make pages`, not committed
+                assert target in written, f"{page.name} includes {target}; no make target writes it"
+            else:
+                assert (book / target).is_file(), f"{page.name} includes {target}, which is missing"
