@@ -234,6 +234,21 @@ class OUNoise:
         self.x[which] = 0.0
 
 
+class GaussianNoise:
+    """SB3's ``NormalActionNoise``, ``N(0, σ²)`` drawn anew at every step, for each of K
+    agents from its own generator: the exploration :func:`rse.imitate` gives DDPG and
+    TD3 (:data:`rse.imitation_methods.ACTION_NOISE`)."""
+
+    def __init__(self, k: int, act_dim: int, sigma: float):
+        self.act_dim, self.sigma = act_dim, sigma
+
+    def __call__(self, rngs: Sequence[np.random.Generator]) -> np.ndarray:
+        return np.stack([r.normal(0.0, self.sigma, self.act_dim) for r in rngs])
+
+    def reset(self, which: np.ndarray) -> None:
+        """Nothing to reset: no step's noise depends on the last."""
+
+
 class BatchedDDPG:
     """K DDPG agents of one shape (see the module docstring).
 
@@ -242,10 +257,17 @@ class BatchedDDPG:
         settings: the §6.1 settings shared by all agents.
         seeds: one per agent; agent ``k``'s initialization, exploration and minibatches
             come from generators seeded by ``seeds[k]`` alone.
+        noise: the exploration noise (:class:`OUNoise`, :class:`GaussianNoise`);
+            ``None``: OU noise of ``settings`` (§6.1).
     """
 
     def __init__(
-        self, obs_dim: int, act_dim: int, settings: DDPGSettings, seeds: Sequence[int]
+        self,
+        obs_dim: int,
+        act_dim: int,
+        settings: DDPGSettings,
+        seeds: Sequence[int],
+        noise: OUNoise | GaussianNoise | None = None,
     ) -> None:
         torch.set_flush_denormal(True)
         self.settings, self.k = settings, len(seeds)
@@ -258,7 +280,9 @@ class BatchedDDPG:
         self.actor_target, self.critic_target = self.actor.clone(), self.critic.clone()
         self.rngs = [np.random.default_rng(int(s)) for s in seeds]
         self.buffers = ReplayBuffers(self.k, settings.buffer_size, obs_dim, act_dim)
-        self.noise = OUNoise(self.k, act_dim, settings.ou_theta, settings.ou_sigma)
+        if noise is None:
+            noise = OUNoise(self.k, act_dim, settings.ou_theta, settings.ou_sigma)
+        self.noise = noise
         self._make_optimizers()
         self.n_updates = 0
 
@@ -276,7 +300,7 @@ class BatchedDDPG:
 
     def explore(self, obs: np.ndarray, steps_done: int) -> np.ndarray:
         """Actions as SB3's DDPG collects them: uniform in [-1, 1] before
-        ``learning_starts``, then the actor's; OU noise added, clipped to [-1, 1]."""
+        ``learning_starts``, then the actor's; the noise added, clipped to [-1, 1]."""
         if steps_done < self.settings.learning_starts:
             a = np.stack([r.uniform(-1, 1, self.act_dim) for r in self.rngs]).astype(np.float32)
         else:
@@ -489,6 +513,7 @@ def run_agents(
     rewards: AgentRewards | None = None,
     on_episode_end=None,
     progress: bool = False,
+    on_step: Callable[[int], None] | None = None,
 ) -> None:
     """Train every agent ``total_steps`` steps in its own gymnasium env, as SB3's
     ``learn`` with one env and ``train_freq=1`` (the buffers keep actions in [-1, 1],
@@ -501,6 +526,8 @@ def run_agents(
         on_episode_end: called as ``f(agent_indices, steps_done)`` after the steps at
             which episodes ended, before that step's update (where SB3 calls its
             callbacks).
+        on_step: called as ``f(steps_done)`` after every step, after ``on_episode_end``
+            and before that step's update (SB3's ``BaseCallback._on_step``).
     """
     from tqdm.auto import tqdm
 
@@ -533,6 +560,8 @@ def run_agents(
                 rewards.reset(obs, which=done)
             if on_episode_end is not None:
                 on_episode_end(np.flatnonzero(done), t + 1)
+        if on_step is not None:
+            on_step(t + 1)
         if t + 1 > starts:
             agent.train_step()
     if rewards is not None:

@@ -80,7 +80,9 @@ def _parser() -> argparse.ArgumentParser:
         help="gm, ns, lstm (the paper's), gaifo, bco, or a control: env, zero (default ns)",
     )
     imitate.add_argument("--model-file", type=Path, default=None, help="a fitted model (.pt)")
-    imitate.add_argument("--agent", default="auto", help="ddpg, td3, sac, dqn, a2c, ppo or auto")
+    imitate.add_argument(
+        "--agent", default="auto", help="ddpg, td3, sac, dqn, a2c, ppo, batched_ddpg or auto"
+    )
     imitate.add_argument("--steps", type=int, default=20_000)
     imitate.add_argument("--seed", type=int, default=0)
     imitate.add_argument("--psi", default="tanh")

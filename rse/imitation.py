@@ -4,8 +4,8 @@
 The steps are the paper's (Algorithm 1) on any gymnasium env with a ``Box``
 observation: fit a state model to the demonstrations (or load one), check the estimated
 reward on held-out demonstrations, a random policy and standing still before anything
-trains on it, train a stable-baselines3 agent on the estimated reward alone, and
-evaluate it on the env's own reward. Everything lands in one folder, written atomically
+trains on it, train an agent (stable-baselines3's, or the batched DDPG learner) on the
+estimated reward alone, and evaluate it on the env's own reward. Everything lands in one folder, written atomically
 (:func:`rse.store.building`): ``result.json``, ``provenance.json``, ``model.pt`` and
 ``curve.png``.
 
@@ -31,6 +31,7 @@ from rse.demos import Demos
 from rse.errors import RseInputError
 from rse.imitation_methods import (
     AGENTS,
+    BATCHED,
     BCO_HIDDEN,
     CALIBRATED,
     CONTROLS,
@@ -122,8 +123,10 @@ def imitate(
             control (:data:`CONTROLS`): ``"env"``, the agent on the env's own reward,
             ``"zero"``, on zero reward (the demonstrations are then only split).
         agent: a stable-baselines3 algorithm (:data:`AGENTS`; DDPG and TD3 explore with
-            Gaussian noise of :data:`ACTION_NOISE` of the action range); ``"auto"``: TD3
-            for a ``Box`` action, DQN for a ``Discrete`` one.
+            Gaussian noise of :data:`ACTION_NOISE` of the action range), or
+            ``"batched_ddpg"``: the same DDPG in :class:`rse.batched.BatchedDDPG`
+            (:func:`rse.imitation_methods.batched_ddpg_settings`; no TensorBoard);
+            ``"auto"``: TD3 for a ``Box`` action, DQN for a ``Discrete`` one.
         steps: the agent's env steps (BCO's exploration included).
         psi: ψ of the estimated reward (``rse.rewards.PSI``).
         scale: ψ's scale; ``None``: :func:`calibrated_scale`.
@@ -159,7 +162,11 @@ def imitate(
     if model == "bco" and agent != "auto":
         raise RseInputError(f"bco is its own learner; --agent {agent} does not apply")
     if model == "gaifo" and agent not in ("auto", *OFF_POLICY):
-        raise RseInputError(f"gaifo relabels an off-policy replay; {agent} has none")
+        raise RseInputError(
+            f"gaifo relabels a stable-baselines3 replay: --agent one of {', '.join(OFF_POLICY)}"
+        )
+    if agent == BATCHED and tensorboard is not None:
+        raise RseInputError(f"--tensorboard logs through stable-baselines3; {BATCHED} does not")
     if model not in MODELS and (shift != 0 or absorbing is not None):
         raise RseInputError(f"--shift and --absorbing treat the paper's ψ rewards, not {model}")
     if model not in MODELS and (psi != "tanh" or scale is not None):

@@ -7,10 +7,11 @@ scale they share."""
 
 from __future__ import annotations
 
+import inspect
 import math
 import os
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,6 +20,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from rse.agents import DDPGSettings
 from rse.demos import Demos
 from rse.errors import RseInputError
 from rse.lfo import (
@@ -41,7 +43,8 @@ from rse.rewards import (
 )
 from rse.stats import bootstrap_interval
 
-#: the stable-baselines3 algorithms ``agent`` names, and the action spaces they take
+#: the agents ``agent`` names (stable-baselines3's algorithms, and :data:`BATCHED`), and
+#: the action spaces they take
 AGENTS: dict[str, tuple[str, tuple[type, ...]]] = {
     "ddpg": ("DDPG", (gym.spaces.Box,)),
     "td3": ("TD3", (gym.spaces.Box,)),
@@ -49,8 +52,13 @@ AGENTS: dict[str, tuple[str, tuple[type, ...]]] = {
     "dqn": ("DQN", (gym.spaces.Discrete,)),
     "a2c": ("A2C", (gym.spaces.Box, gym.spaces.Discrete)),
     "ppo": ("PPO", (gym.spaces.Box, gym.spaces.Discrete)),
+    "batched_ddpg": ("BatchedDDPG", (gym.spaces.Box,)),
 }
-#: the agents that learn from a replay (GAIfO relabels it)
+#: :class:`rse.batched.BatchedDDPG` with stable-baselines3 DDPG's defaults as
+#: ``agent="ddpg"`` runs it (:func:`batched_ddpg_settings`): the same algorithm in the
+#: batched learner's float32 arithmetic, one agent here
+BATCHED = "batched_ddpg"
+#: the stable-baselines3 agents that learn from a replay (GAIfO relabels it)
 OFF_POLICY = ("ddpg", "td3", "sac", "dqn")
 #: DDPG's and TD3's exploration: Gaussian noise of this σ on actions scaled to [-1, 1],
 #: a tenth of the half-range (stable-baselines3 adds none by default; RL Baselines3
@@ -142,6 +150,78 @@ def reward_check(
     return cells
 
 
+def batched_ddpg_settings(net_arch: Sequence[int] | None) -> DDPGSettings:
+    """stable-baselines3 DDPG's defaults (2.x: 400-300 layers initialized as
+    ``nn.Linear`` is, learning rate 1e-3, batch 256, 100 uniform warm-up steps, τ 0.005,
+    a gradient step per env step, replay 1M) in :class:`rse.agents.DDPGSettings`, with
+    :data:`GAMMA`; ``net_arch`` replaces the layers."""
+    import stable_baselines3
+
+    defaults = inspect.signature(stable_baselines3.DDPG.__init__).parameters
+    arch = tuple(net_arch) if net_arch is not None else (400, 300)  # TD3Policy's default
+    return DDPGSettings(
+        net_arch=arch,
+        final_layer_init=1 / math.sqrt(arch[-1]),  # nn.Linear's U(±1/√fan_in)
+        **{
+            f: defaults[f].default
+            for f in (
+                "buffer_size",
+                "learning_rate",
+                "batch_size",
+                "tau",
+                "learning_starts",
+                "train_freq",
+                "gradient_steps",
+            )
+        },
+        gamma=GAMMA,
+    )
+
+
+def _agent_name(kind: str) -> str:
+    if kind == BATCHED:
+        return "rse.batched.BatchedDDPG (stable-baselines3 DDPG's defaults)"
+    return f"stable-baselines3 {AGENTS[kind][0]}"
+
+
+def _learn(
+    run: Run, wrapper: Callable[[gym.Env], gym.Env] | None, evaluate: _Evaluate, name: str
+) -> None:
+    """Train ``run.kind`` for ``run.steps`` on ``run.make``'s env under ``wrapper`` (the
+    reward trained on; ``None``: the env's own) and evaluate it at ``run.due``:
+    stable-baselines3's agents through their ``learn``, :data:`BATCHED` through
+    :func:`rse.batched.run_agents`."""
+    if run.kind != BATCHED:
+        from stable_baselines3.common.env_util import make_vec_env
+
+        venv = make_vec_env(run.make, n_envs=1, seed=run.seed, wrapper_class=wrapper)
+        learner = _make_agent(run.kind, venv, run.seed, run.tensorboard, **run.agent_kwargs)
+        learner.learn(run.steps, callback=evaluate.callback(), tb_log_name=name)
+        venv.close()
+        return
+    from rse.batched import BatchedDDPG, GaussianNoise, run_agents, to_env_action
+
+    env = run.make() if wrapper is None else wrapper(run.make())
+    space = env.action_space
+    arch = run.agent_kwargs.get("policy_kwargs", {}).get("net_arch")
+    act_dim = int(np.prod(space.shape))
+    noise = GaussianNoise(1, act_dim, ACTION_NOISE)
+    agent = BatchedDDPG(
+        env.observation_space.shape[0], act_dim, batched_ddpg_settings(arch), [run.seed], noise
+    )
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        return to_env_action(space, agent.predict(np.asarray(obs)[None]))[0]
+
+    def on_step(steps: int) -> None:
+        if steps in run.due[1:]:
+            evaluate.evaluate(act, steps)
+
+    evaluate.evaluate(act, 0)
+    run_agents(agent, [env], [run.seed], run.steps, on_step=on_step)
+    env.close()
+
+
 def _make_agent(agent: str, venv, seed: int, tensorboard: str | None, **kwargs: Any):
     import stable_baselines3
     from stable_baselines3.common.noise import NormalActionNoise
@@ -220,10 +300,18 @@ class _Evaluate:
         def act(obs: np.ndarray) -> np.ndarray:
             return cb.model.predict(obs, deterministic=True)[0]
 
-        row = (steps, *_returns(act, self.env, self.seeds, self.score))
-        self.rows.append(row)
+        row = self.evaluate(act, steps)
         cb.logger.record("eval/env_return", row[1])
         cb.logger.dump(steps)  # each evaluation at its own step, not at the next log
+
+    def evaluate(
+        self, act: Callable[[np.ndarray], np.ndarray], steps: int
+    ) -> tuple[int, float, float | None]:
+        """One evaluation of the policy ``act`` after ``steps`` env steps, kept in
+        :attr:`rows`: ``(steps, env's return, learned reward's return)``."""
+        row = (steps, *_returns(act, self.env, self.seeds, self.score))
+        self.rows.append(row)
+        return row
 
 
 class _TransitionScore:
@@ -304,19 +392,27 @@ def train_paper_reward(
     check = reward_check(run.env, reward, run.heldout, len(run.eval_seeds), run.seed)
     run.log(_check_line(check))
 
-    from stable_baselines3.common.env_util import make_vec_env
-
-    venv = VecEstimatedReward(
-        make_vec_env(run.make, n_envs=1, seed=run.seed), reward, termination=termination
-    )
-    learner = _make_agent(run.kind, venv, run.seed, run.tensorboard, **run.agent_kwargs)
     evaluate = _Evaluate(wrapped, run.eval_seeds, run.due)
-    learner.learn(run.steps, callback=evaluate.callback(), tb_log_name=f"{model}-seed{run.seed}")
-    venv.close()
+    if run.kind == BATCHED:  # the reward computed at each step of its one env
+
+        def wrapper(env: gym.Env) -> gym.Env:
+            return EstimatedRewardWrapper(env, reward, termination=termination)
+
+        _learn(run, wrapper, evaluate, "")
+    else:  # the reward computed on the VecEnv's steps
+        from stable_baselines3.common.env_util import make_vec_env
+
+        venv = VecEstimatedReward(
+            make_vec_env(run.make, n_envs=1, seed=run.seed), reward, termination=termination
+        )
+        learner = _make_agent(run.kind, venv, run.seed, run.tensorboard, **run.agent_kwargs)
+        name = f"{model}-seed{run.seed}"
+        learner.learn(run.steps, callback=evaluate.callback(), tb_log_name=name)
+        venv.close()
     rows = evaluate.rows
     result = {
         "model": model if model_file is None else f"{state_model.kind} from {model_file}",
-        "agent": f"stable-baselines3 {AGENTS[run.kind][0]}",
+        "agent": _agent_name(run.kind),
         "psi": psi,
         "scale": float(scale),
         "scale_rule": rule,
@@ -353,18 +449,12 @@ def train_control(run: Run, which: str) -> tuple[dict[str, Any], Callable[[Path]
     """The same agent at the same steps on the env's own reward (``"env"``: what the
     estimated reward stands in for) or on zero reward (``"zero"``: what the agent does
     with no reward at all)."""
-    from stable_baselines3.common.env_util import make_vec_env
-
-    wrap = _ZeroReward if which == "zero" else None
-    venv = make_vec_env(run.make, n_envs=1, seed=run.seed, wrapper_class=wrap)
-    learner = _make_agent(run.kind, venv, run.seed, run.tensorboard, **run.agent_kwargs)
     evaluate = _Evaluate(run.make(), run.eval_seeds, run.due)
-    learner.learn(run.steps, callback=evaluate.callback(), tb_log_name=f"{which}-seed{run.seed}")
-    venv.close()
+    _learn(run, _ZeroReward if which == "zero" else None, evaluate, f"{which}-seed{run.seed}")
     rows = evaluate.rows
     result = {
         "model": which,
-        "agent": f"stable-baselines3 {AGENTS[run.kind][0]}",
+        "agent": _agent_name(run.kind),
         "reward": "the env's own" if which == "env" else "zero at every step",
         "steps": [r[0] for r in rows],
         "env_return": [r[1] for r in rows],

@@ -462,3 +462,80 @@ def test_gaifo_on_a_terminating_env_warns_once_what_ending_pays():
             _constant_episode(env, 1, seed)
     said = [str(w.message) for w in caught if "GAIfO's reward" in str(w.message)]
     assert len(said) == 1 and "ending episodes early can pay" in said[0]
+
+
+def test_batched_ddpg_is_sb3_ddpg_as_imitate_runs_it(tmp_path, pendulum_demos):
+    """``agent="batched_ddpg"``: stable-baselines3 DDPG's settings, the same actor before
+    any update (the first evaluation equals SB3's), and it learns Pendulum on the env's
+    reward in 6,000 steps (SB3's DDPG there: about −500 to −170; a random policy about
+    −1,200)."""
+    import stable_baselines3
+
+    from rse.batched import GaussianNoise
+    from rse.imitation_methods import ACTION_NOISE, batched_ddpg_settings
+
+    sb3 = stable_baselines3.DDPG("MlpPolicy", "Pendulum-v1", gamma=0.99)
+    settings = batched_ddpg_settings(None)
+    assert settings.net_arch == tuple(sb3.policy.net_arch) == (400, 300)
+    assert (settings.learning_rate, settings.buffer_size, settings.batch_size) == (
+        sb3.learning_rate,
+        sb3.buffer_size,
+        sb3.batch_size,
+    )
+    assert (settings.tau, settings.gamma, settings.learning_starts) == (
+        sb3.tau,
+        sb3.gamma,
+        sb3.learning_starts,
+    )
+    assert (settings.train_freq, settings.gradient_steps) == (
+        sb3.train_freq.frequency,
+        sb3.gradient_steps,
+    )
+    rngs = [np.random.default_rng(0)]
+    noise = GaussianNoise(1, 1, ACTION_NOISE)
+    draws = np.concatenate([noise(rngs)[0] for _ in range(4000)])
+    assert np.std(draws) == pytest.approx(ACTION_NOISE, rel=0.05)
+    assert abs(np.corrcoef(draws[:-1], draws[1:])[0, 1]) < 0.05  # drawn anew each step
+
+    common = dict(model="env", net_arch=(64, 64), evaluations=2, eval_episodes=3, seed=0)
+    theirs = rse.imitate(
+        "Pendulum-v1",
+        pendulum_demos,
+        results=tmp_path / "sb3",
+        agent="ddpg",
+        steps=1,
+        log=lambda _: None,
+        **common,
+    )
+    ours = rse.imitate(
+        "Pendulum-v1",
+        pendulum_demos,
+        results=tmp_path / "ours",
+        agent="batched_ddpg",
+        steps=6000,
+        log=lambda _: None,
+        **common,
+    )
+    assert ours["agent"].startswith("rse.batched.BatchedDDPG") and ours["steps"] == [0, 6000]
+    assert ours["env_return"][0] == pytest.approx(theirs["env_return"][0], rel=1e-6)
+    assert ours["env_return"][1] > -600, ours["env_return"]
+
+    est = rse.imitate(
+        "Pendulum-v1",
+        pendulum_demos,
+        results=tmp_path / "ns",
+        agent="batched_ddpg",
+        steps=300,
+        evaluations=2,
+        eval_episodes=2,
+        log=lambda _: None,
+    )
+    assert all(-400 <= r <= 0 for r in est["estimated_return"])  # tanh: 200 steps
+    with pytest.raises(RseInputError, match="--tensorboard logs through stable-baselines3"):
+        rse.imitate(
+            "Pendulum-v1",
+            pendulum_demos,
+            results=tmp_path / "x",
+            agent="batched_ddpg",
+            tensorboard=tmp_path / "tb",
+        )
