@@ -36,6 +36,7 @@ from rse.models import STATE_MODELS, StateModel, fit_state_model, load_state_mod
 from rse.rewards import (
     PSI,
     PSI_RANGE,
+    PSI_WORST,
     EstimatedReward,
     EstimatedRewardWrapper,
     Termination,
@@ -222,6 +223,24 @@ def _learn(
     env.close()
 
 
+#: a policy of the reward check is paid "at ψ's worst" within this share of ψ's range
+FLAT = 0.01
+
+
+def flat_away(check: dict[str, Any], reward: EstimatedReward) -> list[str]:
+    """The policies of a reward check other than the expert that the reward pays within
+    :data:`FLAT` of ψ's range from its worst value per step, if that is all of them
+    (else ``[]``): the reward is then flat away from the demonstrations, and an agent
+    finds no slope toward them until it is near their states."""
+    worst = PSI_WORST[reward.psi]
+    if worst is None:
+        return []
+    best = float(PSI[reward.psi][0](np.float64(reward.offset)))
+    others = {k: c["mean"] for k, c in check.items() if isinstance(c, dict) and k != "expert"}
+    flat = [k for k, m in others.items() if abs(m - worst) <= FLAT * abs(best - worst)]
+    return flat if others and len(flat) == len(others) else []
+
+
 def _make_agent(agent: str, venv, seed: int, tensorboard: str | None, **kwargs: Any):
     import stable_baselines3
     from stable_baselines3.common.noise import NormalActionNoise
@@ -391,6 +410,15 @@ def train_paper_reward(
     run.log(f"reward: ψ={psi}, scale {scale:.4g} ({rule}), rewards {PSI_RANGE[psi]}{treated}")
     check = reward_check(run.env, reward, run.heldout, len(run.eval_seeds), run.seed)
     run.log(_check_line(check))
+    flat = flat_away(check, reward)
+    if flat:
+        warnings.warn(
+            f"the estimated reward is flat away from the demonstrations: it pays "
+            f"{' and '.join(flat)} within {FLAT:.0%} of ψ's worst per step, so an agent finds "
+            "no slope toward the expert until it is near its states; a smaller --scale "
+            f"(now {scale:.4g}) widens it",
+            stacklevel=2,
+        )
 
     evaluate = _Evaluate(wrapped, run.eval_seeds, run.due)
     if run.kind == BATCHED:  # the reward computed at each step of its one env

@@ -539,3 +539,19 @@ def test_batched_ddpg_is_sb3_ddpg_as_imitate_runs_it(tmp_path, pendulum_demos):
             agent="batched_ddpg",
             tensorboard=tmp_path / "tb",
         )
+
+
+def test_a_reward_flat_away_from_the_demonstrations_is_named(tmp_path, pendulum_demos):
+    """A scale so large that random torques and standing still are paid ψ's worst
+    (tanh: −1) on every step warns that the agent will find no slope; a small one,
+    where they are paid in between, does not."""
+    common = dict(steps=1, evaluations=2, eval_episodes=1, log=lambda _: None)
+    with pytest.warns(UserWarning, match="flat away from the demonstrations: it pays random"):
+        rse.imitate("Pendulum-v1", pendulum_demos, results=tmp_path / "a", scale=1e6, **common)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        out = rse.imitate(
+            "Pendulum-v1", pendulum_demos, results=tmp_path / "b", scale=1.0, **common
+        )
+    assert not any("flat away" in str(w.message) for w in caught)
+    assert out["reward_check"]["random"]["mean"] > -0.99  # paid in between
