@@ -27,6 +27,7 @@ import numpy as np
 import rse
 from rse.cli import main as rse_main
 from rse.experts import acrobot_swing, cartpole_balance, mountain_car_pump, pendulum_swing_up
+from rse.imitation_methods import flat_away
 from rse.stats import seed_interval
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -156,14 +157,22 @@ def table(env_id: str, levels: dict) -> list[str]:
             f"(**{verdict}**); NS closes {share:.0%} of the gap from zero reward to the env's "
             "own reward.",
         ]
-        checks = [
-            json.loads((OUT / env_id / f"ns-seed{s}" / "result.json").read_text())["reward_check"]
-            for s in SEEDS
+        fits = [
+            json.loads((OUT / env_id / f"ns-seed{s}" / "result.json").read_text()) for s in SEEDS
         ]
+        checks = [r["reward_check"] for r in fits]
         first = sum(c["expert_first"] for c in checks)
+        flat = sum(bool(flat_away(r["reward_check"], r["psi"])) for r in fits)
+        paid = ", ".join(
+            f"{k} {np.mean([c[k]['mean'] for c in checks]):.3f}"
+            for k in checks[0]
+            if k != "expert_first"
+        )
         lines.append(
             f"Reward check: the held-out expert ranks first (intervals apart) in {first} of "
-            f"{len(SEEDS)} seeds' fits."
+            f"{len(SEEDS)} seeds' fits; per step (mean over the fits) it pays {paid}, and is "
+            f"flat away from the demonstrations (`rse.imitation_methods.flat_away`) in {flat} "
+            f"of {len(SEEDS)}."
         )
     return lines + [""]
 

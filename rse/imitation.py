@@ -5,9 +5,9 @@ The steps are the paper's (Algorithm 1) on any gymnasium env with a ``Box``
 observation: fit a state model to the demonstrations (or load one), check the estimated
 reward on held-out demonstrations, a random policy and standing still before anything
 trains on it, train an agent (stable-baselines3's, or the batched DDPG learner) on the
-estimated reward alone, and evaluate it on the env's own reward. Everything lands in one folder, written atomically
-(:func:`rse.store.building`): ``result.json``, ``provenance.json``, ``model.pt`` and
-``curve.png``.
+estimated reward alone, and evaluate it on the env's own reward. Everything lands in
+one folder, written atomically (:func:`rse.store.building`): ``result.json``,
+``provenance.json``, ``model.pt`` and ``curve.png``.
 
 **ψ's scale.** The experiments' configs keep the paper's constants. On a new task the
 scale decides whether the reward is flat, so by default it is calibrated from the

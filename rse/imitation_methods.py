@@ -227,15 +227,16 @@ def _learn(
 FLAT = 0.01
 
 
-def flat_away(check: dict[str, Any], reward: EstimatedReward) -> list[str]:
-    """The policies of a reward check other than the expert that the reward pays within
-    :data:`FLAT` of ψ's range from its worst value per step, if that is all of them
-    (else ``[]``): the reward is then flat away from the demonstrations, and an agent
-    finds no slope toward them until it is near their states."""
-    worst = PSI_WORST[reward.psi]
+def flat_away(check: dict[str, Any], psi: str, offset: float = 0.0) -> list[str]:
+    """The policies of a reward check (:func:`reward_check`) other than the expert that
+    ψ (with ``offset``, :class:`rse.rewards.EstimatedReward`'s) pays within :data:`FLAT`
+    of its range from its worst value per step, if that is all of them (else ``[]``):
+    the reward is then nearly flat away from the demonstrations, and an agent gets
+    little slope toward them until it nears their states."""
+    worst = PSI_WORST[psi]
     if worst is None:
         return []
-    best = float(PSI[reward.psi][0](np.float64(reward.offset)))
+    best = float(PSI[psi][0](np.float64(offset)))
     others = {k: c["mean"] for k, c in check.items() if isinstance(c, dict) and k != "expert"}
     flat = [k for k, m in others.items() if abs(m - worst) <= FLAT * abs(best - worst)]
     return flat if others and len(flat) == len(others) else []
@@ -410,12 +411,12 @@ def train_paper_reward(
     run.log(f"reward: ψ={psi}, scale {scale:.4g} ({rule}), rewards {PSI_RANGE[psi]}{treated}")
     check = reward_check(run.env, reward, run.heldout, len(run.eval_seeds), run.seed)
     run.log(_check_line(check))
-    flat = flat_away(check, reward)
+    flat = flat_away(check, reward.psi, reward.offset)
     if flat:
         warnings.warn(
-            f"the estimated reward is flat away from the demonstrations: it pays "
-            f"{' and '.join(flat)} within {FLAT:.0%} of ψ's worst per step, so an agent finds "
-            "no slope toward the expert until it is near its states; a smaller --scale "
+            f"the estimated reward is nearly flat away from the demonstrations: it pays "
+            f"{' and '.join(flat)} within {FLAT:.0%} of ψ's worst per step, so an agent gets "
+            "little slope toward the expert until it nears its states; a smaller --scale "
             f"(now {scale:.4g}) widens it",
             stacklevel=2,
         )

@@ -543,10 +543,11 @@ def test_batched_ddpg_is_sb3_ddpg_as_imitate_runs_it(tmp_path, pendulum_demos):
 
 def test_a_reward_flat_away_from_the_demonstrations_is_named(tmp_path, pendulum_demos):
     """A scale so large that random torques and standing still are paid ψ's worst
-    (tanh: −1) on every step warns that the agent will find no slope; a small one,
+    (tanh: −1) on every step warns that the agent gets little slope; a small one,
     where they are paid in between, does not."""
     common = dict(steps=1, evaluations=2, eval_episodes=1, log=lambda _: None)
-    with pytest.warns(UserWarning, match="flat away from the demonstrations: it pays random"):
+    flat = "nearly flat away from the demonstrations: it pays random"
+    with pytest.warns(UserWarning, match=flat):
         rse.imitate("Pendulum-v1", pendulum_demos, results=tmp_path / "a", scale=1e6, **common)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
