@@ -50,7 +50,7 @@ pages: venv
 	    -p profile default $(if $(SEEDS),-p seeds "$(SEEDS)") -p figures_dir book/figures/$$name || exit 1; \
 	  rm book/_executed/$$name.src.ipynb; \
 	  $(PY) -c "import sys; from pathlib import Path; from rse import book; \
-	    out = Path('book/_executed/$$name.ipynb'); book.hide_injected_parameters(out); \
+	    out = Path('book/_executed/$$name.ipynb'); book.remove_injected_parameters(out); \
 	    m = book.page_figures_missing(Path('$$nb'), out); \
 	    sys.exit(m and 'error: ' + m)" || exit 1; \
 	done

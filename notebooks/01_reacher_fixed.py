@@ -24,14 +24,14 @@
 # paper's claims against the numbers.
 
 
-# %% tags=["parameters", "hide-input"]
+# %% tags=["parameters", "remove-input"]
 profile = "default"  # smoke | default | paper (rse.configs.PROFILES)
 seeds = None  # None: the seeds the book shows; or a count (0 … n-1), or a list: [3, 4, 5]
 results_dir = None  # the results store; None: data/results
 figures_dir = "figures/reacher_fixed"  # figures and headline.json go here
 jobs = 1  # agent runs trained in parallel processes
 
-# %% tags=["hide-input"]
+# %% tags=["remove-input"]
 # %matplotlib inline
 import matplotlib.pyplot as plt
 import numpy as np
@@ -46,7 +46,7 @@ from rse.store import model_key, run_key
 page = Page.open("reacher_fixed", profile, seeds, results_dir, figures_dir)
 config, store = page.config, page.store
 
-# %% tags=["hide-input"]
+# %% tags=["remove-input"]
 display(Markdown(page.opening("paper")))
 
 # %% [markdown]

@@ -26,14 +26,14 @@
 # behaviour cloning learns from the expert's actions.
 
 
-# %% tags=["parameters", "hide-input"]
+# %% tags=["parameters", "remove-input"]
 profile = "default"  # smoke | default | paper (rse.configs.PROFILES)
 seeds = None  # None: the seeds the book shows; or a count (0 … n-1), or a list: [3, 4, 5]
 results_dir = None  # the results store; None: data/results
 figures_dir = "figures/flappy"  # figures and headline.json go here
 jobs = 1  # agent runs trained in parallel processes
 
-# %% tags=["hide-input"]
+# %% tags=["remove-input"]
 # %matplotlib inline
 import gymnasium as gym
 import matplotlib.pyplot as plt
@@ -48,7 +48,7 @@ from rse.store import model_key
 page = Page.open("flappy", profile, seeds, results_dir, figures_dir)
 config, store = page.config, page.store
 
-# %% tags=["hide-input"]
+# %% tags=["remove-input"]
 display(Markdown(page.opening("paper")))
 
 # %% [markdown]

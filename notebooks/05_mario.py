@@ -26,14 +26,14 @@
 # the curiosity of Pathak et al. (2017) (eq. 26).
 
 
-# %% tags=["parameters", "hide-input"]
+# %% tags=["parameters", "remove-input"]
 profile = "default"  # smoke | default | paper (rse.configs.PROFILES)
 seeds = None  # None: the seeds the book shows; or a count (0 … n-1), or a list: [3, 4, 5]
 results_dir = None  # the results store; None: data/results
 figures_dir = "figures/mario"  # figures and headline.json go here
 jobs = 1  # agent runs trained in parallel processes
 
-# %% tags=["hide-input"]
+# %% tags=["remove-input"]
 # %matplotlib inline
 import tempfile
 
@@ -53,7 +53,7 @@ from rse.video import demos_from_videos
 page = Page.open("mario", profile, seeds, results_dir, figures_dir)
 config, store = page.config, page.store
 
-# %% tags=["hide-input"]
+# %% tags=["remove-input"]
 display(Markdown(page.opening("paper")))
 
 # %% [markdown]
@@ -321,10 +321,10 @@ curves = page.train(jobs)
 # rewards and the model-free baselines (zero, distance, score, curiosity) dashed behind
 # it, sharing axes; the estimated reward's seeds thin, every curve's mean and 95%
 # t-band over seeds; dotted: a random policy's and the expert's level. Mario
-# starts at x = 40; the first pipe is at about x = 450; the grey bar is the paper's
-# footnote 14 (the distance reward's x after the paper's 3.0M steps, drawn at the axis'
-# right end: our curves stop far short of the paper's budget). The rewards no claim compares (zero,
-# distance, score) stop at `agent_steps`, the claims' at `claim_agent_steps`.
+# starts at x = 40; the first pipe is at about x = 450. The paper's footnote 14 (the
+# distance reward's x after the paper's 3.0M steps) is not drawn: our curves stop far
+# short of that budget, and the caption gives its value. The rewards no claim compares
+# (zero, distance, score) stop at `agent_steps`, the claims' at `claim_agent_steps`.
 
 # %% tags=["hide-input"]
 fig = page.score_figure("Super Mario Bros 1-1 (Fig. 7)", key=config.measure)

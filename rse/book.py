@@ -180,16 +180,16 @@ def page_figures_missing(source: Path, executed: Path) -> str | None:
     return None
 
 
-def hide_injected_parameters(executed: Path) -> None:
-    """Collapse the parameters cell papermill injects into an executed page (tag
-    ``hide-input``, one click opens it), as the page's own code cells are: the page's
-    first output already says the profile, seeds, store and commit."""
+def remove_injected_parameters(executed: Path) -> None:
+    """Remove from an executed page the source of the parameters cell papermill injects
+    (tag ``remove-input``), as of the page's own set-up cells: the page opens with its
+    scoreboard rows, whose line below says the profile, seeds, store and commit."""
 
     nb = json.loads(executed.read_text())
     for cell in nb["cells"]:
         tags = cell.get("metadata", {}).get("tags", [])
-        if "injected-parameters" in tags and "hide-input" not in tags:
-            cell["metadata"]["tags"] = [*tags, "hide-input"]
+        if "injected-parameters" in tags and "remove-input" not in tags:
+            cell["metadata"]["tags"] = [*tags, "remove-input"]
     executed.write_text(json.dumps(nb, indent=1, ensure_ascii=False) + "\n")
 
 
@@ -323,6 +323,10 @@ def profile_costs(
 
 #: what a built page must never show: the folders of the machine that built it
 MACHINE_PATHS = (str(REPO_ROOT), str(Path.home()) + "/")
+#: an absolute path under a root where machines keep checkouts and homes (another
+#: machine's, which :data:`MACHINE_PATHS` cannot name); ``/tmp`` is left out: the
+#: rerun commands write there on purpose
+MACHINE_PATH = re.compile(r"(?<![\w.~-])/(?:home|Users|root|work|check|mnt|srv|scratch)/\S+")
 
 
 def html_defects(html_dir: Path) -> list[str]:
@@ -337,9 +341,10 @@ def html_defects(html_dir: Path) -> list[str]:
         raw = re.sub(r"<(script|style)\b.*?</\1>", " ", raw, flags=re.S)
         text = html_text.unescape(re.sub(r"<[^>]+>", " ", raw))
         name = page.relative_to(html_dir)
-        for path in MACHINE_PATHS:
-            if path in text:
-                defects.append(f"{name}: shows the machine's path {path}")
+        shown = [path for path in MACHINE_PATHS if path in text]
+        shown += [m for m in MACHINE_PATH.findall(text) if not any(p in m for p in shown)]
+        for path in shown:
+            defects.append(f"{name}: shows the machine's path {path}")
         rows = re.findall(r"^[ \t]*\|[^\n]*\|[ \t]*$", text, flags=re.M)
         if rows:
             defects.append(

@@ -51,12 +51,16 @@ class Page:
         figures = Path(figures_dir)
         figures.mkdir(parents=True, exist_ok=True)
         chosen = seed_list(config.book_seeds if seeds is None else seeds)
-        page = cls(profile, config, store, figures, chosen, git_commit())
-        print(
-            f"profile {profile}, seeds {chosen}, store {shown_path(store.dir)}, "
-            f"commit {page.commit[:12]}"
+        return cls(profile, config, store, figures, chosen, git_commit())
+
+    @property
+    def provenance(self) -> str:
+        """The profile, seeds, store (relative to the repository) and commit this page
+        is drawn from, as one line."""
+        return (
+            f"profile `{self.profile}`, seeds {self.seeds}, store "
+            f"`{shown_path(self.store.dir)}`, commit `{self.commit[:12]}`"
         )
-        return page
 
     @property
     def labels(self) -> dict[str, str]:
@@ -191,13 +195,13 @@ class Page:
 
     def opening(self, profile: str = "paper") -> str:
         """Markdown: what every page shows first, its rows of the scoreboard
-        (:meth:`scoreboard`) and the exact commands that make it at ``profile``
-        (:meth:`rerun`), each with the sentence that says what it is."""
+        (:meth:`scoreboard`) with the runs they read (:attr:`provenance`), and the exact
+        commands that make it at ``profile`` (:meth:`rerun`)."""
         return (
+            f"{self.scoreboard()}\n\n"
             "**This experiment's rows of the scoreboard** (the introduction has all of "
-            "them), from the runs in the store at the seeds above; the rest of the page "
-            "shows how they were obtained and the verdict rule is on the reproducibility "
-            f"page.\n\n{self.scoreboard()}\n\n"
+            f"them), from this page's runs: {self.provenance}. The rest of the page shows "
+            "how they were obtained; the verdict rule is on the reproducibility page.\n\n"
             f"**The exact commands** that make this page at another profile (here "
             f"`{profile}`; the others take the same form), from the repository root: the "
             "first trains what the results store lacks and is resumable; the second reads "
@@ -303,8 +307,8 @@ class Page:
         display(Markdown(report.claims_table(headline["claims"])))
         display(
             Markdown(
-                "**Wall time** of every step, from the runs' provenance "
-                "(runs trained in one batch share its wall time):"
+                "**Core-seconds** of every step (a process's wall time on its core), from "
+                "the runs' provenance (runs trained in one batch share its time):"
             )
         )
         display(Markdown(report.wall_time_table(self.config, self.store, self.seeds)))

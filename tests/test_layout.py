@@ -185,3 +185,23 @@ def test_every_file_the_book_includes_exists():
                 assert target in written, f"{page.name} includes {target}; no make target writes it"
             else:
                 assert (book / target).is_file(), f"{page.name} includes {target}, which is missing"
+
+
+def test_an_included_page_title_is_moved_below_the_including_pages():
+    """An included file's own ``#`` title would land at page-title level in the book's
+    sidebar unless its include moves it down (``:heading-offset:``)."""
+    import re
+
+    book = RSE.parent / "book"
+    for page in book.glob("*.md"):
+        for target, options in re.findall(
+            r"```\{include\}\s+(\S+)\n((?::[^\n]*\n)*)```", page.read_text()
+        ):
+            path = book / target
+            if target.startswith("_generated/") or not path.is_file():
+                continue
+            titled = any(line.startswith("# ") for line in path.read_text().splitlines())
+            if titled:
+                assert ":heading-offset:" in options, (
+                    f"{page.name}: {target} needs :heading-offset:"
+                )

@@ -237,9 +237,13 @@ def test_findings_flag_a_claim_on_a_reward_that_failed_its_check(tmp_path):
     }
     check = {"rewards": {"lstm_selected": {"expert_first": False}, "lstm": {"expert_first": True}}}
     text = findings(config, store, range(3), [claim], check)
-    (line,) = [x for x in text.splitlines() if x.startswith(f"- {claim['claim']}:")]
+    (line,) = [
+        x
+        for x in text.splitlines()
+        if x.startswith("- LSTM (s') (eq. 20) is above dense (eq. 18):")
+    ]
     assert "**reproduced** (final scores, A − B = +0.10 ± 0.05)" in line
-    assert "LSTM (s') (20) not clearly paying the held-out expert more" in line
+    assert "LSTM (s') (eq. 20) not clearly paying the held-out expert more" in line
     assert "the reward's result" in line
     ok = findings(
         config, store, range(3), [claim], {"rewards": {"lstm_selected": {"expert_first": True}}}
@@ -267,11 +271,24 @@ def test_scoreboard_rows_test_each_claim_or_count_its_missing_runs(tmp_path):
     _, *rows = scoreboard_rows(config, store, range(3)).splitlines()
     assert rows[2].startswith("| “The LSTM based prediction method learns to reach")
     assert (
-        "(§4.2) *Tested as*: LSTM (s') (20) is above dense (18) | A: the best overall · "
-        "B: slower than LSTM |" in rows[2]
+        "(§4.2) *Tested as*: LSTM (s') (eq. 20) is above dense (eq. 18) | A: the best "
+        "overall · B: slower than LSTM |" in rows[2]
     )
+    assert config.claims[2].text.startswith("LSTM (s') (20) is above")  # the key, as it was
     assert "✓ reproduced</span> |" in rows[2] and "final" in rows[2]
     assert "pending: 3 of 6 runs done" in rows[1]  # LSTM (19) still missing
+
+
+def test_the_tables_typeset_what_the_claims_write_plainly():
+    from rse.report.tables import typeset
+
+    assert typeset("GM on τ^2k (9) is above GM on τ^1k (10)") == (
+        r"GM on $\tau^{2k}$ (eq. 9) is above GM on $\tau^{1k}$ (eq. 10)"
+    )
+    quote = 'based on τ^{1k} (§4.1.1), "GM with r_t^{env} " (Fig. 3) in (2019)'
+    assert typeset(quote) == (
+        r'based on $\tau^{1k}$ (§4.1.1), "GM with $r_t^{env}$ " (Fig. 3) in (2019)'
+    )
 
 
 def test_figure_captions_say_profile_seeds_and_commits_in_words():
@@ -485,21 +502,40 @@ def test_seeds_to_decide_inverts_the_t_interval():
         seeds_to_decide("below", 0.1, half, 5)
 
 
-def test_hide_injected_parameters_collapses_only_papermills_cell(tmp_path):
+def test_the_injected_parameters_lose_their_source_and_no_other_cell_does(tmp_path):
     import json
 
-    from rse.book import hide_injected_parameters
+    from rse.book import remove_injected_parameters
 
     path = tmp_path / "page.ipynb"
     cells = [
-        {"cell_type": "code", "metadata": {"tags": ["parameters", "hide-input"]}, "source": "a"},
+        {"cell_type": "code", "metadata": {"tags": ["parameters", "remove-input"]}, "source": "a"},
         {"cell_type": "code", "metadata": {"tags": ["injected-parameters"]}, "source": "b"},
-        {"cell_type": "code", "metadata": {}, "source": "c"},
+        {"cell_type": "code", "metadata": {"tags": ["hide-input"]}, "source": "c"},
     ]
     path.write_text(json.dumps({"cells": cells, "metadata": {}, "nbformat": 4}))
-    hide_injected_parameters(path)
+    remove_injected_parameters(path)
     tags = [c["metadata"].get("tags", []) for c in json.loads(path.read_text())["cells"]]
-    assert tags == [["parameters", "hide-input"], ["injected-parameters", "hide-input"], []]
+    assert tags == [
+        ["parameters", "remove-input"],
+        ["injected-parameters", "remove-input"],
+        ["hide-input"],
+    ]
+
+
+def test_a_page_opens_with_its_scoreboard_rows_then_what_they_were_drawn_from(tmp_path):
+    """No set-up code or printed line comes first: the rows, then the profile, seeds,
+    store (relative to the repository) and commit."""
+    from rse.pages import Page
+
+    page = Page.open("mover", "smoke", 2, tmp_path / "results", tmp_path / "figures")
+    text = page.opening("paper")
+    assert text.startswith("| the paper's sentence")
+    line = text[text.index("**This experiment's rows") :].split("\n")[0]
+    assert "profile `smoke`, seeds [0, 1], store `" in line and "commit `" in line
+    for name in sorted(Path("notebooks").glob("0*.py")):
+        head = name.read_text().split("page.opening(")[0]
+        assert "hide-input" not in head, f"{name}: a set-up cell shows a code bar"
 
 
 def test_a_page_drawn_without_training_trains_nothing(tmp_path, monkeypatch):
@@ -595,10 +631,13 @@ def test_tables_of_a_store_with_missing_runs_say_what_is_pending(tmp_path):
     assert "pending: 0 of 5 runs done" in rows[0]
     assert claims_table([]).startswith("*No claim has all its runs")
     text = findings(config, store, range(5), [], None)
-    assert "- 3D-CNN (28) learns faster than curiosity (26): pending (2 of 10 runs done)." in text
-    stays = "naïve (27) stays at the start: most late episodes never pass x = 100"
+    assert (
+        "- 3D-CNN (eq. 28) learns faster than curiosity (eq. 26): pending (2 of 10 runs done)."
+        in text
+    )
+    stays = "naïve (eq. 27) stays at the start: most late episodes never pass x = 100"
     assert f"{stays}: pending (0 of 5 runs done)." in text
-    untested = "- The distance reward (24) does not reach large distances: **not tested**"
+    untested = "- The distance reward (eq. 24) does not reach large distances: **not tested**"
     assert f"{untested}: the paper's runs" in text
 
 
@@ -632,6 +671,13 @@ def test_the_built_books_check_finds_machine_paths_and_tables_left_as_text(tmp_p
     found = html_defects(tmp_path)
     assert len(found) == 2 and all(d.startswith("bad.html: ") for d in found)
     assert "machine's path" in found[0] and "left as text" in found[1]
+    (tmp_path / "bad.html").unlink()  # another machine's checkout, in a warning's text
+    (tmp_path / "other.html").write_text(
+        "<pre>/check/elsewhere/.venv/lib/python3.11/site-packages/gym/box.py:297: "
+        "UserWarning</pre><p>papermill … /tmp/03_obstacle-paper.ipynb</p>"
+    )
+    (other,) = html_defects(tmp_path)
+    assert other.startswith("other.html: shows the machine's path /check/elsewhere/.venv")
 
 
 def test_figure_defects_find_run_together_ticks_and_labels_in_another_panel():

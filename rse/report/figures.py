@@ -20,15 +20,18 @@ from rse.store import EXPERT, ResultsStore, ScoreReferences, model_key, run_key
 
 def loss_figure(config: ExperimentConfig, store: ResultsStore):
     """Training loss per epoch of every state model, each named by the curves whose
-    reward it gives (their legend labels) and its kind."""
+    reward it gives (their legend labels; its kind where no curve reads it), the
+    legend beside the axes."""
     fig, ax = plt.subplots(figsize=(5, 3))
     for spec in config.state_models:
         users = [v.label for v in config.variants if v.model == spec.name]
-        name = f"{spec.kind.upper()} ({spec.name})"
-        label = f"{name}: {', '.join(users)}" if users else name
-        ax.plot(store.result(model_key(spec.name))["losses"], label=label)
+        label = ", ".join(users) if users else spec.kind.upper()
+        losses = store.result(model_key(spec.name))["losses"]
+        ax.plot(range(1, len(losses) + 1), losses, label=label)
     ax.set(xlabel="epoch", ylabel="training loss (squared error)", yscale="log")
-    ax.legend(fontsize=8)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    # beside the axes, not over the curves
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
     return fig
 
 

@@ -17,7 +17,7 @@ from rse.report.claims import (
     load_curves,
     seeds_to_decide,
 )
-from rse.report.tables import claim_numbers
+from rse.report.tables import claim_numbers, typeset
 from rse.stats import mean_interval, seed_interval
 from rse.store import EXPERT, ResultsStore, ScoreReferences
 
@@ -119,7 +119,7 @@ def findings(
         failed = {name for name, cells in check["rewards"].items() if not cells["expert_first"]}
     for c in claims:
         note = ""
-        bad = [labels[x] for x in (c["a"], c["b"]) if x in failed]
+        bad = [typeset(labels[x]) for x in (c["a"], c["b"]) if x in failed]
         if bad:
             note = (
                 f" The reward check found {', '.join(bad)} not clearly paying the held-out "
@@ -150,13 +150,13 @@ def findings(
             numbers = claim_numbers(c)
         else:
             numbers = f"{c['window']} scores, A − B = {c['difference']:+.2f} ± {c['interval']:.2f}"
-        lines.append(f"- {c['claim']}: **{c['verdict']}** ({numbers}).{note}")
+        lines.append(f"- {typeset(c['claim'])}: **{c['verdict']}** ({numbers}).{note}")
     tested = {c["claim"] for c in claims}
     for claim in config.claims:
         if claim.test == "untested":
-            lines.append(f"- {claim.text}: **{UNTESTED}**: {claim.why}.")
+            lines.append(f"- {typeset(claim.text)}: **{UNTESTED}**: {claim.why}.")
         elif claim.text not in tested:
-            lines.append(f"- {claim.text}: pending ({_runs_done(claim, store, seeds)}).")
+            lines.append(f"- {typeset(claim.text)}: pending ({_runs_done(claim, store, seeds)}).")
     return "\n".join(lines) + "\n"
 
 

@@ -4,6 +4,7 @@ times, the stored reward check, episodes, and the scoreboard's rows."""
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Sequence
 from typing import Any
 
@@ -36,6 +37,23 @@ VERDICT_MARKS = {
     "not testable": "∅",
     "not tested": "–",
 }
+
+
+#: what a claim's text, a quote or the paper's words write in plain characters, as the
+#: book typesets it
+_TYPESET = (
+    (re.compile(r"τ\^\{?(\dk)\}?"), r"$\\tau^{\1}$"),  # τ^2k, the quotes' τ^{1k}
+    (re.compile(r"\br_t\^\{env\}"), r"$r_t^{env}$"),  # the quotes' r_t^{env}
+    (re.compile(r"\((\d{1,2})\)"), r"(eq. \1)"),  # a reward's equation: (9)
+)
+
+
+def typeset(text: str) -> str:
+    """``text`` as the tables show it: ``τ^2k`` as math, an equation ``(9)`` as
+    ``(eq. 9)``. Only the display changes: a claim's text stays its key (plans, stores)."""
+    for pattern, replacement in _TYPESET:
+        text = pattern.sub(replacement, text)
+    return text
 
 
 def verdict_badge(verdict: str) -> str:
@@ -94,8 +112,8 @@ def scoreboard_rows(
             for x, name in (("A", claim.a), ("B", claim.b))
             if name
         )
-        sentence = f"“{claim.quote}” ({claim.source}) *Tested as*: {claim.text}"
-        rows.append(f"| {sentence} | {says} | {ours} | {verdict} | {notes} |")
+        sentence = f"“{typeset(claim.quote)}” ({claim.source}) *Tested as*: {typeset(claim.text)}"
+        rows.append(f"| {sentence} | {typeset(says)} | {ours} | {verdict} | {notes} |")
     return "\n".join(rows)
 
 
@@ -184,7 +202,7 @@ def claims_table(claims: list[dict[str, Any]]) -> str:
     rows = ["| claim of the paper | ours | verdict |", "|---|---|---|"]
     for c in claims:
         v = verdict_badge(c["verdict"]) + (f": {c['reason']}" if c["reason"] else "")
-        rows.append(f"| {c['claim']} | {claim_numbers(c)} | {v} |")
+        rows.append(f"| {typeset(c['claim'])} | {claim_numbers(c)} | {v} |")
     return "\n".join(rows)
 
 
