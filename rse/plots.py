@@ -152,7 +152,9 @@ def show_reward_maps(
     values just above it are told apart, and the colour bar keeps the reward's units)."""
     from matplotlib.colors import FuncNorm
 
-    cols = min(3, len(maps))  # at most three a row: a page shows them at a readable size
+    # two a row: the page shows a figure about 780 px wide, which two 3.3-inch panels
+    # at 120 dpi fill without being scaled down
+    cols = min(2, len(maps))
     rows = -(-len(maps) // cols)
     fig, axes = plt.subplots(
         rows, cols, figsize=(3.3 * cols, 3.3 * rows), squeeze=False, layout="constrained"
