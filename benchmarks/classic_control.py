@@ -3,12 +3,14 @@
 For each task, 50 state-only episodes of a scripted expert (``rse.experts``), then
 ``python -m rse imitate`` at its defaults (the NS model, ψ = tanh, ψ's scale calibrated
 from the held-out demonstrations) against the same agent at the same steps on the env's
-own reward (``--model env``) and on zero reward (``--model zero``), 5 seeds each. Every
-run is exactly the command the page prints; a finished run (its ``result.json``) is kept,
+own reward (``--model env``) and on zero reward (``--model zero``), 5 seeds each; and
+NS with ψ's scale calibrated on a random policy's transitions (``--scale-rule random``,
+added after the defaults' Pendulum runs left its reward flat). Every run is exactly the
+command the page prints; a finished run (its ``result.json``) is kept,
 so the script resumes. Writes ``data/imitate/<task>/<model>-seed<k>/`` and
 ``benchmarks/classic_control.md``.
 
-    python benchmarks/classic_control.py [--tasks Pendulum-v1 CartPole-v1 ...]
+    python benchmarks/classic_control.py [--tasks Pendulum-v1 CartPole-v1 ...] [--models ns ...]
 """
 
 from __future__ import annotations
@@ -34,6 +36,8 @@ ROOT = Path(__file__).resolve().parents[1]
 OUT = Path("data/imitate")  # relative to the repository: the commands as printed
 SEEDS = list(range(5))
 MODELS = ("ns", "env", "zero")
+#: runs beside the defaults, each shown once all its seeds are in: imitate's options
+EXTRA = {"ns_random": ["--model", "ns", "--scale-rule", "random"]}
 DEMO_EPISODES = 50
 #: imitate's evaluation episodes at its default (what every run here uses)
 EVAL_EPISODES = inspect.signature(rse.imitate).parameters["eval_episodes"].default
@@ -98,27 +102,68 @@ def record(env_id: str, expert) -> tuple[Path, dict]:
 
 def command(env_id: str, model: str, seed: int, demos: Path) -> list[str]:
     results = OUT / env_id / f"{model}-seed{seed}"
-    args = ["imitate", env_id, "--demos", str(demos), "--model", model, *TASKS[env_id]["args"]]
-    if model == "ns":  # a termination's treatment is the estimated reward's
+    how = EXTRA.get(model, ["--model", model])
+    args = ["imitate", env_id, "--demos", str(demos), *how, *TASKS[env_id]["args"]]
+    if how[1] == "ns":  # a termination's treatment is the estimated reward's
         args += TASKS[env_id].get("reward_args", [])
     return args + ["--seed", str(seed), "--results", str(results)]
 
 
-def table(env_id: str, levels: dict) -> list[str]:
-    finals: dict[str, np.ndarray] = {}
-    for model in MODELS:
-        values = []
-        for seed in SEEDS:
-            path = OUT / env_id / f"{model}-seed{seed}" / "result.json"
-            if path.exists():
-                values.append(json.loads(path.read_text())["env_return"][-1])
-        if len(values) == len(SEEDS):
-            finals[model] = np.array(values)
-    demos = OUT / "demos" / f"{env_id}.npz"
-    done = sum(
-        (OUT / env_id / f"{m}-seed{s}" / "result.json").exists() for m in MODELS for s in SEEDS
+def _finals(env_id: str, model: str) -> np.ndarray | None:
+    """The final return of every seed's run of ``model``; ``None`` until all are in."""
+    paths = [OUT / env_id / f"{model}-seed{s}" / "result.json" for s in SEEDS]
+    if not all(p.exists() for p in paths):
+        return None
+    return np.array([json.loads(p.read_text())["env_return"][-1] for p in paths])
+
+
+def _estimated_lines(env_id: str, model: str, name: str, finals: dict) -> list[str]:
+    """An estimated reward's paired difference from zero reward, the share of the gap
+    to the env's reward it closes, and its reward checks."""
+    diff = finals[model] - finals["zero"]
+    low, high = seed_interval(diff)
+    gap = finals["env"].mean() - finals["zero"].mean()
+    share = (finals[model].mean() - finals["zero"].mean()) / gap if gap else float("nan")
+    verdict = "above zero reward" if low > 0 else "below" if high < 0 else "not separated"
+    fits = [
+        json.loads((OUT / env_id / f"{model}-seed{s}" / "result.json").read_text()) for s in SEEDS
+    ]
+    checks = [r["reward_check"] for r in fits]
+    first = sum(c["expert_first"] for c in checks)
+    flat = sum(bool(flat_away(r["reward_check"], r["psi"])) for r in fits)
+    paid = ", ".join(
+        f"{k} {np.mean([c[k]['mean'] for c in checks]):.3f}"
+        for k in checks[0]
+        if k != "expert_first"
     )
-    if len(finals) < len(MODELS):
+    return [
+        "",
+        f"{name} minus zero reward, paired by seed: {diff.mean():.1f} [{low:.1f}, {high:.1f}] "
+        f"(**{verdict}**); it closes {share:.0%} of the gap from zero reward to the env's "
+        f"own reward. Its reward check: the held-out expert ranks first (intervals apart) in "
+        f"{first} of {len(SEEDS)} seeds' fits; per step (mean over the fits) it pays {paid} "
+        f"(scale {np.mean([r['scale'] for r in fits]):.4g} on average), and is nearly flat "
+        f"away from the demonstrations (`rse.imitation_methods.flat_away`) in {flat} of "
+        f"{len(SEEDS)}.",
+    ]
+
+
+#: the rows' names
+NAMES = {
+    "ns": "NS, estimated (defaults)",
+    "ns_random": "NS, scale calibrated on a random policy (`--scale-rule random`)",
+    "env": "the env's own reward",
+    "zero": "zero",
+}
+
+
+def table(env_id: str, levels: dict) -> list[str]:
+    finals = {m: v for m in (*MODELS, *EXTRA) if (v := _finals(env_id, m)) is not None}
+    demos = OUT / "demos" / f"{env_id}.npz"
+    if any(m not in finals for m in MODELS):
+        done = sum(
+            (OUT / env_id / f"{m}-seed{s}" / "result.json").exists() for m in MODELS for s in SEEDS
+        )
         total = len(MODELS) * len(SEEDS)
         return [
             f"### {env_id}",
@@ -126,6 +171,7 @@ def table(env_id: str, levels: dict) -> list[str]:
             f"{done} of {total} runs done; its table follows when all are.",
             "",
         ]
+    shown = [m for m in (*MODELS, *EXTRA) if m in finals]
     lines = [
         f"### {env_id}",
         "",
@@ -134,46 +180,24 @@ def table(env_id: str, levels: dict) -> list[str]:
         f"{', '.join(map(str, SEEDS))} ran):",
         "",
         "```",
-        *(f"python -m rse {shlex.join(command(env_id, m, 0, demos))}" for m in MODELS),
+        *(f"python -m rse {shlex.join(command(env_id, m, 0, demos))}" for m in shown),
         "```",
         "",
         "| trained on | final return per seed | mean [95% t-interval] |",
         "|---|---|---|",
     ]
-    names = {"ns": "NS, estimated (defaults)", "env": "the env's own reward", "zero": "zero"}
-    for model, v in finals.items():
+    for model in shown:
+        v = finals[model]
         low, high = seed_interval(v)
         per = ", ".join(f"{x:.0f}" for x in v)
-        lines.append(f"| {names[model]} | {per} | {v.mean():.1f} [{low:.1f}, {high:.1f}] |")
-    if {"ns", "env", "zero"} <= set(finals):
-        diff = finals["ns"] - finals["zero"]
-        low, high = seed_interval(diff)
-        gap = finals["env"].mean() - finals["zero"].mean()
-        share = (finals["ns"].mean() - finals["zero"].mean()) / gap if gap else float("nan")
-        verdict = "above zero reward" if low > 0 else "below" if high < 0 else "not separated"
-        lines += [
-            "",
-            f"NS minus zero reward, paired by seed: {diff.mean():.1f} [{low:.1f}, {high:.1f}] "
-            f"(**{verdict}**); NS closes {share:.0%} of the gap from zero reward to the env's "
-            "own reward.",
-        ]
-        fits = [
-            json.loads((OUT / env_id / f"ns-seed{s}" / "result.json").read_text()) for s in SEEDS
-        ]
-        checks = [r["reward_check"] for r in fits]
-        first = sum(c["expert_first"] for c in checks)
-        flat = sum(bool(flat_away(r["reward_check"], r["psi"])) for r in fits)
-        paid = ", ".join(
-            f"{k} {np.mean([c[k]['mean'] for c in checks]):.3f}"
-            for k in checks[0]
-            if k != "expert_first"
-        )
-        lines.append(
-            f"Reward check: the held-out expert ranks first (intervals apart) in {first} of "
-            f"{len(SEEDS)} seeds' fits; per step (mean over the fits) it pays {paid}, and is "
-            f"flat away from the demonstrations (`rse.imitation_methods.flat_away`) in {flat} "
-            f"of {len(SEEDS)}."
-        )
+        lines.append(f"| {NAMES[model]} | {per} | {v.mean():.1f} [{low:.1f}, {high:.1f}] |")
+    lines += _estimated_lines(env_id, "ns", "NS at the defaults", finals)
+    for model in EXTRA:
+        if model in finals:
+            lines += _estimated_lines(env_id, model, NAMES[model], finals)
+        else:
+            done = sum((OUT / env_id / f"{model}-seed{s}" / "result.json").exists() for s in SEEDS)
+            lines += ["", f"{NAMES[model]}: {done} of {len(SEEDS)} runs done."]
     return lines + [""]
 
 
@@ -189,16 +213,21 @@ def figure(tasks: list[str]) -> str:
     def complete(env_id: str, model: str) -> bool:
         return all((OUT / env_id / f"{model}-seed{s}" / "result.json").exists() for s in SEEDS)
 
-    shown = [t for t in tasks if any(complete(t, m) for m in MODELS)]
+    shown = [t for t in tasks if any(complete(t, m) for m in (*MODELS, *EXTRA))]
     if not shown:
         return ""
     fig = Figure(figsize=(3.4 * len(shown), 3.2), layout="constrained")
     commits: set[str] = set()
-    labels = {"ns": "NS (estimated)", "env": "env's reward", "zero": "zero reward"}
-    colors = {"ns": "tab:blue", "env": "black", "zero": "tab:grey"}
+    labels = {
+        "ns": "NS (estimated)",
+        "ns_random": "NS, random-policy scale",
+        "env": "env's reward",
+        "zero": "zero reward",
+    }
+    colors = {"ns": "tab:blue", "ns_random": "tab:orange", "env": "black", "zero": "tab:grey"}
     for ax, env_id in zip(np.atleast_1d(fig.subplots(1, len(shown))), shown):
         curves, styles, palette = {}, {}, {}
-        for model in MODELS:
+        for model in (*MODELS, *EXTRA):
             if not complete(env_id, model):
                 continue
             folders = [OUT / env_id / f"{model}-seed{s}" for s in SEEDS]
@@ -208,7 +237,7 @@ def figure(tasks: list[str]) -> str:
             }
             x = np.array(runs[0]["steps"])
             curves[labels[model]] = (x, np.array([r["env_return"] for r in runs]))
-            styles[labels[model]] = "-" if model == "ns" else "--"
+            styles[labels[model]] = "-" if model.startswith("ns") else "--"
             palette[labels[model]] = colors[model]
         plot_curves(ax, curves, styles, palette, seed_lines=[labels["ns"]])
         ax.set_title(env_id, fontsize=10)
@@ -228,21 +257,28 @@ def figure(tasks: list[str]) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
+    parser.add_argument("--models", nargs="+", default=[*MODELS, *EXTRA], choices=[*MODELS, *EXTRA])
     parser.add_argument("--report-only", action="store_true", help="write the table alone")
     args = parser.parse_args()
     os.chdir(ROOT)
     start = time.time()
     levels = {}
+    demos = {}
     for env_id in args.tasks:
-        demos, levels[env_id] = record(env_id, TASKS[env_id]["expert"])
-        for seed in SEEDS:
-            for model in MODELS:
-                cmd = command(env_id, model, seed, demos)
-                if args.report_only or (Path(cmd[-1]) / "result.json").exists():
-                    continue
-                print("python -m rse", shlex.join(cmd), flush=True)
-                if rse_main(cmd) != 0:
-                    raise SystemExit(f"failed: python -m rse {shlex.join(cmd)}")
+        demos[env_id], levels[env_id] = record(env_id, TASKS[env_id]["expert"])
+    # the defaults and their controls on every task first, then the extra runs
+    base = [m for m in args.models if m in MODELS]
+    extra = [m for m in args.models if m in EXTRA]
+    for models in (base, extra):
+        for env_id in args.tasks:
+            for seed in SEEDS:
+                for model in models:
+                    cmd = command(env_id, model, seed, demos[env_id])
+                    if args.report_only or (Path(cmd[-1]) / "result.json").exists():
+                        continue
+                    print("python -m rse", shlex.join(cmd), flush=True)
+                    if rse_main(cmd) != 0:
+                        raise SystemExit(f"failed: python -m rse {shlex.join(cmd)}")
     lines = [
         f"Gymnasium's classic control with scripted experts (`rse.experts`): {DEMO_EPISODES} "
         "state-only "
@@ -250,7 +286,9 @@ def main() -> None:
         "ψ = tanh, ψ's scale calibrated from the held-out demonstrations) against the same "
         f"agent at the same steps on the env's own reward and on zero reward, {len(SEEDS)} "
         f"seeds; the final return is the last evaluation's ({EVAL_EPISODES} episodes, "
-        "deterministic policy). Written "
+        "deterministic policy). Beside them, once all its seeds are in: NS with ψ's scale "
+        "calibrated on a random policy's transitions instead, added after the defaults' "
+        "Pendulum runs, whose reward was nearly flat away from the demonstrations. Written "
         "by `benchmarks/classic_control.py` from `data/imitate/`.",
         "",
     ]

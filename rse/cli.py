@@ -87,6 +87,11 @@ def _parser() -> argparse.ArgumentParser:
     imitate.add_argument("--seed", type=int, default=0)
     imitate.add_argument("--psi", default="tanh")
     imitate.add_argument("--scale", type=float, default=None, help="default: calibrated")
+    imitate.add_argument(
+        "--scale-rule",
+        default="expert",
+        help="the calibration's transitions: expert (held out, the default) or random",
+    )
     imitate.add_argument("--evaluations", type=int, default=10)
     imitate.add_argument("--eval-episodes", type=int, default=5)
     imitate.add_argument("--flatten", action="store_true", help="flatten Dict observations")
@@ -220,6 +225,7 @@ def _cmd_imitate(args: argparse.Namespace) -> None:
         seed=args.seed,
         psi=args.psi,
         scale=args.scale,
+        scale_rule=args.scale_rule,
         model_file=args.model_file,
         evaluations=args.evaluations,
         eval_episodes=args.eval_episodes,

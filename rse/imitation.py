@@ -38,6 +38,7 @@ from rse.imitation_methods import (
     LFO_MODELS,
     MODELS,
     OFF_POLICY,
+    SCALE_RULES,
     Run,
     calibrated_scale,
     reward_check,
@@ -89,6 +90,7 @@ def imitate(
     seed: int = 0,
     psi: str = "tanh",
     scale: float | None = None,
+    scale_rule: str = "expert",
     model_file: str | os.PathLike | None = None,
     evaluations: int = 10,
     eval_episodes: int = 5,
@@ -129,7 +131,10 @@ def imitate(
             ``"auto"``: TD3 for a ``Box`` action, DQN for a ``Discrete`` one.
         steps: the agent's env steps (BCO's exploration included).
         psi: ψ of the estimated reward (``rse.rewards.PSI``).
-        scale: ψ's scale; ``None``: :func:`calibrated_scale`.
+        scale: ψ's scale; ``None``: :func:`calibrated_scale` by ``scale_rule``.
+        scale_rule: whose median error puts ψ's argument at 1
+            (:data:`rse.imitation_methods.SCALE_RULES`): ``"expert"``, the held-out
+            demonstrations', or ``"random"``, a uniformly random policy's on the env.
         model_file: a model saved by ``StateModel.save`` (or ``rse fit``) instead of
             fitting one.
         evaluations: evaluations of the agent, evenly spaced, the first before training.
@@ -178,6 +183,10 @@ def imitate(
         )
     if psi not in PSI:
         raise RseInputError(f"unknown psi {psi!r}; known: {', '.join(PSI)}")
+    if scale_rule not in SCALE_RULES:
+        raise RseInputError(f"unknown scale rule {scale_rule!r}; known: {', '.join(SCALE_RULES)}")
+    if scale_rule != "expert" and (scale is not None or model not in MODELS):
+        raise RseInputError("--scale-rule calibrates a paper's ψ reward whose --scale is not given")
     if model in MODELS:
         check_absorbing(psi, absorbing)
         if scale is None and psi not in CALIBRATED:
@@ -291,7 +300,9 @@ def imitate(
     elif model == "bco":
         result, save = train_bco(run)
     else:
-        result, save = train_paper_reward(run, model, psi, scale, model_file, shift, absorbing)
+        result, save = train_paper_reward(
+            run, model, psi, scale, model_file, shift, absorbing, scale_rule
+        )
     result = {**settings, **result}
     with building(Path(results)) as tmp:
         save(tmp)

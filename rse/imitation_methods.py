@@ -81,25 +81,50 @@ BCO_HIDDEN = (256, 256)
 CALIBRATED = ("tanh", "gaussian")
 
 
-def calibrated_scale(psi: str, heldout_errors: np.ndarray) -> float:
-    """The scale that puts ψ's argument at 1 for the median held-out expert error:
-    ``scale · median(‖e‖)^p = 1`` (``p`` = 2 for the Gaussian ψ, else 1). So a
-    typical expert transition earns ``-tanh(1) ≈ -0.76`` (tanh) or ``exp(-1) ≈ 0.37``
-    (Gaussian), and transitions far from the demonstrations earn about ``-1`` or 0.
+#: how ψ's scale is calibrated (:func:`calibrated_scale`): on whose transitions the
+#: median error puts ψ's argument at 1
+SCALE_RULES = {
+    "expert": "1 / median held-out error ** p",
+    "random": "1 / median random-policy error ** p",
+}
+
+
+def calibrated_scale(psi: str, errors: np.ndarray) -> float:
+    """The scale that puts ψ's argument at 1 for the median of ``errors``:
+    ``scale · median(‖e‖)^p = 1`` (``p`` = 2 for the Gaussian ψ, else 1).
+
+    On held-out expert transitions (rule ``"expert"``, the default), a typical expert
+    transition earns ``-tanh(1) ≈ -0.76`` (tanh) or ``exp(-1) ≈ 0.37`` (Gaussian), and
+    transitions far from the demonstrations about ``-1`` or 0, which can leave the
+    reward nearly flat away from them (:func:`flat_away`). On a uniformly random
+    policy's transitions (rule ``"random"``), a typical random transition earns
+    ``ψ(-1)`` and the expert's, predicted better, earn more: the reward slopes over the
+    whole range between the two.
 
     Args:
         psi: ``"tanh"`` or ``"gaussian"`` (:data:`CALIBRATED`).
-        heldout_errors: ``(n,)``, the model's ``‖e‖`` on held-out expert transitions.
+        errors: ``(n,)``, the model's ``‖e‖`` on the rule's transitions.
     """
     if psi not in CALIBRATED:
         raise RseInputError(f"psi {psi!r} has no calibration rule; give --scale")
-    median = float(np.median(np.asarray(heldout_errors, dtype=np.float64)))
+    median = float(np.median(np.asarray(errors, dtype=np.float64)))
     if not math.isfinite(median) or median <= 0:
         raise RseInputError(
-            f"the median held-out error is {median}: the model reproduces the held-out "
-            "demonstrations exactly, so no scale can be calibrated; give --scale"
+            f"the median error is {median}: the model reproduces these transitions "
+            "exactly, so no scale can be calibrated; give --scale"
         )
     return 1.0 / median ** PSI[psi][1]
+
+
+def _random_policy_errors(run: Run, model: StateModel) -> np.ndarray:
+    """The model's ``‖e‖`` ``(n,)`` on a uniformly random policy's episodes of the env
+    (as many as the reward check plays, from other reset seeds than its)."""
+    space = run.env.action_space
+    space.seed(20_000 + run.seed)
+    seeds = list(range(20_000 + run.seed, 20_000 + run.seed + len(run.eval_seeds)))
+    episodes = _episodes(run.env, lambda _: space.sample(), seeds)
+    windows, nexts, _ = episodes.transitions(history=max(model.history_length, 1))
+    return model.prediction_error(windows, None, nexts)
 
 
 def _episodes(env: gym.Env, policy, seeds: list[int]) -> Demos:
@@ -381,8 +406,10 @@ def train_paper_reward(
     model_file: str | os.PathLike | None,
     shift: float,
     absorbing: str | None,
+    scale_rule: str = "expert",
 ) -> tuple[dict[str, Any], Callable[[Path], None]]:
-    """The paper's Algorithm 1: a state model, its reward checked, an agent trained on it."""
+    """The paper's Algorithm 1: a state model, its reward checked, an agent trained on it
+    (``scale`` ``None``: calibrated by ``scale_rule``, :data:`SCALE_RULES`)."""
     if model_file is not None:
         state_model: StateModel = load_state_model(model_file)
         if state_model.uses_action:
@@ -398,7 +425,8 @@ def train_paper_reward(
     errors = state_model.prediction_error(windows, None, nexts)
     rule = "given"
     if scale is None:
-        scale, rule = calibrated_scale(psi, errors), "1 / median held-out error ** p"
+        on = errors if scale_rule == "expert" else _random_policy_errors(run, state_model)
+        scale, rule = calibrated_scale(psi, on), SCALE_RULES[scale_rule]
     reward = EstimatedReward(state_model, psi=psi, scale=scale)
     termination = Termination.of_psi(reward, absorbing, shift, GAMMA)
     # checks the model against the env

@@ -556,3 +556,48 @@ def test_a_reward_flat_away_from_the_demonstrations_is_named(tmp_path, pendulum_
         )
     assert not any("flat away" in str(w.message) for w in caught)
     assert out["reward_check"]["random"]["mean"] > -0.99  # paid in between
+
+
+def test_the_random_policy_rule_puts_a_random_transition_at_psis_argument_one(
+    tmp_path, pendulum_demos
+):
+    """``scale_rule="random"``: the scale is 1 / the median error of random-policy
+    episodes of the env (not the reward check's), so the check's random policy is paid
+    about ψ(−1) = −tanh(1) per step, and the held-out expert more."""
+    from rse.imitation_methods import SCALE_RULES
+
+    out = rse.imitate(
+        "Pendulum-v1",
+        pendulum_demos,
+        results=tmp_path / "r",
+        scale_rule="random",
+        steps=1,
+        evaluations=2,
+        eval_episodes=3,
+        log=lambda _: None,
+    )
+    assert out["scale_rule"] == SCALE_RULES["random"]
+    model = load_state_model(tmp_path / "r" / "model.pt")
+    env = gym.make("Pendulum-v1")
+    env.action_space.seed(20_000)
+    states = []
+    for seed in range(20_000, 20_003):
+        obs, _ = env.reset(seed=seed)
+        episode, done = [obs], False
+        while not done:
+            obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
+            episode.append(obs)
+            done = terminated or truncated
+        states.append(np.stack(episode))
+    windows, nexts, _ = Demos.from_trajectories(states, source="r").transitions(history=1)
+    median = np.median(model.prediction_error(windows, None, nexts))
+    assert out["scale"] == pytest.approx(1 / median, rel=1e-5)
+    check = out["reward_check"]
+    assert -0.9 < check["random"]["mean"] < -0.5  # about -tanh(1) = -0.76
+    assert check["expert"]["mean"] > check["random"]["mean"]
+    with pytest.raises(RseInputError, match="unknown scale rule"):
+        rse.imitate("Pendulum-v1", pendulum_demos, results=tmp_path / "x", scale_rule="median")
+    with pytest.raises(RseInputError, match="--scale-rule calibrates"):
+        rse.imitate(
+            "Pendulum-v1", pendulum_demos, results=tmp_path / "x", scale_rule="random", scale=1.0
+        )
