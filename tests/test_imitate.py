@@ -19,14 +19,15 @@ from rse.models import fit_state_model, load_state_model
 from tests.test_cli import _one_error_line, run_cli
 
 
-def _pendulum_demos(episodes: int = 10) -> Demos:
+def _pendulum_demos(episodes: int = 10, policy=pendulum_swing_up, first_seed: int = 0) -> Demos:
+    """One Pendulum episode of ``policy`` per reset seed from ``first_seed`` on."""
     env = gym.make("Pendulum-v1")
     states = []
-    for seed in range(episodes):
+    for seed in range(first_seed, first_seed + episodes):
         obs, _ = env.reset(seed=seed)
         episode, done = [obs.copy()], False
         while not done:
-            obs, _, terminated, truncated, _ = env.step(pendulum_swing_up(obs))
+            obs, _, terminated, truncated, _ = env.step(policy(obs))
             episode.append(obs.copy())
             done = terminated or truncated
         states.append(np.stack(episode))
@@ -578,18 +579,10 @@ def test_the_random_policy_rule_puts_a_random_transition_at_psis_argument_one(
     )
     assert out["scale_rule"] == SCALE_RULES["random"]
     model = load_state_model(tmp_path / "r" / "model.pt")
-    env = gym.make("Pendulum-v1")
-    env.action_space.seed(20_000)
-    states = []
-    for seed in range(20_000, 20_003):
-        obs, _ = env.reset(seed=seed)
-        episode, done = [obs], False
-        while not done:
-            obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
-            episode.append(obs)
-            done = terminated or truncated
-        states.append(np.stack(episode))
-    windows, nexts, _ = Demos.from_trajectories(states, source="r").transitions(history=1)
+    space = gym.make("Pendulum-v1").action_space
+    space.seed(20_000)
+    random = _pendulum_demos(3, lambda _: space.sample(), first_seed=20_000)
+    windows, nexts, _ = random.transitions(history=1)
     median = np.median(model.prediction_error(windows, None, nexts))
     assert out["scale"] == pytest.approx(1 / median, rel=1e-5)
     check = out["reward_check"]
