@@ -104,8 +104,9 @@ def score_figure(
     hand-designed rewards, BC and model-free baselines dashed behind it, sharing axes;
     each seed thin, the mean, a 95% t-band over seeds; dotted lines at the
     random policy's and the expert's level; where the paper's text gives a number for a
-    curve (``rse/report/paper_reference.toml``) it is drawn as a grey bar at its step count, or
-    at the axis' right end when that is beyond it.
+    curve (``rse/report/paper_reference.toml``) it is drawn as a grey bar at its step count
+    (at the axis' right end where the text gives none), and said in the caption instead
+    where that count is beyond the axis.
     Ablations are left out."""
 
     labels = {v.name: v.label for v in config.variants}
