@@ -271,7 +271,7 @@ def test_imitate_with_bco_counts_its_exploration_and_recovers_actions(tmp_path, 
             rse.imitate(
                 "Pendulum-v1", pendulum_demos, results=tmp_path / "x", model="bco", **kwargs
             )
-    with pytest.raises(RseInputError, match="a2c has none"):
+    with pytest.raises(RseInputError, match="replay: --agent one of ddpg"):
         rse.imitate(
             "Pendulum-v1", pendulum_demos, results=tmp_path / "x", model="gaifo", agent="a2c"
         )
