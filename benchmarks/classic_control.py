@@ -191,6 +191,13 @@ def table(env_id: str, levels: dict) -> list[str]:
         low, high = seed_interval(v)
         per = ", ".join(f"{x:.0f}" for x in v)
         lines.append(f"| {NAMES[model]} | {per} | {v.mean():.1f} [{low:.1f}, {high:.1f}] |")
+    reach = (finals["env"].mean() - levels["random"]) / (levels["expert"] - levels["random"])
+    lines += [
+        "",
+        f"The env's own reward gets its agents {reach:.0%} of the way from the random policy "
+        "to the expert (the share of the gap an estimated reward closes means little where "
+        "this baseline itself did not learn).",
+    ]
     lines += _estimated_lines(env_id, "ns", "NS at the defaults", finals)
     for model in EXTRA:
         if model in finals:
