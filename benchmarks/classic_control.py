@@ -166,14 +166,14 @@ def table(env_id: str, levels: dict) -> list[str]:
         )
         total = len(MODELS) * len(SEEDS)
         return [
-            f"### {env_id}",
+            f"## {env_id}",
             "",
             f"{done} of {total} runs done; its table follows when all are.",
             "",
         ]
     shown = [m for m in (*MODELS, *EXTRA) if m in finals]
     lines = [
-        f"### {env_id}",
+        f"## {env_id}",
         "",
         f"Expert {levels['expert']:.1f}, random policy {levels['random']:.1f} (mean return "
         f"on imitate's evaluation seeds at seed 0). Commands (seed {SEEDS[0]}; seeds "

@@ -6,5 +6,6 @@ chapters:
   - file: _executed/03_obstacle
   - file: _executed/04_flappy
   - file: _executed/05_mario
+  - file: own_task
   - file: reproducibility
   - file: api
