@@ -12,7 +12,8 @@ one folder, written atomically (:func:`rse.store.building`): ``result.json``,
 **ψ's scale.** The experiments' configs keep the paper's constants. On a new task the
 scale decides whether the reward is flat, so by default it is calibrated from the
 demonstrations by one stated rule (:func:`calibrated_scale`): ψ's argument is 1 at the
-median error of the model on held-out expert transitions.
+median error of the model on held-out expert transitions (``scale_rule="random"``: on a
+uniformly random policy's transitions instead).
 """
 
 from __future__ import annotations

@@ -118,7 +118,7 @@ def calibrated_scale(psi: str, errors: np.ndarray) -> float:
 
 def _random_policy_errors(run: Run, model: StateModel) -> np.ndarray:
     """The model's ``‖e‖`` ``(n,)`` on a uniformly random policy's episodes of the env
-    (as many as the reward check plays, from other reset seeds than its)."""
+    (as many as the reward check plays, from other reset seeds than the check's)."""
     space = run.env.action_space
     space.seed(20_000 + run.seed)
     seeds = list(range(20_000 + run.seed, 20_000 + run.seed + len(run.eval_seeds)))
