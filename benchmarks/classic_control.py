@@ -217,10 +217,7 @@ def figure(tasks: list[str]) -> str:
     from rse.plots import plot_curves
     from rse.store import git_commit
 
-    def complete(env_id: str, model: str) -> bool:
-        return all((OUT / env_id / f"{model}-seed{s}" / "result.json").exists() for s in SEEDS)
-
-    shown = [t for t in tasks if any(complete(t, m) for m in (*MODELS, *EXTRA))]
+    shown = [t for t in tasks if any(_finals(t, m) is not None for m in (*MODELS, *EXTRA))]
     if not shown:
         return ""
     fig = Figure(figsize=(3.4 * len(shown), 3.2), layout="constrained")
@@ -235,7 +232,7 @@ def figure(tasks: list[str]) -> str:
     for ax, env_id in zip(np.atleast_1d(fig.subplots(1, len(shown))), shown):
         curves, styles, palette = {}, {}, {}
         for model in (*MODELS, *EXTRA):
-            if not complete(env_id, model):
+            if _finals(env_id, model) is None:
                 continue
             folders = [OUT / env_id / f"{model}-seed{s}" for s in SEEDS]
             runs = [json.loads((f / "result.json").read_text()) for f in folders]

@@ -235,11 +235,11 @@ class OUNoise:
 
 
 class GaussianNoise:
-    """SB3's ``NormalActionNoise``, ``N(0, σ²)`` drawn anew at every step, for each of K
-    agents from its own generator: the exploration :func:`rse.imitate` gives DDPG and
-    TD3 (:data:`rse.imitation_methods.ACTION_NOISE`)."""
+    """SB3's ``NormalActionNoise``, ``N(0, σ²)`` drawn anew at every step, for each agent
+    from its own generator (as many as it is given): the exploration :func:`rse.imitate`
+    gives DDPG and TD3 (:data:`rse.imitation_methods.ACTION_NOISE`)."""
 
-    def __init__(self, k: int, act_dim: int, sigma: float):
+    def __init__(self, act_dim: int, sigma: float):
         self.act_dim, self.sigma = act_dim, sigma
 
     def __call__(self, rngs: Sequence[np.random.Generator]) -> np.ndarray:

@@ -211,16 +211,24 @@ def _agent_name(kind: str) -> str:
 
 
 def _learn(
-    run: Run, wrapper: Callable[[gym.Env], gym.Env] | None, evaluate: _Evaluate, name: str
+    run: Run,
+    evaluate: _Evaluate,
+    name: str,
+    wrapper: Callable[[gym.Env], gym.Env] | None = None,
+    vec_wrapper: Callable[[Any], Any] | None = None,
 ) -> None:
-    """Train ``run.kind`` for ``run.steps`` on ``run.make``'s env under ``wrapper`` (the
-    reward trained on; ``None``: the env's own) and evaluate it at ``run.due``:
-    stable-baselines3's agents through their ``learn``, :data:`BATCHED` through
-    :func:`rse.batched.run_agents`."""
+    """Train ``run.kind`` for ``run.steps`` on ``run.make``'s env and evaluate it at
+    ``run.due``: stable-baselines3's agents through their ``learn``, on a one-env VecEnv
+    under ``vec_wrapper`` where given (else its env under ``wrapper``), :data:`BATCHED`
+    through :func:`rse.batched.run_agents` on the env under ``wrapper``. The wrappers
+    give the reward trained on; neither: the env's own."""
     if run.kind != BATCHED:
         from stable_baselines3.common.env_util import make_vec_env
 
-        venv = make_vec_env(run.make, n_envs=1, seed=run.seed, wrapper_class=wrapper)
+        inner = None if vec_wrapper is not None else wrapper
+        venv = make_vec_env(run.make, n_envs=1, seed=run.seed, wrapper_class=inner)
+        if vec_wrapper is not None:
+            venv = vec_wrapper(venv)
         learner = _make_agent(run.kind, venv, run.seed, run.tensorboard, **run.agent_kwargs)
         learner.learn(run.steps, callback=evaluate.callback(), tb_log_name=name)
         venv.close()
@@ -231,7 +239,7 @@ def _learn(
     space = env.action_space
     arch = run.agent_kwargs.get("policy_kwargs", {}).get("net_arch")
     act_dim = int(np.prod(space.shape))
-    noise = GaussianNoise(1, act_dim, ACTION_NOISE)
+    noise = GaussianNoise(act_dim, ACTION_NOISE)
     agent = BatchedDDPG(
         env.observation_space.shape[0], act_dim, batched_ddpg_settings(arch), [run.seed], noise
     )
@@ -450,22 +458,15 @@ def train_paper_reward(
         )
 
     evaluate = _Evaluate(wrapped, run.eval_seeds, run.due)
-    if run.kind == BATCHED:  # the reward computed at each step of its one env
-
-        def wrapper(env: gym.Env) -> gym.Env:
-            return EstimatedRewardWrapper(env, reward, termination=termination)
-
-        _learn(run, wrapper, evaluate, "")
-    else:  # the reward computed on the VecEnv's steps
-        from stable_baselines3.common.env_util import make_vec_env
-
-        venv = VecEstimatedReward(
-            make_vec_env(run.make, n_envs=1, seed=run.seed), reward, termination=termination
-        )
-        learner = _make_agent(run.kind, venv, run.seed, run.tensorboard, **run.agent_kwargs)
-        name = f"{model}-seed{run.seed}"
-        learner.learn(run.steps, callback=evaluate.callback(), tb_log_name=name)
-        venv.close()
+    _learn(
+        run,
+        evaluate,
+        f"{model}-seed{run.seed}",
+        # the batched learner's one env computes the reward at each of its steps;
+        # stable-baselines3's VecEnv, on the VecEnv's steps
+        wrapper=lambda env: EstimatedRewardWrapper(env, reward, termination=termination),
+        vec_wrapper=lambda venv: VecEstimatedReward(venv, reward, termination=termination),
+    )
     rows = evaluate.rows
     result = {
         "model": model if model_file is None else f"{state_model.kind} from {model_file}",
@@ -507,7 +508,8 @@ def train_control(run: Run, which: str) -> tuple[dict[str, Any], Callable[[Path]
     estimated reward stands in for) or on zero reward (``"zero"``: what the agent does
     with no reward at all)."""
     evaluate = _Evaluate(run.make(), run.eval_seeds, run.due)
-    _learn(run, _ZeroReward if which == "zero" else None, evaluate, f"{which}-seed{run.seed}")
+    zero = _ZeroReward if which == "zero" else None
+    _learn(run, evaluate, f"{which}-seed{run.seed}", wrapper=zero)
     rows = evaluate.rows
     result = {
         "model": which,

@@ -493,7 +493,7 @@ def test_batched_ddpg_is_sb3_ddpg_as_imitate_runs_it(tmp_path, pendulum_demos):
         sb3.gradient_steps,
     )
     rngs = [np.random.default_rng(0)]
-    noise = GaussianNoise(1, 1, ACTION_NOISE)
+    noise = GaussianNoise(1, ACTION_NOISE)
     draws = np.concatenate([noise(rngs)[0] for _ in range(4000)])
     assert np.std(draws) == pytest.approx(ACTION_NOISE, rel=0.05)
     assert abs(np.corrcoef(draws[:-1], draws[1:])[0, 1]) < 0.05  # drawn anew each step

@@ -289,6 +289,10 @@ def test_the_tables_typeset_what_the_claims_write_plainly():
     assert typeset(quote) == (
         r'based on $\tau^{1k}$ (§4.1.1), "GM with $r_t^{env}$ " (Fig. 3) in (2019)'
     )
+    # a quote keeps the paper's words: a numbered "(1)" there is not our equation
+    assert typeset("steps (1) and (2) of τ^2k", equations=False) == (
+        r"steps (1) and (2) of $\tau^{2k}$"
+    )
 
 
 def test_figure_captions_say_profile_seeds_and_commits_in_words():

@@ -39,21 +39,22 @@ VERDICT_MARKS = {
 }
 
 
-#: what a claim's text, a quote or the paper's words write in plain characters, as the
-#: book typesets it
-_TYPESET = (
+#: what a claim's text, a quote or the paper's words write in plain characters, typeset
+_MATH = (
     (re.compile(r"τ\^\{?(\dk)\}?"), r"$\\tau^{\1}$"),  # τ^2k, the quotes' τ^{1k}
     (re.compile(r"\br_t\^\{env\}"), r"$r_t^{env}$"),  # the quotes' r_t^{env}
-    (re.compile(r"\((\d{1,2})\)"), r"(eq. \1)"),  # a reward's equation: (9)
 )
+#: a reward's equation in our texts: (9)
+_EQUATION = re.compile(r"\((\d{1,2})\)")
 
 
-def typeset(text: str) -> str:
-    """``text`` as the tables show it: ``τ^2k`` as math, an equation ``(9)`` as
-    ``(eq. 9)``. Only the display changes: a claim's text stays its key (plans, stores)."""
-    for pattern, replacement in _TYPESET:
+def typeset(text: str, equations: bool = True) -> str:
+    """``text`` as the tables show it: ``τ^2k`` as math, and with ``equations`` (our
+    texts; not the paper's quoted words) an equation ``(9)`` as ``(eq. 9)``. Only the
+    display changes: a claim's text stays its key (plans, stores)."""
+    for pattern, replacement in _MATH:
         text = pattern.sub(replacement, text)
-    return text
+    return _EQUATION.sub(r"(eq. \1)", text) if equations else text
 
 
 def verdict_badge(verdict: str) -> str:
@@ -112,7 +113,8 @@ def scoreboard_rows(
             for x, name in (("A", claim.a), ("B", claim.b))
             if name
         )
-        sentence = f"“{typeset(claim.quote)}” ({claim.source}) *Tested as*: {typeset(claim.text)}"
+        quote = typeset(claim.quote, equations=False)  # the paper's words
+        sentence = f"“{quote}” ({claim.source}) *Tested as*: {typeset(claim.text)}"
         rows.append(f"| {sentence} | {typeset(says)} | {ours} | {verdict} | {notes} |")
     return "\n".join(rows)
 
