@@ -157,6 +157,56 @@ NAMES = {
 }
 
 
+#: Whether ``--scale-rule random`` becomes imitate's default: the rule, committed (at
+#: 08:39 UTC on 2026-12-22) after Pendulum's and CartPole's first four seeds of
+#: ``ns_random`` were seen, before CartPole's fifth, Acrobot's and MountainCarContinuous'
+#: were in. It becomes the default if (a) on no task its paired difference from NS at the
+#: defaults (by seed) has a 95% t-interval entirely below 0, and (b) its mean final
+#: return is at least the defaults' on at least 3 of the 4 tasks.
+SCALE_RULE_MIN_TASKS = 3
+
+
+def scale_rule_decision(tasks: list[str]) -> list[str]:
+    """The section that states the rule above and, once every task's two NS rows are
+    in, applies it."""
+    lines = [
+        "## Which scale rule is the default",
+        "",
+        "The rule, committed before CartPole's fifth seed, Acrobot's and "
+        "MountainCarContinuous' runs of `--scale-rule random` were in (after Pendulum's and "
+        "CartPole's first four were seen): `random` becomes imitate's default if on no task "
+        "its paired difference from the defaults is below 0 (95% t-interval), and its mean "
+        f"is at least the defaults' on at least {SCALE_RULE_MIN_TASKS} of {len(tasks)} tasks.",
+        "",
+    ]
+    finals = {t: (_finals(t, "ns"), _finals(t, "ns_random")) for t in tasks}
+    if any(a is None or b is None for a, b in finals.values()):
+        return lines + ["It is applied once every task's two NS rows are in.", ""]
+    lines += [
+        "| task | random − defaults, paired by seed | mean at least the defaults' |",
+        "|---|---|---|",
+    ]
+    below, at_least = 0, 0
+    for t, (ns, ns_random) in finals.items():
+        diff = ns_random - ns
+        low, high = seed_interval(diff)
+        below += high < 0
+        at_least += bool(ns_random.mean() >= ns.mean())
+        lines.append(
+            f"| {t} | {diff.mean():.1f} [{low:.1f}, {high:.1f}] | "
+            f"{'yes' if ns_random.mean() >= ns.mean() else 'no'} |"
+        )
+    chosen = below == 0 and at_least >= SCALE_RULE_MIN_TASKS
+    verdict = (
+        "becomes `random`." if chosen else "stays `expert`; `random` is the option measured here."
+    )
+    return lines + [
+        "",
+        f"Below on {below} task(s), at least the defaults' on {at_least}: the default " + verdict,
+        "",
+    ]
+
+
 def table(env_id: str, levels: dict) -> list[str]:
     finals = {m: v for m in (*MODELS, *EXTRA) if (v := _finals(env_id, m)) is not None}
     demos = OUT / "demos" / f"{env_id}.npz"
@@ -301,6 +351,7 @@ def main() -> None:
         lines += ["![classic control curves](classic_control.png)", "", caption, ""]
     for env_id in args.tasks:
         lines += table(env_id, levels[env_id])
+    lines += scale_rule_decision(args.tasks)
     load = os.getloadavg()[0]
     lines.append(f"Written {time.strftime('%Y-%m-%d')}, load average {load:.2f} at the end.")
     (ROOT / "benchmarks" / "classic_control.md").write_text("\n".join(lines) + "\n")
