@@ -1,11 +1,13 @@
 """The package's defaults on tasks nobody here tuned: gymnasium's classic control.
 
 For each task, 50 state-only episodes of a scripted expert (``rse.experts``), then
-``python -m rse imitate`` at its defaults (the NS model, ψ = tanh, ψ's scale calibrated
-from the held-out demonstrations) against the same agent at the same steps on the env's
-own reward (``--model env``) and on zero reward (``--model zero``), 5 seeds each; and
-NS with ψ's scale calibrated on a random policy's transitions (``--scale-rule random``,
-added after the defaults' Pendulum runs left its reward flat). Every run is exactly the
+``python -m rse imitate`` with the NS model and ψ = tanh, ψ's scale calibrated from the
+held-out demonstrations (``--scale-rule expert``, imitate's default when these ran),
+against the same agent at the same steps on the env's own reward (``--model env``) and
+on zero reward (``--model zero``), 5 seeds each; and NS with ψ's scale calibrated on a
+random policy's transitions (``--scale-rule random``, added after the expert rule left
+Pendulum's reward flat; by the rule below, :data:`SCALE_RULE_MIN_TASKS`, imitate's
+default since). Every run is exactly the
 command the page prints; a finished run (its ``result.json``) is kept,
 so the script resumes. Writes ``data/imitate/<task>/<model>-seed<k>/`` and
 ``benchmarks/classic_control.md``.
@@ -36,8 +38,13 @@ ROOT = Path(__file__).resolve().parents[1]
 OUT = Path("data/imitate")  # relative to the repository: the commands as printed
 SEEDS = list(range(5))
 MODELS = ("ns", "env", "zero")
-#: runs beside the defaults, each shown once all its seeds are in: imitate's options
-EXTRA = {"ns_random": ["--model", "ns", "--scale-rule", "random"]}
+#: each row's options of imitate (the others: ``--model ROW``)
+HOW = {
+    "ns": ["--model", "ns", "--scale-rule", "expert"],
+    "ns_random": ["--model", "ns", "--scale-rule", "random"],
+}
+#: runs beside the first rows, each shown once all its seeds are in
+EXTRA = ("ns_random",)
 DEMO_EPISODES = 50
 #: imitate's evaluation episodes at its default (what every run here uses)
 EVAL_EPISODES = inspect.signature(rse.imitate).parameters["eval_episodes"].default
@@ -102,7 +109,7 @@ def record(env_id: str, expert) -> tuple[Path, dict]:
 
 def command(env_id: str, model: str, seed: int, demos: Path) -> list[str]:
     results = OUT / env_id / f"{model}-seed{seed}"
-    how = EXTRA.get(model, ["--model", model])
+    how = HOW.get(model, ["--model", model])
     args = ["imitate", env_id, "--demos", str(demos), *how, *TASKS[env_id]["args"]]
     if how[1] == "ns":  # a termination's treatment is the estimated reward's
         args += TASKS[env_id].get("reward_args", [])
@@ -150,8 +157,8 @@ def _estimated_lines(env_id: str, model: str, name: str, finals: dict) -> list[s
 
 #: the rows' names
 NAMES = {
-    "ns": "NS, estimated (defaults)",
-    "ns_random": "NS, scale calibrated on a random policy (`--scale-rule random`)",
+    "ns": "NS, scale from the held-out expert (`--scale-rule expert`)",
+    "ns_random": "NS, scale from a random policy (`--scale-rule random`, the default now)",
     "env": "the env's own reward",
     "zero": "zero",
 }
@@ -163,6 +170,7 @@ NAMES = {
 #: were in. It becomes the default if (a) on no task its paired difference from NS at the
 #: defaults (by seed) has a 95% t-interval entirely below 0, and (b) its mean final
 #: return is at least the defaults' on at least 3 of the 4 tasks.
+#: (As committed; "the defaults" then meant ``--scale-rule expert``.)
 SCALE_RULE_MIN_TASKS = 3
 
 
@@ -174,16 +182,17 @@ def scale_rule_decision(tasks: list[str]) -> list[str]:
         "",
         "The rule, committed before CartPole's fifth seed, Acrobot's and "
         "MountainCarContinuous' runs of `--scale-rule random` were in (after Pendulum's and "
-        "CartPole's first four were seen): `random` becomes imitate's default if on no task "
-        "its paired difference from the defaults is below 0 (95% t-interval), and its mean "
-        f"is at least the defaults' on at least {SCALE_RULE_MIN_TASKS} of {len(tasks)} tasks.",
+        "CartPole's first four were seen): `random` becomes imitate's default, in place of "
+        "`expert`, if on no task its paired difference from `expert` is below 0 (95% "
+        "t-interval), and its mean is at least `expert`'s on at least "
+        f"{SCALE_RULE_MIN_TASKS} of {len(tasks)} tasks.",
         "",
     ]
     finals = {t: (_finals(t, "ns"), _finals(t, "ns_random")) for t in tasks}
     if any(a is None or b is None for a, b in finals.values()):
         return lines + ["It is applied once every task's two NS rows are in.", ""]
     lines += [
-        "| task | random − defaults, paired by seed | mean at least the defaults' |",
+        "| task | random − expert, paired by seed | mean at least `expert`'s |",
         "|---|---|---|",
     ]
     below, at_least = 0, 0
@@ -202,7 +211,7 @@ def scale_rule_decision(tasks: list[str]) -> list[str]:
     )
     return lines + [
         "",
-        f"Below on {below} task(s), at least the defaults' on {at_least}: the default " + verdict,
+        f"Below on {below} task(s), at least `expert`'s on {at_least}: the default " + verdict,
         "",
     ]
 
@@ -248,7 +257,7 @@ def table(env_id: str, levels: dict) -> list[str]:
         "to the expert (the share of the gap an estimated reward closes means little where "
         "this baseline itself did not learn).",
     ]
-    lines += _estimated_lines(env_id, "ns", "NS at the defaults", finals)
+    lines += _estimated_lines(env_id, "ns", NAMES["ns"], finals)
     for model in EXTRA:
         if model in finals:
             lines += _estimated_lines(env_id, model, NAMES[model], finals)
@@ -273,7 +282,7 @@ def figure(tasks: list[str]) -> str:
     fig = Figure(figsize=(3.4 * len(shown), 3.2), layout="constrained")
     commits: set[str] = set()
     labels = {
-        "ns": "NS (estimated)",
+        "ns": "NS, expert scale",
         "ns_random": "NS, random-policy scale",
         "env": "env's reward",
         "zero": "zero reward",
@@ -302,9 +311,9 @@ def figure(tasks: list[str]) -> str:
     fig.savefig(ROOT / "benchmarks" / "classic_control.png", dpi=110)
     made = ", ".join(sorted(c[:12] for c in commits))
     return (
-        f"Each task's env return at each evaluation, {len(SEEDS)} seeds per reward: the NS "
-        "reward's seeds thin, every reward's mean and 95% t-band over seeds; runs made at "
-        f"commit {made}, drawn at commit {git_commit()[:12]}."
+        f"Each task's env return at each evaluation, {len(SEEDS)} seeds per reward: the "
+        "expert-scale NS reward's seeds thin, every reward's mean and 95% t-band over "
+        f"seeds; runs made at commit {made}, drawn at commit {git_commit()[:12]}."
     )
 
 
@@ -336,14 +345,17 @@ def main() -> None:
     lines = [
         f"Gymnasium's classic control with scripted experts (`rse.experts`): {DEMO_EPISODES} "
         "state-only "
-        f"demonstration episodes each, `python -m rse imitate` at its defaults (NS model, "
-        "ψ = tanh, ψ's scale calibrated from the held-out demonstrations) against the same "
-        f"agent at the same steps on the env's own reward and on zero reward, {len(SEEDS)} "
-        f"seeds; the final return is the last evaluation's ({EVAL_EPISODES} episodes, "
-        "deterministic policy). Beside them, once all its seeds are in: NS with ψ's scale "
-        "calibrated on a random policy's transitions instead, added after the defaults' "
-        "Pendulum runs, whose reward was nearly flat away from the demonstrations. Written "
-        "by `benchmarks/classic_control.py` from `data/imitate/`.",
+        "demonstration episodes each, `python -m rse imitate` with the NS model and ψ = "
+        "tanh, ψ's scale calibrated from the held-out demonstrations (`--scale-rule "
+        "expert`, imitate's default when these ran), against the same agent at the same "
+        f"steps on the env's own reward and on zero reward, {len(SEEDS)} seeds; the final "
+        f"return is the last evaluation's ({EVAL_EPISODES} episodes, deterministic "
+        "policy). Beside them, once all its seeds are in: NS with ψ's scale calibrated on "
+        "a random policy's transitions instead (`--scale-rule random`), added after the "
+        "expert rule's Pendulum runs, whose reward was nearly flat away from the "
+        "demonstrations; the last section decides, by a rule committed before most of "
+        "its runs, which rule is imitate's default. Written by "
+        "`benchmarks/classic_control.py` from `data/imitate/`.",
         "",
     ]
     caption = figure(args.tasks)

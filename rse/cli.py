@@ -89,8 +89,9 @@ def _parser() -> argparse.ArgumentParser:
     imitate.add_argument("--scale", type=float, default=None, help="default: calibrated")
     imitate.add_argument(
         "--scale-rule",
-        default="expert",
-        help="the calibration's transitions: expert (held out, the default) or random",
+        default=None,
+        help="the calibration's transitions: random (a random policy's, the default) or "
+        "expert (the held-out demonstrations')",
     )
     imitate.add_argument("--evaluations", type=int, default=10)
     imitate.add_argument("--eval-episodes", type=int, default=5)

@@ -10,10 +10,11 @@ one folder, written atomically (:func:`rse.store.building`): ``result.json``,
 ``provenance.json``, ``model.pt`` and ``curve.png``.
 
 **ψ's scale.** The experiments' configs keep the paper's constants. On a new task the
-scale decides whether the reward is flat, so by default it is calibrated from the
-demonstrations by one stated rule (:func:`calibrated_scale`): ψ's argument is 1 at the
-median error of the model on held-out expert transitions (``scale_rule="random"``: on a
-uniformly random policy's transitions instead).
+scale decides whether the reward is flat, so by default it is calibrated by one stated
+rule (:func:`calibrated_scale`): ψ's argument is 1 at the model's median error on a
+uniformly random policy's transitions of the env (``scale_rule="random"``, the default),
+or on the held-out demonstrations' (``"expert"``, which left Pendulum's reward flat on
+the book's classic control page: :data:`rse.imitation_methods.DEFAULT_SCALE_RULE`).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from rse.imitation_methods import (
     BCO_HIDDEN,
     CALIBRATED,
     CONTROLS,
+    DEFAULT_SCALE_RULE,
     LFO_MODELS,
     MODELS,
     OFF_POLICY,
@@ -91,7 +93,7 @@ def imitate(
     seed: int = 0,
     psi: str = "tanh",
     scale: float | None = None,
-    scale_rule: str = "expert",
+    scale_rule: str | None = None,
     model_file: str | os.PathLike | None = None,
     evaluations: int = 10,
     eval_episodes: int = 5,
@@ -134,8 +136,10 @@ def imitate(
         psi: ψ of the estimated reward (``rse.rewards.PSI``).
         scale: ψ's scale; ``None``: :func:`calibrated_scale` by ``scale_rule``.
         scale_rule: whose median error puts ψ's argument at 1
-            (:data:`rse.imitation_methods.SCALE_RULES`): ``"expert"``, the held-out
-            demonstrations', or ``"random"``, a uniformly random policy's on the env.
+            (:data:`rse.imitation_methods.SCALE_RULES`): ``"random"``, a uniformly
+            random policy's on the env, or ``"expert"``, the held-out demonstrations';
+            ``None``: :data:`rse.imitation_methods.DEFAULT_SCALE_RULE` where a scale is
+            calibrated.
         model_file: a model saved by ``StateModel.save`` (or ``rse fit``) instead of
             fitting one.
         evaluations: evaluations of the agent, evenly spaced, the first before training.
@@ -184,9 +188,9 @@ def imitate(
         )
     if psi not in PSI:
         raise RseInputError(f"unknown psi {psi!r}; known: {', '.join(PSI)}")
-    if scale_rule not in SCALE_RULES:
+    if scale_rule is not None and scale_rule not in SCALE_RULES:
         raise RseInputError(f"unknown scale rule {scale_rule!r}; known: {', '.join(SCALE_RULES)}")
-    if scale_rule != "expert" and (scale is not None or model not in MODELS):
+    if scale_rule is not None and (scale is not None or model not in MODELS):
         raise RseInputError("--scale-rule calibrates a paper's ψ reward whose --scale is not given")
     if model in MODELS:
         check_absorbing(psi, absorbing)
@@ -302,7 +306,7 @@ def imitate(
         result, save = train_bco(run)
     else:
         result, save = train_paper_reward(
-            run, model, psi, scale, model_file, shift, absorbing, scale_rule
+            run, model, psi, scale, model_file, shift, absorbing, scale_rule or DEFAULT_SCALE_RULE
         )
     result = {**settings, **result}
     with building(Path(results)) as tmp:

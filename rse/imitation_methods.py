@@ -87,19 +87,23 @@ SCALE_RULES = {
     "expert": "1 / median held-out error ** p",
     "random": "1 / median random-policy error ** p",
 }
+#: the rule :func:`rse.imitate` uses unless told: chosen on the book's classic control
+#: page by the rule committed there before its last runs (``benchmarks/classic_control.py``,
+#: ``SCALE_RULE_MIN_TASKS``), after the expert rule left Pendulum's reward flat
+DEFAULT_SCALE_RULE = "random"
 
 
 def calibrated_scale(psi: str, errors: np.ndarray) -> float:
     """The scale that puts ψ's argument at 1 for the median of ``errors``:
     ``scale · median(‖e‖)^p = 1`` (``p`` = 2 for the Gaussian ψ, else 1).
 
-    On held-out expert transitions (rule ``"expert"``, the default), a typical expert
+    On held-out expert transitions (rule ``"expert"``), a typical expert
     transition earns ``-tanh(1) ≈ -0.76`` (tanh) or ``exp(-1) ≈ 0.37`` (Gaussian), and
     transitions far from the demonstrations about ``-1`` or 0, which can leave the
     reward nearly flat away from them (:func:`flat_away`). On a uniformly random
-    policy's transitions (rule ``"random"``), a typical random transition earns
-    ``ψ(-1)`` and the expert's, predicted better, earn more: the reward slopes over the
-    whole range between the two.
+    policy's transitions (rule ``"random"``, :data:`DEFAULT_SCALE_RULE`), a typical
+    random transition earns ``ψ(-1)`` and the expert's, predicted better, earn more:
+    the reward slopes over the whole range between the two.
 
     Args:
         psi: ``"tanh"`` or ``"gaussian"`` (:data:`CALIBRATED`).
@@ -414,7 +418,7 @@ def train_paper_reward(
     model_file: str | os.PathLike | None,
     shift: float,
     absorbing: str | None,
-    scale_rule: str = "expert",
+    scale_rule: str = DEFAULT_SCALE_RULE,
 ) -> tuple[dict[str, Any], Callable[[Path], None]]:
     """The paper's Algorithm 1: a state model, its reward checked, an agent trained on it
     (``scale`` ``None``: calibrated by ``scale_rule``, :data:`SCALE_RULES`)."""
@@ -453,7 +457,8 @@ def train_paper_reward(
             f"the estimated reward is nearly flat away from the demonstrations: it pays "
             f"{' and '.join(flat)} within {FLAT:.0%} of ψ's worst per step, so an agent gets "
             "little slope toward the expert until it nears its states; a smaller --scale "
-            f"(now {scale:.4g}) widens it",
+            f"(now {scale:.4g}) widens it"
+            + (", as --scale-rule random may" if rule == SCALE_RULES["expert"] else ""),
             stacklevel=2,
         )
 

@@ -15,6 +15,7 @@ from rse.demos import Demos
 from rse.errors import RseInputError
 from rse.experts import pendulum_swing_up
 from rse.imitation import calibrated_scale
+from rse.imitation_methods import SCALE_RULES
 from rse.models import fit_state_model, load_state_model
 from tests.test_cli import _one_error_line, run_cli
 
@@ -61,7 +62,9 @@ def test_imitate_trains_evaluates_and_writes_one_folder(tmp_path, pendulum_demos
     assert set(check) == {"expert", "random", "still", "expert_first"}
     # the held-out swing-up is predicted better than random torques and doing nothing
     assert check["expert"]["mean"] > max(check["random"]["mean"], check["still"]["mean"])
-    assert stored["scale"] == pytest.approx(1 / stored["median_held_out_error"])
+    # the default scale rule: a random policy's transitions (not the held-out expert's)
+    assert stored["scale_rule"] == SCALE_RULES["random"]
+    assert stored["scale"] != pytest.approx(1 / stored["median_held_out_error"])
     assert load_state_model(out / "model.pt").kind == "ns"
     assert (out / "curve.png").stat().st_size > 10_000
     assert "wall_time_s" in json.loads((out / "provenance.json").read_text())
@@ -564,9 +567,8 @@ def test_the_random_policy_rule_puts_a_random_transition_at_psis_argument_one(
 ):
     """``scale_rule="random"``: the scale is 1 / the median error of random-policy
     episodes of the env (not the reward check's), so the check's random policy is paid
-    about ψ(−1) = −tanh(1) per step, and the held-out expert more."""
-    from rse.imitation_methods import SCALE_RULES
-
+    about ψ(−1) = −tanh(1) per step, and the held-out expert more; ``"expert"``: 1 / the
+    median error on the held-out demonstrations."""
     out = rse.imitate(
         "Pendulum-v1",
         pendulum_demos,
@@ -588,6 +590,18 @@ def test_the_random_policy_rule_puts_a_random_transition_at_psis_argument_one(
     check = out["reward_check"]
     assert -0.9 < check["random"]["mean"] < -0.5  # about -tanh(1) = -0.76
     assert check["expert"]["mean"] > check["random"]["mean"]
+    expert = rse.imitate(
+        "Pendulum-v1",
+        pendulum_demos,
+        results=tmp_path / "e",
+        scale_rule="expert",
+        steps=1,
+        evaluations=2,
+        eval_episodes=3,
+        log=lambda _: None,
+    )
+    assert expert["scale_rule"] == SCALE_RULES["expert"]
+    assert expert["scale"] == pytest.approx(1 / expert["median_held_out_error"])
     with pytest.raises(RseInputError, match="unknown scale rule"):
         rse.imitate("Pendulum-v1", pendulum_demos, results=tmp_path / "x", scale_rule="median")
     with pytest.raises(RseInputError, match="--scale-rule calibrates"):
