@@ -569,18 +569,22 @@ def test_the_random_policy_rule_puts_a_random_transition_at_psis_argument_one(
     episodes of the env (not the reward check's), so the check's random policy is paid
     about ψ(−1) = −tanh(1) per step, and the held-out expert more; ``"expert"``: 1 / the
     median error on the held-out demonstrations."""
-    out = rse.imitate(
-        "Pendulum-v1",
-        pendulum_demos,
-        results=tmp_path / "r",
-        scale_rule="random",
-        steps=1,
-        evaluations=2,
-        eval_episodes=3,
-        log=lambda _: None,
-    )
+
+    def calibrated(rule: str) -> dict:
+        return rse.imitate(
+            "Pendulum-v1",
+            pendulum_demos,
+            results=tmp_path / rule,
+            scale_rule=rule,
+            steps=1,
+            evaluations=2,
+            eval_episodes=3,
+            log=lambda _: None,
+        )
+
+    out = calibrated("random")
     assert out["scale_rule"] == SCALE_RULES["random"]
-    model = load_state_model(tmp_path / "r" / "model.pt")
+    model = load_state_model(tmp_path / "random" / "model.pt")
     space = gym.make("Pendulum-v1").action_space
     space.seed(20_000)
     random = _pendulum_demos(3, lambda _: space.sample(), first_seed=20_000)
@@ -590,16 +594,7 @@ def test_the_random_policy_rule_puts_a_random_transition_at_psis_argument_one(
     check = out["reward_check"]
     assert -0.9 < check["random"]["mean"] < -0.5  # about -tanh(1) = -0.76
     assert check["expert"]["mean"] > check["random"]["mean"]
-    expert = rse.imitate(
-        "Pendulum-v1",
-        pendulum_demos,
-        results=tmp_path / "e",
-        scale_rule="expert",
-        steps=1,
-        evaluations=2,
-        eval_episodes=3,
-        log=lambda _: None,
-    )
+    expert = calibrated("expert")
     assert expert["scale_rule"] == SCALE_RULES["expert"]
     assert expert["scale"] == pytest.approx(1 / expert["median_held_out_error"])
     with pytest.raises(RseInputError, match="unknown scale rule"):
