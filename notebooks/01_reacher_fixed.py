@@ -162,6 +162,16 @@ models = {
 page.loss_figure()
 
 # %% [markdown]
+# The loss curve averages each epoch over weights that change while it runs; the reward
+# uses the weights the fit ended with. Their loss on the same data (100,000 transitions
+# drawn at random), beside the last epoch's: a ratio well above 1 is a fit that ended on
+# a noisy iterate (Adam at a fixed learning rate, no decay), whose reward pays the expert
+# less than its loss curve suggests.
+
+# %% tags=["hide-input"]
+display(Markdown(page.final_loss_table(demos)))
+
+# %% [markdown]
 # **Fig. 3**: reward per end-effector position, averaged over `map_states` states with
 # the end effector there (either elbow solution, joint velocities drawn from the
 # demonstrations), as the paper averages over 1000 states. Panels (b)-(d) share one

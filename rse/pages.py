@@ -234,6 +234,11 @@ class Page:
         self.caption(fig, [model_key(spec.name) for spec in self.config.state_models])
         self.save(fig, "losses.png")
 
+    def final_loss_table(self, demos: Demos) -> str:
+        """Markdown: each state model's last-epoch loss beside its loss at the weights it
+        ended with (:func:`rse.pipeline.final_losses`)."""
+        return report.final_loss_table(ex.final_losses(self.config, self.store, demos))
+
     def reward_check_table(self, check: dict[str, Any]) -> str:
         """Markdown of the stored reward check (``rse.pipeline.ensure_reward_check``)."""
         return report.stored_reward_check_table(self.config, check)

@@ -29,7 +29,7 @@ REGENERATING: dict[str, str] = {
 #: expert, demonstrations and state models): their stores are checked as a regenerating
 #: one's (finished steps from committed code, checkpoints of unfinished steps only,
 #: demonstrations that replay).
-PENDING: dict[str, str] = {e: "faithful" for e in ("reacher_fixed", "reacher_random", "mover")}
+PENDING: dict[str, str] = {e: "faithful" for e in ("reacher_random", "mover")}
 #: Variants added after an experiment's committed `default` store, trained in its
 #: PENDING store, which replaces it complete (issue 30's later methods).
 ADDED_SINCE_DEFAULT: dict[str, set[str]] = {"reacher_random": {"gaifo", "bco"}}

@@ -13,7 +13,7 @@ from rse.errors import RseInputError
 #: the hashes of the `default` stores (a changed hash orphans committed results: change
 #: this table only together with regenerated results)
 DEFAULT_HASHES = {
-    "reacher_fixed": "d50f9b09",
+    "reacher_fixed": "1d462172",
     "reacher_random": "82a411e6",
     "mover": "da77fd5e",
     "flappy": "83697cb4",

@@ -8,7 +8,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from rse import EstimatedReward, EstimatedRewardWrapper, VecEstimatedReward
 from rse.envs.reacher import dense_reward, sparse_reward
 from rse.errors import RseInputError
-from rse.models import fit_state_model, load_state_model
+from rse.models import fit_state_model, load_state_model, training_loss
 from rse.rewards import normalized_score
 
 GM_FAST = {"epochs": 15, "batch_size": 64}
@@ -110,6 +110,20 @@ def test_sequence_models_reject_short_history(name, fitted, expert_demos):
 def test_gm_loss_falls(gm):
     losses = gm.hyper["losses"]
     assert losses[-1] < 0.5 * losses[0]
+
+
+
+@pytest.mark.parametrize("kind, hyper", [("gm", {}), ("gm", {"use_action": True}), ("ns", {})])
+def test_training_loss_is_the_fits_loss_at_its_weights(kind, hyper, expert_demos):
+    """With a learning rate too small to move the weights, the last epoch's mean loss is
+    the loss of the final weights: training_loss reads the data the fit minimized over."""
+    model = fit_state_model(
+        kind, expert_demos, progress=False, epochs=1, batch_size=64, learning_rate=1e-12, **hyper
+    )
+    loss = training_loss(model, expert_demos, sample=None)
+    assert loss == pytest.approx(model.hyper["losses"][-1], rel=1e-4)
+    # and a sample of the transitions estimates it
+    assert training_loss(model, expert_demos, sample=200) == pytest.approx(loss, rel=0.3)
 
 
 def test_fit_is_seeded(expert_demos):

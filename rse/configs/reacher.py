@@ -391,12 +391,10 @@ PROFILES["reacher_fixed"] = {
         "map_states": 20,
         "ddpg": {"buffer_size": 20_000, "learning_starts": 100},
     },
-    # what the book shows: 5 seeds; the dense reward's agents reach ~0.85 of the
+    # what the book shows: 5 seeds; the paper's expert (1k episodes), demonstrations and
+    # GMs (batch 16, 50 epochs; issue 29); the dense reward's agents reach ~0.85 of the
     # expert in 50 episodes (it needs no longer to test the claims)
     "default": {
-        "expert_episodes": 80,
-        "gm_batch_size": 256,
-        "gm_epochs": 5,
         "agent_episodes": 50,
         "eval_every_episodes": 2,
         "eval_episodes": 5,
@@ -405,14 +403,6 @@ PROFILES["reacher_fixed"] = {
     # the paper's scale where it states one (§4.1.1, §6.1)
     "paper": {},
 }
-# `default`'s agents with the paper's expert, demonstrations and state models (§4.1.1:
-# 1k expert episodes, the GMs at batch 16 for 50 epochs; issue 29): being trained, it
-# becomes `default` once its store is complete
-PROFILES["reacher_fixed"]["faithful"] = {
-    k: v
-    for k, v in PROFILES["reacher_fixed"]["default"].items()
-    if k not in ("expert_episodes", "gm_batch_size", "gm_epochs")
-}
 # The random-target reacher is sized as the fixed one, episodes of 400 steps, but its
 # expert needs longer: a probe (seed 0) stayed at a mean distance of 0.16-0.20 for 80
 # episodes, then reached 0.06-0.09 from episode 130 to 200.
@@ -420,18 +410,23 @@ PROFILES["reacher_random"] = {
     "smoke": {
         k: v for k, v in PROFILES["reacher_fixed"]["smoke"].items() if not k.startswith("map_")
     },
-    # the expert learns between episodes 80 and 130: agents get 300 episodes (issue 13)
+    # the expert learns between episodes 80 and 130: agents get 300 episodes (issue 13);
+    # its expert, demonstrations and state models as the fixed reacher's before issue 29
     "default": {
         **PROFILES["reacher_fixed"]["default"],
         "expert_episodes": 200,
+        "gm_batch_size": 256,
+        "gm_epochs": 5,
         "agent_episodes": 300,
         "eval_every_episodes": 5,
     },
     "paper": {},
 }
-# as the fixed reacher's; the LSTM at 20 of its 50 epochs (50 cost about 2.5 h of a core)
+# `default`'s agents with the paper's expert, demonstrations and state models, as the
+# fixed reacher's `default` (issue 29); the LSTM at 20 of its 50 epochs (50 cost about
+# 2.5 h of a core): being trained, it becomes `default` once its store is complete
 PROFILES["reacher_random"]["faithful"] = {
-    **PROFILES["reacher_fixed"]["faithful"],
+    **PROFILES["reacher_fixed"]["default"],
     "agent_episodes": 300,
     "eval_every_episodes": 5,
     "lstm_epochs": 20,

@@ -110,6 +110,38 @@ def _build(kind: str, state_dim: int, hyper: dict[str, Any]) -> StateModel:
     return cls(state_dim, hyper)
 
 
+def training_arrays(model: StateModel, demos: Demos) -> tuple[np.ndarray, np.ndarray]:
+    """What :func:`fit_state_model` fits ``model``'s kind on: inputs ``(N, *input_shape)``
+    and targets ``(N, out_dim)`` from ``demos`` (a GM of states: every demonstrated state,
+    s_0 included, as both; a ``cnn_lstm``: the next position as the target)."""
+    if model.history_length == 0 and not model.uses_action:
+        states = demos.all_states()
+        return states, states
+    history, next_state, action = demos.transitions(history=max(model.history_length, 1))
+    if model.kind == "cnn_lstm":  # the model predicts the next position, not the next frames
+        next_state = demos.next_positions()
+    return model.inputs_and_targets(history, action, next_state)
+
+
+def training_loss(
+    model: StateModel, demos: Demos, sample: int | None = 100_000, batch: int = 65_536
+) -> float:
+    """The fit's loss, the mean over :func:`training_arrays` of ‖target − prediction‖²,
+    at ``model``'s weights (eval mode, :meth:`StateModel.predict`), on ``sample`` of them
+    drawn without replacement (seed 0; ``None``: all). A fit's last-epoch loss
+    (``hyper["losses"][-1]``) averages over weights that change during the epoch; this is
+    the loss of the weights it ended with."""
+    x, y = training_arrays(model, demos)
+    if sample is not None and sample < len(x):
+        keep = np.sort(np.random.default_rng(0).choice(len(x), sample, replace=False))
+        x, y = x[keep], y[keep]
+    total = 0.0
+    for i in range(0, len(x), batch):
+        error = y[i : i + batch].astype(np.float64) - model.predict(x[i : i + batch])
+        total += float((error.reshape(len(error), -1) ** 2).sum())
+    return total / len(x)
+
+
 def fit_state_model(
     kind: str,
     demos: Demos,
@@ -165,14 +197,7 @@ def fit_state_model(
         h["action_dim"] = int(np.prod(demos.action_shape))
     torch.manual_seed(seed)  # the initial weights too
     model = _build(kind, int(np.prod(demos.state_shape)), h)
-    history, next_state, action = demos.transitions(history=max(model.history_length, 1))
-    if cls.kind == "cnn_lstm":  # the model predicts the next position, not the next frames
-        next_state = demos.next_positions()
-    if model.history_length == 0 and not model.uses_action:
-        # a GM of states reconstructs every demonstrated state, s_0 included
-        x = y = demos.all_states()
-    else:
-        x, y = model.inputs_and_targets(history, action, next_state)
+    x, y = training_arrays(model, demos)
     losses = model.fit_arrays(
         x,
         y,
@@ -222,4 +247,6 @@ __all__ = [
     "StateModel",
     "fit_state_model",
     "load_state_model",
+    "training_arrays",
+    "training_loss",
 ]

@@ -57,7 +57,12 @@ from rse.pipeline.reward_check import (
     per_episode_reward,
 )
 from rse.pipeline.run import BACKENDS, check_writable, prepare, run_experiment
-from rse.pipeline.state_models import demo_subset, ensure_state_model, estimated_reward
+from rse.pipeline.state_models import (
+    demo_subset,
+    ensure_state_model,
+    estimated_reward,
+    final_losses,
+)
 from rse.pipeline.training import (
     learner_name,
     run_result,
@@ -87,6 +92,7 @@ __all__ = [
     "discriminator_check",
     "ensure_reward_check",
     "ensure_state_model",
+    "final_losses",
     "estimated_reward",
     "expert_for",
     "generate_demos",

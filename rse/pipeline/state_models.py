@@ -9,7 +9,7 @@ import torch
 
 from rse.configs import ExperimentConfig, RewardVariant, StateModelSpec
 from rse.demos import Demos
-from rse.models import StateModel, fit_state_model, load_state_model
+from rse.models import StateModel, fit_state_model, load_state_model, training_loss
 from rse.rewards import EstimatedReward
 from rse.store import (
     ResultsStore,
@@ -55,6 +55,25 @@ def ensure_state_model(
             )
         shutil.rmtree(checkpoint, ignore_errors=True)  # the model is stored
     return load_state_model(store.path(name) / "model.pt")
+
+
+def final_losses(
+    config: ExperimentConfig, store: ResultsStore, demos: Demos
+) -> dict[str, tuple[float, float]]:
+    """Each stored state model of ``config``: its last epoch's mean training loss (over
+    weights that changed during the epoch) and the same loss at the weights it ended
+    with, on 100,000 of the same transitions (:func:`rse.models.training_loss`). The
+    second well above the first says the fit ended on a noisy iterate: the model the
+    reward uses is worse than its loss curve says."""
+    out = {}
+    for spec in config.state_models:
+        name = model_key(spec.name)
+        if not store.is_done(name):
+            continue
+        model = load_state_model(store.path(name) / "model.pt")
+        data = demos if spec.demos == "all" else demo_subset(config, demos)
+        out[spec.name] = (float(store.result(name)["losses"][-1]), training_loss(model, data))
+    return out
 
 
 def estimated_reward(

@@ -235,6 +235,18 @@ def wall_time_table(config: ExperimentConfig, store: ResultsStore, seeds: Sequen
     return "\n".join(rows)
 
 
+def final_loss_table(losses: dict[str, tuple[float, float]]) -> str:
+    """Markdown: each state model's last-epoch mean training loss beside its loss at the
+    weights it ended with (:func:`rse.pipeline.state_models.final_losses`)."""
+    rows = [
+        "| model | last epoch's mean loss | loss at its final weights | ratio |",
+        "|---|---|---|---|",
+    ]
+    for name, (epoch, final) in losses.items():
+        rows.append(f"| `{name}` | {epoch:.3g} | {final:.3g} | {final / epoch:.2f} |")
+    return "\n".join(rows)
+
+
 def stored_reward_check_table(config: ExperimentConfig, check: dict[str, Any]) -> str:
     """Markdown of the stored reward check (:func:`ensure_reward_check`): per estimated
     reward, the mean per-step reward [95% interval] on each policy's episodes, and
