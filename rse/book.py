@@ -11,7 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from rse import pipeline as ex
-from rse.configs import CONFIGS, make_config
+from rse.configs import CONFIGS, make_config, seeds_text
 from rse.report.claims import UNTESTED, VERDICTS
 from rse.report.plan import claims_as_planned, plan_for
 from rse.report.tables import SCOREBOARD_HEADER, scoreboard_rows, verdict_badge
@@ -134,9 +134,7 @@ def rerun_commands(
     if seeds is None:
         seed_arg, seed_param = "", ""
     else:
-        text = str(seeds) if isinstance(seeds, int) else ",".join(map(str, seeds))
-        if not isinstance(seeds, int) and len(seeds) == 1:
-            text += ","  # "3" alone would be the count (rse.configs.seed_list)
+        text = str(seeds) if isinstance(seeds, int) else seeds_text(seeds)
         seed_arg, seed_param = f" --seeds {text}", f' -p seeds "{text}"'
     out = f"/tmp/{page.stem}-{profile}"
     return (

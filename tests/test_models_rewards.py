@@ -112,7 +112,6 @@ def test_gm_loss_falls(gm):
     assert losses[-1] < 0.5 * losses[0]
 
 
-
 @pytest.mark.parametrize("kind, hyper", [("gm", {}), ("gm", {"use_action": True}), ("ns", {})])
 def test_training_loss_is_the_fits_loss_at_its_weights(kind, hyper, expert_demos):
     """With a learning rate too small to move the weights, the last epoch's mean loss is

@@ -962,10 +962,47 @@ def test_the_seed_plan_extends_the_cheapest_decidable_claims_within_its_budget(t
         r["why_not"].startswith("over the budget") for r in others if r["seeds_to_decide"] <= 20
     )
 
+    assert _planned_runs(plan) == {v: list(range(5, k)) for v, k in want_seeds.items()}
+
     path = write_plan(plan, tmp_path / "plans")
     assert json.loads(path.read_text())["variants"] == want_seeds
     with pytest.raises(RseInputError, match="written once"):
         write_plan(plan, tmp_path / "plans")
+
+
+def _planned_runs(plan) -> dict[str, list[int]]:
+    """variant → the seeds a plan's commands train, as `rse run`'s parser reads them."""
+    from rse.cli import _parser
+    from rse.configs import seed_list
+
+    out = {}
+    for command in plan["commands"]:
+        assert command.split()[:3] == ["python", "-m", "rse"]
+        args = _parser().parse_args(command.split()[3:])
+        assert args.experiment == plan["experiment"]
+        out[args.rewards] = seed_list(args.seeds)
+    return out
+
+
+PLANS = sorted((Path(__file__).resolve().parent.parent / "data" / "plans").glob("*.json"))
+
+
+@pytest.mark.parametrize("path", PLANS, ids=lambda p: p.stem)
+def test_a_committed_plans_commands_train_its_planned_seeds(path):
+    """Each command of a committed plan trains its variant's seeds after the pilot's up
+    to the planned count, no more and no fewer (a one-seed list keeps its comma)."""
+    import json
+
+    plan = json.loads(path.read_text())
+    first = len(plan["pilot_seeds"])
+    assert _planned_runs(plan) == {v: list(range(first, k)) for v, k in plan["variants"].items()}
+
+
+def test_one_seed_is_written_as_a_list_not_a_count():
+    from rse.configs import seed_list, seeds_text
+
+    for seeds in ([5], [3, 4, 5], range(5, 6)):
+        assert seed_list(seeds_text(seeds)) == list(seeds)
 
 
 def test_a_planned_claim_is_judged_at_its_planned_seeds_once_they_are_in(tmp_path):

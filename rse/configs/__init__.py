@@ -115,6 +115,13 @@ def seed_list(seeds: int | str | Sequence[int]) -> list[int]:
     return out
 
 
+def seeds_text(seeds: Sequence[int]) -> str:
+    """``seeds`` as ``--seeds`` reads them back (:func:`seed_list`): ``"3,4,5"``, and
+    ``"3,"`` for one seed (``"3"`` alone is the count 0 … 2)."""
+    text = ",".join(str(int(s)) for s in seeds)
+    return text + "," if len(seeds) == 1 else text
+
+
 __all__ = [
     "CONFIGS",
     "PROFILES",
@@ -127,5 +134,6 @@ __all__ = [
     "StateModelSpec",
     "make_config",
     "seed_list",
+    "seeds_text",
     "param",
 ]

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from rse.configs import ExperimentConfig
+from rse.configs import ExperimentConfig, seeds_text
 from rse.errors import RseInputError
 from rse.report.claims import claims_on_store, seeds_to_decide
 from rse.store import ResultsStore, run_key, write_json
@@ -142,7 +142,7 @@ def seed_plan(
         "cost_core_h": total,
         "commands": [
             f"python -m rse run {config.experiment} --rewards {v} --seeds "
-            + ",".join(str(s) for s in range(n, k))
+            + seeds_text(range(n, k))
             for v, k in sorted(planned.items())
         ],
     }
