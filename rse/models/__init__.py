@@ -123,8 +123,12 @@ def training_arrays(model: StateModel, demos: Demos) -> tuple[np.ndarray, np.nda
     return model.inputs_and_targets(history, action, next_state)
 
 
+#: transitions :func:`training_loss` draws by default
+TRAINING_LOSS_SAMPLE = 100_000
+
+
 def training_loss(
-    model: StateModel, demos: Demos, sample: int | None = 100_000, batch: int = 65_536
+    model: StateModel, demos: Demos, sample: int | None = TRAINING_LOSS_SAMPLE, batch: int = 65_536
 ) -> float:
     """The fit's loss, the mean over :func:`training_arrays` of ‖target − prediction‖²,
     at ``model``'s weights (eval mode, :meth:`StateModel.predict`), on ``sample`` of them
@@ -245,6 +249,7 @@ __all__ = [
     "LSTMModel",
     "NextStateModel",
     "StateModel",
+    "TRAINING_LOSS_SAMPLE",
     "fit_state_model",
     "load_state_model",
     "training_arrays",

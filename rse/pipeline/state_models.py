@@ -62,7 +62,7 @@ def final_losses(
 ) -> dict[str, tuple[float, float]]:
     """Each stored state model of ``config``: its last epoch's mean training loss (over
     weights that changed during the epoch) and the same loss at the weights it ended
-    with, on 100,000 of the same transitions (:func:`rse.models.training_loss`). The
+    with, on a sample of the same transitions (:func:`rse.models.training_loss`). The
     second well above the first says the fit ended on a noisy iterate: the model the
     reward uses is worse than its loss curve says."""
     out = {}

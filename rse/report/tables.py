@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from rse.configs import ExperimentConfig, make_config
+from rse.models import TRAINING_LOSS_SAMPLE
 from rse.report.claims import (
     MOST,
     UNTESTED,
@@ -239,7 +240,8 @@ def final_loss_table(losses: dict[str, tuple[float, float]]) -> str:
     """Markdown: each state model's last-epoch mean training loss beside its loss at the
     weights it ended with (:func:`rse.pipeline.state_models.final_losses`)."""
     rows = [
-        "| model | last epoch's mean loss | loss at its final weights | ratio |",
+        "| model | last epoch's mean loss | loss at its final weights "
+        f"(up to {TRAINING_LOSS_SAMPLE:,} transitions) | ratio |",
         "|---|---|---|---|",
     ]
     for name, (epoch, final) in losses.items():
