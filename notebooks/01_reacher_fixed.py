@@ -161,13 +161,6 @@ models = {
 }
 page.loss_figure()
 
-# %% [markdown]
-# The loss curve averages each epoch over weights that change while it runs; the reward
-# uses the weights the fit ended with. Their loss on the same data (transitions drawn
-# at random), beside the last epoch's: a ratio well above 1 is a fit that ended on
-# a noisy iterate (Adam at a fixed learning rate, no decay), whose reward pays the expert
-# less than its loss curve suggests.
-
 # %% tags=["hide-input"]
 display(Markdown(page.final_loss_table(demos)))
 

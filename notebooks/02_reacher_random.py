@@ -127,6 +127,9 @@ plt.show()
 models = {s.name: ex.ensure_state_model(config, store, s, demos) for s in config.state_models}
 page.loss_figure()
 
+# %% tags=["hide-input"]
+display(Markdown(page.final_loss_table(demos)))
+
 # %% [markdown]
 # What each estimated reward (without $r^{env}$) pays on the expert's held-out episodes
 # (not among the demonstrations), on a uniformly random policy's and on standing still: a

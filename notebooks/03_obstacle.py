@@ -154,6 +154,9 @@ plt.show()
 models = {s.name: ex.ensure_state_model(config, store, s, demos) for s in config.state_models}
 page.loss_figure()
 
+# %% tags=["hide-input"]
+display(Markdown(page.final_loss_table(demos)))
+
 # %% [markdown]
 # How the rewards look on the guide's held-out episodes (not among the demonstrations:
 # the best an agent can hope to match), on a random policy's and on standing still: mean

@@ -235,9 +235,19 @@ class Page:
         self.save(fig, "losses.png")
 
     def final_loss_table(self, demos: Demos) -> str:
-        """Markdown: each state model's last-epoch loss beside its loss at the weights it
-        ended with (:func:`rse.pipeline.final_losses`)."""
-        return report.final_loss_table(ex.final_losses(self.config, self.store, demos))
+        """Markdown: what the loss curve does not show, and each state model's last-epoch
+        loss beside its loss at the weights it ended with
+        (:func:`rse.pipeline.final_losses`)."""
+        lead = (
+            "The loss curve averages each epoch over weights that change while it runs "
+            "(and, for a model with dropout, over dropped units); the reward uses the "
+            "weights the fit ended with. Their loss on the same data, in eval mode, "
+            "beside the last epoch's: a ratio well above 1 is a fit that ended on a noisy "
+            "iterate (Adam at a fixed learning rate, no decay), whose reward pays the "
+            "expert less than its loss curve suggests."
+        )
+        table = report.final_loss_table(ex.final_losses(self.config, self.store, demos))
+        return lead + "\n\n" + table
 
     def reward_check_table(self, check: dict[str, Any]) -> str:
         """Markdown of the stored reward check (``rse.pipeline.ensure_reward_check``)."""
