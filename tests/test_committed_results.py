@@ -17,13 +17,13 @@ from rse.configs import CONFIGS, make_config
 COMMITTED = {
     "reacher_fixed": range(5),
     "reacher_random": range(5),
+    "flappy": range(5),
     "mario": range(5),
 }
 #: Experiments whose `default` results are being regenerated, and why: their store may
 #: hold some finished runs (checked as the others), or none yet.
 REGENERATING: dict[str, str] = {
     "mover": "the constant controls of LSTM (19) and LSTM (s') (20) are being added (issue 29)",
-    "flappy": "the constant control of LSTM (22) is being added (issue 29)",
 }
 #: Profiles being trained to replace an experiment's `default` (issue 29: the paper's
 #: expert, demonstrations and state models): their stores are checked as a regenerating
