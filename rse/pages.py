@@ -264,11 +264,14 @@ class Page:
     def findings(self) -> str:
         """Markdown of the budget, the baseline's level and every claim's verdict, all
         from the store (:func:`rse.report.findings`)."""
+        from rse.report.plan import claims_as_planned, plan_for
         from rse.store import REWARD_CHECK
 
         check = self.store.result(REWARD_CHECK) if self.store.is_done(REWARD_CHECK) else None
         claims = report.claims_on_store(self.config, self.store, self.seeds, self.curves())
-        return report.findings(self.config, self.store, self.seeds, claims, check)
+        plan = plan_for(self.config, self.store, self.seeds)
+        planned = claims_as_planned(self.config, self.store, self.seeds, plan) if plan else []
+        return report.findings(self.config, self.store, self.seeds, claims, check, planned)
 
     def later_methods(self, expert) -> str:
         """Markdown: how GAIfO and BCO run (:func:`rse.report.later.methods_description`),

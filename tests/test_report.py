@@ -1035,6 +1035,14 @@ def test_a_planned_claim_is_judged_at_its_planned_seeds_once_they_are_in(tmp_pat
             (path / "provenance.json").write_text(json.dumps({"git_commit": "t", "wall_time_s": 1}))
     after = {c["claim"]: c for c in claims_as_planned(config, store, range(5), plan)}
     assert after[row["claim"]]["planned"] == k and after[row["claim"]]["seeds"] == k
+    # the page's findings give the pilot's verdict and then the plan's, as the scoreboard
+    from rse.report import claims_on_store, findings
+
+    pilot = claims_on_store(config, store, range(5))
+    text = findings(config, store, range(5), pilot, None, list(after.values()))
+    (line,) = [x for x in text.splitlines() if "took it to" in x]
+    assert f"took it to {k} seeds" in line and f"**{after[row['claim']]['verdict']}**" in line
+    assert "took it to" not in findings(config, store, range(5), pilot, None)
     others = [t for t in after if t != row["claim"]]
     assert all(after[t]["seeds"] == 5 and "planned" not in after[t] for t in others)
     with pytest.raises(RseInputError, match="is for store"):

@@ -51,12 +51,17 @@ def findings(
     seeds: Sequence[int],
     claims: Sequence[dict[str, Any]],
     check: dict[str, Any] | None,
+    planned: Sequence[dict[str, Any]] = (),
 ) -> str:
     """Markdown, every number from the store: the budget against the paper's, whether
     the hand-designed baseline learned the task at it (``config.learned_level``), where
     it did not and the config has a control (``config.control``) whether the control did,
     and each claim's verdict with its difference, with a warning where a reward in it failed
-    its reward check (then a failure is the reward's, not the agent's)."""
+    its reward check (then a failure is the reward's, not the agent's). ``planned``: the
+    claims as a committed seed plan takes them (:func:`rse.report.plan.claims_as_planned`):
+    a claim it extends says at how many seeds, and the verdict there, or how many of its
+    planned runs are in."""
+    as_planned = {c["claim"]: c for c in planned}
 
     lines = [
         f"- **Budget**: {budget_text(config)}; {len(seeds)} seeds.",
@@ -146,6 +151,16 @@ def findings(
                     f" At the spread of these seeds, about {decided[0]} seeds would decide it "
                     f"(as {decided[1]}), were the mean difference to stay where it is."
                 )
+        later = as_planned.get(c["claim"], {})
+        if "planned" in later:
+            note += (
+                f" The committed seed plan (`data/plans/{config.experiment}.json`) took it to "
+                f"{later['planned']} seeds: A − B = {later['difference']:+.2f} ± "
+                f"{later['interval']:.2f}, **{later['verdict']}**, the verdict the "
+                "scoreboard shows."
+            )
+        elif "planned_pending" in later:
+            note += f" The committed seed plan extends it ({later['planned_pending']})."
         if c["test"] == "stays":
             numbers = claim_numbers(c)
         else:
