@@ -392,8 +392,8 @@ PROFILES["reacher_fixed"] = {
         "ddpg": {"buffer_size": 20_000, "learning_starts": 100},
     },
     # what the book shows: 5 seeds; the paper's expert (1k episodes), demonstrations and
-    # GMs (batch 16, 50 epochs; issue 29); the dense reward's agents reach ~0.85 of the
-    # expert in 50 episodes (it needs no longer to test the claims)
+    # GMs (batch 16, 50 epochs; issue 29); the dense reward's agents end near the
+    # expert's level in 50 episodes (it needs no longer to test the claims)
     "default": {
         "agent_episodes": 50,
         "eval_every_episodes": 2,
