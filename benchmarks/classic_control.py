@@ -199,11 +199,11 @@ def scale_rule_decision(tasks: list[str]) -> list[str]:
     for t, (ns, ns_random) in finals.items():
         diff = ns_random - ns
         low, high = seed_interval(diff)
+        not_worse = bool(ns_random.mean() >= ns.mean())
         below += high < 0
-        at_least += bool(ns_random.mean() >= ns.mean())
+        at_least += not_worse
         lines.append(
-            f"| {t} | {diff.mean():.1f} [{low:.1f}, {high:.1f}] | "
-            f"{'yes' if ns_random.mean() >= ns.mean() else 'no'} |"
+            f"| {t} | {diff.mean():.1f} [{low:.1f}, {high:.1f}] | {'yes' if not_worse else 'no'} |"
         )
     chosen = below == 0 and at_least >= SCALE_RULE_MIN_TASKS
     verdict = (

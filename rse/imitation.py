@@ -12,9 +12,9 @@ one folder, written atomically (:func:`rse.store.building`): ``result.json``,
 **ψ's scale.** The experiments' configs keep the paper's constants. On a new task the
 scale decides whether the reward is flat, so by default it is calibrated by one stated
 rule (:func:`calibrated_scale`): ψ's argument is 1 at the model's median error on a
-uniformly random policy's transitions of the env (``scale_rule="random"``, the default),
-or on the held-out demonstrations' (``"expert"``, which left Pendulum's reward flat on
-the book's classic control page: :data:`rse.imitation_methods.DEFAULT_SCALE_RULE`).
+uniformly random policy's transitions of the env (``scale_rule="random"``,
+:data:`rse.imitation_methods.DEFAULT_SCALE_RULE`), or on the held-out demonstrations'
+(``"expert"``, which left Pendulum's reward flat on the book's classic control page).
 """
 
 from __future__ import annotations
