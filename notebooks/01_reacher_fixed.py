@@ -79,7 +79,9 @@ display(Markdown(page.opening("paper")))
 #    are ours, not SB3's (256 and 100); SB3's OU process has dt = 0.01.
 # 7. **GM training.** Inputs are standardized with the demonstrations' statistics
 #    (saved with the model); the loss is the squared error in the environment's units
-#    (eq. 2), and the reward's norm is taken in those units too. Adam, learning rate 1e-3.
+#    (eq. 2), and the reward's norm is taken in those units too. Adam, learning rate 1e-3
+#    (the paper gives none; the τ^2k GM at 10⁻⁴ is an ablation, at the end of the
+#    results).
 # 8. **Behaviour cloning.** The DDPG actor's shape (400-300, tanh) regressed by mean
 #    squared error on τ^2k's (state, action) pairs for `bc_epochs` epochs (the config
 #    table); evaluated once, so its
@@ -262,7 +264,7 @@ plt.show()
 
 # %% tags=["hide-input"]
 distance_curves = page.curves("distance")
-ablation = ["dense", *(v.name for v in config.variants if v.ablation)]
+ablation = ["dense", *(v.name for v in config.variants if v.action_cost_weight is not None)]
 fig, ax = plt.subplots(figsize=(6, 3.5))
 plot_curves(ax, {page.labels[k]: distance_curves[k] for k in ablation if k in distance_curves})
 ax.set(xlabel="training episode", ylabel="mean distance to target")
@@ -270,6 +272,25 @@ ax.legend(fontsize=8)
 page.caption(fig, [run_key(k, s) for k in ablation for s in page.seeds], len(page.seeds))
 page.save(fig, "ablation_action_cost.png")
 plt.show()
+
+# %% [markdown]
+# **Ablation (deviation 7)**: the τ^2k GM fit at a tenth of the learning rate (10⁻⁴;
+# the paper gives none), the same 50 epochs at batch 16, and GM (9) on it, beside GM (9)
+# on the GM at 10⁻³ and the dense reward. Where each fit ended is in the table of final
+# losses above; what each reward pays the held-out expert, in the reward check. The
+# claim below is §4.1.1's "near dense", by the scoreboard's rule, on this variant (not a
+# scoreboard row: the learning rate is not the paper's).
+
+# %% tags=["hide-input"]
+rates = ["dense", "gm_env", "gm_env_low_lr"]
+fig, ax = plt.subplots(figsize=(6, 3.5))
+plot_curves(ax, {page.labels[k]: curves[k] for k in rates if k in curves})
+ax.set(xlabel="training episode", ylabel="normalized score")
+ax.legend(fontsize=8)
+page.caption(fig, [run_key(k, s) for k in rates for s in page.seeds], len(page.seeds))
+page.save(fig, "ablation_learning_rate.png")
+plt.show()
+display(Markdown(page.ablation_claims()))
 
 # %% tags=["hide-input"]
 headline = page.report()

@@ -16,7 +16,7 @@ from rse import book, report
 from rse import pipeline as ex
 from rse.configs import ExperimentConfig, make_config, seed_list
 from rse.demos import Demos
-from rse.store import ResultsStore, git_commit, shown_path
+from rse.store import ResultsStore, git_commit, run_key, shown_path
 
 
 @dataclass
@@ -272,6 +272,23 @@ class Page:
         plan = plan_for(self.config, self.store, self.seeds)
         planned = claims_as_planned(self.config, self.store, self.seeds, plan) if plan else []
         return report.findings(self.config, self.store, self.seeds, claims, check, planned)
+
+    def ablation_claims(self) -> str:
+        """Markdown: ``config.ablation_claims`` (the paper's claims on ablation variants of
+        a setting it does not give; not scoreboard rows), each by the scoreboard's rule on
+        this page's seeds (:func:`rse.report.check_claims`); the runs not yet in, counted."""
+        from rse.report.tables import typeset
+
+        claims = self.config.ablation_claims
+        rows = report.check_claims(self.config, self.curves(), claims=claims)
+        parts = [report.claims_table(rows)] if rows else []
+        tested = {r["claim"] for r in rows}
+        for c in claims:
+            if c.text not in tested:
+                names = [run_key(v, s) for v in (c.a, c.b) if v for s in self.seeds]
+                done = sum(map(self.store.is_done, names))
+                parts.append(f"*{typeset(c.text)}: pending, {done} of {len(names)} runs in.*")
+        return "\n\n".join(parts)
 
     def later_methods(self, expert) -> str:
         """Markdown: how GAIfO and BCO run (:func:`rse.report.later.methods_description`),

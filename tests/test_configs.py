@@ -67,8 +67,11 @@ def test_claims_and_scales_are_values():
     for cls in CONFIGS.values():
         config = make_config(cls.experiment, "smoke")
         names = {v.name for v in cls.variants}
-        for c in cls.claims:
+        for c in cls.claims + cls.ablation_claims:
             assert isinstance(c, Claim) and {c.a, c.b} - {None} <= names
+        ablations = {v.name for v in cls.variants if v.ablation}
+        for c in cls.ablation_claims:  # the page's ablation section, not the scoreboard
+            assert c.a in ablations and c not in cls.claims, c.text
         for v in cls.variants:
             if v.model is not None:
                 assert config.reward_scale(v) > 0
@@ -128,3 +131,16 @@ def test_a_field_added_at_none_leaves_older_stores_their_folder():
     same = make_config("reacher_random", "default", lstm_epochs=config.gm_epochs)
     assert same.hash() != config.hash()
     assert same.model_hyper(lstm)["epochs"] == config.gm_epochs
+
+
+def test_a_models_own_learning_rate_replaces_the_configs_for_it_alone():
+    """The fixed reacher's τ^2k GM at a tenth of ``gm_learning_rate`` (an ablation): its
+    fit reads 1e-4, the other GMs the config's; neither is hashed (variants and models
+    are the config's class, not its fields)."""
+    from rse.pipeline.state_models import model_hyper
+
+    config = make_config("reacher_fixed", "default")
+    rates = {s.name: model_hyper(config, s)["learning_rate"] for s in config.state_models}
+    assert rates.pop("gm_2k_low_lr") == 1e-4
+    assert set(rates.values()) == {config.gm_learning_rate}
+    assert config.hash() == DEFAULT_HASHES["reacher_fixed"]

@@ -74,6 +74,19 @@ def test_claims_on_hand_made_curves():
     }
 
 
+def test_ablation_claims_take_the_scoreboards_rule_and_stay_off_it():
+    """The fixed reacher's GM (9) at learning rate 1e-4: "near dense" by the same rule
+    (reproduced within the margin, contradicted far below it); the scoreboard's claims
+    never include it."""
+    config = make_config("reacher_fixed", "smoke")
+    (claim,) = config.ablation_claims
+    for level, expected in ((0.98, "reproduced"), (0.5, "contradicted")):
+        curves = _curves({"dense": 1.0, "gm_env": 0.4, "gm_env_low_lr": level})
+        (row,) = check_claims(config, curves, claims=config.ablation_claims)
+        assert (row["claim"], row["verdict"]) == (claim.text, expected)
+        assert claim.text not in {c["claim"] for c in check_claims(config, curves)}
+
+
 def test_claims_skip_missing_variants_and_final_uses_the_last_evaluations():
     config = make_config("mover", "smoke")
     x = np.arange(4)
@@ -757,7 +770,7 @@ def test_every_claim_quotes_the_paper_verbatim():
     paper = _squash(" ".join(p.read_text() for p in PAPER_TEXT.glob("*.txt")))
     for experiment in CONFIGS:
         config = make_config(experiment, "default")
-        for c in config.claims:
+        for c in config.claims + config.ablation_claims:
             assert _squash(c.quote) in paper, (experiment, c.text)
             assert c.source == f"§{config.section}", (experiment, c.text)
     rows = {(c.a, c.b, c.window) for c in make_config("reacher_random", "default").claims}

@@ -77,12 +77,15 @@ class RewardVariant:
 
 @dataclass(frozen=True)
 class StateModelSpec:
-    """A state model to fit: its kind, which demonstrations, and kind-specific options."""
+    """A state model to fit: its kind, which demonstrations, and kind-specific options;
+    ``learning_rate``, where set, replaces the config's for this model alone (an
+    ablation of a value the paper does not give)."""
 
     name: str
     kind: str
     demos: Literal["all", "subset"] = "all"  # τ^2k or τ^1k
     use_action: bool = False
+    learning_rate: float | None = None
 
 
 @dataclass(frozen=True)
@@ -174,6 +177,9 @@ class ExperimentConfig:
     variants: ClassVar[tuple[RewardVariant, ...]]
     state_models: ClassVar[tuple[StateModelSpec, ...]]
     claims: ClassVar[tuple[Claim, ...]]
+    #: claims of the paper tested again on ablation variants of a setting it does not
+    #: give (the page's ablation section; not scoreboard rows)
+    ablation_claims: ClassVar[tuple[Claim, ...]] = ()
     #: the task's measure: an ``info`` key, reduced per episode by its "mean", "last" or
     #: "max" value (:func:`rse.evaluation.evaluate`); the normalized score maps a random
     #: policy's measure to 0 and the expert's to 1

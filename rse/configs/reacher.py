@@ -126,11 +126,22 @@ class ReacherFixedConfig(ReacherConfig):
             action_cost_weight=1.0,
             ablation=True,
         ),
+        RewardVariant(
+            "gm_env_low_lr",
+            "GM with $r^{env}$ (9), its GM at learning rate 10⁻⁴",
+            model="gm_2k_low_lr",
+            env_term=True,
+            scale="beta",
+            ablation=True,
+        ),
     )
     state_models = (
         StateModelSpec("gm_2k", "gm", "all"),
         StateModelSpec("gm_1k", "gm", "subset"),
         StateModelSpec("gm_2k_action", "gm", "all", use_action=True),
+        # the paper gives no learning rate: at `gm_learning_rate` the τ^2k GM ends on an
+        # iterate 2.7x above its last epoch's mean loss (the page's table); a tenth of it
+        StateModelSpec("gm_2k_low_lr", "gm", "all", learning_rate=1e-4),
     )
     claims = (
         Claim(
@@ -228,6 +239,18 @@ class ReacherFixedConfig(ReacherConfig):
             quote="Surprisingly, however, when using both state and action information in the "
             'generative model, "GM [state, action]", the performance of the agent is '
             "comparatively poor.",
+            source="§4.1.1",
+        ),
+    )
+    ablation_claims = (
+        Claim(
+            "GM with $r^{env}$ (9), its GM at learning rate 10⁻⁴, reaches a score near the "
+            "dense reward (6)",
+            "gm_env_low_lr",
+            "dense",
+            "near",
+            "final",
+            quote=_Q_NEAR_DENSE,
             source="§4.1.1",
         ),
     )

@@ -4,6 +4,7 @@ of them (eq. 3, 5, 8-28 with the config's ψ, scale and offset)."""
 from __future__ import annotations
 
 import shutil
+from typing import Any
 
 import torch
 
@@ -20,6 +21,15 @@ from rse.store import (
 def demo_subset(config: ExperimentConfig, demos: Demos) -> Demos:
     """τ^1k: ``demo_subset_episodes`` of τ^2k at random (seeded)."""
     return demos.subset(config.demo_subset_episodes, seed=config.demo_seed)
+
+
+def model_hyper(config: ExperimentConfig, spec: StateModelSpec) -> dict[str, Any]:
+    """The fit's settings of ``spec``: the config's (``config.model_hyper``), with the
+    spec's own learning rate where it sets one."""
+    hyper = config.model_hyper(spec)
+    if spec.learning_rate is not None:
+        hyper["learning_rate"] = spec.learning_rate
+    return hyper
 
 
 def ensure_state_model(
@@ -42,7 +52,7 @@ def ensure_state_model(
                 seed=0,
                 progress=progress,
                 checkpoint=checkpoint / "fit.pt",  # a fit longer than a session resumes
-                **config.model_hyper(spec),
+                **model_hyper(config, spec),
             )
             model.save(tmp / "model.pt")
             store.finish(

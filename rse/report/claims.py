@@ -243,9 +243,11 @@ def check_claims(
     config: ExperimentConfig,
     curves: dict[str, tuple[np.ndarray, np.ndarray]],
     stays: dict[str, np.ndarray] | None = None,
+    claims: Sequence[Claim] | None = None,
 ) -> list[dict[str, Any]]:
-    """The paper's findings (``config.claims``), each tested on normalized scores by
-    :func:`verdict` on the 95% t-interval of the paired (by seed) difference A − B, with
+    """The paper's findings (``config.claims``, or ``claims``: tests of an ablation the
+    scoreboard leaves out), each tested on normalized scores by :func:`verdict` on the
+    95% t-interval of the paired (by seed) difference A − B, with
     ``config.near_margin``; "not testable" where :func:`untestable` gives a ``reason``.
 
     "final": the mean of each seed's last ``config.final_evaluations`` evaluations;
@@ -257,7 +259,7 @@ def check_claims(
     final = final_scores(curves, config.final_evaluations)
     early = {k: y[:, : max(1, y.shape[1] // 3)].mean(1) for k, (_, y) in curves.items()}
     out = []
-    for c in config.claims:
+    for c in config.claims if claims is None else claims:
         if c.test == "untested":
             continue
         if c.test == "stays":
