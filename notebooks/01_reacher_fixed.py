@@ -158,9 +158,7 @@ plt.show()
 # eq. 8 and 9), on τ^1k (eq. 10), and on `[s_{t+1}, a_t]` of τ^2k (eq. 11).
 
 # %% tags=["hide-input"]
-models = {
-    spec.name: ex.ensure_state_model(config, store, spec, demos) for spec in config.state_models
-}
+models = page.state_models(demos)
 page.loss_figure()
 
 # %% tags=["hide-input"]
@@ -221,7 +219,7 @@ for k, p in peak.items():
 # mean [95% bootstrap interval] over episodes.
 
 # %% tags=["hide-input"]
-check = ex.ensure_reward_check(config, store, expert)
+check = page.reward_check(expert)
 display(Markdown(page.reward_check_table(check)))
 
 # %% [markdown]
@@ -287,7 +285,8 @@ fig, ax = plt.subplots(figsize=(6, 3.5))
 plot_curves(ax, {page.labels[k]: curves[k] for k in rates if k in curves})
 ax.set(xlabel="training episode", ylabel="normalized score")
 ax.legend(fontsize=8)
-page.caption(fig, [run_key(k, s) for k in rates for s in page.seeds], len(page.seeds))
+drawn = [run_key(k, s) for k in rates if k in curves for s in page.seeds]
+page.caption(fig, drawn, len(page.seeds))
 page.save(fig, "ablation_learning_rate.png")
 plt.show()
 display(Markdown(page.ablation_claims()))

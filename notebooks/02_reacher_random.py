@@ -42,6 +42,8 @@ from rse import pipeline as ex
 from rse.configs import make_config
 from rse.envs.reacher import LINK_LENGTHS, RANDOM_TARGET_RANGE, forward_kinematics
 from rse.pages import Page
+from rse.plots import plot_curves
+from rse.store import run_key
 
 page = Page.open("reacher_random", profile, seeds, results_dir, figures_dir)
 config, store = page.config, page.store
@@ -124,7 +126,7 @@ plt.show()
 # ((state, action) → next state, 400-300-400), all fit by squared error to τ.
 
 # %% tags=["hide-input"]
-models = {s.name: ex.ensure_state_model(config, store, s, demos) for s in config.state_models}
+models = page.state_models(demos)
 page.loss_figure()
 
 # %% tags=["hide-input"]
@@ -136,7 +138,7 @@ display(Markdown(page.final_loss_table(demos)))
 # reward that teaches the task pays the expert most.
 
 # %% tags=["hide-input"]
-check = ex.ensure_reward_check(config, store, expert)
+check = page.reward_check(expert)
 display(Markdown(page.reward_check_table(check)))
 
 # %% [markdown]
@@ -168,6 +170,27 @@ plt.show()
 fig = page.forest_figure()
 page.save(fig, "final_scores.png")
 plt.show()
+
+# %% [markdown]
+# **Ablation: the LSTM without dropout.** Footnote 5's 30% dropout is only on while
+# the LSTM trains; the reward reads it in eval mode. The table of final losses above
+# gives both losses (eval mode, and the mean of its draws with dropout on) and says when
+# they part. `LSTM (16) without dropout` is the same fit (epochs, batch, learning rate,
+# demonstrations) with no dropout, and DDPG on it at the same seeds and budget. The
+# claims below are §4.1.2's "best results" sentence, by the scoreboard's rule, on this
+# variant (not scoreboard rows: footnote 5 gives the dropout).
+
+# %% tags=["hide-input"]
+shown = ["dense", "ns", "lstm", "lstm_no_dropout"]
+fig, ax = plt.subplots(figsize=(6, 3.5))
+plot_curves(ax, {page.labels[k]: curves[k] for k in shown if k in curves})
+ax.set(xlabel="training episode", ylabel="normalized score")
+ax.legend(fontsize=8)
+drawn = [run_key(k, s) for k in shown if k in curves for s in page.seeds]
+page.caption(fig, drawn, len(page.seeds))
+page.save(fig, "ablation_dropout.png")
+plt.show()
+display(Markdown(page.ablation_claims()))
 
 # %% tags=["hide-input"]
 headline = page.report()

@@ -151,7 +151,7 @@ plt.show()
 # only its velocity ṗ (eq. 20).
 
 # %% tags=["hide-input"]
-models = {s.name: ex.ensure_state_model(config, store, s, demos) for s in config.state_models}
+models = page.state_models(demos)
 page.loss_figure()
 
 # %% tags=["hide-input"]
@@ -163,7 +163,7 @@ display(Markdown(page.final_loss_table(demos)))
 # and 95% bootstrap interval over episodes, per reward.
 
 # %% tags=["hide-input"]
-check = ex.ensure_reward_check(config, store, guide)
+check = page.reward_check(guide)
 display(Markdown(page.reward_check_table(check)))
 
 # %% [markdown]

@@ -153,7 +153,7 @@ print(
 # screen).
 
 # %% tags=["hide-input"]
-models = {s.name: ex.ensure_state_model(config, store, s, demos) for s in config.state_models}
+models = page.state_models(demos)
 model = models["lstm"]
 page.loss_figure()
 
@@ -191,7 +191,7 @@ plt.show()
 # on a uniformly random policy's and on never flapping (the bird falls to the ground).
 
 # %% tags=["hide-input"]
-check = ex.ensure_reward_check(config, store, expert)
+check = page.reward_check(expert)
 display(Markdown(page.reward_check_table(check)))
 
 # %% [markdown]

@@ -217,7 +217,7 @@ plt.show()
 # over its 1764 pixels).
 
 # %% tags=["hide-input"]
-models = {s.name: ex.ensure_state_model(config, store, s, demos) for s in config.state_models}
+models = page.state_models(demos)
 model = models["cnn3d"]
 zeta = store.result(model_key("cnn3d"))["zeta"]
 print(f"ζ calibrated on standing still: {zeta:.4f} (the paper's: 0.025)")
@@ -303,7 +303,7 @@ display(Markdown(error_table(errors, scale=config.error_scale, zeta=zeta)))
 # than there.
 
 # %% tags=["hide-input"]
-check = ex.ensure_reward_check(config, store, videos)
+check = page.reward_check(videos)
 display(Markdown(page.reward_check_table(check)))
 
 # %% [markdown]

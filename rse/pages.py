@@ -119,12 +119,44 @@ class Page:
         if note := ex.demos_note(self.store):
             print(note)
 
+    @property
+    def trains(self) -> bool:
+        """Whether the page fits and trains what the store lacks: not with ``RSE_TRAIN=0``
+        in the environment (``make pages``), which draws the store as it is."""
+        return os.environ.get("RSE_TRAIN", "1") != "0"
+
+    def state_models(self, demos: Demos) -> dict[str, Any]:
+        """name → each of ``config.state_models``, fitted where the store lacks it; when
+        the page does not train (:attr:`trains`), the stored ones only, and a line names
+        the others."""
+        from rse.store import model_key
+
+        specs = [
+            s
+            for s in self.config.state_models
+            if self.trains or self.store.is_done(model_key(s.name))
+        ]
+        missing = [s.name for s in self.config.state_models if s not in specs]
+        if missing:
+            print(f"not in the store yet (this page fits nothing): {', '.join(missing)}")
+        return {s.name: ex.ensure_state_model(self.config, self.store, s, demos) for s in specs}
+
+    def reward_check(self, expert) -> dict[str, Any] | None:
+        """The stored reward check (``rse.pipeline.ensure_reward_check``), extended to the
+        rewards it lacks; when the page does not train (:attr:`trains`), as stored (rows
+        of rewards whose models are not in yet left out; ``None`` before any)."""
+        from rse.store import REWARD_CHECK
+
+        if self.trains:
+            return ex.ensure_reward_check(self.config, self.store, expert)
+        return self.store.result(REWARD_CHECK) if self.store.is_done(REWARD_CHECK) else None
+
     def train(self, jobs: int = 1) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Train the runs the store lacks; return the normalized-score curves of the
-        rewards whose runs are all done. With ``RSE_TRAIN=0`` in the environment (``make
-        pages``) nothing is trained: the page is drawn from the store as it is, a reward
-        with missing runs left out and its claims pending."""
-        if os.environ.get("RSE_TRAIN", "1") != "0":
+        rewards whose runs are all done. When the page does not train (:attr:`trains`)
+        the page is drawn from the store as it is, a reward with missing runs left out
+        and its claims pending."""
+        if self.trains:
             here = str(self.store.dir)  # a page shows the store relative to the repository
             ex.run_experiment(
                 self.config,
@@ -249,8 +281,10 @@ class Page:
         table = report.final_loss_table(ex.final_losses(self.config, self.store, demos))
         return lead + "\n\n" + table
 
-    def reward_check_table(self, check: dict[str, Any]) -> str:
-        """Markdown of the stored reward check (``rse.pipeline.ensure_reward_check``)."""
+    def reward_check_table(self, check: dict[str, Any] | None) -> str:
+        """Markdown of the stored reward check (:meth:`reward_check`)."""
+        if check is None:
+            return "*The reward check is not in the store yet.*"
         return report.stored_reward_check_table(self.config, check)
 
     def scoreboard(self) -> str:

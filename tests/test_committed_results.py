@@ -30,16 +30,22 @@ REGENERATING: dict[str, str] = {
 #: one's (finished steps from committed code, checkpoints of unfinished steps only,
 #: demonstrations that replay).
 PENDING: dict[str, str] = {e: "faithful" for e in ("reacher_random", "mover")}
-#: Variants added after an experiment's committed `default` store, trained in its
-#: PENDING store, which replaces it complete (issue 30's later methods).
-ADDED_SINCE_DEFAULT: dict[str, set[str]] = {"reacher_random": {"gaifo", "bco"}}
+#: Variants added after an experiment's committed `default` store (and the state models
+#: only they use): trained in its PENDING store, which replaces it complete (issue 30's
+#: later methods; the random reacher's LSTM without dropout), or, without one, into the
+#: committed store itself, whose finished runs of them are checked as a regenerating
+#: store's (the fixed reacher's GM at learning rate 1e-4).
+ADDED_SINCE_DEFAULT: dict[str, set[str]] = {
+    "reacher_random": {"gaifo", "bco", "lstm_no_dropout"},
+    "reacher_fixed": {"gm_env_low_lr"},
+}
 #: every committed or pending store: (experiment, profile)
 STORES = [(e, "default") for e in sorted(CONFIGS)] + sorted(PENDING.items())
 
 
 def test_committed_and_regenerating_are_experiments():
     assert set(COMMITTED) | set(REGENERATING) <= set(CONFIGS)
-    assert set(ADDED_SINCE_DEFAULT) <= set(PENDING)
+    assert set(ADDED_SINCE_DEFAULT) <= set(PENDING) | set(COMMITTED)
     assert not set(COMMITTED) & set(REGENERATING)
 
 
@@ -88,15 +94,15 @@ def test_default_results_are_complete(experiment):
     config = make_config(experiment, "default")
     store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
     seeds = COMMITTED[experiment]
-    added = {
-        ex.run_name(config.variant(v), s)
-        for v in ADDED_SINCE_DEFAULT.get(experiment, ())
-        for s in seeds
+    new = [config.variant(v) for v in ADDED_SINCE_DEFAULT.get(experiment, ())]
+    older_models = {v.model for v in config.variants if v not in new}
+    added = {ex.run_name(v, s) for v in new for s in seeds} | {
+        f"models/{v.model}" for v in new if v.model and v.model not in older_models
     }
     names = [n for n in _names(config, seeds) if n not in added]
     missing = [n for n in names if not store.is_done(n)]
     assert not missing, f"{store.dir}: not finished: {missing}"
-    _check_finished(experiment, store, names)
+    _check_finished(experiment, store, names + sorted(added))  # the added: those in
     for v in config.variants:
         if v.name in ADDED_SINCE_DEFAULT.get(experiment, ()):
             continue
@@ -176,6 +182,26 @@ def test_the_committed_demonstrations_are_recorded_or_documented(experiment, pro
     env.close()
 
 
+def _without_models(config, kept: set[str]):
+    """``config`` (the same fields, so the same store) whose class lacks the state models
+    not in ``kept`` and the rewards on them: the check of a store that has not fitted a
+    model added since (:data:`ADDED_SINCE_DEFAULT`)."""
+    import dataclasses
+
+    cls = type(config)
+    lean = type(
+        cls.__name__,
+        (cls,),
+        {
+            "variants": tuple(v for v in cls.variants if v.model is None or v.model in kept),
+            "state_models": tuple(m for m in cls.state_models if m.name in kept),
+        },
+    )
+    out = lean(**{f.name: getattr(config, f.name) for f in dataclasses.fields(config)})
+    assert out.hash() == config.hash()
+    return out
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("experiment", sorted(CONFIGS))
 def test_the_committed_reward_check_is_what_the_committed_models_give(experiment, tmp_path):
@@ -192,8 +218,11 @@ def test_the_committed_reward_check_is_what_the_committed_models_give(experiment
     store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
     if not store.is_done(REWARD_CHECK):
         pytest.skip(f"{experiment}: no committed reward check")
+    stored_models = [m for m in config.state_models if store.is_done(model_key(m.name))]
+    if len(stored_models) < len(config.state_models):  # a model of ADDED_SINCE_DEFAULT
+        config = _without_models(config, {m.name for m in stored_models})
     fresh = ex.store_for(config, "default", tmp_path)
-    for name in (EXPERT, *(model_key(m.name) for m in config.state_models)):
+    for name in (EXPERT, *(model_key(m.name) for m in stored_models)):
         shutil.copytree(store.path(name), fresh.path(name))
     expert, _ = ex.ensure_expert(config, fresh, progress=False)
     again = ex.ensure_reward_check(config, fresh, expert, progress=False)

@@ -135,8 +135,9 @@ def test_a_field_added_at_none_leaves_older_stores_their_folder():
 
 def test_a_models_own_learning_rate_replaces_the_configs_for_it_alone():
     """The fixed reacher's τ^2k GM at a tenth of ``gm_learning_rate`` (an ablation): its
-    fit reads 1e-4, the other GMs the config's; neither is hashed (variants and models
-    are the config's class, not its fields)."""
+    fit reads 1e-4, the other GMs the config's; the random reacher's LSTM without dropout
+    reads 0 and nothing else changes; neither is hashed (variants and models are the
+    config's class, not its fields)."""
     from rse.pipeline.state_models import model_hyper
 
     config = make_config("reacher_fixed", "default")
@@ -144,3 +145,11 @@ def test_a_models_own_learning_rate_replaces_the_configs_for_it_alone():
     assert rates.pop("gm_2k_low_lr") == 1e-4
     assert set(rates.values()) == {config.gm_learning_rate}
     assert config.hash() == DEFAULT_HASHES["reacher_fixed"]
+    config = make_config("reacher_random", "default")
+    specs = {s.name: s for s in config.state_models}
+    plain, ablated = (model_hyper(config, specs[n]) for n in ("lstm", "lstm_no_dropout"))
+    assert (plain["dropout"], ablated["dropout"]) == (config.lstm_dropout, 0.0)
+    assert {k: v for k, v in ablated.items() if k != "dropout"} == {
+        k: v for k, v in plain.items() if k != "dropout"
+    }
+    assert config.hash() == DEFAULT_HASHES["reacher_random"]

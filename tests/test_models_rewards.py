@@ -125,6 +125,24 @@ def test_training_loss_is_the_fits_loss_at_its_weights(kind, hyper, expert_demos
     assert training_loss(model, expert_demos, sample=200) == pytest.approx(loss, rel=0.3)
 
 
+def test_training_loss_with_dropout_on_averages_the_draws_the_fit_saw(expert_demos):
+    """With a learning rate too small to move the weights, an LSTM with dropout: the
+    last epoch's mean loss (one draw of dropout per step) is near the loss with dropout
+    on, one draw at a time; the mean of many draws is below that (averaging removes
+    their noise); without dropout, train mode is eval mode and the three agree."""
+    kw = dict(progress=False, epochs=1, batch_size=64, learning_rate=1e-12, history=2)
+    noisy = fit_state_model("lstm", expert_demos, dropout=0.5, **kw)
+    one = training_loss(noisy, expert_demos, sample=None, dropout_draws=1)
+    assert one == pytest.approx(noisy.hyper["losses"][-1], rel=0.1)
+    assert training_loss(noisy, expert_demos, sample=None, dropout_draws=20) < one
+    assert noisy.training is False  # left as predict leaves it
+    plain = fit_state_model("lstm", expert_demos, dropout=0.0, **kw)
+    eval_mode = training_loss(plain, expert_demos, sample=None)
+    assert training_loss(plain, expert_demos, sample=None, dropout_draws=3) == pytest.approx(
+        eval_mode, rel=1e-5
+    )
+
+
 def test_fit_is_seeded(expert_demos):
     a = fit_state_model("gm", expert_demos, seed=3, progress=False, epochs=1, batch_size=256)
     b = fit_state_model("gm", expert_demos, seed=3, progress=False, epochs=1, batch_size=256)

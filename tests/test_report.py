@@ -556,13 +556,18 @@ def test_a_page_opens_with_its_scoreboard_rows_then_what_they_were_drawn_from(tm
 
 
 def test_a_page_drawn_without_training_trains_nothing(tmp_path, monkeypatch):
-    """``RSE_TRAIN=0`` (``make pages``): ``Page.train`` leaves an empty store empty and
-    gives no curves, so the page draws what is there."""
+    """``RSE_TRAIN=0`` (``make pages``): ``Page.train``, ``Page.state_models`` and
+    ``Page.reward_check`` leave an empty store empty and give no curves, no model and no
+    check (a state model added after a committed store is not fitted into it), so the
+    page draws what is there."""
     from rse.pages import Page
 
     monkeypatch.setenv("RSE_TRAIN", "0")
     page = Page.open("reacher_fixed", "smoke", 1, tmp_path / "results", tmp_path / "figures")
     assert page.train() == {}
+    assert page.state_models(demos=None) == {}  # nothing to fit: the demos are not read
+    assert page.reward_check(expert=None) is None
+    assert "not in the store yet" in page.reward_check_table(None)
     assert not (tmp_path / "results").exists()
 
 
@@ -1076,3 +1081,15 @@ def test_the_later_methods_description_states_the_runs_settings():
     other = dataclasses.replace(config, lfo=LfOSettings(bco_alpha=0.25, bco_pre_share=0.4))
     text = methods_description(other)
     assert "α = 0.25" in text and "40% of the budget" in text
+
+
+def test_the_final_loss_table_says_when_eval_mode_is_far_from_dropouts_draws():
+    """A model with dropout whose eval-mode loss is far above its loss with dropout on
+    gets the sentence that says so; within the gap, the other; without dropout, none."""
+    from rse.report import final_loss_table
+
+    text = final_loss_table({"lstm": (1e-4, 5e-2, 5e-5), "gm": (1e-5, 2e-5, None)})
+    assert "| `gm` | 1e-05 | 2e-05 | 2.00 | — |" in text
+    assert "`lstm`'s loss in eval mode (the reward's) is 1000× its loss with dropout on" in text
+    assert "`gm`'s" not in text
+    assert "within 2× its" in final_loss_table({"lstm": (1e-4, 1e-4, 9e-5)})

@@ -78,14 +78,14 @@ class RewardVariant:
 @dataclass(frozen=True)
 class StateModelSpec:
     """A state model to fit: its kind, which demonstrations, and kind-specific options;
-    ``learning_rate``, where set, replaces the config's for this model alone (an
-    ablation of a value the paper does not give)."""
+    ``overrides``, ``(name, value)`` pairs of fit settings (``learning_rate``,
+    ``dropout``, …), replace the config's for this model alone: an ablation."""
 
     name: str
     kind: str
     demos: Literal["all", "subset"] = "all"  # τ^2k or τ^1k
     use_action: bool = False
-    learning_rate: float | None = None
+    overrides: tuple[tuple[str, Any], ...] = ()
 
 
 @dataclass(frozen=True)

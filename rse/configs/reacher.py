@@ -141,7 +141,7 @@ class ReacherFixedConfig(ReacherConfig):
         StateModelSpec("gm_2k_action", "gm", "all", use_action=True),
         # the paper gives no learning rate: at `gm_learning_rate` the τ^2k GM ends on an
         # iterate 2.7x above its last epoch's mean loss (the page's table); a tenth of it
-        StateModelSpec("gm_2k_low_lr", "gm", "all", learning_rate=1e-4),
+        StateModelSpec("gm_2k_low_lr", "gm", "all", overrides=(("learning_rate", 1e-4),)),
     )
     claims = (
         Claim(
@@ -297,12 +297,24 @@ class ReacherRandomConfig(ReacherConfig):
         # the state-only methods after the paper (issue 30; rse.lfo), not in Fig. 2b
         RewardVariant("gaifo", "GAIfO", lfo="gaifo", ablation=True),
         RewardVariant("bco", "BCO(α)", lfo="bco", ablation=True),
+        RewardVariant(
+            "lstm_no_dropout",
+            "LSTM (16) without dropout",
+            model="lstm_no_dropout",
+            env_term=True,
+            scale="gamma",
+            ablation=True,
+        ),
     )
     state_models = (
         StateModelSpec("gm", "gm"),
         StateModelSpec("ns", "ns"),
         StateModelSpec("lstm", "lstm"),
         StateModelSpec("fm", "fm"),
+        # footnote 5's 30% dropout: at batch 16 the LSTM's eval-mode predictions drift
+        # away from its training-mode ones as the fit goes on (the page measures it); the
+        # same fit without it, an ablation
+        StateModelSpec("lstm_no_dropout", "lstm", overrides=(("dropout", 0.0),)),
     )
     claims = (
         *(
@@ -380,6 +392,26 @@ class ReacherRandomConfig(ReacherConfig):
             quote="Comparatively, the direct BC works relatively well. This indicates that it "
             "is better to use behavior cloning than reward prediction when both state and "
             "action information are available from demonstration data.",
+            source="§4.1.2",
+        ),
+    )
+    ablation_claims = (
+        Claim(
+            "LSTM (16) without dropout reaches a score near the dense reward (12)",
+            "lstm_no_dropout",
+            "dense",
+            "near",
+            "final",
+            quote=_Q_BEST,
+            source="§4.1.2",
+        ),
+        Claim(
+            "LSTM (16) without dropout is above NS (15): the best of the estimated rewards",
+            "lstm_no_dropout",
+            "ns",
+            "above",
+            "final",
+            quote=_Q_BEST,
             source="§4.1.2",
         ),
     )

@@ -128,20 +128,42 @@ TRAINING_LOSS_SAMPLE = 100_000
 
 
 def training_loss(
-    model: StateModel, demos: Demos, sample: int | None = TRAINING_LOSS_SAMPLE, batch: int = 65_536
+    model: StateModel,
+    demos: Demos,
+    sample: int | None = TRAINING_LOSS_SAMPLE,
+    batch: int = 65_536,
+    dropout_draws: int = 0,
 ) -> float:
     """The fit's loss, the mean over :func:`training_arrays` of ‖target − prediction‖²,
     at ``model``'s weights (eval mode, :meth:`StateModel.predict`), on ``sample`` of them
     drawn without replacement (seed 0; ``None``: all). A fit's last-epoch loss
     (``hyper["losses"][-1]``) averages over weights that change during the epoch; this is
-    the loss of the weights it ended with."""
+    the loss of the weights it ended with.
+
+    ``dropout_draws`` > 0: the prediction is instead the mean of that many forward passes
+    with dropout on (train mode, torch seeded 0), as the fit saw the network; far below
+    the eval-mode loss, it says the network relies on dropout's noise, and its eval-mode
+    predictions (the reward's) are of inputs it never trained on."""
     x, y = training_arrays(model, demos)
     if sample is not None and sample < len(x):
         keep = np.sort(np.random.default_rng(0).choice(len(x), sample, replace=False))
         x, y = x[keep], y[keep]
+
+    def predict(xb: np.ndarray) -> np.ndarray:
+        if not dropout_draws:
+            return model.predict(xb)
+        was_training = model.training
+        model.train()
+        torch.manual_seed(0)
+        with torch.no_grad():
+            xt = torch.as_tensor(xb, dtype=torch.float32)
+            out = sum(model(xt) for _ in range(dropout_draws)) / dropout_draws
+        model.train(was_training)
+        return out.numpy()
+
     total = 0.0
     for i in range(0, len(x), batch):
-        error = y[i : i + batch].astype(np.float64) - model.predict(x[i : i + batch])
+        error = y[i : i + batch].astype(np.float64) - predict(x[i : i + batch])
         total += float((error.reshape(len(error), -1) ** 2).sum())
     return total / len(x)
 

@@ -17,6 +17,9 @@ from rse.store import (
     model_key,
 )
 
+#: forward passes with dropout on that :func:`final_losses` averages
+DROPOUT_DRAWS = 20
+
 
 def demo_subset(config: ExperimentConfig, demos: Demos) -> Demos:
     """τ^1k: ``demo_subset_episodes`` of τ^2k at random (seeded)."""
@@ -24,12 +27,9 @@ def demo_subset(config: ExperimentConfig, demos: Demos) -> Demos:
 
 
 def model_hyper(config: ExperimentConfig, spec: StateModelSpec) -> dict[str, Any]:
-    """The fit's settings of ``spec``: the config's (``config.model_hyper``), with the
-    spec's own learning rate where it sets one."""
-    hyper = config.model_hyper(spec)
-    if spec.learning_rate is not None:
-        hyper["learning_rate"] = spec.learning_rate
-    return hyper
+    """The fit's settings of ``spec``: the config's (``config.model_hyper``), then the
+    spec's own ``overrides``."""
+    return config.model_hyper(spec) | dict(spec.overrides)
 
 
 def ensure_state_model(
@@ -69,12 +69,14 @@ def ensure_state_model(
 
 def final_losses(
     config: ExperimentConfig, store: ResultsStore, demos: Demos
-) -> dict[str, tuple[float, float]]:
+) -> dict[str, tuple[float, float, float | None]]:
     """Each stored state model of ``config``: its last epoch's mean training loss (over
-    weights that changed during the epoch) and the same loss at the weights it ended
-    with, on a sample of the same transitions (:func:`rse.models.training_loss`). The
-    second well above the first says the fit ended on a noisy iterate: the model the
-    reward uses is worse than its loss curve says."""
+    weights that changed during the epoch), the same loss at the weights it ended with,
+    on a sample of the same transitions (:func:`rse.models.training_loss`), and for a
+    model with dropout the loss of the mean of :data:`DROPOUT_DRAWS` predictions with
+    dropout on (``None`` without). The second well above the first says the fit ended
+    on a noisy iterate; well above the third, that the network relies on dropout's noise.
+    Either way the model the reward uses is worse than its loss curve says."""
     out = {}
     for spec in config.state_models:
         name = model_key(spec.name)
@@ -82,7 +84,11 @@ def final_losses(
             continue
         model = load_state_model(store.path(name) / "model.pt")
         data = demos if spec.demos == "all" else demo_subset(config, demos)
-        out[spec.name] = (float(store.result(name)["losses"][-1]), training_loss(model, data))
+        dropout = None
+        if model.hyper.get("dropout"):
+            dropout = training_loss(model, data, dropout_draws=DROPOUT_DRAWS)
+        epoch = float(store.result(name)["losses"][-1])
+        out[spec.name] = (epoch, training_loss(model, data), dropout)
     return out
 
 

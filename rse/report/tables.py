@@ -236,17 +236,37 @@ def wall_time_table(config: ExperimentConfig, store: ResultsStore, seeds: Sequen
     return "\n".join(rows)
 
 
-def final_loss_table(losses: dict[str, tuple[float, float]]) -> str:
+#: a model's eval-mode loss above this many times its loss with dropout on: the page
+#: says the network relies on dropout's noise (:func:`final_loss_table`)
+DROPOUT_GAP = 2.0
+
+
+def final_loss_table(losses: dict[str, tuple[float, float, float | None]]) -> str:
     """Markdown: each state model's last-epoch mean training loss beside its loss at the
-    weights it ended with (:func:`rse.pipeline.state_models.final_losses`)."""
+    weights it ended with and, for a model with dropout, the loss of the mean of its
+    predictions with dropout on (:func:`rse.pipeline.state_models.final_losses`)."""
     rows = [
         "| model | last epoch's mean loss | loss at its final weights "
-        f"(up to {TRAINING_LOSS_SAMPLE:,} transitions) | ratio |",
-        "|---|---|---|---|",
+        f"(up to {TRAINING_LOSS_SAMPLE:,} transitions) | ratio | with dropout on (the "
+        "mean of its draws; — without dropout) |",
+        "|---|---|---|---|---|",
     ]
-    for name, (epoch, final) in losses.items():
-        rows.append(f"| `{name}` | {epoch:.3g} | {final:.3g} | {final / epoch:.2f} |")
-    return "\n".join(rows)
+    notes = []
+    for name, (epoch, final, dropout) in losses.items():
+        on = "—" if dropout is None else f"{dropout:.3g}"
+        rows.append(f"| `{name}` | {epoch:.3g} | {final:.3g} | {final / epoch:.2f} | {on} |")
+        if dropout is not None and final > DROPOUT_GAP * dropout:
+            notes.append(
+                f"`{name}`'s loss in eval mode (the reward's) is {final / dropout:.0f}× its "
+                "loss with dropout on: the network has come to rely on dropout's noise, and "
+                "its eval-mode predictions are of inputs unlike any it trained on."
+            )
+        elif dropout is not None:
+            notes.append(
+                f"`{name}`'s loss in eval mode (the reward's) is within {DROPOUT_GAP:g}× its "
+                "loss with dropout on."
+            )
+    return "\n".join(rows) + "".join("\n\n" + n for n in notes)
 
 
 def stored_reward_check_table(config: ExperimentConfig, check: dict[str, Any]) -> str:
