@@ -79,7 +79,9 @@ display(Markdown(page.opening("paper")))
 #    are ours, not SB3's (256 and 100); SB3's OU process has dt = 0.01.
 # 7. **GM training.** Inputs are standardized with the demonstrations' statistics
 #    (saved with the model); the loss is the squared error in the environment's units
-#    (eq. 2), and the reward's norm is taken in those units too. Adam, learning rate 1e-3.
+#    (eq. 2), and the reward's norm is taken in those units too. Adam, learning rate 1e-3
+#    (the paper gives none; the τ^2k GM at 10⁻⁴ is an ablation, at the end of the
+#    results).
 # 8. **Behaviour cloning.** The DDPG actor's shape (400-300, tanh) regressed by mean
 #    squared error on τ^2k's (state, action) pairs for `bc_epochs` epochs (the config
 #    table); evaluated once, so its
@@ -156,9 +158,7 @@ plt.show()
 # eq. 8 and 9), on τ^1k (eq. 10), and on `[s_{t+1}, a_t]` of τ^2k (eq. 11).
 
 # %% tags=["hide-input"]
-models = {
-    spec.name: ex.ensure_state_model(config, store, spec, demos) for spec in config.state_models
-}
+models = page.state_models(demos)
 page.loss_figure()
 
 # %% tags=["hide-input"]
@@ -219,7 +219,7 @@ for k, p in peak.items():
 # mean [95% bootstrap interval] over episodes.
 
 # %% tags=["hide-input"]
-check = ex.ensure_reward_check(config, store, expert)
+check = page.reward_check(expert)
 display(Markdown(page.reward_check_table(check)))
 
 # %% [markdown]
@@ -262,7 +262,7 @@ plt.show()
 
 # %% tags=["hide-input"]
 distance_curves = page.curves("distance")
-ablation = ["dense", *(v.name for v in config.variants if v.ablation)]
+ablation = ["dense", *(v.name for v in config.variants if v.action_cost_weight is not None)]
 fig, ax = plt.subplots(figsize=(6, 3.5))
 plot_curves(ax, {page.labels[k]: distance_curves[k] for k in ablation if k in distance_curves})
 ax.set(xlabel="training episode", ylabel="mean distance to target")
@@ -270,6 +270,26 @@ ax.legend(fontsize=8)
 page.caption(fig, [run_key(k, s) for k in ablation for s in page.seeds], len(page.seeds))
 page.save(fig, "ablation_action_cost.png")
 plt.show()
+
+# %% [markdown]
+# **Ablation (deviation 7)**: the τ^2k GM fit at a tenth of the learning rate (10⁻⁴;
+# the paper gives none), the same 50 epochs at batch 16, and GM (9) on it, beside GM (9)
+# on the GM at 10⁻³ and the dense reward. Where each fit ended is in the table of final
+# losses above; what each reward pays the held-out expert, in the reward check. The
+# claim below is §4.1.1's "near dense", by the scoreboard's rule, on this variant (not a
+# scoreboard row: the learning rate is not the paper's).
+
+# %% tags=["hide-input"]
+rates = ["dense", "gm_env", "gm_env_low_lr"]
+fig, ax = plt.subplots(figsize=(6, 3.5))
+plot_curves(ax, {page.labels[k]: curves[k] for k in rates if k in curves})
+ax.set(xlabel="training episode", ylabel="normalized score")
+ax.legend(fontsize=8)
+drawn = [run_key(k, s) for k in rates if k in curves for s in page.seeds]
+page.caption(fig, drawn, len(page.seeds))
+page.save(fig, "ablation_learning_rate.png")
+plt.show()
+display(Markdown(page.ablation_claims()))
 
 # %% tags=["hide-input"]
 headline = page.report()

@@ -16,7 +16,7 @@ from rse import book, report
 from rse import pipeline as ex
 from rse.configs import ExperimentConfig, make_config, seed_list
 from rse.demos import Demos
-from rse.store import ResultsStore, git_commit, shown_path
+from rse.store import ResultsStore, git_commit, run_key, shown_path
 
 
 @dataclass
@@ -119,12 +119,44 @@ class Page:
         if note := ex.demos_note(self.store):
             print(note)
 
+    @property
+    def trains(self) -> bool:
+        """Whether the page fits and trains what the store lacks: not with ``RSE_TRAIN=0``
+        in the environment (``make pages``), which draws the store as it is."""
+        return os.environ.get("RSE_TRAIN", "1") != "0"
+
+    def state_models(self, demos: Demos) -> dict[str, Any]:
+        """name → each of ``config.state_models``, fitted where the store lacks it; when
+        the page does not train (:attr:`trains`), the stored ones only, and a line names
+        the others."""
+        from rse.store import model_key
+
+        specs = [
+            s
+            for s in self.config.state_models
+            if self.trains or self.store.is_done(model_key(s.name))
+        ]
+        missing = [s.name for s in self.config.state_models if s not in specs]
+        if missing:
+            print(f"not in the store yet (this page fits nothing): {', '.join(missing)}")
+        return {s.name: ex.ensure_state_model(self.config, self.store, s, demos) for s in specs}
+
+    def reward_check(self, expert) -> dict[str, Any] | None:
+        """The stored reward check (``rse.pipeline.ensure_reward_check``), extended to the
+        rewards it lacks; when the page does not train (:attr:`trains`), as stored (rows
+        of rewards whose models are not in yet left out; ``None`` before any)."""
+        from rse.store import REWARD_CHECK
+
+        if self.trains:
+            return ex.ensure_reward_check(self.config, self.store, expert)
+        return self.store.result(REWARD_CHECK) if self.store.is_done(REWARD_CHECK) else None
+
     def train(self, jobs: int = 1) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Train the runs the store lacks; return the normalized-score curves of the
-        rewards whose runs are all done. With ``RSE_TRAIN=0`` in the environment (``make
-        pages``) nothing is trained: the page is drawn from the store as it is, a reward
-        with missing runs left out and its claims pending."""
-        if os.environ.get("RSE_TRAIN", "1") != "0":
+        rewards whose runs are all done. When the page does not train (:attr:`trains`)
+        the page is drawn from the store as it is, a reward with missing runs left out
+        and its claims pending."""
+        if self.trains:
             here = str(self.store.dir)  # a page shows the store relative to the repository
             ex.run_experiment(
                 self.config,
@@ -249,8 +281,10 @@ class Page:
         table = report.final_loss_table(ex.final_losses(self.config, self.store, demos))
         return lead + "\n\n" + table
 
-    def reward_check_table(self, check: dict[str, Any]) -> str:
-        """Markdown of the stored reward check (``rse.pipeline.ensure_reward_check``)."""
+    def reward_check_table(self, check: dict[str, Any] | None) -> str:
+        """Markdown of the stored reward check (:meth:`reward_check`)."""
+        if check is None:
+            return "*The reward check is not in the store yet.*"
         return report.stored_reward_check_table(self.config, check)
 
     def scoreboard(self) -> str:
@@ -272,6 +306,23 @@ class Page:
         plan = plan_for(self.config, self.store, self.seeds)
         planned = claims_as_planned(self.config, self.store, self.seeds, plan) if plan else []
         return report.findings(self.config, self.store, self.seeds, claims, check, planned)
+
+    def ablation_claims(self) -> str:
+        """Markdown: ``config.ablation_claims`` (the paper's claims on ablation variants of
+        a setting it does not give; not scoreboard rows), each by the scoreboard's rule on
+        this page's seeds (:func:`rse.report.check_claims`); the runs not yet in, counted."""
+        from rse.report.tables import typeset
+
+        claims = self.config.ablation_claims
+        rows = report.check_claims(self.config, self.curves(), claims=claims)
+        parts = [report.claims_table(rows)] if rows else []
+        tested = {r["claim"] for r in rows}
+        for c in claims:
+            if c.text not in tested:
+                names = [run_key(v, s) for v in (c.a, c.b) if v for s in self.seeds]
+                done = sum(map(self.store.is_done, names))
+                parts.append(f"*{typeset(c.text)}: pending, {done} of {len(names)} runs in.*")
+        return "\n\n".join(parts)
 
     def later_methods(self, expert) -> str:
         """Markdown: how GAIfO and BCO run (:func:`rse.report.later.methods_description`),
