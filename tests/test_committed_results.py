@@ -17,19 +17,18 @@ from rse.configs import CONFIGS, make_config
 COMMITTED = {
     "reacher_fixed": range(5),
     "reacher_random": range(5),
+    "mover": range(5),
     "flappy": range(5),
     "mario": range(5),
 }
 #: Experiments whose `default` results are being regenerated, and why: their store may
 #: hold some finished runs (checked as the others), or none yet.
-REGENERATING: dict[str, str] = {
-    "mover": "the constant controls of LSTM (19) and LSTM (s') (20) are being added (issue 29)",
-}
+REGENERATING: dict[str, str] = {}
 #: Profiles being trained to replace an experiment's `default` (issue 29: the paper's
 #: expert, demonstrations and state models): their stores are checked as a regenerating
 #: one's (finished steps from committed code, checkpoints of unfinished steps only,
 #: demonstrations that replay).
-PENDING: dict[str, str] = {e: "faithful" for e in ("reacher_random", "mover")}
+PENDING: dict[str, str] = {"reacher_random": "faithful"}
 #: Variants added after an experiment's committed `default` store (and the state models
 #: only they use): trained in its PENDING store, which replaces it complete (issue 30's
 #: later methods; the random reacher's LSTM without dropout), or, without one, into the

@@ -15,7 +15,7 @@ from rse.errors import RseInputError
 DEFAULT_HASHES = {
     "reacher_fixed": "1d462172",
     "reacher_random": "82a411e6",
-    "mover": "da77fd5e",
+    "mover": "e46d0688",
     "flappy": "83697cb4",
     "mario": "dfbf01a9",
 }

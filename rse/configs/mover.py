@@ -183,23 +183,14 @@ PROFILES["mover"] = {
         "final_evaluations": 1,
         "ddpg": {"buffer_size": 20_000, "learning_starts": 100},
     },
-    # dense reached 0.47 of the guide in 50 episodes, still rising: 200
+    # dense reached 0.47 of the guide in 50 episodes, still rising: 200; the LSTMs at
+    # batch 16 for 50 epochs (as the reacher's GM; issue 29)
     "default": {
-        "model_batch_size": 256,
-        "model_epochs": 2,
         "agent_episodes": 200,
         "eval_every_episodes": 4,
         "eval_episodes": 5,
     },
     "paper": {},
 }
-# `default`'s agents with the LSTMs at batch 16 for 50 epochs (as the reacher's GM; about
-# an hour of a core each; issue 29): being trained, it becomes `default` once complete
-PROFILES["mover"]["faithful"] = {
-    k: v
-    for k, v in PROFILES["mover"]["default"].items()
-    if k not in ("model_batch_size", "model_epochs")
-}
-
 #: the experiments this module defines (collected by ``rse.configs``)
 CONFIGS = {"mover": MoverConfig}
