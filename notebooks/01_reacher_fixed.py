@@ -273,7 +273,7 @@ plt.show()
 
 # %% [markdown]
 # **Ablation (deviation 7)**: the τ^2k GM fit at a tenth of the learning rate (10⁻⁴;
-# the paper gives none), the same 50 epochs at batch 16, and GM (9) on it, beside GM (9)
+# the paper gives none), the same epochs and batch, and GM (9) on it, beside GM (9)
 # on the GM at 10⁻³ and the dense reward. Where each fit ended is in the table of final
 # losses above; what each reward pays the held-out expert, in the reward check. The
 # claim below is §4.1.1's "near dense", by the scoreboard's rule, on this variant (not a
