@@ -40,8 +40,8 @@ from IPython.display import Markdown, display
 from rse import pipeline as ex
 from rse.envs.reacher import FIXED_TARGET, LINK_LENGTHS, states_at_end_effector
 from rse.pages import Page
-from rse.plots import plot_curves, reward_map, show_reward_maps
-from rse.store import model_key, run_key
+from rse.plots import reward_map, show_reward_maps
+from rse.store import model_key
 
 page = Page.open("reacher_fixed", profile, seeds, results_dir, figures_dir)
 config, store = page.config, page.store
@@ -261,15 +261,8 @@ plt.show()
 # distance over the evaluation episodes (lower is better).
 
 # %% tags=["hide-input"]
-distance_curves = page.curves("distance")
-ablation = ["dense", *(v.name for v in config.variants if v.action_cost_weight is not None)]
-fig, ax = plt.subplots(figsize=(6, 3.5))
-plot_curves(ax, {page.labels[k]: distance_curves[k] for k in ablation if k in distance_curves})
-ax.set(xlabel="training episode", ylabel="mean distance to target")
-ax.legend(fontsize=8)
-page.caption(fig, [run_key(k, s) for k in ablation for s in page.seeds], len(page.seeds))
-page.save(fig, "ablation_action_cost.png")
-plt.show()
+costs = ["dense", *(v.name for v in config.variants if v.action_cost_weight is not None)]
+page.ablation_figure(costs, "ablation_action_cost.png", "distance", "mean distance to target")
 
 # %% [markdown]
 # **Ablation (deviation 7)**: the τ^2k GM fit at a tenth of the learning rate (10⁻⁴;
@@ -280,15 +273,7 @@ plt.show()
 # scoreboard row: the learning rate is not the paper's).
 
 # %% tags=["hide-input"]
-rates = ["dense", "gm_env", "gm_env_low_lr"]
-fig, ax = plt.subplots(figsize=(6, 3.5))
-plot_curves(ax, {page.labels[k]: curves[k] for k in rates if k in curves})
-ax.set(xlabel="training episode", ylabel="normalized score")
-ax.legend(fontsize=8)
-drawn = [run_key(k, s) for k in rates if k in curves for s in page.seeds]
-page.caption(fig, drawn, len(page.seeds))
-page.save(fig, "ablation_learning_rate.png")
-plt.show()
+page.ablation_figure(["dense", "gm_env", "gm_env_low_lr"], "ablation_learning_rate.png")
 display(Markdown(page.ablation_claims()))
 
 # %% tags=["hide-input"]

@@ -42,8 +42,6 @@ from rse import pipeline as ex
 from rse.configs import make_config
 from rse.envs.reacher import LINK_LENGTHS, RANDOM_TARGET_RANGE, forward_kinematics
 from rse.pages import Page
-from rse.plots import plot_curves
-from rse.store import run_key
 
 page = Page.open("reacher_random", profile, seeds, results_dir, figures_dir)
 config, store = page.config, page.store
@@ -181,15 +179,7 @@ plt.show()
 # variant (not scoreboard rows: footnote 5 gives the dropout).
 
 # %% tags=["hide-input"]
-shown = ["dense", "ns", "lstm", "lstm_no_dropout"]
-fig, ax = plt.subplots(figsize=(6, 3.5))
-plot_curves(ax, {page.labels[k]: curves[k] for k in shown if k in curves})
-ax.set(xlabel="training episode", ylabel="normalized score")
-ax.legend(fontsize=8)
-drawn = [run_key(k, s) for k in shown if k in curves for s in page.seeds]
-page.caption(fig, drawn, len(page.seeds))
-page.save(fig, "ablation_dropout.png")
-plt.show()
+page.ablation_figure(["dense", "ns", "lstm", "lstm_no_dropout"], "ablation_dropout.png")
 display(Markdown(page.ablation_claims()))
 
 # %% tags=["hide-input"]

@@ -172,6 +172,28 @@ class Page:
     def curves(self, key: str = "score") -> dict[str, tuple[np.ndarray, np.ndarray]]:
         return report.load_curves(self.config, self.store, self.seeds, key)
 
+    def ablation_figure(
+        self, names: Sequence[str], filename: str, key: str = "score", ylabel: str = ""
+    ) -> None:
+        """Draw the ``key`` curves of the variants ``names`` whose runs are all in on one
+        axis (seeds thin, mean and 95% t-band), with the caption of the runs drawn; save
+        it as ``filename`` and show it. ``ylabel``: the axis' (default: the key's)."""
+        import matplotlib.pyplot as plt
+
+        from rse.plots import plot_curves
+        from rse.store import run_key
+
+        curves = self.curves(key)
+        shown = [k for k in names if k in curves]
+        fig, ax = plt.subplots(figsize=(6, 3.5))
+        plot_curves(ax, {self.labels[k]: curves[k] for k in shown})
+        xlabel = "training episode" if self.config.curve_x == "episode" else "training step"
+        ax.set(xlabel=xlabel, ylabel=ylabel or key.replace("_", " "))
+        if shown:
+            ax.legend(fontsize=8)
+        self.caption(fig, [run_key(k, s) for k in shown for s in self.seeds], len(self.seeds))
+        self.save(fig, filename)
+
     def score_figure(self, title: str, key: str = "score"):
         """The score figure of normalized scores, or (``key=config.measure``) of the
         task's raw measure."""
