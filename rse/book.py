@@ -164,13 +164,27 @@ def experiments_table(notebooks: Path) -> str:
     return "\n".join(rows) + "\n"
 
 
+#: how a page's source saves a figure: ``page.save(fig, "….png")`` or
+#: ``page.ablation_figure(names, "….png", …)`` (names: a list or a variable)
+_SAVED_FIGURE = re.compile(
+    r'page\.(?:save\(\s*\w+|ablation_figure\(\s*(?:\[[^\]]*\]|\w+))\s*,\s*"([^"]+\.png)"'
+)
+
+
+def saved_figures(source: str) -> list[str]:
+    """The files a page's source (its text) saves its figures as: those of
+    :data:`_SAVED_FIGURE`, and ``losses.png`` where it calls ``page.loss_figure()``."""
+    names = _SAVED_FIGURE.findall(source)
+    return names + (["losses.png"] if "page.loss_figure()" in source else [])
+
+
 def page_figures_missing(source: Path, executed: Path) -> str | None:
     """Whether an executed page shows at least one image per figure its source saves
-    (``page.save(fig, "….png")``): ``None`` if it does, else the reason. ``make book``
-    fails on a page that does not (a matplotlib backend without inline output, e.g.
+    (:func:`saved_figures`): ``None`` if it does, else the reason. ``make book`` fails
+    on a page that does not (a matplotlib backend without inline output, e.g.
     ``MPLBACKEND=Agg`` in the environment, used to build pages with no figure)."""
 
-    saved = len(re.findall(r"page\.save\(", source.read_text()))
+    saved = len(saved_figures(source.read_text()))
     cells = json.loads(executed.read_text())["cells"]
     shown = sum("image/png" in o.get("data", {}) for c in cells for o in c.get("outputs", []))
     if shown < saved:

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import subprocess
 import sys
 from pathlib import Path
@@ -15,7 +14,7 @@ import numpy as np
 import papermill
 import pytest
 
-from rse.book import page_figures_missing, page_notebooks
+from rse.book import page_figures_missing, page_notebooks, saved_figures
 from rse.configs import CONFIGS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -24,15 +23,11 @@ PNG = b"\x89PNG\r\n\x1a\n"
 
 def _discover() -> tuple[dict[str, str], dict[str, list[str]]]:
     """Every page ``notebooks/NN_*.py``: the experiment it opens (``Page.open("…")``) and
-    the figures it saves (``page.save(fig, "….png")``, and ``page.loss_figure()``'s),
-    read from its source."""
+    the figures it saves (:func:`rse.book.saved_figures`), read from its source."""
     experiments, figures = {}, {}
     for path, experiment in page_notebooks(ROOT / "notebooks").items():
-        text = path.read_text()
         experiments[path.stem] = experiment
-        figures[path.stem] = re.findall(r'page\.save\(\s*\w+,\s*"([^"]+\.png)"\s*\)', text)
-        if "page.loss_figure()" in text:  # it saves its figure itself
-            figures[path.stem].append("losses.png")
+        figures[path.stem] = saved_figures(path.read_text())
     return experiments, figures
 
 

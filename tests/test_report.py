@@ -1093,3 +1093,19 @@ def test_the_final_loss_table_says_when_eval_mode_is_far_from_dropouts_draws():
     assert "`lstm`'s loss in eval mode (the reward's) is 1000× its loss with dropout on" in text
     assert "`gm`'s" not in text
     assert "within 2× its" in final_loss_table({"lstm": (1e-4, 1e-4, 9e-5)})
+
+
+def test_saved_figures_reads_every_way_a_page_saves_one():
+    """What a page's source saves, as ``make pages`` and the notebook tests count it: a
+    figure by ``page.save``, by ``page.ablation_figure`` (its names a list or a
+    variable), and the loss figure."""
+    from rse.book import saved_figures
+
+    text = (
+        'page.save(fig, "a.png")\n'
+        'page.ablation_figure(["dense", "gm"], "b.png")\n'
+        'page.ablation_figure(costs, "c.png", "distance", "mean distance")\n'
+        "page.loss_figure()\n"
+        'page.save_table("d.png")\n'
+    )
+    assert saved_figures(text) == ["a.png", "b.png", "c.png", "losses.png"]
