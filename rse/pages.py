@@ -16,7 +16,7 @@ from rse import book, report
 from rse import pipeline as ex
 from rse.configs import ExperimentConfig, make_config, seed_list
 from rse.demos import Demos
-from rse.store import ResultsStore, git_commit, run_key, shown_path
+from rse.store import REWARD_CHECK, ResultsStore, git_commit, model_key, run_key, shown_path
 
 
 @dataclass
@@ -129,8 +129,6 @@ class Page:
         """name → each of ``config.state_models``, fitted where the store lacks it; when
         the page does not train (:attr:`trains`), the stored ones only, and a line names
         the others."""
-        from rse.store import model_key
-
         specs = [
             s
             for s in self.config.state_models
@@ -145,8 +143,6 @@ class Page:
         """The stored reward check (``rse.pipeline.ensure_reward_check``), extended to the
         rewards it lacks; when the page does not train (:attr:`trains`), as stored (rows
         of rewards whose models are not in yet left out; ``None`` before any)."""
-        from rse.store import REWARD_CHECK
-
         if self.trains:
             return ex.ensure_reward_check(self.config, self.store, expert)
         return self.store.result(REWARD_CHECK) if self.store.is_done(REWARD_CHECK) else None
@@ -181,7 +177,6 @@ class Page:
         import matplotlib.pyplot as plt
 
         from rse.plots import plot_curves
-        from rse.store import run_key
 
         curves = self.curves(key)
         shown = [k for k in names if k in curves]
@@ -282,8 +277,6 @@ class Page:
     def loss_figure(self) -> None:
         """Show the training loss per epoch of every state model, with its caption, and
         save it as ``losses.png``."""
-        from rse.store import model_key
-
         fig = report.loss_figure(self.config, self.store)
         self.caption(fig, [model_key(spec.name) for spec in self.config.state_models])
         self.save(fig, "losses.png")
@@ -321,7 +314,6 @@ class Page:
         """Markdown of the budget, the baseline's level and every claim's verdict, all
         from the store (:func:`rse.report.findings`)."""
         from rse.report.plan import claims_as_planned, plan_for
-        from rse.store import REWARD_CHECK
 
         check = self.store.result(REWARD_CHECK) if self.store.is_done(REWARD_CHECK) else None
         claims = report.claims_on_store(self.config, self.store, self.seeds, self.curves())
