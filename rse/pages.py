@@ -278,7 +278,8 @@ class Page:
         """Show the training loss per epoch of every state model, with its caption, and
         save it as ``losses.png``."""
         fig = report.loss_figure(self.config, self.store)
-        self.caption(fig, [model_key(spec.name) for spec in self.config.state_models])
+        names = [model_key(spec.name) for spec in self.config.state_models]
+        self.caption(fig, [n for n in names if self.store.is_done(n)])
         self.save(fig, "losses.png")
 
     def final_loss_table(self, demos: Demos) -> str:

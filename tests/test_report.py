@@ -561,11 +561,13 @@ def test_a_page_drawn_without_training_trains_nothing(tmp_path, monkeypatch):
     check (a state model added after a committed store is not fitted into it), so the
     page draws what is there."""
     from rse.pages import Page
+    from rse.report import loss_figure
 
     monkeypatch.setenv("RSE_TRAIN", "0")
     page = Page.open("reacher_fixed", "smoke", 1, tmp_path / "results", tmp_path / "figures")
     assert page.train() == {}
     assert page.state_models(demos=None) == {}  # nothing to fit: the demos are not read
+    assert not loss_figure(page.config, page.store).axes[0].lines  # none stored
     assert page.reward_check(expert=None) is None
     assert "not in the store yet" in page.reward_check_table(None)
     assert not (tmp_path / "results").exists()

@@ -19,11 +19,13 @@ from rse.store import EXPERT, ResultsStore, ScoreReferences, model_key, run_key
 
 
 def loss_figure(config: ExperimentConfig, store: ResultsStore):
-    """Training loss per epoch of every state model, each named by the curves whose
-    reward it gives (their legend labels; its kind where no curve reads it), the
-    legend beside the axes."""
+    """Training loss per epoch of every stored state model (one not fitted yet is left
+    out), each named by the curves whose reward it gives (their legend labels; its kind
+    where no curve reads it), the legend beside the axes."""
     fig, ax = plt.subplots(figsize=(5, 3))
     for spec in config.state_models:
+        if not store.is_done(model_key(spec.name)):
+            continue
         users = [v.label for v in config.variants if v.model == spec.name]
         label = ", ".join(users) if users else spec.kind.upper()
         losses = store.result(model_key(spec.name))["losses"]
