@@ -71,10 +71,11 @@ pages: venv
 	@echo "book: book/_build/html/index.html"
 
 # Two pytest workers, one per core of the machines we run on (a test that starts a Ray
-# cluster shares a group with the others: one at a time).
+# cluster shares a group with the others: one at a time). The 15 slowest tests are
+# listed at the end, to keep the suite's time in view (its budget: README).
 test: venv
 	.venv/bin/ruff check .
-	$(PY) -m pytest -n 2 --dist loadgroup
+	$(PY) -m pytest -n 2 --dist loadgroup --durations=15
 
 # For development: the suite without the notebooks and the slow tests (minutes of
 # training or recomputation each). CI runs `make test`.

@@ -132,7 +132,11 @@ def test_training_loss_with_dropout_on_averages_the_draws_the_fit_saw(expert_dem
     their noise); without dropout, train mode is eval mode and the three agree."""
     kw = dict(progress=False, epochs=1, batch_size=64, learning_rate=1e-12, history=2)
     noisy = fit_state_model("lstm", expert_demos, dropout=0.5, **kw)
+    torch.manual_seed(123)
+    before = torch.random.get_rng_state()
     one = training_loss(noisy, expert_demos, sample=None, dropout_draws=1)
+    assert torch.equal(torch.random.get_rng_state(), before)  # the caller's RNG untouched
+    assert training_loss(noisy, expert_demos, sample=None, dropout_draws=1) == one  # seeded
     assert one == pytest.approx(noisy.hyper["losses"][-1], rel=0.1)
     assert training_loss(noisy, expert_demos, sample=None, dropout_draws=20) < one
     assert noisy.training is False  # left as predict leaves it

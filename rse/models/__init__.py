@@ -141,9 +141,10 @@ def training_loss(
     the loss of the weights it ended with.
 
     ``dropout_draws`` > 0: the prediction is instead the mean of that many forward passes
-    with dropout on (train mode, torch seeded 0), as the fit saw the network; far below
-    the eval-mode loss, it says the network relies on dropout's noise, and its eval-mode
-    predictions (the reward's) are of inputs it never trained on."""
+    with dropout on (train mode; the masks from torch seeded 0 once, in a forked RNG, so
+    the caller's torch random state is left as it was), as the fit saw the network; far
+    below the eval-mode loss, it says the network relies on dropout's noise, and its
+    eval-mode predictions (the reward's) are of inputs it never trained on."""
     x, y = training_arrays(model, demos)
     if sample is not None and sample < len(x):
         keep = np.sort(np.random.default_rng(0).choice(len(x), sample, replace=False))
@@ -154,7 +155,6 @@ def training_loss(
             return model.predict(xb)
         was_training = model.training
         model.train()
-        torch.manual_seed(0)
         with torch.no_grad():
             xt = torch.as_tensor(xb, dtype=torch.float32)
             out = sum(model(xt) for _ in range(dropout_draws)) / dropout_draws
@@ -162,9 +162,11 @@ def training_loss(
         return out.numpy()
 
     total = 0.0
-    for i in range(0, len(x), batch):
-        error = y[i : i + batch].astype(np.float64) - predict(x[i : i + batch])
-        total += float((error.reshape(len(error), -1) ** 2).sum())
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(0)
+        for i in range(0, len(x), batch):
+            error = y[i : i + batch].astype(np.float64) - predict(x[i : i + batch])
+            total += float((error.reshape(len(error), -1) ** 2).sum())
     return total / len(x)
 
 
