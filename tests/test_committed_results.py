@@ -33,10 +33,9 @@ PENDING: dict[str, str] = {"reacher_random": "faithful"}
 #: only they use): trained in its PENDING store, which replaces it complete (issue 30's
 #: later methods; the random reacher's LSTM without dropout), or, without one, into the
 #: committed store itself, whose finished runs of them are checked as a regenerating
-#: store's (the fixed reacher's GM at learning rate 1e-4).
+#: store's (as the fixed reacher's GM at learning rate 1e-4 was, until it was complete).
 ADDED_SINCE_DEFAULT: dict[str, set[str]] = {
     "reacher_random": {"gaifo", "bco", "lstm_no_dropout"},
-    "reacher_fixed": {"gm_env_low_lr"},
 }
 #: every committed or pending store: (experiment, profile)
 STORES = [(e, "default") for e in sorted(CONFIGS)] + sorted(PENDING.items())
