@@ -45,7 +45,14 @@ def test_every_experiment_has_a_page_and_every_page_is_paired():
         )
 
 
-@pytest.fixture(scope="module", params=sorted(NOTEBOOKS))
+# a notebook's tests in one xdist group (make test's --dist loadgroup): on one worker, so
+# the module-scoped fixture executes each notebook once, not once per worker
+@pytest.fixture(
+    scope="module",
+    params=[
+        pytest.param(n, marks=pytest.mark.xdist_group(f"notebook-{n}")) for n in sorted(NOTEBOOKS)
+    ],
+)
 def executed(request, tmp_path_factory):
     name = request.param
     tmp = tmp_path_factory.mktemp(name)
