@@ -274,6 +274,7 @@ page.ablation_figure(costs, "ablation_action_cost.png", "distance", "mean distan
 
 # %% tags=["hide-input"]
 page.ablation_figure(["dense", "gm_env", "gm_env_low_lr"], "ablation_learning_rate.png")
+display(Markdown(page.iterate_comparison(["gm_env", "gm_env_low_lr"], demos)))
 display(Markdown(page.ablation_claims()))
 
 # %% tags=["hide-input"]

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +34,9 @@ class Page:
     figures: Path
     seeds: list[int]
     commit: str
+    _losses: dict[str, tuple[float, float, float | None]] | None = field(
+        default=None, init=False, repr=False
+    )
 
     @classmethod
     def open(
@@ -277,9 +280,8 @@ class Page:
     def loss_figure(self) -> None:
         """Show the training loss per epoch of every state model, with its caption, and
         save it as ``losses.png``."""
-        fig = report.loss_figure(self.config, self.store)
-        names = [model_key(spec.name) for spec in self.config.state_models]
-        self.caption(fig, [n for n in names if self.store.is_done(n)])
+        fig, drawn = report.loss_figure(self.config, self.store)
+        self.caption(fig, drawn)
         self.save(fig, "losses.png")
 
     def final_loss_table(self, demos: Demos) -> str:
@@ -294,8 +296,21 @@ class Page:
             "iterate (Adam at a fixed learning rate, no decay), whose reward pays the "
             "expert less than its loss curve suggests."
         )
-        table = report.final_loss_table(ex.final_losses(self.config, self.store, demos))
-        return lead + "\n\n" + table
+        return lead + "\n\n" + report.final_loss_table(self._final_losses(demos))
+
+    def iterate_comparison(self, variants: Sequence[str], demos: Demos) -> str:
+        """Markdown: for an ablation that compares rewards on different fits, how far
+        each fit's final weights are from its last epoch's loss, and what that leaves of
+        the comparison (:func:`rse.report.iterate_comparison`). ``variants``: the
+        curves' names; their state models are compared."""
+        models = [self.config.variant(v).model for v in variants]
+        return report.iterate_comparison(self._final_losses(demos), [m for m in models if m])
+
+    def _final_losses(self, demos: Demos) -> dict[str, tuple[float, float, float | None]]:
+        """:func:`rse.pipeline.final_losses`, computed once per page."""
+        if self._losses is None:
+            self._losses = ex.final_losses(self.config, self.store, demos)
+        return self._losses
 
     def reward_check_table(self, check: dict[str, Any] | None) -> str:
         """Markdown of the stored reward check (:meth:`reward_check`)."""

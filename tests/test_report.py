@@ -567,7 +567,8 @@ def test_a_page_drawn_without_training_trains_nothing(tmp_path, monkeypatch):
     page = Page.open("reacher_fixed", "smoke", 1, tmp_path / "results", tmp_path / "figures")
     assert page.train() == {}
     assert page.state_models(demos=None) == {}  # nothing to fit: the demos are not read
-    assert not loss_figure(page.config, page.store).axes[0].lines  # none stored
+    fig, drawn = loss_figure(page.config, page.store)
+    assert not fig.axes[0].lines and drawn == []  # none stored
     assert page.reward_check(expert=None) is None
     assert "not in the store yet" in page.reward_check_table(None)
     assert not (tmp_path / "results").exists()
@@ -1095,6 +1096,25 @@ def test_the_final_loss_table_says_when_eval_mode_is_far_from_dropouts_draws():
     assert "`lstm`'s loss in eval mode (the reward's) is 1000× its loss with dropout on" in text
     assert "`gm`'s" not in text
     assert "within 2× its" in final_loss_table({"lstm": (1e-4, 1e-4, 9e-5)})
+
+
+def test_the_final_loss_table_and_an_ablation_say_when_a_fit_ended_on_a_noisy_iterate():
+    """A model whose final weights are far above its last epoch's loss gets the sentence
+    that says so; an ablation comparing it says the comparison is not of the fits, one
+    comparing fits within the gap says it is; a model not stored is left out."""
+    from rse.report import final_loss_table, iterate_comparison
+    from rse.report.tables import ITERATE_GAP
+
+    losses = {"gm": (2e-5, 5.4e-5, None), "gm_low": (4e-6, 8e-5, None)}
+    table = final_loss_table(losses)
+    assert "`gm_low` ended at 20× its last epoch's loss" in table
+    assert "`gm` ended" not in table
+    text = iterate_comparison(losses, ["gm", "gm_low", "absent"])
+    assert "`gm` 2.7×, `gm_low` 20.0×" in text and "absent" not in text
+    assert "does not tell the fits' settings apart" in text
+    near = {"gm": (2e-5, 5.4e-5, None), "gm_low": (4e-6, 4e-6 * ITERATE_GAP * 0.9, None)}
+    assert "the comparison is of the fits" in iterate_comparison(near, ["gm", "gm_low"])
+    assert iterate_comparison(losses, ["absent"]) == ""
 
 
 def test_saved_figures_reads_every_way_a_page_saves_one():

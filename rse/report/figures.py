@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import textwrap
 from collections.abc import Sequence
+from typing import Any
 
 import matplotlib.pyplot as plt
 import matplotlib.transforms as mtransforms
@@ -18,14 +19,17 @@ from rse.stats import seed_interval
 from rse.store import EXPERT, ResultsStore, ScoreReferences, model_key, run_key
 
 
-def loss_figure(config: ExperimentConfig, store: ResultsStore):
+def loss_figure(config: ExperimentConfig, store: ResultsStore) -> tuple[Any, list[str]]:
     """Training loss per epoch of every stored state model (one not fitted yet is left
     out), each named by the curves whose reward it gives (their legend labels; its kind
-    where no curve reads it), the legend beside the axes."""
+    where no curve reads it), the legend beside the axes. Returns the figure and the
+    store names of the models drawn (for its caption)."""
     fig, ax = plt.subplots(figsize=(5, 3))
+    drawn = []
     for spec in config.state_models:
         if not store.is_done(model_key(spec.name)):
             continue
+        drawn.append(model_key(spec.name))
         users = [v.label for v in config.variants if v.model == spec.name]
         label = ", ".join(users) if users else spec.kind.upper()
         losses = store.result(model_key(spec.name))["losses"]
@@ -34,7 +38,7 @@ def loss_figure(config: ExperimentConfig, store: ResultsStore):
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     # beside the axes, not over the curves
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
-    return fig
+    return fig, drawn
 
 
 def _steps(value: float) -> str:

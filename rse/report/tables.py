@@ -240,6 +240,11 @@ def wall_time_table(config: ExperimentConfig, store: ResultsStore, seeds: Sequen
 #: says the network relies on dropout's noise (:func:`final_loss_table`)
 DROPOUT_GAP = 2.0
 
+#: a model's loss at its final weights above this many times its last epoch's mean: the
+#: page says the fit ended on a noisy iterate (:func:`final_loss_table`,
+#: :func:`iterate_comparison`)
+ITERATE_GAP = 5.0
+
 
 def final_loss_table(losses: dict[str, tuple[float, float, float | None]]) -> str:
     """Markdown: each state model's last-epoch mean training loss beside its loss at the
@@ -255,6 +260,13 @@ def final_loss_table(losses: dict[str, tuple[float, float, float | None]]) -> st
     for name, (epoch, final, dropout) in losses.items():
         on = "—" if dropout is None else f"{dropout:.3g}"
         rows.append(f"| `{name}` | {epoch:.3g} | {final:.3g} | {final / epoch:.2f} | {on} |")
+        if final > ITERATE_GAP * epoch:
+            notes.append(
+                f"`{name}` ended at {final / epoch:.0f}× its last epoch's loss: its final "
+                "weights are a worse iterate than the fit's level (Adam at a fixed rate, no "
+                "decay, stopped on an excursion), so its reward is not the model its loss "
+                "curve shows."
+            )
         if dropout is not None and final > DROPOUT_GAP * dropout:
             notes.append(
                 f"`{name}`'s loss in eval mode (the reward's) is {final / dropout:.0f}× its "
@@ -267,6 +279,39 @@ def final_loss_table(losses: dict[str, tuple[float, float, float | None]]) -> st
                 "loss with dropout on."
             )
     return "\n".join(rows) + "".join("\n\n" + n for n in notes)
+
+
+def iterate_comparison(
+    losses: dict[str, tuple[float, float, float | None]], models: Sequence[str]
+) -> str:
+    """Markdown, one paragraph: for rewards compared on different fits of one model (an
+    ablation), each fit's final-weights loss as a multiple of its last epoch's
+    (:func:`final_loss_table`), and whether the comparison is then of the fits or of
+    where Adam's last step fell (a ratio above :data:`ITERATE_GAP`). ``models``: the
+    state models' names; one not in ``losses`` (not stored yet) is left out."""
+    shown = [m for m in models if m in losses]
+    if not shown:
+        return ""
+    ratios = {m: losses[m][1] / losses[m][0] for m in shown}
+    listed = ", ".join(f"`{m}` {r:.1f}×" for m, r in ratios.items())
+    noisy = [m for m, r in ratios.items() if r > ITERATE_GAP]
+    if noisy:
+        verdict = (
+            f"{' and '.join(f'`{m}`' for m in noisy)} ended above {ITERATE_GAP:g}× its "
+            "last epoch's loss, on a worse iterate than its fit: this comparison does not "
+            "tell the fits' settings apart from where Adam's last step fell. Telling them "
+            "apart needs fits whose final weights are at their epoch's level (a decayed "
+            "rate for the last epochs, or averaged weights)."
+        )
+    else:
+        verdict = (
+            f"Each ended within {ITERATE_GAP:g}× its last epoch's loss: the comparison is "
+            "of the fits."
+        )
+    return (
+        "Loss at the final weights as a multiple of the last epoch's (the table of final "
+        f"losses): {listed}. {verdict}"
+    )
 
 
 def stored_reward_check_table(config: ExperimentConfig, check: dict[str, Any]) -> str:
