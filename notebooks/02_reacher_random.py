@@ -210,15 +210,18 @@ display(Markdown(page.later_methods(expert)))
 # %% tags=["hide-input"]
 display(Markdown(page.findings()))
 dense_final = headline["final_score"].get(config.baseline, {}).get("mean", 0.0)
+paper_episodes = make_config(config.experiment, "paper").expert_episodes
 if dense_final > 1:  # (0.0 while the store lacks the baseline's runs)
+    episodes = f"{config.expert_episodes:,} episodes" + (
+        f"; the paper's {paper_episodes:,}" if paper_episodes != config.expert_episodes else ""
+    )
     display(
         Markdown(
             f"**The expert is weaker than the baseline.** The dense reward's agents end at "
             f"{dense_final:.2f} on a scale where our expert (DDPG on the same reward, "
-            f"{config.expert_episodes:,} episodes; the paper's "
-            f"{make_config(config.experiment, 'paper').expert_episodes:,}) is 1. The estimated "
-            "rewards learn from demonstrations of a policy worse than the baseline they are "
-            'compared with, so "near the dense reward" asks more of them here than it '
-            "would with the paper's expert; behaviour cloning copies the same weaker policy."
+            f"{episodes}) is 1. The estimated rewards learn from demonstrations of a policy "
+            'worse than the baseline they are compared with, so "near the dense reward" '
+            "asks them to do better than the policy they imitate; behaviour cloning copies "
+            "the same weaker policy."
         )
     )
