@@ -28,14 +28,13 @@ REGENERATING: dict[str, str] = {}
 #: expert, demonstrations and state models): their stores are checked as a regenerating
 #: one's (finished steps from committed code, checkpoints of unfinished steps only,
 #: demonstrations that replay).
-PENDING: dict[str, str] = {"reacher_random": "faithful"}
+PENDING: dict[str, str] = {}
 #: Variants added after an experiment's committed `default` store (and the state models
-#: only they use): trained in its PENDING store, which replaces it complete (issue 30's
-#: later methods; the random reacher's LSTM without dropout), or, without one, into the
-#: committed store itself, whose finished runs of them are checked as a regenerating
+#: only they use): trained in its PENDING store, which replaces it complete, or, without
+#: one, into the committed store itself (issue 30's GAIfO on the random reacher), whose finished runs of them are checked as a regenerating
 #: store's (as the fixed reacher's GM at learning rate 1e-4 was, until it was complete).
 ADDED_SINCE_DEFAULT: dict[str, set[str]] = {
-    "reacher_random": {"gaifo", "bco", "lstm_no_dropout"},
+    "reacher_random": {"gaifo"},
 }
 #: every committed or pending store: (experiment, profile)
 STORES = [(e, "default") for e in sorted(CONFIGS)] + sorted(PENDING.items())

@@ -14,7 +14,7 @@ from rse.errors import RseInputError
 #: this table only together with regenerated results)
 DEFAULT_HASHES = {
     "reacher_fixed": "1d462172",
-    "reacher_random": "82a411e6",
+    "reacher_random": "1fa073cf",
     "mover": "e46d0688",
     "flappy": "83697cb4",
     "mario": "dfbf01a9",
@@ -121,16 +121,32 @@ def test_only_marios_budget_is_the_papers():
 
 
 def test_a_field_added_at_none_leaves_older_stores_their_folder():
-    """``lstm_epochs`` came after the random reacher's `default` store: at ``None`` (the
-    GM's epochs, what that store did) it is not hashed, set it is."""
+    """``lstm_epochs`` came after the random reacher's first `default` store (82a411e6,
+    replaced by issue 29's): at ``None`` (the GM's epochs, what that store did) it is not
+    hashed, so that store's config still finds its folder; set, it is hashed."""
+    former = make_config(
+        "reacher_random",
+        "default",
+        expert_episodes=200,
+        gm_batch_size=256,
+        gm_epochs=5,
+        lstm_epochs=None,
+    )
+    assert former.hash() == "82a411e6"
+    lstm = next(s for s in former.state_models if s.kind == "lstm")
+    assert former.model_hyper(lstm)["epochs"] == former.gm_epochs
+    same = make_config(
+        "reacher_random",
+        "default",
+        expert_episodes=200,
+        gm_batch_size=256,
+        gm_epochs=5,
+        lstm_epochs=former.gm_epochs,
+    )
+    assert same.hash() != former.hash()
+    assert same.model_hyper(lstm)["epochs"] == former.gm_epochs
     config = make_config("reacher_random", "default")
-    assert config.lstm_epochs is None
-    assert config.hash() == DEFAULT_HASHES["reacher_random"]
-    lstm = next(s for s in config.state_models if s.kind == "lstm")
-    assert config.model_hyper(lstm)["epochs"] == config.gm_epochs
-    same = make_config("reacher_random", "default", lstm_epochs=config.gm_epochs)
-    assert same.hash() != config.hash()
-    assert same.model_hyper(lstm)["epochs"] == config.gm_epochs
+    assert (config.lstm_epochs, config.model_hyper(lstm)["epochs"]) == (20, 20)
 
 
 def test_a_models_own_learning_rate_replaces_the_configs_for_it_alone():

@@ -466,25 +466,16 @@ PROFILES["reacher_random"] = {
         k: v for k, v in PROFILES["reacher_fixed"]["smoke"].items() if not k.startswith("map_")
     },
     # the expert learns between episodes 80 and 130: agents get 300 episodes (issue 13);
-    # its expert, demonstrations and state models as the fixed reacher's before issue 29
+    # the paper's expert (1k episodes), demonstrations and state models, as the fixed
+    # reacher's `default` (issue 29), but the LSTM at 20 of its 50 epochs (50 cost about
+    # 2.5 h of a core)
     "default": {
         **PROFILES["reacher_fixed"]["default"],
-        "expert_episodes": 200,
-        "gm_batch_size": 256,
-        "gm_epochs": 5,
         "agent_episodes": 300,
         "eval_every_episodes": 5,
+        "lstm_epochs": 20,
     },
     "paper": {},
-}
-# `default`'s agents with the paper's expert, demonstrations and state models, as the
-# fixed reacher's `default` (issue 29); the LSTM at 20 of its 50 epochs (50 cost about
-# 2.5 h of a core): being trained, it becomes `default` once its store is complete
-PROFILES["reacher_random"]["faithful"] = {
-    **PROFILES["reacher_fixed"]["default"],
-    "agent_episodes": 300,
-    "eval_every_episodes": 5,
-    "lstm_epochs": 20,
 }
 
 #: the experiments this module defines (collected by ``rse.configs``)
