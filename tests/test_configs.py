@@ -124,25 +124,12 @@ def test_a_field_added_at_none_leaves_older_stores_their_folder():
     """``lstm_epochs`` came after the random reacher's first `default` store (82a411e6,
     replaced by issue 29's): at ``None`` (the GM's epochs, what that store did) it is not
     hashed, so that store's config still finds its folder; set, it is hashed."""
-    former = make_config(
-        "reacher_random",
-        "default",
-        expert_episodes=200,
-        gm_batch_size=256,
-        gm_epochs=5,
-        lstm_epochs=None,
-    )
+    settings = {"expert_episodes": 200, "gm_batch_size": 256, "gm_epochs": 5}
+    former = make_config("reacher_random", "default", **settings, lstm_epochs=None)
     assert former.hash() == "82a411e6"
     lstm = next(s for s in former.state_models if s.kind == "lstm")
     assert former.model_hyper(lstm)["epochs"] == former.gm_epochs
-    same = make_config(
-        "reacher_random",
-        "default",
-        expert_episodes=200,
-        gm_batch_size=256,
-        gm_epochs=5,
-        lstm_epochs=former.gm_epochs,
-    )
+    same = make_config("reacher_random", "default", **settings, lstm_epochs=former.gm_epochs)
     assert same.hash() != former.hash()
     assert same.model_hyper(lstm)["epochs"] == former.gm_epochs
     config = make_config("reacher_random", "default")
