@@ -57,10 +57,11 @@ pages: venv
 	@mkdir -p book/_generated
 	$(PY) -c "from pathlib import Path; from rse.book import experiments_table; \
 	  Path('book/_generated/experiments.md').write_text(experiments_table(Path('notebooks')))"
-	$(PY) -c "from pathlib import Path; from rse.book import later_methods, scoreboard, scoreboard_tally; \
+	$(PY) -c "from pathlib import Path; from rse.book import later_methods, scoreboard, scoreboard_tally, seed_plans; \
 	  Path('book/_generated/scoreboard.md').write_text(scoreboard(Path('data/results'))); \
 	  Path('book/_generated/tally.md').write_text(scoreboard_tally(Path('data/results'))); \
-	  Path('book/_generated/later_methods.md').write_text(later_methods(Path('data/results')))"
+	  Path('book/_generated/later_methods.md').write_text(later_methods(Path('data/results'))); \
+	  Path('book/_generated/seed_plans.md').write_text(seed_plans(Path('data/results')))"
 	$(PY) -c "from pathlib import Path; from rse.book import book_cost_sentence; \
 	  Path('book/_generated/book_cost.md').write_text(book_cost_sentence(Path('data/results')))"
 	$(PY) -c "from pathlib import Path; from rse.book import profile_costs; \

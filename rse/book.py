@@ -13,8 +13,15 @@ from pathlib import Path
 from rse import pipeline as ex
 from rse.configs import CONFIGS, make_config, seeds_text
 from rse.report.claims import UNTESTED, VERDICTS
-from rse.report.plan import claims_as_planned, plan_for
-from rse.report.tables import SCOREBOARD_HEADER, scoreboard_rows, verdict_badge
+from rse.report.plan import (
+    claims_as_planned,
+    load_plan,
+    plan_for,
+    plan_outcomes,
+    planned_runs,
+    spent_core_h,
+)
+from rse.report.tables import SCOREBOARD_HEADER, scoreboard_rows, typeset, verdict_badge
 from rse.store import PROVENANCE_FILE, REPO_ROOT
 
 
@@ -66,6 +73,66 @@ def later_methods(results: Path, profile: str = "default") -> str:
         if later.compared_methods(config):
             table = later.later_table(config, store, range(config.book_seeds), header=False)
             rows.append(table.rstrip("\n"))
+    return "\n".join(rows) + "\n"
+
+
+#: the columns of :func:`seed_plans`
+SEED_PLANS_HEADER = (
+    "| claim (pilot: inconclusive) | pilot: A − B (95% interval) | seeds that would decide it "
+    "| planned seeds (expected ±) | at the planned seeds: A − B (95% interval) | verdict "
+    "| core-h spent |\n|---|---|---|---|---|---|---|"
+)
+
+
+def _interval(d: float, half: float) -> str:
+    return f"{d:+.2f} ({d - half:+.2f}, {d + half:+.2f})"
+
+
+def seed_plans(results: Path, profile: str = "default") -> str:
+    """Markdown: every committed seed plan (``data/plans``) and what it decided: per
+    experiment its commit, budget and the core-hours planned and spent; per claim the
+    pilot's difference, the seeds that would decide it, the planned count (or why it was
+    not extended) and, once the planned runs are in, the difference and verdict there
+    (:func:`rse.report.plan.plan_outcomes`). An experiment without a plan that applies
+    to its store at ``profile`` is left out."""
+    rows = [SEED_PLANS_HEADER]
+    for config, store in _experiments(results, profile):
+        plan = load_plan(config.experiment)
+        if plan is None or plan_for(config, store, plan["pilot_seeds"]) is None:
+            continue
+        spent = spent_core_h(store, planned_runs(plan))
+        rows.append(
+            f"| **§{config.section} {config.title}**: plan of `{plan['planned_at_commit'][:7]}` "
+            f"on {len(plan['pilot_seeds'])} pilot seeds, budget {plan['budget_core_h']:g} "
+            f"core-h; {plan['cost_core_h']:.2f} core-h planned, {spent:.2f} spent | | | | | | |"
+        )
+        if not plan["claims"]:
+            rows.append("| (no claim of the pilot was inconclusive) | | | | | | |")
+        for r in plan_outcomes(config, store, plan):
+            p = r["pilot"]
+            decide = (
+                f"{r['seeds_to_decide']} (as {r['would_be']})"
+                if r["seeds_to_decide"] is not None
+                else "— (at the boundary)"
+            )
+            c = r["now"]
+            if r["planned_seeds"] is None:
+                planned, final = f"not extended: {r['why_not']}", "—"
+                verdict = verdict_badge(c["verdict"]) + " (the pilot's)"
+            else:
+                planned = f"{r['planned_seeds']} (±{r['expected_half_width']:.2f})"
+                if "planned" in c:
+                    final, verdict = (
+                        _interval(c["difference"], c["interval"]),
+                        verdict_badge(c["verdict"]),
+                    )
+                else:
+                    final, verdict = c["planned_pending"], "pending"
+            pilot = _interval(p["difference"], p["high"] - p["difference"])
+            rows.append(
+                f"| {typeset(r['claim'])} | {pilot} "
+                f"| {decide} | {planned} | {final} | {verdict} | {r['spent_core_h']:.2f} |"
+            )
     return "\n".join(rows) + "\n"
 
 

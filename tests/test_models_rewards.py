@@ -336,8 +336,8 @@ def test_a_fit_cut_short_resumes_from_its_checkpoint_bitwise(
 ):
     """A fit stopped after 2 of its 4 epochs (a session's end) and fitted again with its
     checkpoint takes only the 2 epochs left and ends with the weights and losses of one
-    uninterrupted 4-epoch fit, the LSTM's dropout included; a checkpoint of another fit
-    is refused by name."""
+    uninterrupted 4-epoch fit, the LSTM's dropout included, and with the first session's
+    seconds; a checkpoint of another fit is refused by name."""
     steps = []
     adam_step = torch.optim.Adam.step
     monkeypatch.setattr(
@@ -354,6 +354,9 @@ def test_a_fit_cut_short_resumes_from_its_checkpoint_bitwise(
     )
     assert len(steps) == 2 * per_epoch  # the epochs left, not a new fit
     assert resumed.hyper["losses"] == whole.hyper["losses"]
+    # the seconds of the first session are kept for the provenance's wall time
+    assert whole.earlier_fit_s == 0 and resumed.earlier_fit_s > 0
+    assert torch.load(ckpt, weights_only=True)["wall_time_s"] > resumed.earlier_fit_s
     for (k, a), b in zip(whole.state_dict().items(), resumed.state_dict().values()):
         assert torch.equal(a, b), k
     with pytest.raises(RseInputError, match="a checkpoint of another fit"):

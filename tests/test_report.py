@@ -1029,12 +1029,12 @@ def test_one_seed_is_written_as_a_list_not_a_count():
 def test_a_planned_claim_is_judged_at_its_planned_seeds_once_they_are_in(tmp_path):
     """Before the planned seeds are stored, the pilot's verdict stands with how many
     planned runs are in (and the scoreboard says so); once they are, the claim is taken
-    at the planned count, the others stay at the pilot's; a plan of another store is an
-    error."""
+    at the planned count, the others stay at the pilot's (the plan's outcome too, with
+    the core-hours of the runs it added); a plan of another store is an error."""
     import json
 
     from rse.errors import RseInputError
-    from rse.report.plan import claims_as_planned, seed_plan
+    from rse.report.plan import claims_as_planned, plan_outcomes, seed_plan
     from rse.report.tables import scoreboard_rows
 
     config, store = _planned_store(tmp_path)
@@ -1043,6 +1043,9 @@ def test_a_planned_claim_is_judged_at_its_planned_seeds_once_they_are_in(tmp_pat
     k = row["planned_seeds"]
     before = {c["claim"]: c for c in claims_as_planned(config, store, range(5), plan)}
     assert before[row["claim"]]["planned_pending"] == f"planned {k} seeds: 10 of {2 * k} runs in"
+    outcome = {r["claim"]: r for r in plan_outcomes(config, store, plan)}
+    assert "planned_pending" in outcome[row["claim"]]["now"]
+    assert all(r["spent_core_h"] == 0 for r in outcome.values())
     assert before[row["claim"]]["seeds"] == 5
     assert "(the pilot's; planned" in scoreboard_rows(config, store, range(5), plan)
     for variant, level in ((row["a"], 0.7), (row["b"], 0.5)):
@@ -1056,6 +1059,11 @@ def test_a_planned_claim_is_judged_at_its_planned_seeds_once_they_are_in(tmp_pat
             (path / "provenance.json").write_text(json.dumps({"git_commit": "t", "wall_time_s": 1}))
     after = {c["claim"]: c for c in claims_as_planned(config, store, range(5), plan)}
     assert after[row["claim"]]["planned"] == k and after[row["claim"]]["seeds"] == k
+    # the plan's outcome: the claim as the scoreboard takes it, and the added runs' cost
+    outcome = {r["claim"]: r for r in plan_outcomes(config, store, plan)}
+    assert outcome[row["claim"]]["now"] == after[row["claim"]]
+    assert outcome[row["claim"]]["spent_core_h"] == pytest.approx(2 * (k - 5) / 3600)
+    assert all(r["spent_core_h"] == 0 for t, r in outcome.items() if t != row["claim"])
     # the page's findings give the pilot's verdict and then the plan's, as the scoreboard
     from rse.report import claims_on_store, findings
 
@@ -1068,6 +1076,31 @@ def test_a_planned_claim_is_judged_at_its_planned_seeds_once_they_are_in(tmp_pat
     assert all(after[t]["seeds"] == 5 and "planned" not in after[t] for t in others)
     with pytest.raises(RseInputError, match="is for store"):
         claims_as_planned(config, store, range(5), plan | {"store": "default-00000000"})
+
+
+def test_the_book_gives_every_committed_plans_claims_and_what_they_cost():
+    """The reproducibility page's seed-plan table: a row per committed plan (its commit
+    and cost) and one per claim of it, none left out, and a claim whose planned runs are
+    all in gets its verdict at the planned count, not "pending"."""
+    import json
+    import re
+
+    from rse.book import seed_plans
+    from rse.report.tables import typeset
+
+    text = seed_plans(PLANS[0].parents[1] / "results")
+    for path in PLANS:
+        plan = json.loads(path.read_text())
+        assert f"plan of `{plan['planned_at_commit'][:7]}`" in text, path.name
+        for r in plan["claims"]:
+            (row,) = [x for x in text.splitlines() if x.startswith(f"| {typeset(r['claim'])} |")]
+            if r["planned_seeds"] is None:
+                assert "not extended" in row and "(the pilot's)" in row, row
+            elif "pending" in row:  # some of its planned runs are still to train
+                done, total = map(int, re.search(r"(\d+) of (\d+) runs in", row).groups())
+                assert done < total, row
+            else:
+                assert 'class="verdict' in row and "runs in" not in row, row
 
 
 def test_the_later_methods_description_states_the_runs_settings():

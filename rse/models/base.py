@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, ClassVar
@@ -84,11 +85,14 @@ class StateModel(nn.Module):
         kind: the name used by :func:`rse.fit_state_model`.
         history_length: how many past states the model reads (0: none, as the GM).
         uses_action: whether the action ``a_t`` is part of the input.
+        earlier_fit_s: after a fit resumed from a checkpoint, the seconds the earlier
+            sessions spent on it (:meth:`fit_arrays`); 0 otherwise.
     """
 
     kind: ClassVar[str]
     history_length: int = 0
     uses_action: bool = False
+    earlier_fit_s: float = 0.0
 
     def __init__(self, state_dim: int, in_dim: int, out_dim: int, hyper: dict[str, Any]) -> None:
         super().__init__()
@@ -194,8 +198,11 @@ class StateModel(nn.Module):
         (``s_{t+1}``, or the change ``s_{t+1} − s_t`` for a :attr:`residual` model).
 
         ``checkpoint``: a file that holds the fit after every epoch (weights, Adam's
-        state, the random states, the losses so far) and that a fit of the same data and
-        settings resumes from, to the same result bitwise (a fit longer than a session).
+        state, the random states, the losses so far, the seconds spent) and that a fit of
+        the same data and settings resumes from, to the same result bitwise (a fit longer
+        than a session). After a resumed fit :attr:`earlier_fit_s` holds the seconds the
+        earlier sessions spent on it (0 otherwise; a checkpoint from before this was
+        recorded counts 0).
 
         Returns:
             The mean training loss of every epoch.
@@ -216,6 +223,7 @@ class StateModel(nn.Module):
         opt = torch.optim.Adam(self.parameters(), lr=learning_rate, fused=True)
         losses: list[float] = []
         fit = [float(batch_size), float(learning_rate), float(seed), *map(float, xt.shape)]
+        start, self.earlier_fit_s = time.time(), 0.0
         if checkpoint is not None and Path(checkpoint).is_file():
             saved = torch.load(checkpoint, map_location="cpu", weights_only=True)
             if saved["fit"] != fit:
@@ -228,6 +236,7 @@ class StateModel(nn.Module):
             gen.set_state(saved["generator"])
             torch.set_rng_state(saved["torch_rng"])
             losses = list(saved["losses"])
+            self.earlier_fit_s = float(saved.get("wall_time_s", 0.0))
         self.train()
         bar = tqdm(
             range(len(losses), epochs), desc=f"fit {self.kind}", disable=not progress, leave=False
@@ -252,6 +261,7 @@ class StateModel(nn.Module):
                     "generator": gen.get_state(),
                     "torch_rng": torch.get_rng_state(),
                     "losses": losses,
+                    "wall_time_s": self.earlier_fit_s + time.time() - start,
                 }
                 Path(checkpoint).parent.mkdir(parents=True, exist_ok=True)
                 save_torch(state, Path(checkpoint))

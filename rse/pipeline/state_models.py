@@ -61,6 +61,8 @@ def ensure_state_model(
                     "losses": model.hyper["losses"],
                     "n_episodes": data.n_episodes,
                     **config.model_calibration(model),
+                    # the provenance's wall time then counts the earlier sessions' too
+                    "earlier_wall_time_s": model.earlier_fit_s,
                 },
             )
         shutil.rmtree(checkpoint, ignore_errors=True)  # the model is stored

@@ -208,3 +208,39 @@ def claims_as_planned(
             done = sum(map(store.is_done, names))
             out[i] = c | {"planned_pending": f"planned {k} seeds: {done} of {len(names)} runs in"}
     return out
+
+
+def planned_runs(plan: dict[str, Any], variants: Sequence[str] | None = None) -> list[str]:
+    """The run names ``plan`` adds beyond its pilot: each planned variant's seeds from the
+    pilot's count to its planned count (of ``variants`` only, if given)."""
+    n = len(plan["pilot_seeds"])
+    return [
+        run_key(v, s)
+        for v, k in sorted(plan["variants"].items())
+        if variants is None or v in variants
+        for s in range(n, k)
+    ]
+
+
+def spent_core_h(store: ResultsStore, names: Sequence[str]) -> float:
+    """The core-hours the stored runs ``names`` took (a batch's wall time shared among
+    its runs); runs not done count nothing."""
+    return sum(r.wall_share_s for r in store.status(list(names)) if r.state == "done") / 3600
+
+
+def plan_outcomes(
+    config: ExperimentConfig, store: ResultsStore, plan: dict[str, Any]
+) -> list[dict[str, Any]]:
+    """Each claim of ``plan`` (the pilot's inconclusive ones) as it stands: the plan's row
+    (its pilot numbers, the seeds that would decide it, the planned count or why not),
+    with ``now``, the claim as the scoreboard takes it (:func:`claims_as_planned`: at
+    the planned seeds once their runs are in), and ``spent_core_h``, the core-hours of
+    the runs it adds that are stored (a run shared by two claims counts in each)."""
+    now = {c["claim"]: c for c in claims_as_planned(config, store, plan["pilot_seeds"], plan)}
+    n = len(plan["pilot_seeds"])
+    out = []
+    for r in plan["claims"]:
+        k = r["planned_seeds"]
+        names = [run_key(v, s) for v in (r["a"], r["b"]) if v for s in range(n, k or n)]
+        out.append(r | {"now": now.get(r["claim"]), "spent_core_h": spent_core_h(store, names)})
+    return out
