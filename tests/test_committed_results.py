@@ -31,12 +31,10 @@ REGENERATING: dict[str, str] = {}
 PENDING: dict[str, str] = {}
 #: Variants added after an experiment's committed `default` store (and the state models
 #: only they use): trained in its PENDING store, which replaces it complete, or, without
-#: one, into the committed store itself (issue 30's GAIfO on the random reacher), whose
-#: finished runs of them are checked as a regenerating store's (as the fixed reacher's GM
-#: at learning rate 1e-4 was, until it was complete).
-ADDED_SINCE_DEFAULT: dict[str, set[str]] = {
-    "reacher_random": {"gaifo"},
-}
+#: one, into the committed store itself, whose finished runs of them are checked as a
+#: regenerating store's (as the fixed reacher's GM at learning rate 1e-4 and the random
+#: reacher's GAIfO were, until they were complete).
+ADDED_SINCE_DEFAULT: dict[str, set[str]] = {}
 #: every committed or pending store: (experiment, profile)
 STORES = [(e, "default") for e in sorted(CONFIGS)] + sorted(PENDING.items())
 
