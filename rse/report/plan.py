@@ -210,16 +210,11 @@ def claims_as_planned(
     return out
 
 
-def planned_runs(plan: dict[str, Any], variants: Sequence[str] | None = None) -> list[str]:
+def planned_runs(plan: dict[str, Any]) -> list[str]:
     """The run names ``plan`` adds beyond its pilot: each planned variant's seeds from the
-    pilot's count to its planned count (of ``variants`` only, if given)."""
+    pilot's count to its planned count."""
     n = len(plan["pilot_seeds"])
-    return [
-        run_key(v, s)
-        for v, k in sorted(plan["variants"].items())
-        if variants is None or v in variants
-        for s in range(n, k)
-    ]
+    return [run_key(v, s) for v, k in sorted(plan["variants"].items()) for s in range(n, k)]
 
 
 def spent_core_h(store: ResultsStore, names: Sequence[str]) -> float:
