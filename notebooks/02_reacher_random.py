@@ -60,8 +60,8 @@ display(Markdown(page.opening("paper")))
 #    this profile departs from the `paper` profile (the paper's expert is "an agent
 #    trained with the dense reward", 1000 episodes in §4.1.1; the paper gives batch and
 #    epochs only for the GM, 16 and 50, and we use them for every state model but the
-#    LSTM, which trains fewer epochs: the table gives them; its 50 would cost about
-#    2.5 h of a core).
+#    LSTM, which trains fewer epochs: the table gives them; an epoch took about 3.5 min
+#    of a core, so its 50 would cost about 3 h).
 # 3. **LSTM history.** The paper feeds "a finite state history" without its length; we
 #    use the last 5 states (`lstm_history`), padded with s_0 at the start of an episode.
 #    The LSTM's cells use tanh (PyTorch's); dropout 0.3 between the two layers.

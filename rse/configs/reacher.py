@@ -467,8 +467,8 @@ PROFILES["reacher_random"] = {
     },
     # the expert learns between episodes 80 and 130: agents get 300 episodes (issue 13);
     # the paper's expert (1k episodes), demonstrations and state models, as the fixed
-    # reacher's `default` (issue 29), but the LSTM at 20 of its 50 epochs (50 cost about
-    # 2.5 h of a core)
+    # reacher's `default` (issue 29), but the LSTM at 20 of its 50 epochs (an epoch took
+    # about 3.5 min of a core: 50 would cost about 3 h)
     "default": {
         **PROFILES["reacher_fixed"]["default"],
         "agent_episodes": 300,
