@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -15,6 +17,7 @@ from rse.models.base import StateModel, load_payload
 from rse.models.generative import GenerativeModel
 from rse.models.image import FramePositionModel, FramePredictionModel
 from rse.models.predictive import ForwardModel, LSTMModel, NextStateModel
+from rse.models.stacked import FITTER, fit_stacked
 
 #: kind → (class, default hyperparameters with the paper section they come from)
 STATE_MODELS: dict[str, tuple[type[StateModel], dict[str, Any]]] = {
@@ -170,35 +173,37 @@ def training_loss(
     return total / len(x)
 
 
-def fit_state_model(
-    kind: str,
-    demos: Demos,
-    *,
-    seed: int = 0,
-    progress: bool = True,
-    checkpoint: str | os.PathLike | None = None,
-    **hyper: Any,
-) -> StateModel:
-    """Fit a state model of ``kind`` to expert demonstrations.
+#: hyperparameters a kind takes besides its defaults' (absent: the behaviour before the
+#: option existed, so the models saved before it keep their bytes)
+OPTIONAL_HYPER: dict[str, dict[str, str]] = {
+    "lstm": {"dropout_at": "where dropout acts in training (rse.models.stacked.DROPOUT_AT)"},
+}
 
-    Args:
-        kind: one of :data:`STATE_MODELS` (``"gm"``, ``"ns"``, ``"fm"``, ``"lstm"``,
-            ``"cnn_lstm"``, ``"cnn3d"``; the last two on stacked frames, ``cnn_lstm`` with
-            positions).
-        demos: the expert's state trajectories (and actions, for ``use_action``).
-        seed: seeds initialization and minibatch order.
-        progress: show a progress bar.
-        checkpoint: a file to keep the fit in after every epoch and to resume it from
-            (:meth:`StateModel.fit_arrays`).
-        **hyper: overrides of the kind's defaults (see :data:`STATE_MODELS`).
+#: how a model is fitted (``fitter=``): one at a time (:meth:`StateModel.fit_arrays`), or
+#: stacked with others of its kind and shape (:mod:`rse.models.stacked`)
+FITTERS = ("single", "stacked")
 
-    Returns:
-        The fitted model, in eval mode; ``model.hyper["losses"]`` holds the loss per epoch.
-    """
+
+@dataclass(frozen=True)
+class FitJob:
+    """One fit of :func:`fit_state_models`: a kind, its demonstrations, its seed and its
+    hyperparameters (overrides of the kind's defaults), and the file to checkpoint it in."""
+
+    kind: str
+    demos: Demos
+    seed: int = 0
+    hyper: dict[str, Any] = field(default_factory=dict)
+    checkpoint: str | os.PathLike | None = None
+
+
+def _prepare(job: FitJob) -> tuple[StateModel, dict[str, Any], np.ndarray, np.ndarray]:
+    """The validated settings of ``job``, its model with its initial weights (drawn after
+    ``torch.manual_seed(seed)``) and its training arrays."""
+    kind, demos, hyper = job.kind, job.demos, job.hyper
     if kind not in STATE_MODELS:
         raise RseInputError(f"unknown state model {kind!r}; known: {', '.join(STATE_MODELS)}")
     _, defaults = STATE_MODELS[kind]
-    unknown = set(hyper) - set(defaults)
+    unknown = set(hyper) - set(defaults) - set(OPTIONAL_HYPER.get(kind, {}))
     if unknown:
         raise RseInputError(f"unknown hyperparameter(s) for {kind!r}: {', '.join(sorted(unknown))}")
     h = {**defaults, **hyper}
@@ -223,9 +228,64 @@ def fit_state_model(
         if demos.actions is None:
             raise RseInputError(f"{demos.source}: {kind!r} with actions needs demo actions")
         h["action_dim"] = int(np.prod(demos.action_shape))
-    torch.manual_seed(seed)  # the initial weights too
+    torch.manual_seed(job.seed)  # the initial weights too
     model = _build(kind, int(np.prod(demos.state_shape)), h)
     x, y = training_arrays(model, demos)
+    return model, h, x, y
+
+
+def _finish(model: StateModel, job: FitJob, losses: list[float], fitter: str) -> StateModel:
+    bad = next((i for i, loss in enumerate(losses) if not math.isfinite(loss)), None)
+    if bad is not None:
+        raise RseInputError(
+            f"{job.demos.source}: the {job.kind!r} fit diverged (loss {losses[bad]} in epoch "
+            f"{bad + 1}); are the states' values in a sane range?"
+        )
+    model.hyper["losses"] = losses
+    model.hyper["optimizer"] = "Adam, fused"  # earlier fits: Adam, foreach (rounds differently)
+    model.hyper["seed"] = job.seed
+    model.hyper["demos"] = job.demos.source
+    if fitter != "single":  # a single fit's hyper as before the option existed
+        model.hyper["fitter"] = fitter
+    return model
+
+
+def fit_state_model(
+    kind: str,
+    demos: Demos,
+    *,
+    seed: int = 0,
+    progress: bool = True,
+    checkpoint: str | os.PathLike | None = None,
+    fitter: str = "single",
+    **hyper: Any,
+) -> StateModel:
+    """Fit a state model of ``kind`` to expert demonstrations.
+
+    Args:
+        kind: one of :data:`STATE_MODELS` (``"gm"``, ``"ns"``, ``"fm"``, ``"lstm"``,
+            ``"cnn_lstm"``, ``"cnn3d"``; the last two on stacked frames, ``cnn_lstm`` with
+            positions).
+        demos: the expert's state trajectories (and actions, for ``use_action``).
+        seed: seeds initialization and minibatch order.
+        progress: show a progress bar.
+        checkpoint: a file to keep the fit in after every epoch and to resume it from
+            (:meth:`StateModel.fit_arrays`).
+        fitter: ``"single"`` (:meth:`StateModel.fit_arrays`) or ``"stacked"`` (the fit of
+            :func:`fit_state_models`, alone: the same bits as in any batch).
+        **hyper: overrides of the kind's defaults (see :data:`STATE_MODELS`).
+
+    Returns:
+        The fitted model, in eval mode; ``model.hyper["losses"]`` holds the loss per epoch.
+    """
+    job = FitJob(kind, demos, seed, hyper, checkpoint)
+    if fitter == "stacked":
+        return fit_state_models([job], progress=progress)[0]
+    if fitter != "single":
+        raise RseInputError(f"fitter must be one of {', '.join(FITTERS)}, got {fitter!r}")
+    model, h, x, y = _prepare(job)
+    if h.get("dropout_at", "between") != "between" and h.get("dropout"):
+        raise RseInputError(f"dropout_at={h['dropout_at']!r} needs fitter='stacked'")
     losses = model.fit_arrays(
         x,
         y,
@@ -236,17 +296,37 @@ def fit_state_model(
         progress=progress,
         checkpoint=checkpoint,
     )
-    bad = next((i for i, loss in enumerate(losses) if not math.isfinite(loss)), None)
-    if bad is not None:
-        raise RseInputError(
-            f"{demos.source}: the {kind!r} fit diverged (loss {losses[bad]} in epoch {bad + 1}); "
-            "are the states' values in a sane range?"
-        )
-    model.hyper["losses"] = losses
-    model.hyper["optimizer"] = "Adam, fused"  # earlier fits: Adam, foreach (rounds differently)
-    model.hyper["seed"] = seed
-    model.hyper["demos"] = demos.source
-    return model
+    return _finish(model, job, losses, "single")
+
+
+def fit_state_models(jobs: Sequence[FitJob], progress: bool = True) -> list[StateModel]:
+    """Fit K state models of one kind and shape at once (:mod:`rse.models.stacked`):
+    each as :func:`fit_state_model` with ``fitter="stacked"`` would fit it alone, bitwise,
+    for about the price of two single fits at the paper's batch of 16
+    (``benchmarks/fits.py``). The jobs may differ in seed, demonstrations (of one size),
+    dropout and its placement, and ``residual``; epochs, batch size and learning rate are
+    shared.
+
+    Returns:
+        The fitted models in ``jobs``' order, in eval mode, each with its own losses.
+    """
+    prepared = [_prepare(job) for job in jobs]
+    shared = {(h["epochs"], h["batch_size"], h["learning_rate"]) for _, h, _, _ in prepared}
+    if len(shared) != 1:
+        raise RseInputError(f"stacked fits share epochs, batch size and learning rate: {shared}")
+    ((epochs, batch_size, learning_rate),) = shared
+    models = [m for m, _, _, _ in prepared]
+    losses = fit_stacked(
+        models,
+        [(x, y) for _, _, x, y in prepared],
+        [job.seed for job in jobs],
+        epochs,
+        batch_size,
+        learning_rate,
+        progress=progress,
+        checkpoints=[job.checkpoint for job in jobs],
+    )
+    return [_finish(m, job, ls, FITTER) for m, job, ls in zip(models, jobs, losses)]
 
 
 def load_state_model(path: str | os.PathLike) -> StateModel:
@@ -265,6 +345,9 @@ def load_state_model(path: str | os.PathLike) -> StateModel:
 
 
 __all__ = [
+    "FITTERS",
+    "FitJob",
+    "OPTIONAL_HYPER",
     "STATE_MODELS",
     "ForwardModel",
     "FramePositionModel",
@@ -275,6 +358,7 @@ __all__ = [
     "StateModel",
     "TRAINING_LOSS_SAMPLE",
     "fit_state_model",
+    "fit_state_models",
     "load_state_model",
     "training_arrays",
     "training_loss",

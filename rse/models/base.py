@@ -180,6 +180,19 @@ class StateModel(nn.Module):
         x, y = self.inputs_and_targets(history, action, next_state)
         return np.linalg.norm(y - self.predict(x), axis=-1)
 
+    def set_normalization(self, x: torch.Tensor, y: torch.Tensor) -> None:
+        """Standardize inputs per dimension by ``x`` ``(N, *input_shape)``; de-standardize
+        the network's output by the mean and spread of what it predicts from ``y``
+        ``(N, out_dim)``: ``s_{t+1}``, or the change ``s_{t+1} − s_t`` for a
+        :attr:`residual` model."""
+        flat = x.reshape(-1, self.in_dim)
+        self.in_mean.copy_(flat.mean(0))
+        self.in_std.copy_(flat.std(0).clamp_min(1e-6))
+        base = self._base(x)
+        rel = y if base is None else y - base
+        self.out_mean.copy_(rel.mean(0))
+        self.out_std.copy_(rel.std(0).clamp_min(1e-6))
+
     def fit_arrays(
         self,
         x: np.ndarray,
@@ -211,21 +224,15 @@ class StateModel(nn.Module):
         gen = torch.Generator().manual_seed(seed)
         xt = torch.as_tensor(x, dtype=torch.float32)
         yt = torch.as_tensor(y, dtype=torch.float32)
-        flat = xt.reshape(-1, self.in_dim)
-        self.in_mean.copy_(flat.mean(0))
-        self.in_std.copy_(flat.std(0).clamp_min(1e-6))
-        base = self._base(xt)
-        rel = yt if base is None else yt - base
-        self.out_mean.copy_(rel.mean(0))
-        self.out_std.copy_(rel.std(0).clamp_min(1e-6))
+        self.set_normalization(xt, yt)
         # fused: Adam's update in one kernel per step (the per-step overhead dominates at
         # the paper's batch of 16)
         opt = torch.optim.Adam(self.parameters(), lr=learning_rate, fused=True)
         losses: list[float] = []
         fit = [float(batch_size), float(learning_rate), float(seed), *map(float, xt.shape)]
         start, self.earlier_fit_s = time.time(), 0.0
-        if checkpoint is not None and Path(checkpoint).is_file():
-            saved = torch.load(checkpoint, map_location="cpu", weights_only=True)
+        saved = _read_checkpoint(checkpoint)
+        if saved is not None:
             if saved["fit"] != fit:
                 raise RseInputError(
                     f"{checkpoint}: a checkpoint of another fit (batch, learning rate, seed, "
@@ -283,6 +290,22 @@ class StateModel(nn.Module):
         }
         path.parent.mkdir(parents=True, exist_ok=True)
         save_torch(payload, path)
+
+
+def _read_checkpoint(path: str | os.PathLike | None) -> dict[str, Any] | None:
+    """A fit's checkpoint, or ``None`` where there is none or it cannot be read (a damaged
+    file is removed with a warning: the fit starts over instead of failing for good)."""
+    if path is None or not Path(path).is_file():
+        return None
+    try:
+        saved = torch.load(path, map_location="cpu", weights_only=True)
+        if not isinstance(saved, dict) or "fit" not in saved:
+            raise ValueError("not a fit checkpoint")
+    except Exception as e:  # torch raises several types for damaged files
+        print(f"warning: {path}: unreadable fit checkpoint ({type(e).__name__}); starting over")
+        Path(path).unlink(missing_ok=True)
+        return None
+    return saved
 
 
 def load_payload(path: str | os.PathLike) -> dict[str, Any]:

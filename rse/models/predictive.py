@@ -79,7 +79,9 @@ class LSTMModel(StateModel):
     """LSTM: ``h(s_{t-n+1..t}) → s_{t+1}``, or ``h'`` → a selected part ``s'_{t+1}``.
 
     §4.1.2: two LSTM layers of 128 units with 30% dropout and tanh, then a 40-unit ReLU
-    layer. §4.2 uses two layers of 256 units; ``units``/``dense`` set the sizes and
+    layer. Where the dropout acts is not in the paper: ``dropout_at`` (absent:
+    ``"between"`` the layers, ``nn.LSTM``'s; ``"inputs"``: every layer's inputs, as Chainer's
+    ``NStepLSTM`` and Keras's ``LSTM(dropout=…)``; :data:`rse.models.stacked.DROPOUT_AT`). §4.2 uses two layers of 256 units; ``units``/``dense`` set the sizes and
     ``dense=0`` drops the extra layer. The LSTM's cell nonlinearity is tanh (PyTorch's).
     ``target`` (a list of state indices, or ``None`` for all) selects the predicted part
     of the next state (eq. 20, 22).
@@ -95,9 +97,11 @@ class LSTMModel(StateModel):
         super().__init__(state_dim, state_dim, out_dim, hyper)
         self.history_length = int(hyper["history"])
         units, layers = int(hyper["units"]), int(hyper["layers"])
-        self.lstm = nn.LSTM(
-            state_dim, units, num_layers=layers, dropout=float(hyper["dropout"]), batch_first=True
-        )
+        # dropout "between" the LSTM layers is nn.LSTM's own; on the layers' "inputs"
+        # only the stacked fitter trains it (rse.models.stacked.DROPOUT_AT)
+        self.dropout_at = hyper.get("dropout_at", "between")
+        between = float(hyper["dropout"]) if self.dropout_at == "between" else 0.0
+        self.lstm = nn.LSTM(state_dim, units, num_layers=layers, dropout=between, batch_first=True)
         dense = int(hyper["dense"])
         head: list[nn.Module] = []
         if dense:
@@ -114,6 +118,10 @@ class LSTMModel(StateModel):
         return last if self.target is None else last[:, self.target]
 
     def network(self, z: torch.Tensor) -> torch.Tensor:
+        if self.training and self.dropout_at != "between" and self.hyper["dropout"]:
+            raise RuntimeError(
+                f"dropout on the LSTM's {self.dropout_at} trains in rse.models.stacked only"
+            )
         out, _ = self.lstm(z)
         return self.head(out[:, -1])
 
