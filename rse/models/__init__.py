@@ -234,7 +234,9 @@ def _prepare(job: FitJob) -> tuple[StateModel, dict[str, Any], np.ndarray, np.nd
     return model, h, x, y
 
 
-def _finish(model: StateModel, job: FitJob, losses: list[float], fitter: str) -> StateModel:
+def _finish(
+    model: StateModel, job: FitJob, losses: list[float], fitter: str, batch: int = 1
+) -> StateModel:
     bad = next((i for i, loss in enumerate(losses) if not math.isfinite(loss)), None)
     if bad is not None:
         raise RseInputError(
@@ -247,6 +249,7 @@ def _finish(model: StateModel, job: FitJob, losses: list[float], fitter: str) ->
     model.hyper["demos"] = job.demos.source
     if fitter != "single":  # a single fit's hyper as before the option existed
         model.hyper["fitter"] = fitter
+        model.hyper["fit_batch"] = batch  # 1 or more: its bits (rse.models.stacked)
     return model
 
 
@@ -272,7 +275,8 @@ def fit_state_model(
         checkpoint: a file to keep the fit in after every epoch and to resume it from
             (:meth:`StateModel.fit_arrays`).
         fitter: ``"single"`` (:meth:`StateModel.fit_arrays`) or ``"stacked"`` (the fit of
-            :func:`fit_state_models`, alone: the same bits as in any batch).
+            :func:`fit_state_models`, alone; in a batch of two or more a model's bits
+            do not depend on its batch-mates, alone it agrees to the last bits).
         **hyper: overrides of the kind's defaults (see :data:`STATE_MODELS`).
 
     Returns:
@@ -301,9 +305,9 @@ def fit_state_model(
 
 def fit_state_models(jobs: Sequence[FitJob], progress: bool = True) -> list[StateModel]:
     """Fit K state models of one kind and shape at once (:mod:`rse.models.stacked`):
-    each as :func:`fit_state_model` with ``fitter="stacked"`` would fit it alone, bitwise,
-    for about the price of two single fits at the paper's batch of 16
-    (``benchmarks/fits.py``). The jobs may differ in seed, demonstrations (of one size),
+    each as it would be fitted in any other batch of two or more, bitwise, and as
+    :func:`fit_state_model` fits it alone to float32 rounding; at about the price of K
+    single fits on the CPUs measured (``benchmarks/results-fits.md``). The jobs may differ in seed, demonstrations (of one size),
     dropout and its placement, and ``residual``; epochs, batch size and learning rate are
     shared.
 
@@ -326,7 +330,7 @@ def fit_state_models(jobs: Sequence[FitJob], progress: bool = True) -> list[Stat
         progress=progress,
         checkpoints=[job.checkpoint for job in jobs],
     )
-    return [_finish(m, job, ls, FITTER) for m, job, ls in zip(models, jobs, losses)]
+    return [_finish(m, job, ls, FITTER, len(jobs)) for m, job, ls in zip(models, jobs, losses)]
 
 
 def load_state_model(path: str | os.PathLike) -> StateModel:

@@ -1,7 +1,6 @@
 """K state models of one kind and shape fitted at once, as one stacked network.
 
-At the paper's batch of 16 a fit's step is mostly per-call overhead, not arithmetic
-(``benchmarks/fits.py``). Here model ``k``'s weights are slice ``k`` of stacked tensors
+Here model ``k``'s weights are slice ``k`` of stacked tensors
 ``(K, out, in)``, every layer of every model is one ``baddbmm`` (an LSTM layer: one for
 its inputs over all time steps, then one per step for its recurrent state), the loss is
 the sum of the K models' losses (so model ``k``'s gradient is its own loss's alone), and
@@ -15,10 +14,21 @@ alone.
 
 Numerics: a model fitted here equals its single fit (:meth:`StateModel.fit_arrays`) to
 float32 rounding, not bitwise (``baddbmm`` and an LSTM written out step by step sum in
-another order than ``nn.Linear`` and ``nn.LSTM``; training amplifies the last bits), and
-bitwise the same whatever its batch-mates (each slice of a batched matmul is its own
-GEMM; tested). So a model fitted here is reproduced by fitting it here again, alone or in
-any batch: the fitter is recorded with it (``hyper["fitter"]``).
+another order than ``nn.Linear`` and ``nn.LSTM``; training amplifies the last bits). In
+a batch of two or more it has the same bits whatever its place and its batch-mates
+(each slice of a batched matmul is its own GEMM, and each model's slice of a stacked
+tensor is padded to 64 floats, so fused Adam rounds it alike anywhere; tested). Alone
+(K = 1) it agrees to the last bits only: torch's ``bmm`` of one matrix takes another
+kernel for some shapes on some CPUs. The fitter and the batch's size are recorded with
+each model (``hyper["fitter"]``, ``hyper["fit_batch"]``).
+
+Cost (``benchmarks/results-fits.md``, one thread): stacking does not make a fit cheaper
+on the CPUs measured here. At batch 16 a single fit is already within 1.2× of its plain
+PyTorch loop, and that loop is bound by GEMMs of 16 rows and by Adam, not by per-call
+overhead; K models at once cost about K single fits for the MLPs (AMD EPYC: 4.6-7.3× one
+fit for K = 5) and more for the LSTM, whose step-by-step cell runs about 1.8× slower
+than ``nn.LSTM``'s fused kernel. What it buys is K fits in one process with one data
+pass and the LSTM's dropout on its inputs, which ``nn.LSTM`` does not offer.
 
 Shapes: ``K`` models, ``N`` training pairs, ``B`` the minibatch, ``T`` the history, ``D``
 a state's size, ``H`` the LSTM's units.
