@@ -20,7 +20,9 @@ COMMON = {"epochs": 2, "batch_size": 16}
 
 def demos(seed: int = 0, episodes: int = 3, steps: int = 40) -> Demos:
     rng = np.random.default_rng(seed)
-    states = [np.cumsum(rng.normal(size=(steps, 5)), 0).astype(np.float32) * 0.1 for _ in range(episodes)]
+    states = [
+        np.cumsum(rng.normal(size=(steps, 5)), 0).astype(np.float32) * 0.1 for _ in range(episodes)
+    ]
     actions = [rng.normal(size=(steps - 1, 2)).astype(np.float32) for _ in range(episodes)]
     return Demos.from_trajectories(states, actions)
 

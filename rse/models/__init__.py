@@ -307,9 +307,9 @@ def fit_state_models(jobs: Sequence[FitJob], progress: bool = True) -> list[Stat
     """Fit K state models of one kind and shape at once (:mod:`rse.models.stacked`):
     each as it would be fitted in any other batch of two or more, bitwise, and as
     :func:`fit_state_model` fits it alone to float32 rounding; at about the price of K
-    single fits on the CPUs measured (``benchmarks/results-fits.md``). The jobs may differ in seed, demonstrations (of one size),
-    dropout and its placement, and ``residual``; epochs, batch size and learning rate are
-    shared.
+    single fits on the CPUs measured (``benchmarks/results-fits.md``). The jobs may
+    differ in seed, demonstrations (of one size), dropout and its placement, and
+    ``residual``; epochs, batch size and learning rate are shared.
 
     Returns:
         The fitted models in ``jobs``' order, in eval mode, each with its own losses.

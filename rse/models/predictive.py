@@ -81,8 +81,9 @@ class LSTMModel(StateModel):
     §4.1.2: two LSTM layers of 128 units with 30% dropout and tanh, then a 40-unit ReLU
     layer. Where the dropout acts is not in the paper: ``dropout_at`` (absent:
     ``"between"`` the layers, ``nn.LSTM``'s; ``"inputs"``: every layer's inputs, as Chainer's
-    ``NStepLSTM`` and Keras's ``LSTM(dropout=…)``; :data:`rse.models.stacked.DROPOUT_AT`). §4.2 uses two layers of 256 units; ``units``/``dense`` set the sizes and
-    ``dense=0`` drops the extra layer. The LSTM's cell nonlinearity is tanh (PyTorch's).
+    ``NStepLSTM`` and Keras's ``LSTM(dropout=…)``; :data:`rse.models.stacked.DROPOUT_AT`).
+    §4.2 uses two layers of 256 units; ``units``/``dense`` set the sizes and ``dense=0``
+    drops the extra layer. The LSTM's cell nonlinearity is tanh (PyTorch's).
     ``target`` (a list of state indices, or ``None`` for all) selects the predicted part
     of the next state (eq. 20, 22).
     """

@@ -292,10 +292,14 @@ def fit_stacked(
         raise ValueError("one (x, y) and one seed per model")
     keys = {shape_key(m) for m in models}
     if len(keys) != 1:
-        raise RseInputError(f"models of different kinds or shapes cannot be fitted together: {keys}")
+        raise RseInputError(
+            f"models of different kinds or shapes cannot be fitted together: {keys}"
+        )
     n = {len(x) for x, _ in data}
     if len(n) != 1:
-        raise RseInputError(f"models fitted together need the same number of pairs, got {sorted(n)}")
+        raise RseInputError(
+            f"models fitted together need the same number of pairs, got {sorted(n)}"
+        )
     (n,) = n
     for m in models:
         at = m.hyper.get("dropout_at", "between")
@@ -314,7 +318,10 @@ def fit_stacked(
     out_std = torch.stack([m.out_std[None] for m in models])
     rows = torch.arange(k)[:, None]
     paths = [None if c is None else Path(c) for c in (checkpoints or [None] * k)]
-    fit = [[float(batch_size), float(learning_rate), float(s), *map(float, x.shape)] for (x, _), s in zip(data, seeds)]
+    fit = [
+        [float(batch_size), float(learning_rate), float(s), *map(float, x.shape)]
+        for (x, _), s in zip(data, seeds)
+    ]
     losses: list[list[float]] = [[] for _ in range(k)]
     start, earlier = time.time(), 0.0
     saved = _load_checkpoints(paths, fit) if checkpoints else None
@@ -368,7 +375,9 @@ def fit_stacked(
                     "fitter": FITTER,
                     "fit": fit[j],
                     "params": [t.detach()[j].clone() for t in stack.leaves],
-                    "exp_avg": [state[t_i]["exp_avg"][j].clone() for t_i in range(len(stack.leaves))],
+                    "exp_avg": [
+                        state[t_i]["exp_avg"][j].clone() for t_i in range(len(stack.leaves))
+                    ],
                     "exp_avg_sq": [
                         state[t_i]["exp_avg_sq"][j].clone() for t_i in range(len(stack.leaves))
                     ],
