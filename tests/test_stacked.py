@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
 from rse.demos import Demos
+from rse.errors import RseInputError
 from rse.models import FitJob, fit_state_model, fit_state_models, load_state_model
 from rse.models.stacked import shape_key
 
@@ -109,13 +111,23 @@ def test_lstm_readings_of_the_dropout_fit_together_and_differ():
     assert all(not np.array_equal(w[0], x) for x in w[1:])
 
 
-def test_inputs_dropout_needs_the_stacked_fitter():
-    from rse.errors import RseInputError
-
-    with pytest.raises(RseInputError, match="stacked"):
-        fit_state_model(
-            "lstm", demos(), progress=False, dropout_at="inputs", **SMALL["lstm"], **COMMON
-        )
+def test_the_single_lstm_drops_its_layers_inputs_in_training_only():
+    d = demos()
+    m = fit_state_model("lstm", d, progress=False, dropout_at="inputs", **SMALL["lstm"], **COMMON)
+    x = torch.from_numpy(np.random.default_rng(0).normal(size=(64, 3, 5)).astype(np.float32))
+    with torch.no_grad():
+        eval_out = m(x)
+        z = (x - m.in_mean) / m.in_std
+        whole = m.head(m.lstm(z)[0][:, -1])
+        layered = m.head(m._inputs_dropout(z, 0.0)[:, -1])  # p = 0: the same LSTM
+        m.train()
+        a, b = m(x), m(x)
+    m.eval()
+    assert torch.allclose(layered, whole, atol=1e-6)
+    assert torch.allclose(eval_out, m.out_mean + m.out_std * whole, atol=1e-6)
+    assert not torch.allclose(a, b)  # masks drawn anew
+    with pytest.raises(RseInputError, match="dropout_at"):
+        fit_state_model("lstm", d, progress=False, dropout_at="outputs", **SMALL["lstm"])
 
 
 def test_stacked_models_are_ordinary_models_on_disk(tmp_path):

@@ -176,7 +176,7 @@ def training_loss(
 #: hyperparameters a kind takes besides its defaults' (absent: the behaviour before the
 #: option existed, so the models saved before it keep their bytes)
 OPTIONAL_HYPER: dict[str, dict[str, str]] = {
-    "lstm": {"dropout_at": "where dropout acts in training (rse.models.stacked.DROPOUT_AT)"},
+    "lstm": {"dropout_at": "where dropout acts in training (rse.models.predictive.DROPOUT_AT)"},
 }
 
 #: how a model is fitted (``fitter=``): one at a time (:meth:`StateModel.fit_arrays`), or
@@ -288,8 +288,6 @@ def fit_state_model(
     if fitter != "single":
         raise RseInputError(f"fitter must be one of {', '.join(FITTERS)}, got {fitter!r}")
     model, h, x, y = _prepare(job)
-    if h.get("dropout_at", "between") != "between" and h.get("dropout"):
-        raise RseInputError(f"dropout_at={h['dropout_at']!r} needs fitter='stacked'")
     losses = model.fit_arrays(
         x,
         y,

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from rse.errors import RseInputError
 from rse.models.base import StateModel, mlp
 
 
@@ -75,13 +76,24 @@ class ForwardModel(StateModel):
         return x, np.asarray(next_state, dtype=np.float32)
 
 
+#: where an LSTM's dropout acts during training (``hyper["dropout_at"]``):
+#: ``"between"`` the outputs of each LSTM layer but the last (``nn.LSTM``'s ``dropout``);
+#: ``"inputs"`` the inputs of every LSTM layer, the states themselves included, a mask
+#: per time step (Chainer's ``NStepLSTM``; Keras's ``LSTM(dropout=…)`` drops the inputs
+#: too, with one mask for all time steps). Both are off in eval mode, where the network
+#: is the same either way.
+DROPOUT_AT = ("between", "inputs")
+
+_LSTM_WEIGHTS = ("weight_ih", "weight_hh", "bias_ih", "bias_hh")
+
+
 class LSTMModel(StateModel):
     """LSTM: ``h(s_{t-n+1..t}) → s_{t+1}``, or ``h'`` → a selected part ``s'_{t+1}``.
 
     §4.1.2: two LSTM layers of 128 units with 30% dropout and tanh, then a 40-unit ReLU
     layer. Where the dropout acts is not in the paper: ``dropout_at`` (absent:
     ``"between"`` the layers, ``nn.LSTM``'s; ``"inputs"``: every layer's inputs, as Chainer's
-    ``NStepLSTM`` and Keras's ``LSTM(dropout=…)``; :data:`rse.models.stacked.DROPOUT_AT`).
+    ``NStepLSTM`` and Keras's ``LSTM(dropout=…)``; :data:`DROPOUT_AT`).
     §4.2 uses two layers of 256 units; ``units``/``dense`` set the sizes and ``dense=0``
     drops the extra layer. The LSTM's cell nonlinearity is tanh (PyTorch's).
     ``target`` (a list of state indices, or ``None`` for all) selects the predicted part
@@ -99,8 +111,12 @@ class LSTMModel(StateModel):
         self.history_length = int(hyper["history"])
         units, layers = int(hyper["units"]), int(hyper["layers"])
         # dropout "between" the LSTM layers is nn.LSTM's own; on the layers' "inputs"
-        # only the stacked fitter trains it (rse.models.stacked.DROPOUT_AT)
+        # it is applied layer by layer in training (_inputs_dropout)
         self.dropout_at = hyper.get("dropout_at", "between")
+        if self.dropout_at not in DROPOUT_AT:
+            raise RseInputError(
+                f"dropout_at must be one of {', '.join(DROPOUT_AT)}, got {self.dropout_at!r}"
+            )
         between = float(hyper["dropout"]) if self.dropout_at == "between" else 0.0
         self.lstm = nn.LSTM(state_dim, units, num_layers=layers, dropout=between, batch_first=True)
         dense = int(hyper["dense"])
@@ -119,12 +135,24 @@ class LSTMModel(StateModel):
         return last if self.target is None else last[:, self.target]
 
     def network(self, z: torch.Tensor) -> torch.Tensor:
-        if self.training and self.dropout_at != "between" and self.hyper["dropout"]:
-            raise RuntimeError(
-                f"dropout on the LSTM's {self.dropout_at} trains in rse.models.stacked only"
-            )
-        out, _ = self.lstm(z)
+        p = float(self.hyper["dropout"])
+        if self.training and p and self.dropout_at == "inputs":
+            out = self._inputs_dropout(z, p)
+        else:
+            out, _ = self.lstm(z)
         return self.head(out[:, -1])
+
+    def _inputs_dropout(self, z: torch.Tensor, p: float) -> torch.Tensor:
+        """``(B, T, D)`` → ``(B, T, H)``: the LSTM layer by layer (``nn.LSTM``'s own kernel),
+        each layer's inputs dropped elementwise at every time step, as Chainer's
+        ``NStepLSTM`` does (``torch``'s global generator draws the masks)."""
+        h = z
+        zeros = z.new_zeros(1, z.shape[0], self.lstm.hidden_size)
+        for layer in range(self.lstm.num_layers):
+            h = nn.functional.dropout(h, p, training=True)
+            weights = [getattr(self.lstm, f"{n}_l{layer}") for n in _LSTM_WEIGHTS]
+            h = torch._VF.lstm(h, (zeros, zeros), weights, True, 1, 0.0, True, False, True)[0]
+        return h
 
     def inputs_and_targets(self, history, action, next_state):
         x = _last_states(history, self.history_length, self.kind)

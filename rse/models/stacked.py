@@ -54,14 +54,6 @@ from rse.store import save_torch
 #: ``hyper["fitter"]`` of a model fitted here
 FITTER = "stacked"
 
-#: where an LSTM's dropout acts during training (``hyper["dropout_at"]``):
-#: ``"between"`` the outputs of each LSTM layer but the last (``nn.LSTM``'s ``dropout``);
-#: ``"inputs"`` the inputs of every LSTM layer, the states themselves included, a mask
-#: per time step (Chainer's ``NStepLSTM``; Keras's ``LSTM(dropout=…)`` drops the inputs
-#: too, with one mask for all time steps). Both are off in eval mode, where the network
-#: is the same either way.
-DROPOUT_AT = ("between", "inputs")
-
 
 class _Slot:
     """One model's part of a stacked fit: its data in network units and its generators."""
@@ -146,7 +138,7 @@ class _StackedMLP:
 
 class _StackedLSTM:
     """K ``nn.LSTM`` (batch first, no projection) followed by their heads (``_StackedMLP``),
-    with each model's dropout rate and placement (:data:`DROPOUT_AT`)."""
+    with each model's dropout rate and placement (:data:`rse.models.predictive.DROPOUT_AT`)."""
 
     def __init__(self, models: Sequence[Any], stack: _Stack) -> None:
         self.stack = stack
@@ -301,10 +293,6 @@ def fit_stacked(
             f"models fitted together need the same number of pairs, got {sorted(n)}"
         )
     (n,) = n
-    for m in models:
-        at = m.hyper.get("dropout_at", "between")
-        if at not in DROPOUT_AT:
-            raise RseInputError(f"dropout_at must be one of {', '.join(DROPOUT_AT)}, got {at!r}")
     slots = [_Slot(m, x, y, s) for m, (x, y), s in zip(models, data, seeds)]
     lstm = models[0].kind == "lstm"
     stack = _Stack()

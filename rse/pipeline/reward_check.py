@@ -18,13 +18,39 @@ from rse.pipeline.context import make_env, rollout, state_shape
 from rse.pipeline.experts import expert_for
 from rse.pipeline.state_models import estimated_reward
 from rse.pipeline.training import DISCRIMINATOR_FILE
-from rse.rewards import EstimatedReward
+from rse.rewards import PSI, PSI_WORST, EstimatedReward
 from rse.stats import bootstrap_interval
 from rse.store import (
     REWARD_CHECK,
     ResultsStore,
     run_key,
 )
+
+#: the least lead of the held-out expert's mean reward per step over both random play's
+#: and standing still's for a reward to pass its check, as a share of ψ's range (tanh,
+#: the Gaussians: 1; eq. 28's relu: ζ; eq. 27's unbounded linear ψ: from its best, 1, to
+#: random play's mean). Committed with the rule that first used it (the random reacher's
+#: LSTM readings, ``benchmarks/lstm_readings.py``) before any check it judges ran.
+CHECK_MARGIN = 0.01
+
+
+def psi_range(psi: str, offset: float, random_mean: float) -> float:
+    """The width of what ψ pays: from its best, ψ at zero error (``ψ(offset)``), to its
+    least (:data:`rse.rewards.PSI_WORST`), or to ``random_mean`` where ψ is unbounded
+    below."""
+    best = float(PSI[psi][0](np.float64(offset)))
+    worst = PSI_WORST[psi]
+    return best - (random_mean if worst is None else worst)
+
+
+def check_passes(cells: dict[str, Any], psi: str, offset: float = 0.0) -> bool:
+    """Whether a reward passes its check (``cells``: one reward's row of
+    :func:`ensure_reward_check`): the held-out expert's 95% interval lies above random
+    play's and standing still's (``expert_first``, a test across episodes), and its mean
+    leads both by at least :data:`CHECK_MARGIN` of :func:`psi_range`."""
+    e, r, s = (cells[k]["mean"] for k in ("expert", "random", "still"))
+    lead = e - max(r, s)
+    return bool(cells["expert_first"]) and lead >= CHECK_MARGIN * psi_range(psi, offset, r)
 
 
 def check_policies(config: ExperimentConfig, expert) -> dict[str, tuple[Any, list[int]]]:
