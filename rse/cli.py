@@ -9,6 +9,7 @@ Bad input prints one line, ``error: …``, and exits with status 2.
 from __future__ import annotations
 
 import argparse
+import math
 import signal
 import sys
 from pathlib import Path
@@ -141,8 +142,8 @@ def _cmd_plan(args: argparse.Namespace) -> None:
     from rse.report.plan import PLANS, seed_plan, write_plan
     from rse.store import git_commit
 
-    if not args.budget >= 0:
-        raise RseInputError(f"--budget must be core-hours ≥ 0, got {args.budget}")
+    if not 0 <= args.budget < math.inf:
+        raise RseInputError(f"--budget must be finite core-hours ≥ 0, got {args.budget}")
     config = make_config(args.experiment, args.profile)
     store = ex.store_for(config, args.profile, args.results or ex.DEFAULT_RESULTS)
     plan = seed_plan(config, store, range(config.book_seeds), args.budget)
@@ -166,6 +167,8 @@ def _cmd_run(args: argparse.Namespace) -> None:
     if args.address is not None and args.backend != "ray":
         raise RseInputError("--address is for --backend ray")
     rewards = None if args.rewards is None else [r for r in args.rewards.split(",") if r]
+    if rewards == []:
+        raise RseInputError(f"--rewards {args.rewards!r}: names no reward (a list: dense,gm)")
     ex.run_experiment(
         config,
         args.profile,
@@ -266,6 +269,8 @@ def _cmd_status(args: argparse.Namespace) -> None:
     from rse.configs import CONFIGS, make_config, seed_list
     from rse.store import LOCK_FILE
 
+    if args.results is not None and args.results.exists() and not args.results.is_dir():
+        raise RseInputError(f"--results {args.results}: is a file, not a results folder")
     names = [args.experiment] if args.experiment else list(CONFIGS)
     for name in names:
         config = make_config(name, args.profile)

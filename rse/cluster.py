@@ -57,8 +57,8 @@ def _import_ray():
 def _check_reachable(address: str) -> None:
     """A ``host:port`` address must accept a connection (Ray itself would retry for
     minutes before failing)."""
-    if address == "auto" or address.startswith(("ray://", "local")):
-        return
+    if address in ("auto", "local") or address.startswith("ray://"):
+        return  # Ray's own names: this machine's cluster, a new local one, Ray Client
     host, _, port = address.rpartition(":")
     try:
         with socket.create_connection((host or "127.0.0.1", int(port)), timeout=5):

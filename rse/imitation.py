@@ -19,6 +19,7 @@ uniformly random policy's transitions of the env (``scale_rule="random"``,
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections.abc import Sequence
@@ -196,9 +197,19 @@ def imitate(
         check_absorbing(psi, absorbing)
         if scale is None and psi not in CALIBRATED:
             raise RseInputError(f"psi {psi!r} has no calibration rule; give --scale")
+        if scale is not None and not (isinstance(scale, (int, float)) and 0 < scale < math.inf):
+            raise RseInputError(
+                f"scale must be a finite number > 0 (β, γ or 1/2σ² of the paper: 0 pays "
+                f"every transition alike, below 0 pays the expert least), got {scale!r}"
+            )
     for name, value, low in (("steps", steps, 1), ("evaluations", evaluations, 2)):
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise RseInputError(f"{name} must be an integer ≥ {low}, got {value!r}")
+    if evaluations > steps + 1:
+        raise RseInputError(
+            f"evaluations ({evaluations}) must be at most steps + 1 ({steps + 1}): one "
+            "evaluation at most per step of training"
+        )
     if not isinstance(eval_episodes, int) or eval_episodes < 1:
         raise RseInputError(f"eval_episodes must be an integer ≥ 1, got {eval_episodes!r}")
     if not 0 <= seed < 2**32:

@@ -344,7 +344,8 @@ class Page:
         from rse.report.tables import typeset
 
         claims = self.config.ablation_claims
-        rows = report.check_claims(self.config, self.curves(), claims=claims)
+        failing = report.failing_rewards(self.config, self.store)
+        rows = report.check_claims(self.config, self.curves(), claims=claims, failing=failing)
         parts = [report.claims_table(rows)] if rows else []
         tested = {r["claim"] for r in rows}
         for c in claims:

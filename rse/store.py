@@ -44,6 +44,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import zipfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -264,8 +265,17 @@ def save_torch(obj: Any, path: Path) -> None:
 
 
 def write_json(path: Path, obj: Any) -> None:
-    """Write JSON atomically (:func:`write_atomically`)."""
-    write_atomically(path, (json.dumps(obj, indent=1, sort_keys=True) + "\n").encode())
+    """Write JSON atomically (:func:`write_atomically`).
+
+    Raises:
+        ValueError: ``obj`` holds a NaN or an infinity (strict JSON has none; a stored
+            step with one would be corrupt, :func:`_json_object`).
+    """
+    try:
+        text = json.dumps(obj, indent=1, sort_keys=True, allow_nan=False)
+    except ValueError as e:
+        raise ValueError(f"{path}: {e}: a NaN or an infinity is not stored") from None
+    write_atomically(path, (text + "\n").encode())
 
 
 def _writer_tag() -> str:
@@ -374,6 +384,14 @@ def building(final: Path) -> Iterator[Path]:
         raise
 
 
+class _NonFinite(Exception):
+    pass
+
+
+def _non_finite(constant: str) -> None:
+    raise _NonFinite(constant)
+
+
 def _json_object(path: Path) -> tuple[dict[str, Any] | None, str | None]:
     """``(object, None)`` for a file holding a JSON object; ``(None, why not)`` else."""
     try:
@@ -383,7 +401,9 @@ def _json_object(path: Path) -> tuple[dict[str, Any] | None, str | None]:
     except (OSError, UnicodeDecodeError) as e:
         return None, f"{path.name} unreadable ({e.__class__.__name__})"
     try:
-        obj = json.loads(text)
+        obj = json.loads(text, parse_constant=_non_finite)
+    except _NonFinite as e:
+        return None, f"{path.name} holds a non-finite number ({e})"
     except ValueError:
         return None, f"{path.name} is not valid JSON (truncated or empty?)"
     if not isinstance(obj, dict):
@@ -445,17 +465,73 @@ class RunStatus:
         return (self.wall_time_s or 0.0) / self.batch
 
 
-class ResultsStore:
-    """One experiment's folder of one profile and config (see the module docstring)."""
+#: a state model step's weights (``models/<name>``)
+MODEL_FILE = "model.pt"
+#: a trained expert's actor (an ``expert`` step whose result names its ``learner``)
+ACTOR_FILE = "actor.pt"
+#: the integrity of archives already read: (path, size, mtime, inode) → problem or None
+_ARCHIVES: dict[tuple[str, int, int, int], str | None] = {}
 
-    def __init__(self, root: str | os.PathLike, experiment: str, profile: str, config_hash: str):
+
+def archive_problem(path: Path) -> str | None:
+    """Why ``path``, a zip archive (``torch.save``'s format and ``.npz``), is damaged —
+    missing, empty, truncated or failing a member's CRC — or ``None``. Cached per file
+    version, so a store's status reads each archive once."""
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        return f"no {path.name}"
+    key = (str(path), st.st_size, st.st_mtime_ns, st.st_ino)
+    if key not in _ARCHIVES:
+        try:
+            with zipfile.ZipFile(path) as z:
+                bad = z.testzip()
+            _ARCHIVES[key] = None if bad is None else f"{path.name}: member {bad} damaged"
+        except (zipfile.BadZipFile, OSError, EOFError) as e:
+            _ARCHIVES[key] = f"{path.name} damaged ({e.__class__.__name__})"
+    return _ARCHIVES[key]
+
+
+def artefact_problem(name: str, folder: Path, result: dict[str, Any]) -> str | None:
+    """What is wrong with the file a finished step keeps beside its result: a state
+    model's weights, a trained expert's actor, the demonstrations (which may be absent:
+    :func:`rse.pipeline.ensure_demos` regenerates them from the expert and checks their
+    checksum), or ``None``."""
+    if name.startswith("models/"):
+        return archive_problem(folder / MODEL_FILE)
+    if name == EXPERT and "learner" in result:
+        return archive_problem(folder / ACTOR_FILE)
+    if name == DEMOS and (folder / DEMOS_FILE).exists():
+        return archive_problem(folder / DEMOS_FILE)
+    return None
+
+
+class ResultsStore:
+    """One experiment's folder of one profile and config (see the module docstring).
+
+    ``inputs`` maps a step's name to the steps it was made from (a run's state model, a
+    model's demonstrations: :func:`rse.pipeline.step_inputs`; a run ``<variant>/seed-<k>``
+    has the inputs of ``<variant>``); a finished step whose input is corrupt, or was
+    finished after it (redone since), is corrupt: it was made from something that is no
+    longer there, and is redone with it. An input never made (a step made by hand, from
+    the API) is no judgement."""
+
+    def __init__(
+        self,
+        root: str | os.PathLike,
+        experiment: str,
+        profile: str,
+        config_hash: str,
+        inputs: dict[str, tuple[str, ...]] | None = None,
+    ):
         self.root = Path(root)
         self.experiment, self.profile, self.config_hash = experiment, profile, config_hash
         self.dir = self.root / experiment / f"{profile}-{config_hash}"
+        self.inputs = dict(inputs or {})
 
     def under(self, root: str | os.PathLike) -> ResultsStore:
         """The same experiment, profile and config in another root (a worker's scratch)."""
-        return ResultsStore(root, self.experiment, self.profile, self.config_hash)
+        return ResultsStore(root, self.experiment, self.profile, self.config_hash, self.inputs)
 
     def path(self, name: str) -> Path:
         return self.dir / name
@@ -474,7 +550,26 @@ class ResultsStore:
         if result is None:
             return None, None, why
         prov, why = _json_object(folder / PROVENANCE_FILE)
-        return result, prov, why or result_problem(name, result)
+        why = why or result_problem(name, result) or artefact_problem(name, folder, result)
+        if why is None:
+            why = self._input_problem(name, prov)
+        return result, prov, why
+
+    def _input_problem(self, name: str, prov: dict[str, Any]) -> str | None:
+        """Why a finished step's inputs (:attr:`inputs`) no longer stand behind it."""
+        sources = self.inputs.get(name)
+        if sources is None and Path(name).name.startswith("seed-"):
+            sources = self.inputs.get(str(Path(name).parent))
+        for source in sources or ():
+            _, source_prov, why = self._check(source)
+            if why is not None:  # corrupt: redone, and this with it; never made: no judgement
+                if self.path(source).is_dir():
+                    return f"its input {source} is corrupt ({why})"
+                continue
+            mine, theirs = prov.get("finished_utc"), source_prov.get("finished_utc")
+            if isinstance(mine, str) and isinstance(theirs, str) and theirs > mine:
+                return f"made from an earlier {source} (redone at {theirs})"
+        return None
 
     def problem(self, name: str) -> str | None:
         """Why ``path(name)`` is not a finished step (``"not finished"`` when there is

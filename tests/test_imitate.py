@@ -429,7 +429,12 @@ def test_the_controls_train_the_same_agent_on_the_envs_reward_and_on_zero(tmp_pa
 def test_the_committed_classic_control_demonstrations_replay():
     """``data/imitate/demos`` (benchmarks/classic_control.py): each episode's first
     state is its reset seed's observation, and its scripted expert, acting on its
-    states, reproduces every next one."""
+    states, reproduces every next one, to float32 rounding across processors: the
+    demonstrations were recorded on one SIMD level, and numpy's sin and cos round their
+    last bit differently on another (on an AVX2 EPYC Pendulum's replay was 1.2e-6 off,
+    about one float32 ulp of an angular velocity near 8, after a few dozen steps of
+    compounding). ``atol=1e-5`` covers ten such ulps; a wrong action, seed or policy
+    moves the states by 1e-2 or more."""
     from pathlib import Path
 
     import rse.experts as experts
@@ -453,7 +458,7 @@ def test_the_committed_classic_control_demonstrations_replay():
             np.testing.assert_array_equal(states[0], obs)
             for t in range(len(states) - 1):
                 obs, *_ = env.step(policies[env_id](states[t]))
-                np.testing.assert_allclose(states[t + 1], obs, rtol=0, atol=1e-6)
+                np.testing.assert_allclose(states[t + 1], obs, rtol=0, atol=1e-5)
 
 
 def test_gaifo_on_a_terminating_env_warns_once_what_ending_pays():

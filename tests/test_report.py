@@ -74,6 +74,33 @@ def test_claims_on_hand_made_curves():
     }
 
 
+def test_a_reward_that_fails_its_check_gets_no_verdict_unless_the_claim_is_its_failure():
+    """Random reacher: with LSTM (16)'s and GM's rewards failing their checks, every row
+    that reads LSTM (16) is "reward fails its check" with the check's words as the
+    reason; "NS above sparse" keeps its verdict; a row whose claim is that GM fails
+    would keep its own, were LSTM (16) to pass."""
+    from rse.report import FAILS_CHECK
+
+    config = make_config("reacher_random", "smoke")
+    means = {"dense": 0.9, "sparse": 0.1, "gm": 0.2, "ns": 0.8, "lstm": 0.85, "fm": 0.3, "bc": 0.9}
+    curves = _curves(means)
+    failing = {"lstm": "LSTM (16)'s reward fails its check (...)", "gm": "GM (14)'s ..."}
+    rows = {c["claim"]: c for c in check_claims(config, curves, failing=failing)}
+    plain = {c["claim"]: c for c in check_claims(config, curves)}
+    for text, row in rows.items():
+        if "LSTM (16)" in text:
+            assert row["verdict"] == FAILS_CHECK and "LSTM (16)'s reward fails" in row["reason"]
+        elif text.startswith("GM (14)"):
+            assert row["verdict"] == FAILS_CHECK
+        else:
+            assert row == plain[text], text
+    assert rows["NS (15) is above the sparse reward (13)"]["verdict"] == "reproduced"
+    only_gm = {c["claim"]: c for c in check_claims(config, curves, failing={"gm": "x"})}
+    fails_gm = "LSTM (16) is above GM (14), which fails"
+    assert only_gm[fails_gm]["verdict"] == "reproduced"  # GM failing is the claim
+    assert FAILS_CHECK in VERDICTS
+
+
 def test_ablation_claims_take_the_scoreboards_rule_and_stay_off_it():
     """The fixed reacher's GM (9) at learning rate 1e-4: "near dense" by the same rule
     (reproduced within the margin, contradicted far below it); the scoreboard's claims

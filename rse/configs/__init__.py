@@ -90,6 +90,16 @@ _SEEDS = (
 )
 
 
+#: the most seeds a count may ask for (``--seeds 5``: 0 … 4); a list may name any seeds
+MAX_SEED_COUNT = 10_000
+
+
+def _count(n: int, given: object) -> int:
+    if not 0 < n <= MAX_SEED_COUNT:
+        raise RseInputError(f"{_SEEDS}; a count is 1 … {MAX_SEED_COUNT:,}, got {given!r}")
+    return n
+
+
 def seed_list(seeds: int | str | Sequence[int]) -> list[int]:
     """Seeds as a count (``5``: 0 … 4), a comma-separated string (``"3,4,5"``; one seed
     with a trailing comma, ``"3,"``) or a sequence; a bad value is an :class:`RseInputError`."""
@@ -102,9 +112,9 @@ def seed_list(seeds: int | str | Sequence[int]) -> list[int]:
                     items = items[:-1]
                 out = [int(x) for x in items]
             else:
-                out = list(range(int(s)))
+                out = list(range(_count(int(s), seeds)))
         elif isinstance(seeds, int):
-            out = list(range(seeds))
+            out = list(range(_count(seeds, seeds)))
         else:
             out = [int(x) for x in seeds]
     except (TypeError, ValueError) as e:

@@ -105,6 +105,9 @@ class Claim:
         quote: the paper's sentence, verbatim (a test checks it against the paper's text).
         source: where the paper says it ("§4.1.1").
         why: for "untested", why the store cannot test it.
+        fails: the variants whose reward the claim says fails ("GM ..., which fails"):
+            their failing reward check is the paper's finding, not held against the row
+            (:func:`rse.report.check_claims`).
     """
 
     text: str
@@ -115,6 +118,7 @@ class Claim:
     quote: str = ""
     source: str = ""
     why: str = ""
+    fails: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.quote or not self.source:
@@ -123,6 +127,8 @@ class Claim:
             raise ValueError(f"claim {self.text!r}: an untested claim, and only it, says why")
         if (self.b is None) != (self.test in ("stays", "untested")):
             raise ValueError(f"claim {self.text!r}: B is None for stays and untested only")
+        if not set(self.fails) <= {self.a, self.b}:
+            raise ValueError(f"claim {self.text!r}: fails names A or B only")
 
 
 def param(

@@ -140,6 +140,7 @@ class MarioConfig(StepBudget, ExperimentConfig):
             quote="As expected the 3D-CNN (naïve) method converged to a solution of remaining "
             "fixed at the initial state.",
             source="§4.4",
+            fails=("cnn3d_naive",),
         ),
         Claim(
             "The distance reward (24) does not reach large distances",

@@ -362,6 +362,7 @@ class ReacherRandomConfig(ReacherConfig):
             quote="As expected, the GM based reward estimation fails to work well in this "
             "relatively complex experimental setting.",
             source="§4.1.2",
+            fails=("gm",),
         ),
         Claim(
             "NS (15) is comparable to LSTM (16) in the first episodes",
@@ -382,6 +383,7 @@ class ReacherRandomConfig(ReacherConfig):
             "final",
             quote="The FM based reward function also performs poorly in this experiment.",
             source="§4.1.2",
+            fails=("fm",),
         ),
         Claim(
             "Behaviour cloning is above LSTM (16), the paper's best estimated reward",

@@ -27,6 +27,7 @@ from rse.pipeline.context import (
     score_of,
     score_references,
     state_shape,
+    step_inputs,
     step_names,
     store_for,
 )
@@ -116,6 +117,7 @@ __all__ = [
     "score_references",
     "state_shape",
     "step_names",
+    "step_inputs",
     "store_for",
     "task_memory_bytes",
     "train_batch",

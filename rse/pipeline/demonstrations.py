@@ -18,6 +18,7 @@ from rse.store import (
     DEMOS_FILE,
     RE_RECORDED_FILE,
     ResultsStore,
+    archive_problem,
     cpu_description,
     provenance,
     write_json,
@@ -28,11 +29,15 @@ def ensure_demos(
     config: ExperimentConfig, store: ResultsStore, expert, progress: bool = True
 ) -> Demos:
     """τ^2k: the expert's ``demo_episodes`` episodes. The ``.npz`` is committed with its
-    checksum; a missing one is regenerated from the committed expert, and a file (read
-    or regenerated) whose checksum is neither the recorded one nor that of a documented
+    checksum; a missing or damaged one is regenerated from the committed expert, and a
+    file (read or regenerated) whose checksum is neither the recorded one nor that of a documented
     re-recording (:func:`re_record_demos`) is an error."""
     name = DEMOS
     path = store.demos_path
+    damaged = path.exists() and archive_problem(path)
+    if damaged and store.path(name).is_dir():  # as if missing: regenerated and checked
+        print(f"warning: {path}: {damaged}; regenerating it from the expert")
+        path.unlink()
     if store.is_done(name):
         accepted = accepted_demo_checksums(store)
         if path.is_file():

@@ -24,6 +24,7 @@ from rse.evaluation import EvalCurveCallback, sb3_policy
 from rse.pipeline.context import make_env, policy_measure, random_measure, rollout, score_references
 from rse.pipeline.training import learner_name, train_ddpg_agents
 from rse.store import (
+    ACTOR_FILE,
     EXPERT,
     ResultsStore,
     ScoreReferences,
@@ -120,7 +121,7 @@ class TrainedExpert(Expert):
                     agent, (rows,) = train_ddpg_agents(
                         config, store, [(None, config.expert_seed)], total, progress
                     )
-                    save_torch(agent.actor_state_dict(0), tmp / "actor.pt")
+                    save_torch(agent.actor_state_dict(0), tmp / ACTOR_FILE)
                     policy = lambda obs: agent.predict(np.asarray(obs)[None])[0]  # noqa: E731
                 else:
                     env = make_vec_env(lambda: make_env(config), n_envs=1, seed=config.expert_seed)
@@ -131,7 +132,7 @@ class TrainedExpert(Expert):
                         progress=progress,
                     )
                     model.learn(total, callback=cb)
-                    save_torch(model.policy.actor.state_dict(), tmp / "actor.pt")
+                    save_torch(model.policy.actor.state_dict(), tmp / ACTOR_FILE)
                     rows, policy = cb.rows, sb3_policy(model)
                 curve = {
                     "episode": [r[0] for r in rows],
@@ -140,7 +141,7 @@ class TrainedExpert(Expert):
                 }
                 refs = score_references(config, eval_env, policy)
                 store.finish(tmp, {"curve": curve, "learner": learner_name(config), **refs})
-        return _load_actor(config, store.path(name) / "actor.pt"), store.result(name)
+        return _load_actor(config, store.path(name) / ACTOR_FILE), store.result(name)
 
 
 class ScriptedExpert(Expert):
@@ -156,6 +157,13 @@ class ScriptedExpert(Expert):
                 refs = score_references(config, make_env(config), expert)
                 store.finish(tmp, {"kind": config.expert_description, **refs})
         return config.scripted_expert(seed=config.demo_seed), store.result(EXPERT)
+
+    def demonstrations(self, config: ExperimentConfig, expert: Any, progress: bool) -> Demos:
+        """τ^2k made anew by a fresh policy (the planner draws from its own generator:
+        ``expert`` may have drawn already, and the same demonstrations must come out
+        every time, as :func:`rse.pipeline.ensure_demos` checks)."""
+        fresh = config.scripted_expert(seed=config.demo_seed)
+        return super().demonstrations(config, fresh, progress)
 
     def check_policy(self, config: ExperimentConfig, expert: Any, first_seed: int) -> Any:
         # a fresh one: its draws do not depend on whether demos were made just now

@@ -13,6 +13,7 @@ from rse.demos import Demos
 from rse.models import StateModel, fit_state_model, load_state_model, training_loss
 from rse.rewards import EstimatedReward
 from rse.store import (
+    MODEL_FILE,
     ResultsStore,
     model_key,
 )
@@ -54,7 +55,7 @@ def ensure_state_model(
                 checkpoint=checkpoint / "fit.pt",  # a fit longer than a session resumes
                 **model_hyper(config, spec),
             )
-            model.save(tmp / "model.pt")
+            model.save(tmp / MODEL_FILE)
             store.finish(
                 tmp,
                 {
@@ -66,7 +67,7 @@ def ensure_state_model(
                 },
             )
         shutil.rmtree(checkpoint, ignore_errors=True)  # the model is stored
-    return load_state_model(store.path(name) / "model.pt")
+    return load_state_model(store.path(name) / MODEL_FILE)
 
 
 def final_losses(
@@ -84,7 +85,7 @@ def final_losses(
         name = model_key(spec.name)
         if not store.is_done(name):
             continue
-        model = load_state_model(store.path(name) / "model.pt")
+        model = load_state_model(store.path(name) / MODEL_FILE)
         data = demos if spec.demos == "all" else demo_subset(config, demos)
         dropout = None
         if model.hyper.get("dropout"):
@@ -105,7 +106,7 @@ def estimated_reward(
     result)."""
     path = model_key(variant.model)
     return EstimatedReward(
-        model if model is not None else load_state_model(store.path(path) / "model.pt"),
+        model if model is not None else load_state_model(store.path(path) / MODEL_FILE),
         psi=variant.psi,
         scale=config.reward_scale(variant),
         offset=config.reward_offset(variant, store.result(path)),

@@ -37,6 +37,7 @@ from rse.resume import ActionLog, learn_resumable
 from rse.rewards import VecEstimatedReward
 from rse.store import (
     EXPERT,
+    MODEL_FILE,
     ResultsStore,
     model_key,
 )
@@ -301,7 +302,7 @@ def train_ddpg_agents(
             return None
         if v.name not in shared:
             if v.model not in models:
-                models[v.model] = load_state_model(store.path(model_key(v.model)) / "model.pt")
+                models[v.model] = load_state_model(store.path(model_key(v.model)) / MODEL_FILE)
             reward = estimated_reward(config, store, v, model=models[v.model])
             term = "action_cost" if v.env_term else None
             shared[v.name] = (reward, term, config.position_key)

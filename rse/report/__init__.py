@@ -11,6 +11,7 @@ notebooks (scoreboard file, cost table, checks of the executed pages) is :mod:`r
 """
 
 from rse.report.claims import (
+    FAILS_CHECK,
     MOST,
     NEAR,
     PAPER_REFERENCE,
@@ -21,6 +22,7 @@ from rse.report.claims import (
     check_claims,
     claims_on_store,
     difference,
+    failing_rewards,
     final_scores,
     headline,
     load_curves,
@@ -46,6 +48,8 @@ from rse.report.tables import (
 )
 
 __all__ = [
+    "FAILS_CHECK",
+    "failing_rewards",
     "MOST",
     "NEAR",
     "PAPER_REFERENCE",

@@ -119,7 +119,16 @@ def difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
 
 #: the verdicts: from the claim holding to its opposite holding, then a claim the
 #: agents of this budget cannot test (:func:`untestable`)
-VERDICTS = ("reproduced", "not reproduced", "inconclusive", "contradicted", "not testable")
+VERDICTS = (
+    "reproduced",
+    "not reproduced",
+    "inconclusive",
+    "contradicted",
+    "not testable",
+    "reward fails its check",
+)
+#: the verdict of a row whose estimated reward fails its check (:func:`failing_rewards`)
+FAILS_CHECK = "reward fails its check"
 #: what a claim row shows that the store cannot test at all (its ``Claim.why``)
 UNTESTED = "not tested"
 
@@ -239,11 +248,41 @@ def caveats(config: ExperimentConfig, claim: Claim, final: dict[str, np.ndarray]
     return out
 
 
+def failing_rewards(config: ExperimentConfig, store: ResultsStore) -> dict[str, str]:
+    """The estimated rewards of ``config.variants`` that fail their stored check
+    (:func:`rse.pipeline.reward_check.check_passes`: the held-out expert's 95% interval
+    above random play's and standing still's, and its mean ahead of both by
+    :data:`~rse.pipeline.reward_check.CHECK_MARGIN` of ψ's range), each with the numbers
+    that fail it: variant → a few words. A reward the check has not seen is left out."""
+    from rse.pipeline.reward_check import CHECK_MARGIN, check_passes, psi_range
+    from rse.store import REWARD_CHECK, model_key
+
+    if not store.is_done(REWARD_CHECK):
+        return {}
+    check = store.result(REWARD_CHECK)["rewards"]
+    out = {}
+    for v in config.variants:
+        if v.model is None or v.name not in check:
+            continue
+        cells = check[v.name]
+        offset = config.reward_offset(v, store.result(model_key(v.model)))
+        if not check_passes(cells, v.psi, offset):
+            e, r, s = (cells[k]["mean"] for k in ("expert", "random", "still"))
+            need = CHECK_MARGIN * psi_range(v.psi, offset, r)
+            out[v.name] = (
+                f"{v.label}'s reward fails its check (per step: expert {e:.4g}, random "
+                f"{r:.4g}, still {s:.4g}; the expert must lead both by {need:.2g}, with "
+                "intervals apart)"
+            )
+    return out
+
+
 def check_claims(
     config: ExperimentConfig,
     curves: dict[str, tuple[np.ndarray, np.ndarray]],
     stays: dict[str, np.ndarray] | None = None,
     claims: Sequence[Claim] | None = None,
+    failing: dict[str, str] | None = None,
 ) -> list[dict[str, Any]]:
     """The paper's findings (``config.claims``, or ``claims``: tests of an ablation the
     scoreboard leaves out), each tested on normalized scores by :func:`verdict` on the
@@ -255,7 +294,13 @@ def check_claims(
     "stays" claims read ``stays`` (variant → ``(n_seeds,)`` share of each seed's late
     training episodes at the start: :func:`late_stuck_shares`). Claims whose runs are
     missing, and "untested" ones, are left out. ``holds`` is ``verdict == "reproduced"``.
+
+    ``failing`` (:func:`failing_rewards`): a row whose A or B is an estimated reward
+    that fails its check gets no verdict but :data:`FAILS_CHECK`, its numbers as the
+    reason, unless the claim is that this reward fails (``Claim.fails``): an agent that
+    fails on such a reward fails on the reward, not as an agent.
     """
+    failing = failing or {}
     final = final_scores(curves, config.final_evaluations)
     early = {k: y[:, : max(1, y.shape[1] // 3)].mean(1) for k, (_, y) in curves.items()}
     out = []
@@ -276,6 +321,9 @@ def check_claims(
             improvement = probability_of_improvement(values[c.a], values[c.b])
             n = len(values[c.a])
         v = "not testable" if reason else verdict(c.test, m - h, m + h, config.near_margin)
+        broken = [failing[x] for x in (c.a, c.b) if x in failing and x not in c.fails]
+        if broken:
+            v, reason = FAILS_CHECK, "; ".join(broken)
         out.append(
             {
                 "claim": c.text,
@@ -330,7 +378,8 @@ def claims_on_store(
     curves, where already loaded)."""
     if curves is None:
         curves = load_curves(config, store, seeds)
-    return check_claims(config, curves, late_stuck_shares(config, store, seeds))
+    stays = late_stuck_shares(config, store, seeds)
+    return check_claims(config, curves, stays, failing=failing_rewards(config, store))
 
 
 def seeds_to_decide(

@@ -36,6 +36,7 @@ VERDICT_MARKS = {
     "inconclusive": "?",
     "contradicted": "↯",
     "not testable": "∅",
+    "reward fails its check": "⊘",
     "not tested": "–",
 }
 
