@@ -49,6 +49,7 @@ import argparse
 import fcntl
 import json
 import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -145,7 +146,7 @@ def screen_passed(rows: list[dict]) -> bool:
 
 def record(row: dict) -> None:
     path = OUT.with_suffix(".json")
-    with open(path.with_suffix(".lock"), "w") as lock:
+    with open(Path(tempfile.gettempdir()) / "rse-lstm-readings.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         rows = json.loads(path.read_text()) if path.exists() else []
         rows = [r for r in rows if (r["reading"], r["epoch"]) != (row["reading"], row["epoch"])]

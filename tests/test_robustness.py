@@ -704,3 +704,53 @@ def test_a_truncated_result_is_redone_by_the_next_run(tmp_path):
     assert "1 of 2 runs to train" in proc.stdout
     assert store.is_done("dense/seed-0") and store.result("dense/seed-0")["score"]
     assert (store.path("lstm/seed-0") / "provenance.json").read_text() == kept
+
+
+# -- values that would train or write nonsense: one error line, before any work ---------
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["run", "mover", "--profile", "smoke", "--rewards", ","], "names no reward"),
+        (["run", "mover", "--profile", "smoke", "--seeds", "99999999999999999999"], "a count"),
+        (["status", "mover", "--profile", "smoke", "--seeds", "10001"], "a count is 1"),
+        (["plan", "mover", "--profile", "smoke", "--budget", "inf"], "finite core-hours"),
+        (["plan", "mover", "--profile", "smoke", "--budget", "nan"], "finite core-hours"),
+        (
+            ["imitate", "Pendulum-v1", "--demos", "DEMOS", "--scale", "0"],
+            "scale must be a finite number > 0",
+        ),
+        (
+            ["imitate", "Pendulum-v1", "--demos", "DEMOS", "--scale", "-1"],
+            "scale must be a finite number > 0",
+        ),
+        (
+            ["imitate", "Pendulum-v1", "--demos", "DEMOS", "--steps", "200"]
+            + ["--evaluations", "999"],
+            "at most steps + 1",
+        ),
+        (
+            ["run", "mover", "--profile", "smoke", "--backend", "ray", "--address", "localhost:1"],
+            "no Ray cluster at --address 'localhost:1'",
+        ),
+    ],
+)
+def test_a_value_that_would_train_nonsense_is_one_error_line(tmp_path, args, words):
+    demos = Path(__file__).parents[1] / "data" / "imitate" / "demos" / "Pendulum-v1.npz"
+    args = [str(demos) if a == "DEMOS" else a for a in args]
+    if args[0] == "imitate":
+        args += ["--results", str(tmp_path / "out")]
+    else:
+        args += ["--results", str(tmp_path / "results")]
+    start = time.time()
+    line = _one_error_line(run_cli(*args))
+    assert words in line, line
+    assert time.time() - start < 60  # refused, not tried (a bad Ray address retried 150 s)
+    assert not (tmp_path / "out").exists() and not list(tmp_path.glob("results/*/*/*"))
+
+
+def test_status_of_a_results_path_that_is_a_file_is_one_error_line(tmp_path):
+    (tmp_path / "f").write_text("x")
+    line = _one_error_line(run_cli("status", "mover", "--results", str(tmp_path / "f")))
+    assert "is a file" in line

@@ -117,6 +117,8 @@ def seed_list(seeds: int | str | Sequence[int]) -> list[int]:
             out = list(range(_count(seeds, seeds)))
         else:
             out = [int(x) for x in seeds]
+    except RseInputError:
+        raise
     except (TypeError, ValueError) as e:
         raise RseInputError(f"{_SEEDS}, got {seeds!r}") from e
     # numpy's legacy seeding (stable-baselines3's set_random_seed) takes < 2**32
