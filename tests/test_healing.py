@@ -152,3 +152,19 @@ def test_a_scripted_experts_demonstrations_come_out_the_same_every_time(tmp_path
     expert, _ = ex.ensure_expert(config, store, progress=False)
     first = ex.generate_demos(config, expert, progress=False)
     assert ex.generate_demos(config, expert, progress=False).checksum() == first.checksum()
+
+
+def test_identical_stores_have_identical_models(tmp_path):
+    """A model keeps its demonstrations' path relative to its store, so two stores made
+    alike hold the same bytes (the absolute path made them differ)."""
+    config = make_config("mover", "smoke")
+    files = []
+    for root in ("a", "b"):
+        store = ex.store_for(config, "smoke", tmp_path / root)
+        expert, _ = ex.ensure_expert(config, store, progress=False)
+        demos = ex.ensure_demos(config, store, expert, progress=False)
+        spec = config.state_models[0]
+        model = ex.ensure_state_model(config, store, spec, demos, progress=False)
+        assert model.hyper["demos"].startswith("demos/demos.npz")
+        files.append((store.path(model_key(spec.name)) / "model.pt").read_bytes())
+    assert files[0] == files[1]

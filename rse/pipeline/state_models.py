@@ -55,6 +55,11 @@ def ensure_state_model(
                 checkpoint=checkpoint / "fit.pt",  # a fit longer than a session resumes
                 **model_hyper(config, spec),
             )
+            # the demonstrations' path relative to the store: identical stores, identical bytes
+            source = model.hyper["demos"]
+            for prefix in {f"{store.dir}/", f"{store.dir.resolve()}/"}:
+                if source.startswith(prefix):
+                    model.hyper["demos"] = source[len(prefix) :]
             model.save(tmp / MODEL_FILE)
             store.finish(
                 tmp,
