@@ -133,7 +133,57 @@ def _parser() -> argparse.ArgumentParser:
     plan.add_argument("--budget", type=float, required=True, help="core-hours it may add")
     plan.add_argument("--results", type=Path, default=None)
     plan.add_argument("--out", type=Path, default=None, help="folder (default: data/plans)")
+
+    verify = sub.add_parser(
+        "verify", help="retrain a stored run as it was trained and compare it bitwise"
+    )
+    verify.add_argument("experiment")
+    verify.add_argument("run", nargs="?", default=None, help="e.g. gm/seed-0")
+    verify.add_argument("--all", action="store_true", help="every stored run of the store")
+    verify.add_argument("--profile", default="default")
+    verify.add_argument("--results", type=Path, default=None)
+    verify.add_argument("--scratch", type=Path, default=None, help="default: a temporary folder")
+    verify.add_argument(
+        "--code", default="recorded", help="recorded: the run's commit; current: this checkout"
+    )
+    verify.add_argument("--dry-run", action="store_true", help="say what it costs, train nothing")
     return p
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    import tempfile
+
+    from rse import pipeline as ex
+    from rse.configs import make_config
+    from rse.verify import batches, cost_s, report_lines, verify_batch
+
+    if (args.run is None) == (not args.all):
+        raise RseInputError("give one run (e.g. gm/seed-0) or --all")
+    config = make_config(args.experiment, args.profile)
+    store = ex.store_for(config, args.profile, args.results or ex.DEFAULT_RESULTS)
+    if args.run:
+        names = [args.run]
+    else:
+        names = sorted(p.relative_to(store.dir).as_posix() for p in store.dir.glob("*/seed-*"))
+    names = [n for n in names if store.is_done(n)]
+    if args.run and not names:
+        raise RseInputError(f"{store.path(args.run)}: {store.problem(args.run)}")
+    todo = batches(store, names)
+    total = sum(cost_s(store, b) for b in todo)
+    print(
+        f"store {store.dir}: {len(todo)} batch(es) of {sum(map(len, todo))} runs to retrain, "
+        f"about {total / 3600:.2f} h at their recorded wall times"
+    )
+    if args.dry_run:
+        return 0
+    scratch = args.scratch or Path(tempfile.mkdtemp(prefix="rse-verify-"))
+    same = True
+    for batch in todo:
+        results = verify_batch(config, args.profile, store, batch, scratch, args.code)
+        for line in report_lines(results):
+            print(line)
+        same &= all(r.same for r in results)
+    return 0 if same else 1
 
 
 def _cmd_plan(args: argparse.Namespace) -> None:
@@ -314,8 +364,9 @@ def main(argv: list[str] | None = None) -> int:
             "demos": _cmd_demos,
             "status": _cmd_status,
             "plan": _cmd_plan,
+            "verify": _cmd_verify,
         }
-        commands[args.command](args)
+        rc = commands[args.command](args)
     except RseInputError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -331,4 +382,4 @@ def main(argv: list[str] | None = None) -> int:
         return 143 if isinstance(e, Terminated) else 130
     finally:
         signal.signal(signal.SIGTERM, previous)
-    return 0
+    return rc or 0
