@@ -144,6 +144,11 @@ def screen_passed(rows: list[dict]) -> bool:
     return all(marks[first:])
 
 
+def recorded() -> list[dict]:
+    path = OUT.with_suffix(".json")
+    return json.loads(path.read_text()) if path.exists() else []
+
+
 def record(row: dict) -> None:
     path = OUT.with_suffix(".json")
     with open(Path(tempfile.gettempdir()) / "rse-lstm-readings.lock", "w") as lock:
@@ -208,7 +213,10 @@ def main() -> None:
     for n in (int(r) for r in args.readings.split(",")):
         name, reading = READINGS[n]
         checkpoint = args.scratch / f"reading-{n}.pt"
+        done = {r["epoch"] for r in recorded() if r["reading"] == n}
         for epoch in range(1, args.epochs + 1):
+            if epoch in done:  # measured; the fit resumes past it
+                continue
             model = fit_state_model(
                 "lstm",
                 demos,
@@ -217,6 +225,8 @@ def main() -> None:
                 checkpoint=checkpoint,
                 **{**base, **reading, "epochs": epoch},
             )
+            if len(model.hyper["losses"]) != epoch:  # a checkpoint past this epoch
+                raise RuntimeError(f"{checkpoint}: holds {len(model.hyper['losses'])} epochs")
             row = {"reading": n, "epoch": epoch, **measure(config, variant, model, rollouts)}
             record(row)
             print(
