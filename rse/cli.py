@@ -70,7 +70,16 @@ def _parser() -> argparse.ArgumentParser:
     imitate = sub.add_parser(
         "imitate", help="from demonstrations of your own env to an agent trained on their reward"
     )
-    imitate.add_argument("env_id", help="a gymnasium id with a Box observation")
+    imitate.add_argument(
+        "env_id", help="a gymnasium id with a Box observation, or MODULE:ID (an env of yours)"
+    )
+    imitate.add_argument(
+        "--import",
+        dest="imports",
+        action="append",
+        metavar="MODULE",
+        help="import this module first (one that registers your env's id); repeatable",
+    )
     imitate.add_argument(
         "--demos", required=True, help="a Demos .npz, or minari:ID (a Minari dataset here)"
     )
@@ -287,6 +296,7 @@ def _cmd_imitate(args: argparse.Namespace) -> None:
         shift=args.shift,
         absorbing=args.absorbing,
         tensorboard=args.tensorboard,
+        imports=args.imports or (),
         net_arch=args.net_arch,
     )
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -83,8 +83,44 @@ def _figure(result: dict[str, Any], path: Path) -> None:
     fig.savefig(path, dpi=110)
 
 
+def env_factory(
+    env: str | Callable[[], gym.Env], imports: Sequence[str] = ()
+) -> tuple[str, Callable[[], gym.Env]]:
+    """``(name, make)`` of the env to imitate on: a registered gymnasium id, gymnasium's
+    ``"module:EnvId"`` (the module imported first, as ``gym.make`` does, so that it
+    registers its ids), or a function that builds the env (its ``__name__`` names it).
+    ``imports``: modules to import first (``--import mytask``: one that registers ids).
+
+    Raises:
+        RseInputError: a module that does not import; an id nobody registered.
+    """
+    import importlib
+
+    import rse  # noqa: F401  (registers the package's ids)
+
+    for module in imports:
+        try:
+            importlib.import_module(module)
+        except ImportError as e:
+            raise RseInputError(f"--import {module}: cannot import it ({e})") from None
+    if callable(env):
+        return getattr(env, "__name__", type(env).__name__), env
+    if not isinstance(env, str):
+        raise RseInputError(f"env must be a gymnasium id or a function making one, got {env!r}")
+    module, _, name = env.rpartition(":")
+    if module:
+        try:
+            importlib.import_module(module)
+        except ImportError as e:
+            raise RseInputError(f"{env}: cannot import module {module!r} ({e})") from None
+    if name not in gym.registry:
+        hint = "" if module else " (an env of your own: MODULE:ID, or --import MODULE)"
+        raise RseInputError(f"unknown environment id {name!r}{hint}")
+    return env, lambda: gym.make(name)
+
+
 def imitate(
-    env_id: str,
+    env_id: str | Callable[[], gym.Env],
     demos: Demos | str | os.PathLike,
     *,
     results: str | os.PathLike,
@@ -104,6 +140,7 @@ def imitate(
     absorbing: str | None = None,
     tensorboard: str | os.PathLike | None = None,
     net_arch: Sequence[int] | None = None,
+    imports: Sequence[str] = (),
     log=print,
 ) -> dict[str, Any]:
     """Fit (or load) a state model of ``demos``, check its reward, train an agent on it
@@ -112,7 +149,8 @@ def imitate(
     same on the same demonstrations with a method after the paper's (:mod:`rse.lfo`).
 
     Args:
-        env_id: a registered gymnasium id with a ``Box`` observation (a ``Dict`` one
+        env_id: the env (:func:`env_factory`: a registered gymnasium id, ``"module:Id"``
+            or a function that makes the env) with a ``Box`` observation (a ``Dict`` one
             with ``flatten=True``: gymnasium's ``FlattenObservation``).
         demos: state-only demonstrations: ``Demos``, a ``.npz`` of :meth:`Demos.save`, or
             ``"minari:ID"``, a Minari dataset on this machine (:meth:`Demos.from_minari`;
@@ -230,13 +268,10 @@ def imitate(
                 "--tensorboard needs the tensorboard package (pip install 'rse[tensorboard]')"
             ) from e
         tensorboard = str(tensorboard)
-    import rse  # noqa: F401  (registers the package's ids)
-
-    if env_id not in gym.registry:
-        raise RseInputError(f"unknown environment id {env_id!r}")
+    env_id, make_base = env_factory(env_id, imports)
 
     def make() -> gym.Env:
-        env = gym.make(env_id)
+        env = make_base()
         space = env.observation_space
         if isinstance(space, gym.spaces.Dict | gym.spaces.Tuple):
             if not flatten:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -12,9 +13,14 @@ from rse.cli import main
 from rse.demos import Demos
 
 
-def run_cli(*args: str) -> subprocess.CompletedProcess:
+def run_cli(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
+    """``python -m rse ARGS``; ``env``: variables added to this process's environment."""
     return subprocess.run(
-        [sys.executable, "-m", "rse", *args], capture_output=True, text=True, timeout=300
+        [sys.executable, "-m", "rse", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=None if env is None else {**os.environ, **env},
     )
 
 

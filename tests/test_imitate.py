@@ -608,3 +608,46 @@ def test_the_random_policy_rule_puts_a_random_transition_at_psis_argument_one(
         rse.imitate(
             "Pendulum-v1", pendulum_demos, results=tmp_path / "x", scale_rule="random", scale=1.0
         )
+
+
+def test_an_env_of_ones_own_by_its_module_by_import_or_as_a_function(tmp_path, pendulum_demos):
+    """A user's env: gymnasium's ``module:EnvId``, ``--import MODULE`` then its id, or
+    (the API) a function that makes it; a module that does not import, or an id nobody
+    registered, is one error line naming it."""
+    (tmp_path / "mytask.py").write_text(
+        "import gymnasium as gym\n"
+        "gym.register('MyPendulum-v0', entry_point='gymnasium.envs.classic_control:PendulumEnv',"
+        " max_episode_steps=200)\n"
+    )
+    pendulum_demos.save(tmp_path / "d.npz")
+    fit_state_model("ns", pendulum_demos, epochs=1, progress=False).save(tmp_path / "ns.pt")
+    common = ["--demos", str(tmp_path / "d.npz"), "--model-file", str(tmp_path / "ns.pt")]
+    common += ["--steps", "100", "--evaluations", "2", "--eval-episodes", "1"]
+    env = {"PYTHONPATH": str(tmp_path)}
+    for i, how in enumerate((["mytask:MyPendulum-v0"], ["MyPendulum-v0", "--import", "mytask"])):
+        proc = run_cli("imitate", *how, *common, "--results", str(tmp_path / f"r{i}"), env=env)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        assert json.loads((tmp_path / f"r{i}" / "result.json").read_text())["env_id"] == how[0]
+    line = _one_error_line(
+        run_cli("imitate", "MyPendulum-v0", *common, "--results", str(tmp_path / "x"), env=env)
+    )
+    assert "unknown environment id 'MyPendulum-v0'" in line and "--import MODULE" in line
+    line = _one_error_line(
+        run_cli("imitate", "nomodule:X-v0", *common, "--results", str(tmp_path / "x"))
+    )
+    assert "cannot import module 'nomodule'" in line
+
+    def my_pendulum() -> gym.Env:
+        return gym.make("Pendulum-v1")
+
+    result = rse.imitate(
+        my_pendulum,
+        pendulum_demos,
+        results=tmp_path / "f",
+        model_file=tmp_path / "ns.pt",
+        steps=100,
+        evaluations=2,
+        eval_episodes=1,
+        log=lambda _: None,
+    )
+    assert result["env_id"] == "my_pendulum"
