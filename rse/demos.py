@@ -100,8 +100,10 @@ class Demos:
         states: ``n_episodes`` arrays, episode ``i`` shaped ``(T_i + 1, *state_shape)``:
             ``s_0 … s_{T_i}``, float32.
         actions: ``None``, or ``n_episodes`` arrays shaped ``(T_i, *action_shape)`` where
-            ``actions[i][t]`` led from ``states[i][t]`` to ``states[i][t + 1]``. The paper's
-            methods never read them; behaviour cloning and "GM with action" (eq. 11) do.
+            ``actions[i][t]`` led from ``states[i][t]`` to ``states[i][t + 1]``; scalar
+            actions given as ``(T_i,)`` (a ``Discrete`` space's) are kept as
+            ``(T_i, 1)``. The paper's methods never read them; behaviour cloning and "GM
+            with action" (eq. 11) do.
         source: where the demonstrations came from, for error messages.
         positions: ``None``, or ``n_episodes`` arrays shaped ``(T_i + 1, k)``: a measured
             part ``s'`` of each state that the observation does not hold as numbers,
@@ -138,7 +140,10 @@ class Demos:
                     f"{self.source}: {len(self.actions)} action episodes for {len(states)} "
                     "state episodes"
                 )
-            _, actions = _check_episodes(self.actions, "actions", self.source)
+            raw = _episodes(self.actions, "actions", self.source)
+            if all(np.ndim(a) == 1 for a in raw):  # scalar actions (T,): discrete ones
+                raw = tuple(np.asarray(a).reshape(-1, 1) for a in raw)
+            _, actions = _check_episodes(raw, "actions", self.source)
             for i, (s, a) in enumerate(zip(states, actions)):
                 if len(a) != len(s) - 1:
                     raise RseInputError(

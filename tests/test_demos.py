@@ -135,3 +135,16 @@ def test_demos_from_imitation_style_trajectories():
         )
     with pytest.raises(RseInputError, match="has no 'obs'"):
         Demos.from_imitation([SimpleNamespace(states=np.zeros((3, 2)))])
+
+
+def test_scalar_discrete_actions_are_kept_as_one_column(tmp_path):
+    """A ``Discrete`` space's actions as ``(T,)`` per episode (CartPole's, imitation's
+    ``acts``) are accepted and kept as ``(T, 1)``, as the pipeline records them."""
+    states = [np.zeros((5, 4), np.float32), np.ones((3, 4), np.float32)]
+    demos = Demos.from_trajectories(states, [np.array([0, 1, 1, 0]), np.array([1, 0])])
+    assert [a.shape for a in demos.actions] == [(4, 1), (2, 1)]
+    assert demos.actions[0][:, 0].tolist() == [0, 1, 1, 0]
+    demos.save(tmp_path / "d.npz")
+    assert [a.shape for a in Demos.load(tmp_path / "d.npz").actions] == [(4, 1), (2, 1)]
+    with pytest.raises(RseInputError, match="one action fewer"):
+        Demos.from_trajectories(states, [np.array([0, 1, 1]), np.array([1, 0])])
