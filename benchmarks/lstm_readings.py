@@ -194,7 +194,12 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--readings", default="1,2,3,4")
     p.add_argument("--epochs", type=int, default=SCREEN_EPOCHS)
-    p.add_argument("--scratch", type=Path, default=Path("/tmp/rse-lstm-readings"))
+    p.add_argument(
+        "--scratch",
+        type=Path,
+        default=HERE / "lstm_readings-work",
+        help="the fits' checkpoints (committed between sessions) and the check's episodes",
+    )
     p.add_argument("--table", action="store_true", help="write the table only")
     args = p.parse_args()
     if args.table:
