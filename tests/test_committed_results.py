@@ -276,3 +276,47 @@ def test_a_reward_check_lacking_a_reward_gets_it_and_keeps_the_others(tmp_path):
     before = (fresh.path(REWARD_CHECK) / PROVENANCE_FILE).read_text()
     ex.ensure_reward_check(config, fresh, expert, progress=False)
     assert (fresh.path(REWARD_CHECK) / PROVENANCE_FILE).read_text() == before
+
+
+#: the committed models whose eval mode predicts worse than their train mode, each with
+#: what shows it (issue 45: the reward reads eval mode, so these rewards are not the
+#: network their fit trained); a model listed here that no longer fails is an error
+EVAL_MODE_WORSE = {
+    ("reacher_random", "lstm"): "footnote 5's dropout between the layers at 20 epochs: "
+    "eval 0.156 against train 0.0047 (benchmarks/eval_train.md, lstm_readings-*.md)",
+}
+
+
+def _vector_models():
+    for experiment in sorted(COMMITTED):
+        for spec in make_config(experiment, "default").state_models:
+            if spec.kind in ("gm", "ns", "fm", "lstm"):
+                yield experiment, spec.name
+
+
+@pytest.mark.parametrize(("experiment", "model"), list(_vector_models()))
+def test_a_committed_predictor_is_no_worse_in_eval_mode_than_in_train_mode(experiment, model):
+    """A network trained with dropout should predict at least as well without it (its
+    reward reads eval mode): the median error on 5,000 of its demonstrations' transitions
+    in eval mode is at most that in train mode (dropout on), plus float32 noise; equal
+    where it has no dropout. The known failures are listed in :data:`EVAL_MODE_WORSE`."""
+    import torch
+
+    from rse.demos import Demos
+    from rse.models import load_state_model
+    from rse.store import model_key
+
+    config = make_config(experiment, "default")
+    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+    m = load_state_model(store.path(model_key(model)) / "model.pt")
+    demos = Demos.load(store.demos_path)
+    w, nxt, a = demos.transitions(history=max(m.history_length, 1))
+    idx = np.random.default_rng(0).permutation(len(nxt))[:5000]
+    x, y = m.inputs_and_targets(w[idx], None if a is None else a[idx], nxt[idx])
+    eval_error = np.median(np.linalg.norm(y - m.predict(x), axis=1))
+    torch.manual_seed(0)
+    m.train()
+    with torch.no_grad():
+        train_error = np.median(np.linalg.norm(y - m(torch.from_numpy(x)).numpy(), axis=1))
+    worse = eval_error > train_error * (1 + 1e-5)
+    assert worse == ((experiment, model) in EVAL_MODE_WORSE), (eval_error, train_error)
