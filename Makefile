@@ -10,7 +10,7 @@ BOOK_NOTEBOOKS := notebooks/01_reacher_fixed.py notebooks/02_reacher_random.py n
 export SDL_VIDEODRIVER := dummy
 export PYTHONHASHSEED := 0
 
-.PHONY: venv book pages results test test-fast lint format lock benchmark clean-book
+.PHONY: venv book pages results test test-fast lint format lock benchmark clean-book book-check
 
 venv: .venv/.installed
 
@@ -70,6 +70,26 @@ pages: venv
 	$(PY) -c "import sys; from pathlib import Path; from rse.book import html_defects; \
 	  d = html_defects(Path('book/_build/html')); print(*d, sep='\n'); sys.exit(bool(d))"
 	@echo "book: book/_build/html/index.html"
+
+# Every page of the built book (`make pages` first) in headless Chromium, at a desktop's
+# and a phone's viewport: screenshots in book/_build/screens and the layout defects a
+# reader would see (rse.book_check). Not part of `test`: it needs the built book and a
+# browser, Debian's Chromium (installed here when root: Playwright's own browser download
+# cannot work) driven by Playwright from its own lock.
+book-check: .venv/.book-check
+	@if ! command -v chromium >/dev/null; then \
+	  if [ "$$(id -u)" = 0 ]; then \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium || exit 1; \
+	  else \
+	    echo "error: book-check needs Chromium: run 'apt-get install -y chromium' as root" >&2; exit 2; \
+	  fi; \
+	fi
+	$(PY) -m rse.book_check book/_build/html
+
+# Playwright (no browser of its own) into the venv, from its lock
+.venv/.book-check: environment-book.lock .venv/.installed
+	.venv/bin/pip install --quiet --require-hashes -r environment-book.lock
+	touch $@
 
 # Two pytest workers, one per core of the machines we run on (a test that starts a Ray
 # cluster shares a group with the others: one at a time). The 15 slowest tests are

@@ -111,8 +111,11 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     rate = gemm_rate()
-    print(f"# {cpu_description()}, torch {torch.__version__}, 1 thread")
-    print(f"# fp32 GEMM (16 × 400 · 400 × 300): {2 * rate / 1e9:.1f} GFLOP/s")
+    print(
+        f"{cpu_description()}, torch {torch.__version__}, 1 thread; fp32 GEMM "
+        f"(16 × 400 · 400 × 300): {2 * rate / 1e9:.1f} GFLOP/s; ms per step, mean of "
+        f"{args.steps} steps\n"
+    )
     print("| kind | fit (ms) | floor (ms) | arith (ms) | K=1 (ms) | K=2 (ms) | K=5 (ms) |")
     print("|---|---:|---:|---:|---:|---:|---:|")
     rows = {}
