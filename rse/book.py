@@ -333,19 +333,42 @@ def agent_core_hours(
     return f"{measured[0]:.0f} ({measured[1]})", core_seconds / 3600
 
 
+def preparation_core_hours(results: Path, profile: str = "default") -> float:
+    """The core-hours the stores of ``profile`` under ``results`` spent before any agent:
+    their experts, demonstrations and state models (each step's recorded wall time, on
+    one core)."""
+    from rse import pipeline as ex
+    from rse.store import DEMOS, EXPERT, model_key
+
+    total = 0.0
+    for name in CONFIGS:
+        config = make_config(name, profile)
+        store = ex.store_for(config, profile, results)
+        steps = [EXPERT, DEMOS, *(model_key(m.name) for m in config.state_models)]
+        for step in steps:
+            if store.is_done(step):
+                total += float(store.provenance(step).get("wall_time_s") or 0.0)
+    return total / 3600
+
+
 def book_cost_sentence(results: Path, profile: str = "default") -> str:
     """One sentence: the core-hours of every page's agents at ``profile``
-    (:func:`agent_core_hours`), summed over the experiments whose rate is measured."""
+    (:func:`agent_core_hours`), summed over the experiments whose rate is measured, and
+    what the stores' experts, demonstrations and state models took before them
+    (:func:`preparation_core_hours`)."""
     hours = [agent_core_hours(name, profile, results)[1] for name in CONFIGS]
     known = [h for h in hours if h is not None]
     if not known:
         return ""
     missing = len(hours) - len(known)
     rest = f" ({missing} experiment(s) not measured)" if missing else ""
+    before = preparation_core_hours(results, profile)
     return (
         f"Training every agent of the book at `{profile}` takes about {sum(known):,.0f} "
         f"core-hours{rest}, at the idle rates of the reproducibility page's cost table; "
-        "each page gives its own beside its commands.\n"
+        "each page gives its own beside its commands. Before the agents, the experts, "
+        f"demonstrations and state models of its stores took {before:,.0f} core-hours more "
+        "(their recorded wall times, partly measured under load).\n"
     )
 
 

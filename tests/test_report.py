@@ -785,6 +785,21 @@ def test_a_pages_cost_and_the_books_are_the_cost_tables():
 
     total = sum(agent_core_hours(n, "default", Path("/nonexistent"))[1] or 0 for n in CONFIGS)
     assert f"about {total:,.0f} core-hours" in book_cost_sentence(Path("/nonexistent"))
+    # and what the stores spent before the agents: their steps' recorded wall times
+    from rse import pipeline as ex
+    from rse.book import preparation_core_hours
+    from rse.configs import make_config
+    from rse.store import EXPERT
+
+    assert preparation_core_hours(Path("/nonexistent")) == 0.0
+    committed = preparation_core_hours(ex.DEFAULT_RESULTS)
+    expert_s = sum(
+        ex.store_for(make_config(n, "default"), "default", ex.DEFAULT_RESULTS)
+        .provenance(EXPERT)["wall_time_s"]
+        for n in CONFIGS
+    )
+    assert committed > expert_s / 3600
+    assert f"took {committed:,.0f} core-hours more" in book_cost_sentence(ex.DEFAULT_RESULTS)
 
 
 PAPER_TEXT = Path(__file__).resolve().parents[2] / "shared" / "paper"
