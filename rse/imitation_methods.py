@@ -164,9 +164,11 @@ def reward_check(
 ) -> dict[str, Any]:
     """The estimated reward per step on held-out expert episodes, a uniformly random
     policy and standing still (the zero action, or action 0 of a ``Discrete`` space;
-    left out where the zero action is not in the space), and ``expert_first``: whether
-    the held-out expert earns more than each of the others by intervals that do not
-    overlap."""
+    left out where the zero action is not in the space), ``expert_first``: whether the
+    held-out expert earns more than each of the others by intervals that do not overlap,
+    and, for an estimated reward, ``passes``: the pipeline's rule
+    (:func:`rse.pipeline.reward_check.check_passes`: that, and a lead of 1% of ψ's
+    range)."""
     space = env.action_space
     space.seed(seed)
     seeds = list(range(10_000 + seed, 10_000 + seed + episodes))
@@ -177,6 +179,10 @@ def reward_check(
         cells["still"] = _per_step(reward, _episodes(env, lambda _: still, seeds))
     others = [c for k, c in cells.items() if k != "expert"]
     cells["expert_first"] = bool(all(cells["expert"]["low"] > c["high"] for c in others))
+    if isinstance(reward, EstimatedReward):  # the pipeline's rule (a discriminator has no ψ)
+        from rse.pipeline.reward_check import check_passes
+
+        cells["passes"] = check_passes(cells, reward.psi, reward.offset)
     return cells
 
 
@@ -388,7 +394,14 @@ def _check_line(check: dict[str, Any]) -> str:
     return (
         "reward check, per step: "
         + ", ".join(f"{k} {v['mean']:.3f}" for k, v in check.items() if isinstance(v, dict))
-        + ("" if check["expert_first"] else " (the held-out expert is not first)")
+        + (
+            " (the reward fails its check: the held-out expert does not lead the others by "
+            "1% of ψ's range with its interval above theirs)"
+            if check.get("passes") is False
+            else " (the held-out expert's interval is not above the others')"
+            if not check["expert_first"]
+            else ""
+        )
     )
 
 

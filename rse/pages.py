@@ -401,7 +401,7 @@ class Page:
                 "(`final`: the final scores above; `early`: the mean over the first "
                 "third of training) by the rule on the reproducibility page "
                 "(`rse.report.verdict`), on the 95% interval of the paired difference "
-                f'A − B, with {report.NEAR} as the margin of "near".'
+                f'A − B, with {self.config.near_margin:g} as the margin of "near".'
             )
         )
         display(Markdown(report.claims_table(headline["claims"])))

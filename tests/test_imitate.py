@@ -59,7 +59,8 @@ def test_imitate_trains_evaluates_and_writes_one_folder(tmp_path, pendulum_demos
     assert all(-400 <= r <= 0 for r in stored["estimated_return"])  # tanh: 200 steps
     assert stored["agent"] == "stable-baselines3 TD3" and stored["held_out_episodes"] == 1
     check = stored["reward_check"]
-    assert set(check) == {"expert", "random", "still", "expert_first"}
+    assert set(check) == {"expert", "random", "still", "expert_first", "passes"}
+    assert check["passes"] is True  # the pipeline's rule (rse.pipeline.check_passes)
     # the held-out swing-up is predicted better than random torques and doing nothing
     assert check["expert"]["mean"] > max(check["random"]["mean"], check["still"]["mean"])
     # the default scale rule: a random policy's transitions (not the held-out expert's)

@@ -794,8 +794,9 @@ def test_a_pages_cost_and_the_books_are_the_cost_tables():
     assert preparation_core_hours(Path("/nonexistent")) == 0.0
     committed = preparation_core_hours(ex.DEFAULT_RESULTS)
     expert_s = sum(
-        ex.store_for(make_config(n, "default"), "default", ex.DEFAULT_RESULTS)
-        .provenance(EXPERT)["wall_time_s"]
+        ex.store_for(make_config(n, "default"), "default", ex.DEFAULT_RESULTS).provenance(EXPERT)[
+            "wall_time_s"
+        ]
         for n in CONFIGS
     )
     assert committed > expert_s / 3600

@@ -47,10 +47,13 @@ def check_passes(cells: dict[str, Any], psi: str, offset: float = 0.0) -> bool:
     """Whether a reward passes its check (``cells``: one reward's row of
     :func:`ensure_reward_check`): the held-out expert's 95% interval lies above random
     play's and standing still's (``expert_first``, a test across episodes), and its mean
-    leads both by at least :data:`CHECK_MARGIN` of :func:`psi_range`."""
-    e, r, s = (cells[k]["mean"] for k in ("expert", "random", "still"))
-    lead = e - max(r, s)
-    return bool(cells["expert_first"]) and lead >= CHECK_MARGIN * psi_range(psi, offset, r)
+    leads both by at least :data:`CHECK_MARGIN` of :func:`psi_range` (standing still
+    where the check has it: ``rse imitate`` leaves it out where the zero action is not
+    in the action space)."""
+    others = [cells[k]["mean"] for k in ("random", "still") if k in cells]
+    lead = cells["expert"]["mean"] - max(others)
+    need = CHECK_MARGIN * psi_range(psi, offset, cells["random"]["mean"])
+    return bool(cells["expert_first"]) and lead >= need
 
 
 def check_policies(config: ExperimentConfig, expert) -> dict[str, tuple[Any, list[int]]]:
