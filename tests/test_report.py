@@ -87,10 +87,11 @@ def test_a_reward_that_fails_its_check_gets_no_verdict_unless_the_claim_is_its_f
     failing = {"lstm": "LSTM (16)'s reward fails its check (...)", "gm": "GM (14)'s ..."}
     rows = {c["claim"]: c for c in check_claims(config, curves, failing=failing)}
     plain = {c["claim"]: c for c in check_claims(config, curves)}
+    fails = {c.text: c.fails for c in config.claims}
     for text, row in rows.items():
         if "LSTM (16)" in text:
             assert row["verdict"] == FAILS_CHECK and "LSTM (16)'s reward fails" in row["reason"]
-        elif text.startswith("GM (14)"):
+        elif "gm" in (row["a"], row["b"]) and "gm" not in fails[text]:
             assert row["verdict"] == FAILS_CHECK
         else:
             assert row == plain[text], text
@@ -98,6 +99,9 @@ def test_a_reward_that_fails_its_check_gets_no_verdict_unless_the_claim_is_its_f
     only_gm = {c["claim"]: c for c in check_claims(config, curves, failing={"gm": "x"})}
     fails_gm = "LSTM (16) is above GM (14), which fails"
     assert only_gm[fails_gm]["verdict"] == "reproduced"  # GM failing is the claim
+    assert rows["GM (14) fails to work well: the dense reward (12) is above it"]["verdict"] == (
+        "reproduced"
+    )
     assert FAILS_CHECK in VERDICTS
 
 
@@ -844,22 +848,26 @@ def test_a_claim_validates_itself():
 
 
 def test_a_claim_on_agents_that_learned_nothing_is_not_testable():
-    """The rule: "above" needs A or B above a random policy (normalized 0); "near" needs
-    its reference at the learned level. Below them the verdict is "not testable", with
-    the reason; above them the usual verdict."""
+    """The rule (of 2026-12-25): "above" is not testable only where A and B are both
+    shown at a random policy's level (each interval within the margin of 0); "near"
+    needs its reference at the learned level. There the verdict is "not testable", with
+    the reason; elsewhere the usual verdict."""
     config = make_config("reacher_random", "smoke")
     by = lambda claims: {(c["a"], c["b"], c["window"]): c for c in claims}  # noqa: E731
     # both at a random policy's level: GM above sparse is not testable, whatever the gap
     curves = _curves(
-        {"gm": -0.05, "sparse": -0.2, "lstm": 0.9, "dense": 0.95, "ns": 0.5, "fm": 0.2}
+        {"gm": 0.05, "sparse": -0.04, "lstm": 0.9, "dense": 0.95, "ns": 0.5, "fm": 0.2}
     )
     got = by(check_claims(config, curves))
     gm = got[("gm", "sparse", "final")]
-    assert gm["verdict"] == "not testable" and "neither A nor B" in gm["reason"]
-    assert gm["difference"] > 0.1  # the gap alone would have said "reproduced"
+    assert gm["verdict"] == "not testable" and "both at a random policy's level" in gm["reason"]
+    assert gm["difference"] > 0.05  # the gap alone would have said "reproduced"
     assert got[("lstm", "sparse", "final")]["verdict"] == "reproduced"  # A learned
     assert got[("lstm", "dense", "final")]["verdict"] == "reproduced"  # dense at its level
     assert got[("lstm", "sparse", "final")]["reason"] is None
+    # one of them below random play by more than the margin: not at its level, tested
+    below = _curves({"gm": -0.05, "sparse": -0.3, "lstm": 0.9, "dense": 0.95, "ns": 0.5, "fm": 0.2})
+    assert by(check_claims(config, below))[("gm", "sparse", "final")]["verdict"] == "reproduced"
     # the reference of a "near" claim below its learned level (0.7): not testable
     low = _curves({"lstm": 0.3, "dense": 0.35, "sparse": 0.0, "gm": 0.0, "ns": 0.3, "fm": 0.1})
     near = by(check_claims(config, low))[("lstm", "dense", "final")]
@@ -877,21 +885,26 @@ def test_a_stays_claim_reads_the_agents_own_late_episodes(tmp_path):
 
     config = make_config("mario", "smoke")
     steps = config.agent_steps_of("cnn3d_naive")
-    verdicts = {}
-    for name, late_x in (("stuck", 60), ("moving", 400)):
+    verdicts, reasons = {}, {}
+    cases = (("stuck", 60, 60), ("moving", 400, 60), ("no floor", 60, 400))
+    for name, late_x, zero_x in cases:
         store = ResultsStore(tmp_path / name, "mario", "smoke", config.hash())
-        for seed in range(4):
-            path = store.path(f"cnn3d_naive/seed-{seed}")
-            path.mkdir(parents=True)
-            # early episodes go far, late ones (past 2/3 of the budget) stay at late_x
-            t = [steps * f for f in (0.1, 0.3, 0.5, 0.7, 0.8, 0.9, 1.0)]
-            x = [900, 800, 700, late_x, late_x, late_x + seed, 900 if seed == 0 else late_x]
-            run = {"episode_timesteps": t, "episode_values": x, "episode_lengths": [50] * 7}
-            _write_run(path, {**run, "score": [0.0] * 7})
+        for variant, at in (("cnn3d_naive", late_x), ("zero", zero_x)):
+            for seed in range(4):
+                path = store.path(f"{variant}/seed-{seed}")
+                path.mkdir(parents=True)
+                # early episodes go far, late ones (past 2/3 of the budget) stay at `at`
+                t = [steps * f for f in (0.1, 0.3, 0.5, 0.7, 0.8, 0.9, 1.0)]
+                x = [900, 800, 700, at, at, at + seed, 900 if seed == 0 else at]
+                run = {"episode_timesteps": t, "episode_values": x, "episode_lengths": [50] * 7}
+                _write_run(path, {**run, "score": [0.0] * 7})
         shares = late_stuck_shares(config, store, range(4))
         (c,) = [c for c in check_claims(config, {}, shares) if c["test"] == "stays"]
-        verdicts[name] = c["verdict"]
-    assert verdicts == {"stuck": "reproduced", "moving": "contradicted"}
+        verdicts[name], reasons[name] = c["verdict"], c["reason"]
+    # the floor (rule of 2026-12-25): where not even the zero reward's agents stay, an
+    # agent that stays or not says nothing of the naive reward
+    assert verdicts == {"stuck": "reproduced", "moving": "contradicted", "no floor": "not testable"}
+    assert "not even the zero reward's agents stay" in reasons["no floor"]
 
 
 def test_probability_of_improvement_counts_seed_pairs_and_ties_half():
@@ -933,7 +946,8 @@ def test_caveats_say_what_decides_how_to_read_a_verdict():
     mover = make_config("mover", "smoke")
     curves = _curves({"dense": 0.5, "lstm": 0.6, "lstm_selected": 0.9})
     for c in check_claims(mover, curves):
-        assert any(x.startswith("baseline not learned (0.4") for x in c["caveats"]), c
+        said = "baseline not learned (final score: the interval's lower end 0.4"
+        assert any(x.startswith(said) for x in c["caveats"]), c
         assert not any("floor" in x for x in c["caveats"])
     low = _curves({"dense": 0.1, "lstm": 0.1, "lstm_selected": 0.15})
     assert all("floor: A and B below 0.2" in c["caveats"] for c in check_claims(mover, low))

@@ -108,6 +108,8 @@ class Claim:
         fails: the variants whose reward the claim says fails ("GM ..., which fails"):
             their failing reward check is the paper's finding, not held against the row
             (:func:`rse.report.check_claims`).
+        floor: for "stays", a control whose agents would stay too (Mario's zero reward):
+            where not even they stay, the claim is not testable.
     """
 
     text: str
@@ -119,6 +121,7 @@ class Claim:
     source: str = ""
     why: str = ""
     fails: tuple[str, ...] = ()
+    floor: str | None = None
 
     def __post_init__(self) -> None:
         if not self.quote or not self.source:
@@ -127,6 +130,8 @@ class Claim:
             raise ValueError(f"claim {self.text!r}: an untested claim, and only it, says why")
         if (self.b is None) != (self.test in ("stays", "untested")):
             raise ValueError(f"claim {self.text!r}: B is None for stays and untested only")
+        if self.floor is not None and self.test != "stays":
+            raise ValueError(f"claim {self.text!r}: a floor is for a stays claim")
         if not set(self.fails) <= {self.a, self.b}:
             raise ValueError(f"claim {self.text!r}: fails names A or B only")
 

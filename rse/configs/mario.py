@@ -141,6 +141,7 @@ class MarioConfig(StepBudget, ExperimentConfig):
             "fixed at the initial state.",
             source="§4.4",
             fails=("cnn3d_naive",),
+            floor="zero",
         ),
         Claim(
             "The distance reward (24) does not reach large distances",

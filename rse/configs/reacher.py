@@ -385,6 +385,28 @@ class ReacherRandomConfig(ReacherConfig):
             source="§4.1.2",
             fails=("fm",),
         ),
+        # the failures as worded (rule of 2026-12-25): each reward against dense
+        Claim(
+            "GM (14) fails to work well: the dense reward (12) is above it",
+            "dense",
+            "gm",
+            "above",
+            "final",
+            quote="As expected, the GM based reward estimation fails to work well in this "
+            "relatively complex experimental setting.",
+            source="§4.1.2",
+            fails=("gm",),
+        ),
+        Claim(
+            "FM (17) performs poorly: the dense reward (12) is above it",
+            "dense",
+            "fm",
+            "above",
+            "final",
+            quote="The FM based reward function also performs poorly in this experiment.",
+            source="§4.1.2",
+            fails=("fm",),
+        ),
         Claim(
             "Behaviour cloning is above LSTM (16), the paper's best estimated reward",
             "bc",

@@ -182,35 +182,38 @@ def untestable(
     config: ExperimentConfig,
     claim: Claim,
     window: dict[str, np.ndarray],
-    final: dict[str, np.ndarray],
 ) -> str | None:
     """Why the agents of this budget cannot test ``claim``, or ``None`` where they can
     (the rule on the reproducibility page): a comparison needs agents that learned
     something.
 
-    - "above": at least one of A and B has its ``window`` scores' 95% t-interval over
-      seeds above a random policy's (normalized score 0).
-    - "near", "at least": the reference B reached its learned level: its final scores'
-      interval at or above ``config.learned_level`` (where that level is a normalized
-      score; otherwise above a random policy's).
-    - "stays": always testable (it is about an agent that does not move).
+    - "above": not testable only where A and B are both shown at a random policy's
+      level: each one's ``window`` scores' 95% t-interval over seeds within
+      ``config.near_margin`` of 0 (rule of 2026-12-25; before, wherever neither interval
+      was above 0).
+    - "near", "at least": the reference B reached its learned level in the claim's
+      window: its ``window`` scores' interval at or above ``config.learned_level``
+      (where that level is a normalized score; otherwise above a random policy's).
+    - "stays": its own rule, in :func:`check_claims` (a control that would stay).
 
-    ``window``, ``final``: variant → ``(n_seeds,)`` scores.
+    ``window``: variant → ``(n_seeds,)`` scores in the claim's window.
     """
+    margin = config.near_margin
     if claim.test == "above":
-        lows = {x: seed_interval(window[x])[0] for x in (claim.a, claim.b)}
-        if max(lows.values()) <= 0:
+        bounds = {x: seed_interval(window[x]) for x in (claim.a, claim.b)}
+        if all(-margin <= lo and hi <= margin for lo, hi in bounds.values()):
+            (la, ha), (lb, hb) = bounds[claim.a], bounds[claim.b]
             return (
-                f"neither A nor B is above a random policy in the {claim.window} scores "
-                f"(interval lower ends {lows[claim.a]:+.2f}, {lows[claim.b]:+.2f}): "
-                "no agent learned to compare"
+                f"A and B are both at a random policy's level in the {claim.window} scores "
+                f"(intervals [{la:+.2f}, {ha:+.2f}] and [{lb:+.2f}, {hb:+.2f}], within "
+                f"±{margin:g} of 0): no agent learned to compare"
             )
     elif claim.test in ("near", "at least"):
         level = config.learned_level if config.learned_on == "score" else 0.0
-        low = seed_interval(final[claim.b])[0]
+        low = seed_interval(window[claim.b])[0]
         if low < level:
             return (
-                f"B's final score does not clearly reach its learned level {level:g} "
+                f"B's {claim.window} score does not clearly reach its learned level {level:g} "
                 f"(interval lower end {low:.2f}): nothing to be near"
             )
     return None
@@ -221,7 +224,12 @@ def untestable(
 FLOOR = 0.2
 
 
-def caveats(config: ExperimentConfig, claim: Claim, final: dict[str, np.ndarray]) -> list[str]:
+def caveats(
+    config: ExperimentConfig,
+    claim: Claim,
+    final: dict[str, np.ndarray],
+    measure_final: dict[str, np.ndarray] | None = None,
+) -> list[str]:
     """What decides how to read a tested claim's verdict, a few words each (the
     scoreboard's caveat column); ``final``: variant → ``(n_seeds,)`` final scores.
 
@@ -229,8 +237,9 @@ def caveats(config: ExperimentConfig, claim: Claim, final: dict[str, np.ndarray]
       level), on a claim that involves the baseline: a reward that imitates the expert
       is capped below it.
     - **baseline not learned**: the baseline's final t-interval is below its learned
-      level (``learned_on == "score"``), on an "above" claim (a "near" or "at least"
-      claim is then not testable, :func:`untestable`).
+      level (on the normalized score, or on ``measure_final``, variant → ``(n_seeds,)``
+      final values of the measure, where the level is in its units), on an "above"
+      claim (a "near" or "at least" claim is then not testable, :func:`untestable`).
     - **floor**: A's and B's final means both below :data:`FLOOR`.
     """
     out = []
@@ -239,9 +248,16 @@ def caveats(config: ExperimentConfig, claim: Claim, final: dict[str, np.ndarray]
     if base is not None and config.learned_on == "score":
         if involves and base.mean() > 1:
             out.append(f"expert below the baseline ({config.baseline} at {base.mean():.2f})")
-        low = seed_interval(base)[0]
-        if claim.test == "above" and low < config.learned_level:
-            out.append(f"baseline not learned ({low:.2f} < {config.learned_level:g})")
+        base_level = base
+    else:  # the level is in the measure's units (Flappy Bird's pipes)
+        base_level = (measure_final or {}).get(config.baseline)
+    if base_level is not None and claim.test == "above":
+        low = seed_interval(base_level)[0]
+        if low < config.learned_level:
+            out.append(
+                f"baseline not learned (final {config.learned_on}: the interval's lower end "
+                f"{low:.2f} < {config.learned_level:g}, mean {base_level.mean():.2f})"
+            )
     sides = [final[x].mean() for x in (claim.a, claim.b) if x in final]
     if claim.test != "stays" and len(sides) == 2 and max(sides) < FLOOR:
         out.append(f"floor: A and B below {FLOOR:g}")
@@ -283,6 +299,7 @@ def check_claims(
     stays: dict[str, np.ndarray] | None = None,
     claims: Sequence[Claim] | None = None,
     failing: dict[str, str] | None = None,
+    measure_final: dict[str, np.ndarray] | None = None,
 ) -> list[dict[str, Any]]:
     """The paper's findings (``config.claims``, or ``claims``: tests of an ablation the
     scoreboard leaves out), each tested on normalized scores by :func:`verdict` on the
@@ -308,16 +325,25 @@ def check_claims(
         if c.test == "untested":
             continue
         if c.test == "stays":
-            if stays is None or c.a not in stays:
+            if stays is None or c.a not in stays or (c.floor and c.floor not in stays):
                 continue
             m, h = difference(stays[c.a], np.full_like(stays[c.a], MOST))
             reason, improvement, n = None, None, len(stays[c.a])
+            if c.floor:  # a control that would stay: if even it does not, no floor to read
+                fm, fh = difference(stays[c.floor], np.full_like(stays[c.floor], MOST))
+                if fm - fh <= 0:
+                    reason = (
+                        f"not even the {c.floor} reward's agents stay (their share of late "
+                        f"episodes at the start {stays[c.floor].mean():.2f}, interval of the "
+                        f"share − {MOST:g}: [{fm - fh:+.2f}, {fm + fh:+.2f}]): an agent that "
+                        "leaves the start says nothing of this reward"
+                    )
         else:
             values = final if c.window == "final" else early
             if c.a not in values or c.b not in values:
                 continue
             m, h = difference(values[c.a], values[c.b])
-            reason = untestable(config, c, values, final)
+            reason = untestable(config, c, values)
             improvement = probability_of_improvement(values[c.a], values[c.b])
             n = len(values[c.a])
         v = "not testable" if reason else verdict(c.test, m - h, m + h, config.near_margin)
@@ -335,7 +361,7 @@ def check_claims(
                 "interval": h,
                 "p_improvement": improvement,
                 "seeds": n,
-                "caveats": caveats(config, c, final),
+                "caveats": caveats(config, c, final, measure_final),
                 "verdict": v,
                 "reason": reason,
                 "holds": v == "reproduced",
@@ -358,9 +384,10 @@ def late_stuck_shares(
 ) -> dict[str, np.ndarray]:
     """variant → ``(n_seeds,)``: each seed's share of late training episodes
     (:func:`late_episodes`) whose measure stayed at most ``config.stuck_below``, for the
-    variants of "stays" claims whose runs are all done."""
+    variants of "stays" claims and their floors (``Claim.floor``) whose runs are all done."""
     out = {}
-    for name in {c.a for c in config.claims if c.test == "stays"}:
+    stays = [c for c in config.claims if c.test == "stays"]
+    for name in {c.a for c in stays} | {c.floor for c in stays if c.floor}:
         names = [run_key(name, s) for s in seeds]
         if all(map(store.is_done, names)):
             values = [late_episodes(config, store.result(n), name)[0] for n in names]
@@ -379,7 +406,13 @@ def claims_on_store(
     if curves is None:
         curves = load_curves(config, store, seeds)
     stays = late_stuck_shares(config, store, seeds)
-    return check_claims(config, curves, stays, failing=failing_rewards(config, store))
+    measure = None
+    if config.learned_on != "score":
+        m = load_curves(config, store, seeds, config.learned_on)
+        measure = final_scores(m, config.final_evaluations)
+    return check_claims(
+        config, curves, stays, failing=failing_rewards(config, store), measure_final=measure
+    )
 
 
 def seeds_to_decide(
