@@ -139,21 +139,25 @@ import json, sys
 from rse import pipeline as ex
 from rse.configs import make_config
 from rse.pipeline.training import train_task
-experiment, profile, root, store_dir, batched, runs = json.loads(sys.argv[1])
-config = make_config(experiment, profile)
-store = ex.store_for(config, profile, root)
-if store.dir.name != store_dir:
-    sys.exit(f"this code's config makes store {store.dir.name}, not {store_dir}")
+import shutil
+from pathlib import Path
+from rse.configs import PROFILES
+experiment, profile, root, store_dir, batched, runs, source, inputs = json.loads(sys.argv[1])
+config_hash = store_dir.rsplit("-", 1)[-1]
+# the profile whose config has the store's hash (a profile renamed since keeps its hash)
+names = [profile] + [p for p in PROFILES[experiment] if p != profile]
+found = [p for p in names if make_config(experiment, p).hash() == config_hash]
+if not found:
+    sys.exit(f"no profile of this code's {experiment} makes the store's config {config_hash}")
+config = make_config(experiment, found[0])
+store = ex.store_for(config, found[0], root)
+for name in inputs:  # the run's inputs, as stored
+    if (Path(source) / name).is_dir():
+        shutil.copytree(Path(source) / name, store.path(name))
 by = {v.name: v for v in config.variants}
 train_task(config, store, [(by[v], s) for v, s in runs], batched, False)
+print(store.dir)
 """
-
-
-def _copy_inputs(config: ExperimentConfig, store: ResultsStore, scratch: ResultsStore) -> None:
-    names = [EXPERT, DEMOS, REWARD_CHECK, *(model_key(m.name) for m in config.state_models)]
-    for name in names:
-        if store.path(name).is_dir() and not scratch.path(name).exists():
-            shutil.copytree(store.path(name), scratch.path(name))
 
 
 def verify_batch(
@@ -172,15 +176,14 @@ def verify_batch(
     prov = store.provenance(batch[0])
     commit = str(prov.get("git_commit", "unknown"))
     root = scratch / "results"
-    fresh = store.under(root)
-    for name in batch:
-        shutil.rmtree(fresh.path(name), ignore_errors=True)
-    _copy_inputs(config, store, fresh)
+    shutil.rmtree(root, ignore_errors=True)  # a fresh scratch store each time
+    inputs = [EXPERT, DEMOS, REWARD_CHECK, *(model_key(m.name) for m in config.state_models)]
     source, worktree = _code(commit, code, scratch)
     try:
         runs = [(Path(n).parent.as_posix(), int(Path(n).name.split("-")[1])) for n in batch]
         batched = "batch_runs" in store.result(batch[0])
         args = [config.experiment, profile, str(root), store.dir.name, batched, runs]
+        args += [str(store.dir.resolve()), inputs]
         env = {**os.environ, "PYTHONPATH": str(source)}
         proc = subprocess.run(
             [sys.executable, "-c", _DRIVER, json.dumps(args)],
@@ -195,9 +198,10 @@ def verify_batch(
     finally:
         if worktree is not None:
             worktree.remove()
+    made = Path(proc.stdout.strip().splitlines()[-1])  # the store it trained into
     out = []
     for name in batch:
-        mine = (fresh.path(name) / RESULT_FILE).read_bytes()
+        mine = (made / name / RESULT_FILE).read_bytes()
         stored = (store.path(name) / RESULT_FILE).read_bytes()
         diff = None
         if mine != stored:
