@@ -140,7 +140,10 @@ def tally(verdicts: list[str]) -> str:
     """One line: how many claims got each verdict (``"pending"``: not all runs in),
     each level with its badge, the levels in the rule's order."""
     counts = {v: verdicts.count(v) for v in (*VERDICTS, UNTESTED, "pending") if v in verdicts}
-    parts = [f"{verdict_badge(v) if v != 'pending' else v} **{n}**" for v, n in counts.items()]
+    parts = [
+        f'<span class="tally-item">{verdict_badge(v) if v != "pending" else v} <b>{n}</b></span>'
+        for v, n in counts.items()
+    ]  # a badge and its count never part at a line's end
     return f"**{len(verdicts)} claims:** " + " · ".join(parts)
 
 

@@ -314,10 +314,10 @@ def test_scoreboard_rows_test_each_claim_or_count_its_missing_runs(tmp_path):
         _write_run(path, curve)
     _, *rows = scoreboard_rows(config, store, range(3)).splitlines()
     assert rows[2].startswith("| “The LSTM based prediction method learns to reach")
-    assert (
-        "(§4.2) *Tested as*: LSTM (s') (eq. 20) is above dense (eq. 18) | A: the best "
-        "overall · B: slower than LSTM |" in rows[2]
-    )
+    cells = [c.strip() for c in rows[2].strip("|").split(" | ")]
+    assert cells[0].endswith("(§4.2) *Tested as*: LSTM (s') (eq. 20) is above dense (eq. 18)")
+    assert cells[1].startswith('<span class="verdict verdict-') and "final" in cells[2]
+    assert cells[4] == "A: the best overall · B: slower than LSTM"
     assert config.claims[2].text.startswith("LSTM (s') (20) is above")  # the key, as it was
     assert "✓ reproduced</span> |" in rows[2] and "final" in rows[2]
     assert "pending: 3 of 6 runs done" in rows[1]  # LSTM (19) still missing
@@ -705,8 +705,10 @@ def test_the_tally_counts_each_verdict_with_its_badge():
 
     line = tally(["reproduced", "inconclusive", "inconclusive", "pending", "contradicted"])
     assert line.startswith("**5 claims:**")
-    assert f"{verdict_badge('inconclusive')} **2**" in line
-    assert f"{verdict_badge('reproduced')} **1**" in line and "pending **1**" in line
+    unit = '<span class="tally-item">{} <b>{}</b></span>'  # a badge and its count, unbroken
+    assert unit.format(verdict_badge("inconclusive"), 2) in line
+    assert unit.format(verdict_badge("reproduced"), 1) in line
+    assert unit.format("pending", 1) in line
     assert "not reproduced" not in line  # a level no claim got is left out
     assert "↯ contradicted" in verdict_badge("contradicted")  # a mark beside the colour
 

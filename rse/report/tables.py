@@ -24,8 +24,8 @@ from rse.stats import mean_interval
 from rse.store import DEMOS, EXPERT, ResultsStore, model_key, run_key
 
 SCOREBOARD_HEADER = (
-    "| the paper's sentence, and our test of it | the paper's text on A and B "
-    "| ours: A − B (95% interval) | verdict | caveats |\n|---|---|---|---|---|"
+    "| the paper's sentence, and our test of it | verdict | ours: A − B (95% interval) "
+    "| caveats | the paper's text on A and B |\n|---|---|---|---|---|"
 )
 
 
@@ -46,6 +46,8 @@ _MATH = (
     (re.compile(r"τ\^\{?(\dk)\}?"), r"$\\tau^{\1}$"),  # τ^2k, the quotes' τ^{1k}
     (re.compile(r"\br_t\^\{env\}"), r"$r_t^{env}$"),  # the quotes' r_t^{env}
 )
+#: a quotation inside a quoted sentence: "GM with r_t^{env} "
+_INNER_QUOTE = re.compile(r'"\s*([^"]*?)\s*"')
 #: a reward's equation in our texts: (9)
 _EQUATION = re.compile(r"\((\d{1,2})\)")
 
@@ -115,9 +117,12 @@ def scoreboard_rows(
             for x, name in (("A", claim.a), ("B", claim.b))
             if name
         )
-        quote = typeset(claim.quote, equations=False)  # the paper's words
+        # the paper's words; its own quotation marks as single curly ones, paired here
+        # (Sphinx's smart quotes would turn a closing one after math into an opening one)
+        quote = _INNER_QUOTE.sub(r"‘\1’", typeset(claim.quote, equations=False))
         sentence = f"“{quote}” ({claim.source}) *Tested as*: {typeset(claim.text)}"
-        rows.append(f"| {sentence} | {typeset(says)} | {ours} | {verdict} | {notes} |")
+        # the verdict beside the sentence: on a phone it is the first thing past it
+        rows.append(f"| {sentence} | {verdict} | {ours} | {notes} | {typeset(says)} |")
     return "\n".join(rows)
 
 
