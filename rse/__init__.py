@@ -3,7 +3,7 @@
 from rse.demos import Demos
 from rse.envs import register_envs
 from rse.errors import RseInputError
-from rse.imitation import imitate
+from rse.imitation import imitate, load_agent, load_reward
 from rse.models import fit_state_model, load_state_model
 from rse.rewards import EstimatedReward, EstimatedRewardWrapper, VecEstimatedReward
 
@@ -19,5 +19,7 @@ __all__ = [
     "VecEstimatedReward",
     "fit_state_model",
     "imitate",
+    "load_agent",
+    "load_reward",
     "load_state_model",
 ]

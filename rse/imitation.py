@@ -7,7 +7,9 @@ reward on held-out demonstrations, a random policy and standing still before any
 trains on it, train an agent (stable-baselines3's, or the batched DDPG learner) on the
 estimated reward alone, and evaluate it on the env's own reward. Everything lands in
 one folder, written atomically (:func:`rse.store.building`): ``result.json``,
-``provenance.json``, ``model.pt`` and ``curve.png``.
+``provenance.json``, ``model.pt``, the trained agent (``agent.zip``, stable-baselines3's;
+the batched learner's actor in ``actor.pt``) and ``curve.png``; :func:`load_reward` and
+:func:`load_agent` rebuild what was trained.
 
 **ψ's scale.** The experiments' configs keep the paper's constants. On a new task the
 scale decides whether the reward is flat, so by default it is calibrated by one stated
@@ -19,6 +21,7 @@ uniformly random policy's transitions of the env (``scale_rule="random"``,
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import time
@@ -33,6 +36,7 @@ import torch
 from rse.demos import Demos
 from rse.errors import RseInputError
 from rse.imitation_methods import (
+    AGENT_FILE,
     AGENTS,
     BATCHED,
     BCO_HIDDEN,
@@ -51,11 +55,14 @@ from rse.imitation_methods import (
     train_gaifo,
     train_paper_reward,
 )
-from rse.rewards import PSI, check_absorbing
-from rse.store import building, provenance, write_json
+from rse.models import load_state_model
+from rse.rewards import PSI, EstimatedReward, Termination, check_absorbing
+from rse.store import MODEL_FILE, building, provenance, write_json
 
 __all__ = [
     "AGENTS",
+    "load_agent",
+    "load_reward",
     "MODELS",
     "LFO_MODELS",
     "CONTROLS",
@@ -363,3 +370,53 @@ def imitate(
     first, last = result["env_return"][0], result["env_return"][-1]
     log(f"wrote {results}: the env's return {first:.4g} → {last:.4g}")
     return result
+
+
+def _results_json(results: str | os.PathLike) -> tuple[Path, dict[str, Any]]:
+    folder = Path(results)
+    path = folder / "result.json"
+    if not path.is_file():
+        raise RseInputError(f"{folder}: no result.json (not a results folder of rse imitate)")
+    return folder, json.loads(path.read_text())
+
+
+def load_reward(results: str | os.PathLike) -> tuple[EstimatedReward, Termination]:
+    """The estimated reward an ``imitate`` run trained on, rebuilt from its results
+    folder: its state model (``model.pt``), ψ, scale and episode-end treatment
+    (``result.json``): ``(reward, termination)``, what :class:`EstimatedRewardWrapper`
+    takes (``EstimatedRewardWrapper(env, reward, termination=termination)``).
+
+    Raises:
+        RseInputError: not a results folder, or one of a method without a state model
+            (GAIfO, BCO, the controls).
+    """
+    folder, result = _results_json(results)
+    if "psi" not in result or not (folder / MODEL_FILE).is_file():
+        raise RseInputError(
+            f"{folder}: the {result.get('model')!r} run has no estimated reward to load"
+        )
+    reward = EstimatedReward(
+        load_state_model(folder / MODEL_FILE), psi=result["psi"], scale=result["scale"]
+    )
+    t = result["termination"]
+    termination = Termination.of_psi(reward, t["absorbing"], t["shift"], t["gamma"])
+    return reward, termination
+
+
+def load_agent(results: str | os.PathLike):
+    """The agent an ``imitate`` run trained, from its results folder: the
+    stable-baselines3 algorithm (``agent.zip``, ``predict(obs, deterministic=True)``).
+
+    Raises:
+        RseInputError: not a results folder, or no saved stable-baselines3 agent (BCO;
+            the batched learner keeps its actor's weights in ``actor.pt``).
+    """
+    import stable_baselines3
+
+    folder, result = _results_json(results)
+    path = folder / AGENT_FILE
+    name = str(result.get("agent", "")).split()
+    if not path.is_file() or len(name) < 2 or name[0] != "stable-baselines3":
+        raise RseInputError(f"{folder}: no stable-baselines3 agent saved ({AGENT_FILE})")
+    algo = name[1].rstrip(",")
+    return getattr(stable_baselines3, algo).load(path, device="cpu")

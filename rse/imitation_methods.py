@@ -10,6 +10,7 @@ from __future__ import annotations
 import inspect
 import math
 import os
+import time
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -25,6 +26,7 @@ from rse.demos import Demos
 from rse.errors import RseInputError
 from rse.lfo import (
     DEFAULT_LFO,
+    DISCRIMINATOR_FILE,
     DiscriminatorTrainer,
     GAIfOCallback,
     RelabelledReplayBuffer,
@@ -43,6 +45,7 @@ from rse.rewards import (
     VecEstimatedReward,
 )
 from rse.stats import bootstrap_interval
+from rse.store import ACTOR_FILE, MODEL_FILE, save_torch
 
 #: the agents ``agent`` names (stable-baselines3's algorithms, and :data:`BATCHED`), and
 #: the action spaces they take
@@ -226,12 +229,14 @@ def _learn(
     name: str,
     wrapper: Callable[[gym.Env], gym.Env] | None = None,
     vec_wrapper: Callable[[Any], Any] | None = None,
-) -> None:
+) -> Callable[[Path], None]:
     """Train ``run.kind`` for ``run.steps`` on ``run.make``'s env and evaluate it at
     ``run.due``: stable-baselines3's agents through their ``learn``, on a one-env VecEnv
     under ``vec_wrapper`` where given (else its env under ``wrapper``), :data:`BATCHED`
     through :func:`rse.batched.run_agents` on the env under ``wrapper``. The wrappers
-    give the reward trained on; neither: the env's own."""
+    give the reward trained on; neither: the env's own. Returns what writes the trained
+    agent into a results folder (:data:`AGENT_FILE`: SB3's ``.zip``; the batched
+    learner's actor, :data:`ACTOR_FILE`)."""
     if run.kind != BATCHED:
         from stable_baselines3.common.env_util import make_vec_env
 
@@ -241,8 +246,9 @@ def _learn(
             venv = vec_wrapper(venv)
         learner = _make_agent(run.kind, venv, run.seed, run.tensorboard, **run.agent_kwargs)
         learner.learn(run.steps, callback=evaluate.callback(), tb_log_name=name)
+        evaluate.final(learner)
         venv.close()
-        return
+        return lambda folder: learner.save(folder / AGENT_FILE)
     from rse.batched import BatchedDDPG, GaussianNoise, run_agents, to_env_action
 
     env = run.make() if wrapper is None else wrapper(run.make())
@@ -264,7 +270,12 @@ def _learn(
     evaluate.evaluate(act, 0)
     run_agents(agent, [env], [run.seed], run.steps, on_step=on_step)
     env.close()
+    return lambda folder: save_torch(agent.actor_state_dict(0), folder / ACTOR_FILE)
 
+
+#: the trained agent in a results folder: stable-baselines3's ``.zip``
+#: (:func:`rse.load_agent`), or the batched learner's actor (``ACTOR_FILE``)
+AGENT_FILE = "agent.zip"
 
 #: a policy of the reward check is paid "at ψ's worst" within this share of ψ's range
 FLAT = 0.01
@@ -335,9 +346,10 @@ class _Evaluate:
     with ``tensorboard``, the env's and the estimated reward per step through
     stable-baselines3's logger (``reward/env``, ``reward/estimated``, ``eval/env_return``)."""
 
-    def __init__(self, env, seeds, due, score=None) -> None:
+    def __init__(self, env, seeds, due, score=None, log=None) -> None:
         self.env, self.seeds, self.due, self.score = env, seeds, due, score
         self.rows: list[tuple[int, float, float | None]] = []
+        self.log, self.start = log, time.perf_counter()
 
     def callback(self):
         from stable_baselines3.common.callbacks import BaseCallback
@@ -353,11 +365,22 @@ class _Evaluate:
                     for key, tag in (("env_reward", "env"), ("estimated_reward", "estimated")):
                         if key in info:
                             self.logger.record_mean(f"reward/{tag}", info[key])
-                if self.num_timesteps in outer.due[1:]:
+                # the last one after training (:meth:`final`): of the agent as saved,
+                # after the updates that follow the last env step
+                if self.num_timesteps in outer.due[1:-1]:
                     outer._evaluate(self, self.num_timesteps)
                 return True
 
         return Evaluate()
+
+    def final(self, learner) -> None:
+        """The last due evaluation, of ``learner`` (stable-baselines3's) as training left
+        it: the agent that is saved."""
+        if len(self.due) > 1:
+            steps = self.due[-1]
+            row = self.evaluate(lambda obs: learner.predict(obs, deterministic=True)[0], steps)
+            learner.logger.record("eval/env_return", row[1])
+            learner.logger.dump(steps)
 
     def _evaluate(self, cb, steps: int) -> None:
         def act(obs: np.ndarray) -> np.ndarray:
@@ -374,6 +397,12 @@ class _Evaluate:
         :attr:`rows`: ``(steps, env's return, learned reward's return)``."""
         row = (steps, *_returns(act, self.env, self.seeds, self.score))
         self.rows.append(row)
+        if self.log is not None:  # one line per evaluation: a long run is not silent
+            learned = "" if row[2] is None else f", learned reward's return {row[2]:.4g}"
+            self.log(
+                f"evaluation {len(self.rows)}/{len(self.due)} at step {steps:,}: the env's "
+                f"return {row[1]:.4g}{learned} ({time.perf_counter() - self.start:,.0f} s)"
+            )
         return row
 
 
@@ -475,8 +504,8 @@ def train_paper_reward(
             stacklevel=2,
         )
 
-    evaluate = _Evaluate(wrapped, run.eval_seeds, run.due)
-    _learn(
+    evaluate = _Evaluate(wrapped, run.eval_seeds, run.due, log=run.log)
+    save_agent = _learn(
         run,
         evaluate,
         f"{model}-seed{run.seed}",
@@ -504,7 +533,12 @@ def train_paper_reward(
         "estimated_return": [r[2] for r in rows],
         "reward_check": check,
     }
-    return result, lambda folder: state_model.save(folder / "model.pt")
+
+    def save(folder: Path) -> None:
+        state_model.save(folder / MODEL_FILE)
+        save_agent(folder)
+
+    return result, save
 
 
 def _state_pairs(demos: Demos) -> tuple[np.ndarray, np.ndarray]:
@@ -525,9 +559,9 @@ def train_control(run: Run, which: str) -> tuple[dict[str, Any], Callable[[Path]
     """The same agent at the same steps on the env's own reward (``"env"``: what the
     estimated reward stands in for) or on zero reward (``"zero"``: what the agent does
     with no reward at all)."""
-    evaluate = _Evaluate(run.make(), run.eval_seeds, run.due)
+    evaluate = _Evaluate(run.make(), run.eval_seeds, run.due, log=run.log)
     zero = _ZeroReward if which == "zero" else None
-    _learn(run, evaluate, f"{which}-seed{run.seed}", wrapper=zero)
+    save_agent = _learn(run, evaluate, f"{which}-seed{run.seed}", wrapper=zero)
     rows = evaluate.rows
     result = {
         "model": which,
@@ -538,7 +572,7 @@ def train_control(run: Run, which: str) -> tuple[dict[str, Any], Callable[[Path]
         "estimated_return": [None for _ in rows],
         "reward_check": None,
     }
-    return result, lambda folder: None
+    return result, save_agent
 
 
 class _WarnAtTermination(gym.Wrapper):
@@ -587,9 +621,10 @@ def train_gaifo(run: Run) -> tuple[dict[str, Any], Callable[[Path], None]]:
     def score(o: np.ndarray, n: np.ndarray) -> float:
         return float(disc.predict(np.asarray(o)[None], np.asarray(n)[None])[0])
 
-    evaluate = _Evaluate(run.make(), run.eval_seeds, run.due, score)
+    evaluate = _Evaluate(run.make(), run.eval_seeds, run.due, score, log=run.log)
     callbacks = CallbackList([evaluate.callback(), gaifo])
     learner.learn(run.steps, callback=callbacks, tb_log_name=f"gaifo-seed{run.seed}")
+    evaluate.final(learner)
     venv.close()
     check = reward_check(
         run.env, _TransitionScore(disc), run.heldout, len(run.eval_seeds), run.seed
@@ -606,7 +641,12 @@ def train_gaifo(run: Run) -> tuple[dict[str, Any], Callable[[Path], None]]:
         "reward_check": check,
         "discriminator": gaifo.history,
     }
-    return result, lambda folder: torch.save(disc.state_dict(), folder / "discriminator.pt")
+
+    def save(folder: Path) -> None:
+        save_torch(disc.state_dict(), folder / DISCRIMINATOR_FILE)
+        learner.save(folder / AGENT_FILE)
+
+    return result, save
 
 
 def train_bco(run: Run) -> tuple[dict[str, Any], Callable[[Path], None]]:

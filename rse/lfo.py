@@ -33,6 +33,9 @@ from torch import nn
 
 from rse.bc import BCActor, fit_bc
 
+#: a GAIfO run's discriminator at the end of training (its state dict), in its folder
+DISCRIMINATOR_FILE = "discriminator.pt"
+
 
 @dataclass(frozen=True)
 class LfOSettings:

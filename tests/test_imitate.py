@@ -238,6 +238,7 @@ def test_imitate_with_gaifo_checks_its_discriminator_at_the_end(tmp_path, pendul
     # reads as the expert's, random torques and doing nothing as the agent's
     assert check["expert"]["mean"] > 0 > max(check["random"]["mean"], check["still"]["mean"])
     assert sorted(p.name for p in out.iterdir()) == [
+        "agent.zip",
         "curve.png",
         "discriminator.pt",
         "provenance.json",
@@ -427,15 +428,28 @@ def test_the_controls_train_the_same_agent_on_the_envs_reward_and_on_zero(tmp_pa
     assert out["env"]["reward_check"] is None and out["env"]["estimated_return"] == [None] * 2
 
 
+def _set_state(env: gym.Env, env_id: str, obs: np.ndarray) -> None:
+    """Put a classic control env in the state its observation ``obs`` shows."""
+    o = np.asarray(obs, dtype=np.float64)
+    if env_id == "Pendulum-v1":  # (cos θ, sin θ, θ')
+        state = [np.arctan2(o[1], o[0]), o[2]]
+    elif env_id == "Acrobot-v1":  # (cos θ1, sin θ1, cos θ2, sin θ2, θ1', θ2')
+        state = [np.arctan2(o[1], o[0]), np.arctan2(o[3], o[2]), o[4], o[5]]
+    else:  # CartPole, MountainCarContinuous: the observation is the state
+        state = o
+    env.unwrapped.state = np.array(state, dtype=np.float64)
+
+
 def test_the_committed_classic_control_demonstrations_replay():
     """``data/imitate/demos`` (benchmarks/classic_control.py): each episode's first
-    state is its reset seed's observation, and its scripted expert, acting on its
-    states, reproduces every next one, to float32 rounding across processors: the
-    demonstrations were recorded on one SIMD level, and numpy's sin and cos round their
-    last bit differently on another (on an AVX2 EPYC Pendulum's replay was 1.2e-6 off,
-    about one float32 ulp of an angular velocity near 8, after a few dozen steps of
-    compounding). ``atol=1e-5`` covers ten such ulps; a wrong action, seed or policy
-    moves the states by 1e-2 or more."""
+    state is its reset seed's observation, and its scripted expert, acting on each
+    recorded state from that state, gives the next recorded one. One step at a time:
+    run closed-loop the env drifts from the recording by the last bits that another SIMD
+    level rounds otherwise (numpy's sin and cos), and a swinging pendulum grows them
+    (1.2e-6 on an AVX2 EPYC, 1e-5 on an AVX-512 one, after some tens of steps). From
+    the recorded state, the step's own rounding is all that differs: ``atol=1e-5``
+    covers it (a state rebuilt from float32 observations); a wrong action, seed or
+    policy moves the next state by 1e-3 or more."""
     from pathlib import Path
 
     import rse.experts as experts
@@ -458,8 +472,11 @@ def test_the_committed_classic_control_demonstrations_replay():
             obs, _ = env.reset(seed=seed)
             np.testing.assert_array_equal(states[0], obs)
             for t in range(len(states) - 1):
+                _set_state(env, env_id, states[t])
                 obs, *_ = env.step(policies[env_id](states[t]))
-                np.testing.assert_allclose(states[t + 1], obs, rtol=0, atol=1e-5)
+                np.testing.assert_allclose(
+                    states[t + 1], obs, rtol=0, atol=1e-5, err_msg=f"{env_id} {seed} {t}"
+                )
 
 
 def test_gaifo_on_a_terminating_env_warns_once_what_ending_pays():
@@ -652,3 +669,44 @@ def test_an_env_of_ones_own_by_its_module_by_import_or_as_a_function(tmp_path, p
         log=lambda _: None,
     )
     assert result["env_id"] == "my_pendulum"
+
+
+def test_the_trained_reward_and_agent_reload_and_score_as_in_training(tmp_path, pendulum_demos):
+    """``rse.load_reward`` and ``rse.load_agent`` rebuild what ``imitate`` trained from
+    its results folder: the reloaded agent on the reloaded reward, on the run's last
+    evaluation's seeds, gets that evaluation's returns (the env's and the learned one's);
+    one line per evaluation was logged while it trained."""
+    from rse.rewards import EstimatedRewardWrapper
+
+    out, lines = tmp_path / "run", []
+    result = rse.imitate(
+        "Pendulum-v1",
+        pendulum_demos,
+        results=out,
+        steps=300,
+        evaluations=2,
+        eval_episodes=2,
+        log=lines.append,
+    )
+    evaluations = [x for x in lines if x.startswith("evaluation ")]
+    assert len(evaluations) == 2 and "at step 300: the env's return" in evaluations[1]
+    assert (out / "agent.zip").is_file()
+    reward, termination = rse.load_reward(out)
+    agent = rse.load_agent(out)
+    env = EstimatedRewardWrapper(gym.make("Pendulum-v1"), reward, termination=termination)
+    env_total, learned_total = [], []
+    for seed in (1000, 1001):  # the run's evaluation seeds (seed 0)
+        obs, _ = env.reset(seed=seed)
+        done, r_env, r_learned = False, 0.0, 0.0
+        while not done:
+            obs, r, terminated, truncated, info = env.step(
+                agent.predict(obs, deterministic=True)[0]
+            )
+            r_env, r_learned = r_env + info["env_reward"], r_learned + r
+            done = terminated or truncated
+        env_total.append(r_env)
+        learned_total.append(r_learned)
+    assert np.mean(env_total) == pytest.approx(result["env_return"][-1], rel=1e-9)
+    assert np.mean(learned_total) == pytest.approx(result["estimated_return"][-1], rel=1e-9)
+    with pytest.raises(RseInputError, match="not a results folder"):
+        rse.load_reward(tmp_path / "nothing")

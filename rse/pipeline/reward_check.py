@@ -12,12 +12,11 @@ import torch
 
 from rse.configs import ExperimentConfig
 from rse.demos import Demos
-from rse.lfo import TransitionDiscriminator
+from rse.lfo import DISCRIMINATOR_FILE, TransitionDiscriminator
 from rse.models.base import StateModel
 from rse.pipeline.context import make_env, rollout, state_shape
 from rse.pipeline.experts import expert_for
 from rse.pipeline.state_models import estimated_reward
-from rse.pipeline.training import DISCRIMINATOR_FILE
 from rse.rewards import PSI, PSI_WORST, EstimatedReward
 from rse.stats import bootstrap_interval
 from rse.store import (

@@ -23,6 +23,7 @@ from rse.configs import ExperimentConfig, RewardVariant
 from rse.demos import Demos
 from rse.evaluation import EpisodeCurveCallback, EvalCurveCallback
 from rse.lfo import (
+    DISCRIMINATOR_FILE,
     DiscriminatorTrainer,
     GAIfOCallback,
     RelabelledReplayBuffer,
@@ -221,10 +222,6 @@ def _expert_transitions(config: ExperimentConfig, store: ResultsStore) -> tuple[
     demos = Demos.load(store.demos_path, state_shape=state_shape(config))
     windows, nxt, _ = demos.transitions()
     return windows[:, -1], nxt
-
-
-#: a GAIfO run's discriminator at the end of training (its state dict), in the run's folder
-DISCRIMINATOR_FILE = "discriminator.pt"
 
 
 @dataclass(frozen=True)
