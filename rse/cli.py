@@ -179,8 +179,11 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         raise RseInputError(f"{store.path(args.run)}: {store.problem(args.run)}")
     todo = batches(store, names)
     total = sum(cost_s(store, b) for b in todo)
+    from rse.store import shown_path
+
     print(
-        f"store {store.dir}: {len(todo)} batch(es) of {sum(map(len, todo))} runs to retrain, "
+        f"store {shown_path(store.dir)}: {len(todo)} batch(es) of {sum(map(len, todo))} "
+        "runs to retrain, "
         f"about {total / 3600:.2f} h at their recorded wall times"
     )
     if args.dry_run:
