@@ -37,8 +37,9 @@ def _check_episodes(
             raise RseInputError(
                 f"{source}: {what} of episode {i} has shape {a.shape}; expected (T, *shape)"
             )
-        if not np.issubdtype(a.dtype, np.number):
-            raise RseInputError(f"{source}: {what} of episode {i} has non-numeric dtype {a.dtype}")
+        if not np.issubdtype(a.dtype, np.number) or np.issubdtype(a.dtype, np.complexfloating):
+            kind = "complex" if np.issubdtype(a.dtype, np.complexfloating) else "non-numeric"
+            raise RseInputError(f"{source}: {what} of episode {i} has {kind} dtype {a.dtype}")
         if shape is None:
             shape = a.shape[1:]
         elif a.shape[1:] != shape:

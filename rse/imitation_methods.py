@@ -471,6 +471,12 @@ def train_paper_reward(
                 f"{model_file}: a {state_model.kind} model reads actions, which state-only "
                 "demonstrations do not have"
             )
+        shape = run.env.observation_space.shape
+        if int(np.prod(shape)) != state_model.state_dim:
+            raise RseInputError(
+                f"{model_file}: the {state_model.kind} model was fitted on states of size "
+                f"{state_model.state_dim}; this env's observations have shape {shape}"
+            )
     else:
         epochs = STATE_MODELS[model][1]["epochs"]
         run.log(f"fitting {model} on {run.fit_demos.n_episodes} episodes ({epochs} epochs)")

@@ -754,3 +754,35 @@ def test_status_of_a_results_path_that_is_a_file_is_one_error_line(tmp_path):
     (tmp_path / "f").write_text("x")
     line = _one_error_line(run_cli("status", "mover", "--results", str(tmp_path / "f")))
     assert "is a file" in line
+
+
+def test_a_model_of_another_env_and_complex_states_are_one_error_line(tmp_path):
+    """``imitate --model-file`` with a model fitted on 9-d states on Pendulum's 3-d ones,
+    and ``fit`` on complex-valued states (their imaginary parts were dropped with a
+    warning): one error line each, naming the file and what does not fit."""
+    from rse.demos import Demos
+
+    rng = np.random.default_rng(0)
+    nine = Demos.from_trajectories([rng.normal(size=(20, 9)).astype(np.float32)] * 3)
+    fit_state_model("gm", nine, epochs=1, hidden=[8, 8, 8], progress=False).save(
+        tmp_path / "gm9.pt"
+    )
+    demos = Path(__file__).parents[1] / "data" / "imitate" / "demos" / "Pendulum-v1.npz"
+    line = _one_error_line(
+        run_cli(
+            "imitate",
+            "Pendulum-v1",
+            "--demos",
+            str(demos),
+            "--model-file",
+            str(tmp_path / "gm9.pt"),
+            "--results",
+            str(tmp_path / "out"),
+        )
+    )
+    assert "gm9.pt" in line and "states of size 9" in line and "(3,)" in line
+    np.savez(tmp_path / "c.npz", states=np.ones((6, 3), np.complex64), lengths=np.array([3, 3]))
+    line = _one_error_line(
+        run_cli("fit", "gm", "--demos", str(tmp_path / "c.npz"), "--out", str(tmp_path / "m.pt"))
+    )
+    assert "complex dtype complex64" in line and not (tmp_path / "m.pt").exists()
