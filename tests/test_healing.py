@@ -109,9 +109,7 @@ def test_step_inputs_of_a_config():
     assert inputs[model_key("lstm")] == (DEMOS,)
     assert inputs["lstm"] == (model_key("lstm"),)
     assert inputs["bc"] == (DEMOS,) and inputs["gaifo"] == (DEMOS,)
-    assert "dense" not in inputs and set(inputs[REWARD_CHECK]) == {
-        model_key(m.name) for m in config.state_models
-    }
+    assert "dense" not in inputs and REWARD_CHECK not in inputs  # judged cell by cell
 
 
 def test_the_committed_stores_have_no_step_older_than_its_inputs():
@@ -168,3 +166,34 @@ def test_identical_stores_have_identical_models(tmp_path):
         assert model.hyper["demos"].startswith("demos/demos.npz")
         files.append((store.path(model_key(spec.name)) / "model.pt").read_bytes())
     assert files[0] == files[1]
+
+
+def test_a_model_redone_gets_its_reward_checked_again_and_the_others_kept(tmp_path):
+    """The reward check is judged cell by cell: after a state model is lost and redone,
+    the next check recomputes the rewards made of it and keeps every other cell as it
+    was (a whole new check would recompute them all)."""
+    config = make_config("mover", "smoke")
+    store = ex.store_for(config, "smoke", tmp_path)
+    ex.prepare(config, store)
+    spec = config.state_models[-1]
+    made_of = {v.name for v in config.variants if v.model == spec.name}
+    # a mark in every cell's expert mean: kept cells keep it, recomputed ones lose it
+    path = store.path(REWARD_CHECK) / "result.json"
+    check = json.loads(path.read_text())
+    for cells in check["rewards"].values():
+        cells["expert"]["mean"] = 123.0
+    path.write_text(json.dumps(check))
+    before = store.result(REWARD_CHECK)["rewards"]
+    (store.path(model_key(spec.name)) / "model.pt").unlink()
+    assert not store.is_done(model_key(spec.name))
+    time.sleep(1.1)  # finished times have a second's resolution
+    ex.prepare(config, store)  # the model refitted, then the check
+    after = store.result(REWARD_CHECK)["rewards"]
+    assert made_of and set(after) == set(before) and len(made_of) < len(after)
+    for reward, cells in before.items():
+        if reward in made_of:
+            assert after[reward]["expert"]["mean"] != 123.0, reward  # checked again
+        else:
+            assert after[reward] == cells, reward  # kept, not recomputed
+    fin = lambda n: json.loads((store.path(n) / "provenance.json").read_text())["finished_utc"]  # noqa: E731
+    assert fin(REWARD_CHECK) >= fin(model_key(spec.name))

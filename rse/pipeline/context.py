@@ -38,15 +38,15 @@ def store_for(config: ExperimentConfig, profile: str, results: str | os.PathLike
 def step_inputs(config: ExperimentConfig) -> dict[str, tuple[str, ...]]:
     """What each step is made from, so that a step redone makes every step made from it
     corrupt, and redone too (:class:`rse.store.ResultsStore`): the demonstrations from
-    the expert, a state model from the demonstrations, the reward check from the models,
-    a run from its state model (an estimated reward) or from the demonstrations (BC,
-    GAIfO, BCO), keyed by the variant's name for all its runs. Not a run from the
-    reward check: a constant control reads one number of it, and the check grows a
-    reward's cells when a variant is added, without changing the others."""
-    models = tuple(model_key(m.name) for m in config.state_models)
-    inputs: dict[str, tuple[str, ...]] = {DEMOS: (EXPERT,), REWARD_CHECK: models}
-    for m in models:
-        inputs[m] = (DEMOS,)
+    the expert, a state model from the demonstrations, a run from its state model (an
+    estimated reward) or from the demonstrations (BC, GAIfO, BCO), keyed by the
+    variant's name for all its runs. The reward check is judged cell by cell instead
+    (:func:`rse.pipeline.ensure_reward_check` recomputes a reward whose model was
+    redone since, keeping the others), and a run reads it only for a constant
+    control's one number."""
+    inputs: dict[str, tuple[str, ...]] = {DEMOS: (EXPERT,)}
+    for m in config.state_models:
+        inputs[model_key(m.name)] = (DEMOS,)
     for v in config.variants:
         used = (model_key(v.model),) if v.model else ()
         used += (DEMOS,) if v.behaviour_cloning or v.lfo else ()

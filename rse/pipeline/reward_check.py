@@ -22,6 +22,7 @@ from rse.stats import bootstrap_interval
 from rse.store import (
     REWARD_CHECK,
     ResultsStore,
+    model_key,
     run_key,
 )
 
@@ -135,14 +136,21 @@ def ensure_reward_check(
     their videos at the agent's frame spacing (what the agent's reward reads), and the
     seeds stored for them are the runner's.
 
-    A stored check that lacks an estimated reward of the config (a variant added since)
-    gets it: the same rollouts again, the missing rewards' cells computed and stored
-    beside the others, which are kept as they were."""
+    A stored check that lacks an estimated reward of the config (a variant added since),
+    or holds one whose model was redone after it, gets it: the same rollouts again, the
+    missing rewards' cells computed and stored beside the others, which are kept as they
+    were."""
     name = REWARD_CHECK
     estimated = [v for v in config.variants if v.model is not None]
     kept: dict[str, Any] = {}
     if store.is_done(name):
-        kept = store.result(name)["rewards"]
+        kept = dict(store.result(name)["rewards"])
+        made = store.provenance(name).get("finished_utc", "")
+        for v in estimated:  # a reward whose model was redone since: checked again
+            model = model_key(v.model)
+            if v.name in kept and store.is_done(model):
+                if store.provenance(model).get("finished_utc", "") > made:
+                    del kept[v.name]
     if not store.is_done(name) or any(v.name not in kept for v in estimated):
         with store.writing(name) as tmp:
             policies = check_policies(config, expert)
