@@ -156,7 +156,11 @@ def _worker_init(parent: int) -> None:
     import time
 
     def stop(signum: int, frame: Any) -> None:
-        threading.Timer(STOP_GRACE_S, os._exit, (128 + signum,)).start()
+        # a backstop for a pool that does not let the worker end; a daemon, so that a
+        # worker that ends at once (stopped in its start-up) does not wait for it
+        timer = threading.Timer(STOP_GRACE_S, os._exit, (128 + signum,))
+        timer.daemon = True
+        timer.start()
         sys.exit(128 + signum)
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
