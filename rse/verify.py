@@ -135,13 +135,11 @@ def _code(commit: str, code: str, scratch: Path) -> tuple[Path, _Worktree | None
 
 
 _DRIVER = """
-import json, sys
-from rse import pipeline as ex
-from rse.configs import make_config
-from rse.pipeline.training import train_task
-import shutil
+import json, shutil, sys
 from pathlib import Path
-from rse.configs import PROFILES
+from rse import pipeline as ex
+from rse.configs import PROFILES, make_config
+from rse.pipeline.training import train_task
 experiment, profile, root, store_dir, batched, runs, source, inputs = json.loads(sys.argv[1])
 config_hash = store_dir.rsplit("-", 1)[-1]
 # the profile whose config has the store's hash (a profile renamed since keeps its hash)
