@@ -179,6 +179,16 @@ plt.show()
 # demonstrations) with no dropout, and DDPG on it at the same seeds and budget. The
 # claims below are §4.1.2's "best results" sentence, by the scoreboard's rule, on this
 # variant (not scoreboard rows: footnote 5 gives the dropout).
+#
+# **Why LSTM (16)'s reward fails its check, and which reading replaces it.** Its
+# eval-mode predictions are far worse than those of any dropout mask it trained on
+# (the reproducibility page's section "The random reacher's LSTM (16): eval mode
+# against train mode" measures it and shows why), so its reward pays the held-out
+# expert less than standing still, and every scoreboard row that reads it says "reward
+# fails its check". Four readings of footnote 5 (dropout between the layers or on their
+# inputs; `s_{t+1}` or its change) are being fitted to the paper's 50 epochs; a rule
+# committed before any of them ran picks the one the book will call LSTM (16), by the
+# reward check and held-out error alone.
 
 # %% tags=["hide-input"]
 page.ablation_figure(["dense", "ns", "lstm", "lstm_no_dropout"], "ablation_dropout.png")
