@@ -28,6 +28,11 @@ _Q_ENV = (
     "However, the result without environment specific reward, i.e. with the additional "
     "action regularization term, takes a longer time to converge."
 )
+_Q_GM_FAILS = (
+    "As expected, the GM based reward estimation fails to work well in this relatively "
+    "complex experimental setting."
+)
+_Q_FM_POOR = "The FM based reward function also performs poorly in this experiment."
 _Q_BEST = (
     "The LSTM based prediction method gives the best results, reaching close to the "
     "performance obtained with dense hand engineered reward function."
@@ -359,8 +364,7 @@ class ReacherRandomConfig(ReacherConfig):
             "gm",
             "above",
             "final",
-            quote="As expected, the GM based reward estimation fails to work well in this "
-            "relatively complex experimental setting.",
+            quote=_Q_GM_FAILS,
             source="§4.1.2",
             fails=("gm",),
         ),
@@ -381,7 +385,7 @@ class ReacherRandomConfig(ReacherConfig):
             "fm",
             "above",
             "final",
-            quote="The FM based reward function also performs poorly in this experiment.",
+            quote=_Q_FM_POOR,
             source="§4.1.2",
             fails=("fm",),
         ),
@@ -392,8 +396,7 @@ class ReacherRandomConfig(ReacherConfig):
             "gm",
             "above",
             "final",
-            quote="As expected, the GM based reward estimation fails to work well in this "
-            "relatively complex experimental setting.",
+            quote=_Q_GM_FAILS,
             source="§4.1.2",
             fails=("gm",),
         ),
@@ -403,7 +406,7 @@ class ReacherRandomConfig(ReacherConfig):
             "fm",
             "above",
             "final",
-            quote="The FM based reward function also performs poorly in this experiment.",
+            quote=_Q_FM_POOR,
             source="§4.1.2",
             fails=("fm",),
         ),
