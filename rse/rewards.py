@@ -245,7 +245,9 @@ class EstimatedRewardWrapper(gym.Wrapper):
     ``target_key`` names an ``info`` key, the model's prediction is compared with that
     value of the new step (the bird's position of eq. 22) instead of the observation.
     ``termination`` (:class:`Termination`) shifts the reward and pays an absorbing state
-    at a termination; without it the first termination warns what ψ's sign pays.
+    at a termination; without it the first termination warns what ψ's sign pays
+    (``warn``, called with the reward: by default a warning naming
+    :class:`Termination`; ``rse imitate`` passes one shared by its wrappers, said once).
     """
 
     def __init__(
@@ -255,6 +257,7 @@ class EstimatedRewardWrapper(gym.Wrapper):
         env_term: str | None = None,
         target_key: str | None = None,
         termination: Termination | None = None,
+        warn: Callable[[EstimatedReward], None] | None = None,
     ):
         super().__init__(env)
         reward.check_spaces(env.observation_space, env.action_space)
@@ -262,6 +265,7 @@ class EstimatedRewardWrapper(gym.Wrapper):
         self.termination = termination or Termination()
         self._history = HistoryWindows(reward.history_length)
         self._warned = self.termination.treated
+        self._warn = warn or _warn_termination
 
     def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
@@ -282,7 +286,7 @@ class EstimatedRewardWrapper(gym.Wrapper):
         self._history.push(obs[None])
         if terminated and not self._warned:
             self._warned = True
-            _warn_termination(self.reward_fn)
+            self._warn(self.reward_fn)
         return obs, reward, terminated, truncated, info
 
 
@@ -309,7 +313,7 @@ class VecEstimatedReward(VecEnvWrapper):
     """The VecEnv form of :class:`EstimatedRewardWrapper`: one batched model call per
     step for all envs. Uses ``infos[i]["terminal_observation"]`` as ``s_{t+1}`` of an
     episode's last step, and restarts that env's history at the reset observation;
-    ``env_term``, ``target_key`` and ``termination`` as there."""
+    ``env_term``, ``target_key``, ``termination`` and ``warn`` as there."""
 
     def __init__(
         self,
@@ -318,6 +322,7 @@ class VecEstimatedReward(VecEnvWrapper):
         env_term: str | None = None,
         target_key: str | None = None,
         termination: Termination | None = None,
+        warn: Callable[[EstimatedReward], None] | None = None,
     ):
         super().__init__(venv)
         reward.check_spaces(venv.observation_space, venv.action_space)
@@ -326,6 +331,7 @@ class VecEstimatedReward(VecEnvWrapper):
         self._history = HistoryWindows(reward.history_length)
         self._actions: np.ndarray | None = None
         self._warned = self.termination.treated
+        self._warn = warn or _warn_termination
 
     def reset(self) -> np.ndarray:
         obs = self.venv.reset()
@@ -362,5 +368,5 @@ class VecEstimatedReward(VecEnvWrapper):
             )
             if terminated and not self._warned:
                 self._warned = True
-                _warn_termination(self.reward_fn)
+                self._warn(self.reward_fn)
         return obs, rewards.astype(np.float32), dones, infos
