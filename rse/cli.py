@@ -121,6 +121,13 @@ def _parser() -> argparse.ArgumentParser:
     imitate.add_argument(
         "--net-arch", type=int, nargs="+", default=None, help="the agent's hidden layers"
     )
+    imitate.add_argument(
+        "--agent-kwargs",
+        default=None,
+        metavar="JSON",
+        help="keyword arguments of the stable-baselines3 agent, a JSON object: "
+        '\'{"learning_rate": 3e-4, "learning_starts": 1000, "verbose": 1}\'',
+    )
 
     demos = sub.add_parser("demos", help="record an experiment's expert demonstrations")
     demos.add_argument("experiment")
@@ -276,8 +283,10 @@ def _cmd_fit(args: argparse.Namespace) -> None:
 
 def _cmd_imitate(args: argparse.Namespace) -> None:
     from rse.imitation import imitate
+    from rse.imitation_methods import parse_agent_kwargs
     from rse.pipeline import check_writable
 
+    agent_kwargs = None if args.agent_kwargs is None else parse_agent_kwargs(args.agent_kwargs)
     if args.results.is_file():
         raise RseInputError(f"--results {args.results}: is a file, not a folder")
     check_writable(args.results.parent)
@@ -301,6 +310,7 @@ def _cmd_imitate(args: argparse.Namespace) -> None:
         tensorboard=args.tensorboard,
         imports=args.imports or (),
         net_arch=args.net_arch,
+        agent_kwargs=agent_kwargs,
     )
 
 

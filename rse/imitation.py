@@ -25,7 +25,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +49,8 @@ from rse.imitation_methods import (
     SCALE_RULES,
     Run,
     calibrated_scale,
+    check_agent_kwargs,
+    evaluation_seeds,
     reward_check,
     train_bco,
     train_control,
@@ -147,8 +149,9 @@ def imitate(
     absorbing: str | None = None,
     tensorboard: str | os.PathLike | None = None,
     net_arch: Sequence[int] | None = None,
+    agent_kwargs: Mapping[str, Any] | None = None,
     imports: Sequence[str] = (),
-    log=print,
+    log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     """Fit (or load) a state model of ``demos``, check its reward, train an agent on it
     and evaluate it on ``env_id``'s own reward; the result is also written under
@@ -200,12 +203,26 @@ def imitate(
             ``tensorboard`` extra.
         net_arch: the agent's hidden layers (its actor's and critic's), e.g. ``(64, 64)``;
             ``None``: stable-baselines3's default for the agent.
+        agent_kwargs: keyword arguments of the stable-baselines3 agent's constructor
+            (``--agent-kwargs '{"learning_rate": 3e-4, "learning_starts": 1000,
+            "verbose": 1}'``), checked before anything is fitted
+            (:func:`rse.imitation_methods.check_agent_kwargs`: arguments its ``__init__``
+            takes, not those rse sets, :data:`rse.imitation_methods.RSE_SETS`), and
+            recorded in ``result.json``; for ``"batched_ddpg"`` the settings of
+            :data:`rse.imitation_methods.BATCHED_KWARGS`.
+        imports: modules to import first (:func:`env_factory`).
+        log: where the progress lines go (one per evaluation).
 
     Returns:
         The stored result: ``steps`` and ``env_return`` (the env's mean return at each
         evaluation), ``estimated_return`` (the learned reward's return on the same
         episodes; for GAIfO the discriminator's of that moment; ``None`` for BCO, which
-        has no reward), ``scale`` and how it was set, the reward check, and the settings.
+        has no reward), ``mean_episode_length`` and ``terminated_episodes`` (at each
+        evaluation, the episodes' mean number of steps and how many the env terminated
+        rather than truncated: whether a return came from ending episodes early),
+        ``eval_seeds`` (the evaluation episodes' reset seeds,
+        :func:`rse.imitation_methods.evaluation_seeds`: no two seeds share one),
+        ``scale`` and how it was set, the reward check, and the settings.
     """
     start = time.time()
     if agent != "auto" and agent not in AGENTS:
@@ -309,6 +326,12 @@ def imitate(
         raise RseInputError(
             f"{env_id}: {kind} cannot act in a {type(env.action_space).__name__} action space"
         )
+    if agent_kwargs is not None and not isinstance(agent_kwargs, Mapping):
+        raise RseInputError(
+            f"agent_kwargs must be a mapping of keyword arguments, got {agent_kwargs!r}"
+        )
+    given_kwargs = dict(agent_kwargs or {})
+    built_kwargs = check_agent_kwargs(kind, given_kwargs, model=model, net_arch=net_arch, make=make)
     if isinstance(demos, str) and demos.startswith(MINARI):
         demos = Demos.from_minari(demos[len(MINARI) :], flatten=flatten)
     if not isinstance(demos, Demos):
@@ -326,7 +349,7 @@ def imitate(
         [demos.states[i] for i in (heldout_idx or fit_idx)], source=f"{demos.source} (held out)"
     )
     torch.set_num_threads(1)
-    eval_seeds = list(range(1_000 + seed, 1_000 + seed + eval_episodes))
+    eval_seeds = evaluation_seeds(seed, eval_episodes)
     due = sorted({round(i * steps / (evaluations - 1)) for i in range(evaluations)})
     settings = {
         "env_id": env_id,
@@ -335,8 +358,9 @@ def imitate(
         "fit_episodes": fit_demos.n_episodes,
         "held_out_episodes": len(heldout_idx),
         "net_arch": net_arch if model != "bco" else list(BCO_HIDDEN),
+        "agent_kwargs": given_kwargs,
+        "eval_seeds": eval_seeds,
     }
-    agent_kwargs = {} if net_arch is None else {"policy_kwargs": {"net_arch": net_arch}}
     run = Run(
         make,
         env,
@@ -348,7 +372,7 @@ def imitate(
         eval_seeds,
         due,
         tensorboard,
-        agent_kwargs,
+        built_kwargs,
         log,
     )
     if model in CONTROLS:

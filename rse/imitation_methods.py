@@ -7,12 +7,14 @@ scale they share."""
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
+import json
 import math
 import os
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -82,6 +84,23 @@ GAMMA = 0.99
 BCO_HIDDEN = (256, 256)
 #: ψ whose scale :func:`calibrated_scale` can set (the others have an offset to choose)
 CALIBRATED = ("tanh", "gaussian")
+#: the first reset seed of ``rse imitate``'s evaluation episodes (:func:`evaluation_seeds`)
+EVAL_SEED = 1_000
+
+
+def evaluation_seeds(seed: int, episodes: int) -> list[int]:
+    """The reset seeds of training seed ``seed``'s evaluation episodes: ``episodes``
+    consecutive ones from ``EVAL_SEED + seed · episodes`` (seed 0: 1000 … 1004, seed 1:
+    1005 … 1009 at 5 episodes), so that no two training seeds at the same
+    ``eval_episodes`` play an evaluation episode alike, and seed 0's are those of
+    before (``1000 + seed …``, where neighbouring seeds shared all but one).
+
+    :param seed: the training seed (``rse imitate --seed``), ≥ 0.
+    :param episodes: episodes per evaluation (``--eval-episodes``), ≥ 1.
+    :returns: ``episodes`` reset seeds, the same at every evaluation of the run.
+    """
+    first = EVAL_SEED + seed * episodes
+    return list(range(first, first + episodes))
 
 
 #: how ψ's scale is calibrated (:func:`calibrated_scale`): on whose transitions the
@@ -189,16 +208,23 @@ def reward_check(
     return cells
 
 
-def batched_ddpg_settings(net_arch: Sequence[int] | None) -> DDPGSettings:
+def batched_ddpg_settings(
+    net_arch: Sequence[int] | None, overrides: Mapping[str, Any] | None = None
+) -> DDPGSettings:
     """stable-baselines3 DDPG's defaults (2.x: 400-300 layers initialized as
     ``nn.Linear`` is, learning rate 1e-3, batch 256, 100 uniform warm-up steps, τ 0.005,
     a gradient step per env step, replay 1M) in :class:`rse.agents.DDPGSettings`, with
-    :data:`GAMMA`; ``net_arch`` replaces the layers."""
+    :data:`GAMMA`.
+
+    :param net_arch: the hidden layers; ``None``: 400-300.
+    :param overrides: settings of :data:`BATCHED_KWARGS` that replace the defaults
+        (``--agent-kwargs``, checked by :func:`check_agent_kwargs`).
+    """
     import stable_baselines3
 
     defaults = inspect.signature(stable_baselines3.DDPG.__init__).parameters
     arch = tuple(net_arch) if net_arch is not None else (400, 300)  # TD3Policy's default
-    return DDPGSettings(
+    settings = DDPGSettings(
         net_arch=arch,
         final_layer_init=1 / math.sqrt(arch[-1]),  # nn.Linear's U(±1/√fan_in)
         **{
@@ -215,6 +241,7 @@ def batched_ddpg_settings(net_arch: Sequence[int] | None) -> DDPGSettings:
         },
         gamma=GAMMA,
     )
+    return dataclasses.replace(settings, **dict(overrides or {}))
 
 
 def _agent_name(kind: str) -> str:
@@ -254,11 +281,11 @@ def _learn(
     env = run.make() if wrapper is None else wrapper(run.make())
     space = env.action_space
     arch = run.agent_kwargs.get("policy_kwargs", {}).get("net_arch")
+    overrides = {k: v for k, v in run.agent_kwargs.items() if k != "policy_kwargs"}
     act_dim = int(np.prod(space.shape))
     noise = GaussianNoise(act_dim, ACTION_NOISE)
-    agent = BatchedDDPG(
-        env.observation_space.shape[0], act_dim, batched_ddpg_settings(arch), [run.seed], noise
-    )
+    settings = batched_ddpg_settings(arch, overrides)
+    agent = BatchedDDPG(env.observation_space.shape[0], act_dim, settings, [run.seed], noise)
 
     def act(obs: np.ndarray) -> np.ndarray:
         return to_env_action(space, agent.predict(np.asarray(obs)[None]))[0]
@@ -304,16 +331,203 @@ def _make_agent(agent: str, venv, seed: int, tensorboard: str | None, **kwargs: 
         n = int(np.prod(venv.action_space.shape))
         kwargs.setdefault("action_noise", NormalActionNoise(np.zeros(n), np.full(n, ACTION_NOISE)))
     cls = getattr(stable_baselines3, AGENTS[agent][0])
-    return cls(
-        "MlpPolicy",
-        venv,
-        seed=seed,
-        verbose=0,
-        device="cpu",
-        gamma=GAMMA,
-        tensorboard_log=tensorboard,
-        **kwargs,
-    )
+    # ``verbose`` and ``device`` are the user's to set (--agent-kwargs); the others
+    # rse's (:data:`RSE_SETS`)
+    settings = {"verbose": 0, "device": "cpu", **kwargs}
+    return cls("MlpPolicy", venv, seed=seed, gamma=GAMMA, tensorboard_log=tensorboard, **settings)
+
+
+#: the agents' constructor arguments that rse sets itself, refused in ``--agent-kwargs``
+#: with why (``verbose`` and ``device`` are the user's; ``policy_kwargs`` is merged with
+#: ``--net-arch``)
+RSE_SETS: dict[str, str] = {
+    "policy": "rse trains an MlpPolicy",
+    "env": "rse makes the env (the positional ENV_ID)",
+    "seed": "--seed sets it",
+    "gamma": f"rse sets γ = {GAMMA}, also the discount of an absorbing state's value (--absorbing)",
+    "tensorboard_log": "--tensorboard sets it",
+    "_init_setup_model": "rse builds the agent to train it",
+    "action_noise": "a noise object, which JSON cannot give (rse gives DDPG and TD3 Gaussian "
+    f"noise of σ {ACTION_NOISE} of the half-range)",
+}
+#: what GAIfO sets on its agent besides (its replay relabelled by the discriminator)
+GAIFO_SETS = ("replay_buffer_class", "replay_buffer_kwargs")
+#: the settings of :data:`BATCHED` that ``--agent-kwargs`` may change, with the least
+#: value of each (it updates after every env step: no ``train_freq``; no ``verbose``: it
+#: logs one line per evaluation)
+BATCHED_KWARGS: dict[str, tuple[type, float]] = {
+    "buffer_size": (int, 1),
+    "learning_rate": (float, 0.0),
+    "batch_size": (int, 1),
+    "tau": (float, 0.0),
+    "learning_starts": (int, 0),
+    "gradient_steps": (int, 1),
+}
+
+
+def parse_agent_kwargs(text: str) -> dict[str, Any]:
+    """``--agent-kwargs``'s JSON object (``'{"learning_rate": 3e-4, "verbose": 1}'``).
+
+    :param text: the option's value.
+    :returns: the keyword arguments, to be checked by :func:`check_agent_kwargs`.
+    :raises RseInputError: not valid JSON (NaN and Infinity included), or not an object.
+    """
+
+    def no_constant(name: str) -> None:
+        raise ValueError(f"{name} is not a finite number")
+
+    try:
+        value = json.loads(text, parse_constant=no_constant)
+    except ValueError as e:  # json.JSONDecodeError is one
+        raise RseInputError(f"--agent-kwargs {text!r}: not valid JSON ({e})") from None
+    if not isinstance(value, dict):
+        raise RseInputError(
+            f"--agent-kwargs {text!r}: not a JSON object of keyword arguments "
+            f"(e.g. '{{\"learning_rate\": 3e-4}}'), but {type(value).__name__} {value!r}"
+        )
+    return value
+
+
+def _accepted(fn: Callable, skip: Sequence[str]) -> list[str]:
+    params = inspect.signature(fn).parameters.values()
+    return [
+        p.name
+        for p in params
+        if p.name not in ("self", *skip) and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
+    ]
+
+
+def check_agent_kwargs(
+    kind: str,
+    kwargs: Mapping[str, Any] | None,
+    *,
+    model: str,
+    net_arch: Sequence[int] | None = None,
+    make: Callable[[], gym.Env] | None = None,
+) -> dict[str, Any]:
+    """``--agent-kwargs`` checked before anything is fitted or trained, and merged with
+    ``--net-arch``: keyword arguments of the stable-baselines3 agent's constructor (every
+    key one its ``__init__`` takes, ``policy_kwargs``' keys its policy's, none of
+    :data:`RSE_SETS`, none of GAIfO's replay's with ``model="gaifo"``, values JSON: they
+    are recorded in ``result.json``), or for :data:`BATCHED` the settings of
+    :data:`BATCHED_KWARGS`. With ``make``, the stable-baselines3 agent is also built once
+    on that env, so that a value it refuses is refused here.
+
+    :param kind: the agent (:data:`AGENTS`; ``"bco"`` takes none).
+    :param kwargs: the user's keyword arguments (``None``: none).
+    :param model: the method (``"gaifo"`` sets the replay).
+    :param net_arch: ``--net-arch``'s layers, put in ``policy_kwargs["net_arch"]``.
+    :param make: the env's factory, for the trial build (``None``: no trial build).
+    :returns: the keyword arguments the agent is built with (:class:`Run`'s
+        ``agent_kwargs``).
+    :raises RseInputError: one line naming the argument and why.
+    """
+    given = dict(kwargs or {})
+    if any(not isinstance(k, str) for k in given):
+        raise RseInputError(f"--agent-kwargs: keys must be argument names, got {list(given)!r}")
+    for key, value in given.items():
+        try:
+            json.dumps(value, allow_nan=False)
+        except (TypeError, ValueError):
+            raise RseInputError(
+                f"--agent-kwargs {key}={value!r}: not a JSON value (numbers, strings, lists, "
+                "objects; result.json records them)"
+            ) from None
+    if kind == "bco":
+        if given:
+            raise RseInputError(
+                f"--agent-kwargs {json.dumps(given)}: bco trains no stable-baselines3 agent"
+            )
+        return {}
+    policy_kwargs = given.get("policy_kwargs", {})
+    if not isinstance(policy_kwargs, dict):
+        raise RseInputError(
+            f"--agent-kwargs policy_kwargs={policy_kwargs!r}: must be an object of the "
+            "policy's keyword arguments"
+        )
+    if net_arch is not None and "net_arch" in policy_kwargs:
+        raise RseInputError(
+            f"--agent-kwargs policy_kwargs.net_arch={policy_kwargs['net_arch']!r}: --net-arch "
+            f"{' '.join(map(str, net_arch))} sets it too; give it once"
+        )
+    if kind == BATCHED:
+        for key, value in given.items():
+            if key not in BATCHED_KWARGS:
+                raise RseInputError(
+                    f"--agent-kwargs {key}: {BATCHED} takes only {', '.join(BATCHED_KWARGS)} "
+                    "(its layers: --net-arch)"
+                )
+            typ, least = BATCHED_KWARGS[key]
+            number = isinstance(value, int | float) and not isinstance(value, bool)
+            if typ is int:
+                ok, need = number and isinstance(value, int) and value >= least, f"≥ {least:g}"
+            else:
+                ok, need = number and value > least, f"> {least:g}"
+            if key == "tau":
+                ok, need = ok and value <= 1, "in (0, 1]"
+            if not ok:
+                what = "an integer" if typ is int else "a number"
+                raise RseInputError(f"--agent-kwargs {key}={value!r}: must be {what} {need}")
+        if net_arch is not None:
+            return {**given, "policy_kwargs": {"net_arch": list(net_arch)}}
+        return given
+    import stable_baselines3
+
+    cls = getattr(stable_baselines3, AGENTS[kind][0])
+    takes = _accepted(cls.__init__, ())
+    for key in given:
+        if key not in takes:
+            raise RseInputError(
+                f"--agent-kwargs {key}: {cls.__name__} takes no such argument (it takes "
+                f"{', '.join(k for k in takes if k not in RSE_SETS)})"
+            )
+        if key in RSE_SETS:
+            raise RseInputError(f"--agent-kwargs {key}: {RSE_SETS[key]}")
+        if model == "gaifo" and key in GAIFO_SETS:
+            raise RseInputError(
+                f"--agent-kwargs {key}: GAIfO sets it (its replay, relabelled by the discriminator)"
+            )
+    policy = cls.policy_aliases["MlpPolicy"]
+    policy_takes = _accepted(policy.__init__, ("observation_space", "action_space", "lr_schedule"))
+    for key in policy_kwargs:
+        if key not in policy_takes:
+            raise RseInputError(
+                f"--agent-kwargs policy_kwargs.{key}: {policy.__name__} takes no such "
+                f"argument (it takes {', '.join(policy_takes)})"
+            )
+    merged = dict(given)
+    if net_arch is not None:
+        merged["policy_kwargs"] = {**policy_kwargs, "net_arch": list(net_arch)}
+    if given and make is not None:  # what the agent itself refuses, before any fit
+        from stable_baselines3.common.env_util import make_vec_env
+
+        venv = make_vec_env(make, n_envs=1, seed=0)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # said again when the agent is built
+                _make_agent(kind, venv, 0, None, **{**merged, "verbose": 0})
+        except Exception as e:  # noqa: BLE001  (whatever the agent raises: one line)
+            raise RseInputError(
+                f"--agent-kwargs {json.dumps(given)}: {cls.__name__} refuses it "
+                f"({type(e).__name__}: {str(e).splitlines()[0] if str(e) else e!r})"
+            ) from None
+        finally:
+            venv.close()
+    return merged
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """One evaluation of a policy on the run's evaluation episodes (:func:`_returns`)."""
+
+    #: the mean return on the env's own reward
+    env_return: float
+    #: the mean return on the learned reward (``None`` where there is none)
+    estimated_return: float | None
+    #: the mean number of steps of an episode
+    mean_episode_length: float
+    #: how many of the episodes the env terminated (rather than truncated at its limit)
+    terminated_episodes: int
 
 
 def _returns(
@@ -321,24 +535,46 @@ def _returns(
     env: gym.Env,
     seeds: list[int],
     score: Callable[[np.ndarray, np.ndarray], float] | None = None,
-) -> tuple[float, float | None]:
-    """Mean return of the policy ``act`` on the env's own reward and on the learned one:
-    ``env`` is an :class:`EstimatedRewardWrapper` (its reward is the estimated one and
-    ``info["env_reward"]`` the env's) or, with ``score`` (a transition's learned reward),
-    the env itself; ``None`` where there is neither."""
-    env_total, learned_total = [], []
+) -> Evaluation:
+    """The policy ``act`` on one episode per reset seed: its mean return on the env's own
+    reward and on the learned one (``env`` is an :class:`EstimatedRewardWrapper`, its
+    reward the estimated one and ``info["env_reward"]`` the env's, or, with ``score`` (a
+    transition's learned reward), the env itself; ``None`` where there is neither), the
+    episodes' mean length and how many ended by termination."""
+    env_total, learned_total, lengths, terminations = [], [], [], 0
     for seed in seeds:
         obs, _ = env.reset(seed=int(seed))
-        done, r_env, r_learned = False, 0.0, 0.0
+        done, r_env, r_learned, length = False, 0.0, 0.0, 0
         while not done:
             nxt, reward, terminated, truncated, info = env.step(act(obs))
             r_env += float(info.get("env_reward", reward))
             r_learned += float(reward) if score is None else score(obs, nxt)
-            obs, done = nxt, terminated or truncated
+            obs, done, length = nxt, terminated or truncated, length + 1
         env_total.append(r_env)
         learned_total.append(r_learned)
+        lengths.append(length)
+        terminations += bool(terminated)
     learned = None if score is None and "env_reward" not in info else float(np.mean(learned_total))
-    return float(np.mean(env_total)), learned
+    return Evaluation(float(np.mean(env_total)), learned, float(np.mean(lengths)), terminations)
+
+
+def _curve(rows: Sequence[tuple[int, Evaluation]]) -> dict[str, list]:
+    """``result.json``'s curve: per evaluation its step, the env's and the learned
+    reward's mean return, the episodes' mean length and how many terminated."""
+    return {
+        "steps": [steps for steps, _ in rows],
+        "env_return": [e.env_return for _, e in rows],
+        "estimated_return": [e.estimated_return for _, e in rows],
+        "mean_episode_length": [e.mean_episode_length for _, e in rows],
+        "terminated_episodes": [e.terminated_episodes for _, e in rows],
+    }
+
+
+def _ends(e: Evaluation, episodes: int) -> str:
+    return (
+        f"episodes of {e.mean_episode_length:.4g} steps on average, "
+        f"{e.terminated_episodes} of {episodes} terminated"
+    )
 
 
 class _Evaluate:
@@ -348,7 +584,7 @@ class _Evaluate:
 
     def __init__(self, env, seeds, due, score=None, log=None) -> None:
         self.env, self.seeds, self.due, self.score = env, seeds, due, score
-        self.rows: list[tuple[int, float, float | None]] = []
+        self.rows: list[tuple[int, Evaluation]] = []
         self.log, self.start = log, time.perf_counter()
 
     def callback(self):
@@ -379,7 +615,7 @@ class _Evaluate:
         if len(self.due) > 1:
             steps = self.due[-1]
             row = self.evaluate(lambda obs: learner.predict(obs, deterministic=True)[0], steps)
-            learner.logger.record("eval/env_return", row[1])
+            learner.logger.record("eval/env_return", row.env_return)
             learner.logger.dump(steps)
 
     def _evaluate(self, cb, steps: int) -> None:
@@ -387,21 +623,24 @@ class _Evaluate:
             return cb.model.predict(obs, deterministic=True)[0]
 
         row = self.evaluate(act, steps)
-        cb.logger.record("eval/env_return", row[1])
+        cb.logger.record("eval/env_return", row.env_return)
         cb.logger.dump(steps)  # each evaluation at its own step, not at the next log
 
-    def evaluate(
-        self, act: Callable[[np.ndarray], np.ndarray], steps: int
-    ) -> tuple[int, float, float | None]:
+    def evaluate(self, act: Callable[[np.ndarray], np.ndarray], steps: int) -> Evaluation:
         """One evaluation of the policy ``act`` after ``steps`` env steps, kept in
-        :attr:`rows`: ``(steps, env's return, learned reward's return)``."""
-        row = (steps, *_returns(act, self.env, self.seeds, self.score))
-        self.rows.append(row)
+        :attr:`rows` as ``(steps, evaluation)``."""
+        row = _returns(act, self.env, self.seeds, self.score)
+        self.rows.append((steps, row))
         if self.log is not None:  # one line per evaluation: a long run is not silent
-            learned = "" if row[2] is None else f", learned reward's return {row[2]:.4g}"
+            learned = (
+                ""
+                if row.estimated_return is None
+                else f", learned reward's return {row.estimated_return:.4g}"
+            )
             self.log(
                 f"evaluation {len(self.rows)}/{len(self.due)} at step {steps:,}: the env's "
-                f"return {row[1]:.4g}{learned} ({time.perf_counter() - self.start:,.0f} s)"
+                f"return {row.env_return:.4g}{learned}; {_ends(row, len(self.seeds))} "
+                f"({time.perf_counter() - self.start:,.0f} s)"
             )
         return row
 
@@ -419,19 +658,80 @@ class _TransitionScore:
         return self.discriminator.predict(history[:, -1], next_state).astype(np.float64)
 
 
-def _check_line(check: dict[str, Any]) -> str:
+#: the reward check's other policies, as its verdict names them
+CHECKED = {"random": "random play's", "still": "standing still's"}
+
+
+def check_failures(check: dict[str, Any], psi: str | None = None, offset: float = 0.0) -> list[str]:
+    """What fails in a reward check (:func:`reward_check`), one clause each, by the
+    pipeline's rule (:func:`rse.pipeline.reward_check.check_passes`): the held-out
+    expert's 95% interval not above random play's or standing still's, and, for a ψ
+    reward, its mean not leading the higher of theirs by
+    :data:`rse.pipeline.reward_check.CHECK_MARGIN` of ψ's range. Empty where it passes.
+
+    :param check: the check's cells (``"expert"``, ``"random"``, maybe ``"still"``).
+    :param psi: the reward's ψ (``None``: a reward without one, GAIfO's discriminator,
+        judged on the intervals alone).
+    :param offset: ψ's offset (:class:`rse.rewards.EstimatedReward`'s).
+    """
+    from rse.pipeline.reward_check import CHECK_MARGIN, psi_range
+
+    expert = check["expert"]
+    others = {k: check[k] for k in CHECKED if k in check}
+    below = [CHECKED[k] for k, c in others.items() if not expert["low"] > c["high"]]
+    failures = []
+    if below:
+        failures.append(
+            "the held-out expert's 95% interval is "
+            + (
+                f"not above {below[0]}"
+                if len(below) == 1
+                else f"above neither {' nor '.join(below)}"
+            )
+        )
+    if psi is not None:
+        top = max(others, key=lambda k: others[k]["mean"])
+        lead = expert["mean"] - others[top]["mean"]
+        need = CHECK_MARGIN * psi_range(psi, offset, check["random"]["mean"])
+        if lead < need:
+            failures.append(
+                f"its mean is {-lead:.3g} below {CHECKED[top]}"
+                if lead < 0
+                else f"its mean leads {CHECKED[top]} by {lead:.3g}, less than "
+                f"{CHECK_MARGIN:.0%} of ψ's range ({need:.3g})"
+            )
+    return failures
+
+
+def _check_line(check: dict[str, Any], psi: str | None = None, offset: float = 0.0) -> str:
+    failures = check_failures(check, psi, offset)
+    verdict = "the reward fails its check: " if psi is not None else ""
     return (
         "reward check, per step: "
         + ", ".join(f"{k} {v['mean']:.3f}" for k, v in check.items() if isinstance(v, dict))
-        + (
-            " (the reward fails its check: the held-out expert does not lead the others by "
-            "1% of ψ's range with its interval above theirs)"
-            if check.get("passes") is False
-            else " (the held-out expert's interval is not above the others')"
-            if not check["expert_first"]
-            else ""
-        )
+        + (f" ({verdict}{'; '.join(failures)})" if failures else "")
     )
+
+
+class _WarnOnce:
+    """The warning at the first episode the env terminates, said once for all of a run's
+    reward wrappers (the evaluation's and the agent's), naming imitate's options."""
+
+    def __init__(self) -> None:
+        self.said = False
+
+    def __call__(self, reward: EstimatedReward) -> None:
+        if self.said:
+            return
+        self.said = True
+        warnings.warn(
+            f"the env terminated an episode: the estimated reward (ψ={reward.psi}) is "
+            f"{PSI_RANGE[reward.psi]}. Check that the agent is not rewarded for ending or "
+            "prolonging episodes: --absorbing worst|best (an absorbing state at ψ's worst "
+            "or best value) or --shift X (X added to every step's reward); rse.imitate's "
+            "absorbing= and shift=",
+            stacklevel=3,
+        )
 
 
 @dataclass(frozen=True)
@@ -489,16 +789,19 @@ def train_paper_reward(
         scale, rule = calibrated_scale(psi, on), SCALE_RULES[scale_rule]
     reward = EstimatedReward(state_model, psi=psi, scale=scale)
     termination = Termination.of_psi(reward, absorbing, shift, GAMMA)
+    once = _WarnOnce()  # one warning for the evaluation's wrapper and the agent's
     # checks the model against the env
-    wrapped = EstimatedRewardWrapper(run.make(), reward, termination=termination)
+    wrapped = EstimatedRewardWrapper(run.make(), reward, termination=termination, warn=once)
     treated = (
-        f"; at a termination an absorbing state at {absorbing} ({termination.at_termination:+.3g})"
+        f"; at a termination an absorbing state at ψ's {absorbing}: r_abs "
+        f"{termination.absorbing:+.3g} per step, paid at the terminal step as "
+        f"γ·r_abs/(1 − γ) = {termination.at_termination:+.3g}"
         if absorbing
         else ""
     ) + (f"; every step shifted by {shift:+g}" if shift else "")
     run.log(f"reward: ψ={psi}, scale {scale:.4g} ({rule}), rewards {PSI_RANGE[psi]}{treated}")
     check = reward_check(run.env, reward, run.heldout, len(run.eval_seeds), run.seed)
-    run.log(_check_line(check))
+    run.log(_check_line(check, reward.psi, reward.offset))
     flat = flat_away(check, reward.psi, reward.offset)
     if flat:
         warnings.warn(
@@ -517,10 +820,11 @@ def train_paper_reward(
         f"{model}-seed{run.seed}",
         # the batched learner's one env computes the reward at each of its steps;
         # stable-baselines3's VecEnv, on the VecEnv's steps
-        wrapper=lambda env: EstimatedRewardWrapper(env, reward, termination=termination),
-        vec_wrapper=lambda venv: VecEstimatedReward(venv, reward, termination=termination),
+        wrapper=lambda env: EstimatedRewardWrapper(env, reward, termination=termination, warn=once),
+        vec_wrapper=lambda venv: VecEstimatedReward(
+            venv, reward, termination=termination, warn=once
+        ),
     )
-    rows = evaluate.rows
     result = {
         "model": model if model_file is None else f"{state_model.kind} from {model_file}",
         "agent": _agent_name(run.kind),
@@ -530,13 +834,14 @@ def train_paper_reward(
         "termination": {
             "shift": termination.shift,
             "absorbing": absorbing,
+            # r_abs, the absorbing state's reward per step (shift included), and what
+            # the terminal step pays on top of its reward, γ·r_abs/(1 − γ): both as logged
             "absorbing_reward": termination.absorbing,
             "gamma": termination.gamma,
+            "at_termination": termination.at_termination,
         },
         "median_held_out_error": float(np.median(errors)),
-        "steps": [r[0] for r in rows],
-        "env_return": [r[1] for r in rows],
-        "estimated_return": [r[2] for r in rows],
+        **_curve(evaluate.rows),
         "reward_check": check,
     }
 
@@ -568,14 +873,11 @@ def train_control(run: Run, which: str) -> tuple[dict[str, Any], Callable[[Path]
     evaluate = _Evaluate(run.make(), run.eval_seeds, run.due, log=run.log)
     zero = _ZeroReward if which == "zero" else None
     save_agent = _learn(run, evaluate, f"{which}-seed{run.seed}", wrapper=zero)
-    rows = evaluate.rows
     result = {
         "model": which,
         "agent": _agent_name(run.kind),
         "reward": "the env's own" if which == "env" else "zero at every step",
-        "steps": [r[0] for r in rows],
-        "env_return": [r[1] for r in rows],
-        "estimated_return": [None for _ in rows],
+        **_curve(evaluate.rows),  # estimated_return: None (there is no learned reward)
         "reward_check": None,
     }
     return result, save_agent
@@ -636,14 +938,11 @@ def train_gaifo(run: Run) -> tuple[dict[str, Any], Callable[[Path], None]]:
         run.env, _TransitionScore(disc), run.heldout, len(run.eval_seeds), run.seed
     )
     run.log("GAIfO's discriminator at the end, " + _check_line(check))
-    rows = evaluate.rows
     result = {
         "model": "gaifo",
         "agent": f"stable-baselines3 {AGENTS[run.kind][0]}, GAIfO (rse.lfo)",
         "reward": "the discriminator's logit log D - log(1 - D)",
-        "steps": [r[0] for r in rows],
-        "env_return": [r[1] for r in rows],
-        "estimated_return": [r[2] for r in rows],
+        **_curve(evaluate.rows),
         "reward_check": check,
         "discriminator": gaifo.history,
     }
@@ -664,9 +963,11 @@ def train_bco(run: Run) -> tuple[dict[str, Any], Callable[[Path], None]]:
 
     obs, nxt = _state_pairs(run.fit_demos)
     scaled = make_scaled()
+    evaluations: list[Evaluation] = []  # one per row of run_bco's curve, in its order
 
     def evaluate(act: Callable[[np.ndarray], np.ndarray]) -> float:
-        return _returns(act, scaled, run.eval_seeds)[0]
+        evaluations.append(_returns(act, scaled, run.eval_seeds))
+        return evaluations[-1].env_return
 
     limit = getattr(scaled.spec, "max_episode_steps", None) or 1
     rows, extras = run_bco(
@@ -686,9 +987,7 @@ def train_bco(run: Run) -> tuple[dict[str, Any], Callable[[Path], None]]:
     result = {
         "model": "bco",
         "agent": f"BCO(alpha) (rse.lfo), hidden layers {list(BCO_HIDDEN)}, actions in [-1, 1]",
-        "steps": [r[1] for r in rows],
-        "env_return": [r[2] for r in rows],
-        "estimated_return": [None for _ in rows],
+        **_curve([(r[1], e) for r, e in zip(rows, evaluations, strict=True)]),
         "reward_check": None,
         **extras,
     }

@@ -55,6 +55,10 @@ def test_imitate_trains_evaluates_and_writes_one_folder(tmp_path, pendulum_demos
     assert stored == json.loads(json.dumps(result))
     assert stored["steps"] == [0, 300]
     assert len(stored["env_return"]) == len(stored["estimated_return"]) == 2
+    # Pendulum's episodes all run to its 200-step limit: truncated, never terminated
+    assert stored["mean_episode_length"] == [200.0, 200.0]
+    assert stored["terminated_episodes"] == [0, 0]
+    assert stored["eval_seeds"] == [1000, 1001] and stored["agent_kwargs"] == {}
     assert all(-2000 < r < 0 for r in stored["env_return"])  # Pendulum's own return
     assert all(-400 <= r <= 0 for r in stored["estimated_return"])  # tanh: 200 steps
     assert stored["agent"] == "stable-baselines3 TD3" and stored["held_out_episodes"] == 1
@@ -684,6 +688,7 @@ def test_the_trained_reward_and_agent_reload_and_score_as_in_training(tmp_path, 
         pendulum_demos,
         results=out,
         steps=300,
+        seed=1,
         evaluations=2,
         eval_episodes=2,
         log=lines.append,
@@ -695,7 +700,9 @@ def test_the_trained_reward_and_agent_reload_and_score_as_in_training(tmp_path, 
     agent = rse.load_agent(out)
     env = EstimatedRewardWrapper(gym.make("Pendulum-v1"), reward, termination=termination)
     env_total, learned_total = [], []
-    for seed in (1000, 1001):  # the run's evaluation seeds (seed 0)
+    # seed 1's evaluation episodes: after seed 0's (1000, 1001), none shared with them
+    assert result["eval_seeds"] == [1002, 1003]
+    for seed in result["eval_seeds"]:
         obs, _ = env.reset(seed=seed)
         done, r_env, r_learned = False, 0.0, 0.0
         while not done:
@@ -710,3 +717,217 @@ def test_the_trained_reward_and_agent_reload_and_score_as_in_training(tmp_path, 
     assert np.mean(learned_total) == pytest.approx(result["estimated_return"][-1], rel=1e-9)
     with pytest.raises(RseInputError, match="not a results folder"):
         rse.load_reward(tmp_path / "nothing")
+
+
+def test_evaluation_seeds_of_different_training_seeds_are_disjoint():
+    """Each training seed evaluates on its own reset seeds (before, seed ``s`` played
+    ``1000 + s … 1000 + s + 4``: neighbours shared 4 of 5); seed 0's are unchanged."""
+    from rse.imitation_methods import evaluation_seeds
+
+    assert evaluation_seeds(0, 5) == [1000, 1001, 1002, 1003, 1004]
+    assert set(evaluation_seeds(0, 5)).isdisjoint(evaluation_seeds(1, 5))
+    for episodes in (1, 2, 5, 20):
+        played = [evaluation_seeds(seed, episodes) for seed in range(200)]
+        assert all(len(set(s)) == episodes for s in played)
+        flat = [x for s in played for x in s]
+        assert len(set(flat)) == len(flat)  # no reset seed played by two training seeds
+    assert evaluation_seeds(3, 5) == evaluation_seeds(3, 5)  # deterministic
+
+
+def _cartpole_model(tmp_path) -> tuple[Demos, str]:
+    rng = np.random.default_rng(0)
+    demos = Demos.from_trajectories([rng.normal(size=(30, 4)) for _ in range(3)])
+    path = tmp_path / "cartpole-ns.pt"
+    fit_state_model("ns", demos, epochs=1, progress=False).save(path)
+    return demos, str(path)
+
+
+def test_episode_ends_are_recorded_and_the_termination_warning_names_the_options(tmp_path):
+    """On CartPole (an untrained DQN falls within tens of steps): ``result.json`` holds
+    each evaluation's mean episode length and its terminations, as the saved agent
+    replays them on the recorded seeds; the termination warning is said once (not by
+    the evaluation's wrapper and the agent's VecEnv each), naming --absorbing and
+    --shift; with ``--absorbing worst`` the log and ``result.json`` give the same
+    r_abs and the same terminal payment, the one the reward really pays there."""
+    demos, model_file = _cartpole_model(tmp_path)
+    common = dict(model_file=model_file, steps=50, evaluations=2, eval_episodes=3)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = rse.imitate(
+            "CartPole-v1", demos, results=tmp_path / "a", log=lambda _: None, **common
+        )
+    said = [str(w.message) for w in caught if "terminated an episode" in str(w.message)]
+    assert len(said) == 1, said
+    assert "--absorbing worst|best" in said[0] and "--shift" in said[0]
+    assert "rse.rewards.Termination" not in said[0]
+    assert result["agent"] == "stable-baselines3 DQN"
+    agent, env = rse.load_agent(tmp_path / "a"), gym.make("CartPole-v1")
+    lengths, terminated = [], 0
+    for seed in result["eval_seeds"]:
+        obs, _ = env.reset(seed=seed)
+        done, n = False, 0
+        while not done:
+            obs, _, term, trunc, _ = env.step(agent.predict(obs, deterministic=True)[0])
+            done, n = term or trunc, n + 1
+        lengths.append(n)
+        terminated += term
+    assert result["mean_episode_length"][-1] == pytest.approx(np.mean(lengths))
+    assert result["terminated_episodes"][-1] == terminated == 3  # every episode fell
+    assert all(n < 500 for n in lengths)  # before CartPole's limit
+    assert len(result["mean_episode_length"]) == len(result["terminated_episodes"]) == 2
+
+    lines = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        treated = rse.imitate(
+            "CartPole-v1",
+            demos,
+            results=tmp_path / "b",
+            absorbing="worst",
+            log=lines.append,
+            **common,
+        )
+    assert not [w for w in caught if "terminated an episode" in str(w.message)]
+    t = treated["termination"]
+    assert t["absorbing_reward"] == -1.0  # tanh's worst, r_abs per step
+    assert t["at_termination"] == pytest.approx(0.99 * -1.0 / (1 - 0.99))  # −99
+    [said] = [x for x in lines if x.startswith("reward: ")]
+    assert f"r_abs {t['absorbing_reward']:+.3g} per step" in said
+    assert f"= {t['at_termination']:+.3g}" in said
+    # what the reward rebuilt from the folder pays at a terminal step is that number
+    reward, termination = rse.load_reward(tmp_path / "b")
+    assert termination.at_termination == pytest.approx(t["at_termination"])
+    wrapped = rse.EstimatedRewardWrapper(gym.make("CartPole-v1"), reward, termination=termination)
+    rewards, infos, fell = _constant_episode(wrapped, 1)
+    assert fell and rewards[-1] - infos[-1]["estimated_reward"] == pytest.approx(
+        t["at_termination"]
+    )
+
+
+def test_agent_kwargs_reach_the_agent_and_a_bad_one_is_one_line(tmp_path, pendulum_demos):
+    """``--agent-kwargs``: the stable-baselines3 agent is built with them (the saved one
+    has them) and ``result.json`` records them; not JSON, not an object, an argument
+    the agent's ``__init__`` does not take, one rse sets, or a value the agent refuses
+    is one error line with exit 2, before anything is fitted or written."""
+    pendulum_demos.save(tmp_path / "d.npz")
+    fit_state_model("ns", pendulum_demos, epochs=1, progress=False).save(tmp_path / "ns.pt")
+    common = ["imitate", "Pendulum-v1", "--demos", str(tmp_path / "d.npz")]
+    common += ["--model-file", str(tmp_path / "ns.pt"), "--steps", "20", "--evaluations", "2"]
+    common += ["--eval-episodes", "1"]
+    given = {"learning_rate": 3e-4, "buffer_size": 1000, "learning_starts": 5, "verbose": 1}
+    proc = run_cli(*common, "--results", str(tmp_path / "r"), "--agent-kwargs", json.dumps(given))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "Using cpu device" in proc.stdout  # stable-baselines3's verbose=1
+    assert json.loads((tmp_path / "r" / "result.json").read_text())["agent_kwargs"] == given
+    agent = rse.load_agent(tmp_path / "r")
+    assert (agent.learning_rate, agent.buffer_size, agent.learning_starts) == (3e-4, 1000, 5)
+    for text, message in (
+        ('{"learning_rate": 3e-4', "not valid JSON"),
+        ("[1, 2]", "not a JSON object"),
+    ):
+        line = _one_error_line(
+            run_cli(*common, "--results", str(tmp_path / "x"), "--agent-kwargs", text)
+        )
+        assert message in line and text in line
+    line = _one_error_line(
+        run_cli(*common, "--results", str(tmp_path / "x"), "--agent-kwargs", '{"n_epochs": 3}')
+    )
+    assert "--agent-kwargs n_epochs: TD3 takes no such argument" in line
+    from rse.imitation_methods import parse_agent_kwargs
+
+    with pytest.raises(RseInputError, match="not valid JSON"):
+        parse_agent_kwargs('{"tau": NaN}')
+    lines = []
+    for kwargs, message in (
+        ({"seed": 1}, "seed: --seed sets it"),
+        ({"gamma": 0.9}, "gamma: rse sets γ = 0.99"),
+        ({"tensorboard_log": "tb"}, "--tensorboard sets it"),
+        ({"learning_rate": "fast"}, "TD3 refuses it"),
+        ({"policy_kwargs": {"net_arch": [8]}, "verbose": 0}, "--net-arch 16 sets it too"),
+        ({"policy_kwargs": {"widths": [8]}}, "policy_kwargs.widths: TD3Policy takes no such"),
+        ({"tau": float("inf")}, "not a JSON value"),
+    ):
+        with pytest.raises(RseInputError, match=message):
+            rse.imitate(
+                "Pendulum-v1",
+                pendulum_demos,
+                results=tmp_path / "x",
+                net_arch=(16,),
+                agent_kwargs=kwargs,
+                log=lines.append,
+            )
+    assert lines == [] and not (tmp_path / "x").exists()  # nothing fitted, nothing written
+    # the batched learner: its settings of stable-baselines3 DDPG's, and nothing else
+    from rse.imitation_methods import batched_ddpg_settings
+
+    settings = batched_ddpg_settings(None, {"learning_rate": 1e-4, "learning_starts": 7})
+    assert (settings.learning_rate, settings.learning_starts) == (1e-4, 7)
+    for kwargs, message in (
+        ({"verbose": 1}, "batched_ddpg takes only buffer_size, learning_rate"),
+        ({"tau": 2}, "tau=2: must be a number in"),
+        ({"batch_size": 0.5}, "batch_size=0.5: must be an integer"),
+    ):
+        with pytest.raises(RseInputError, match=message):
+            rse.imitate(
+                "Pendulum-v1",
+                pendulum_demos,
+                results=tmp_path / "x",
+                agent="batched_ddpg",
+                agent_kwargs=kwargs,
+            )
+    with pytest.raises(RseInputError, match="bco trains no stable-baselines3 agent"):
+        rse.imitate(
+            "Pendulum-v1",
+            pendulum_demos,
+            results=tmp_path / "x",
+            model="bco",
+            agent_kwargs={"learning_rate": 1e-3},
+        )
+
+
+def _cells(expert, random, still) -> dict:
+    cells = {
+        k: {"mean": m, "low": lo, "high": hi}
+        for k, (m, lo, hi) in (("expert", expert), ("random", random), ("still", still))
+    }
+    others = (cells["random"], cells["still"])
+    cells["expert_first"] = all(cells["expert"]["low"] > c["high"] for c in others)
+    return cells
+
+
+def test_the_reward_checks_verdict_says_what_fails_by_the_pipelines_rule():
+    """The check's line names what fails, as ``check_passes`` judges: where the expert's
+    mean is highest but its interval overlaps random play's, that overlap (not "the
+    expert is not first"); a lead under 1% of ψ's range; a passing check says nothing."""
+    from rse.imitation_methods import _check_line, check_failures
+    from rse.pipeline.reward_check import check_passes
+
+    overlap = _cells((-0.3, -0.5, -0.1), (-0.4, -0.6, -0.2), (-0.9, -0.95, -0.85))
+    line = _check_line(overlap, "tanh")
+    assert line.endswith(
+        "(the reward fails its check: the held-out expert's 95% interval is not above "
+        "random play's)"
+    )
+    assert "not first" not in line and not check_passes(overlap, "tanh")
+    both = _cells((-0.3, -0.5, -0.1), (-0.4, -0.6, -0.2), (-0.35, -0.45, -0.25))
+    assert "above neither random play's nor standing still's" in _check_line(both, "tanh")
+    close = _cells((-0.300, -0.301, -0.299), (-0.305, -0.306, -0.304), (-0.9, -0.91, -0.89))
+    assert check_failures(close, "tanh") == [
+        "its mean leads random play's by 0.005, less than 1% of ψ's range (0.01)"
+    ]
+    assert not check_passes(close, "tanh")
+    below = _cells((-0.5, -0.6, -0.4), (-0.3, -0.35, -0.25), (-0.9, -0.91, -0.89))
+    assert "its mean is 0.2 below random play's" in check_failures(below, "tanh")
+    good = _cells((-0.1, -0.15, -0.05), (-0.7, -0.75, -0.65), (-0.8, -0.85, -0.75))
+    assert check_passes(good, "tanh") and _check_line(good, "tanh").endswith("still -0.800")
+    # a reward without ψ (GAIfO's discriminator): the intervals alone, no "fails its check"
+    assert _check_line(overlap).endswith(
+        "(the held-out expert's 95% interval is not above random play's)"
+    )
+    # the same rule as the pipeline's, wherever the numbers fall
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        m = rng.uniform(-1, 0, 3)
+        w = rng.uniform(0, 0.05, 3)
+        cells = _cells(*[(m[i], m[i] - w[i], m[i] + w[i]) for i in range(3)])
+        assert bool(check_failures(cells, "tanh")) == (not check_passes(cells, "tanh"))
