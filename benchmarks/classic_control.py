@@ -273,13 +273,15 @@ def figure(tasks: list[str]) -> str:
     tables. Returns the caption: the seeds and the commits the runs were made at."""
     from matplotlib.figure import Figure
 
-    from rse.plots import plot_curves
+    from rse.plots import plot_curves, smallest_font_pt
     from rse.store import git_commit
 
     shown = [t for t in tasks if any(_finals(t, m) is not None for m in (*MODELS, *EXTRA))]
     if not shown:
         return ""
-    fig = Figure(figsize=(3.4 * len(shown), 3.2), layout="constrained")
+    cols = min(2, len(shown))  # two panels a row: readable at the book's width
+    rows = -(-len(shown) // cols)
+    fig = Figure(figsize=(3.6 * cols, 3.0 * rows), layout="constrained")
     commits: set[str] = set()
     labels = {
         "ns": "NS, expert scale",
@@ -288,7 +290,10 @@ def figure(tasks: list[str]) -> str:
         "zero": "zero reward",
     }
     colors = {"ns": "tab:blue", "ns_random": "tab:orange", "env": "black", "zero": "tab:grey"}
-    for ax, env_id in zip(np.atleast_1d(fig.subplots(1, len(shown))), shown):
+    panels = np.atleast_1d(fig.subplots(rows, cols)).ravel()
+    for ax in panels[len(shown) :]:
+        ax.set_visible(False)
+    for ax, env_id in zip(panels, shown):
         curves, styles, palette = {}, {}, {}
         for model in (*MODELS, *EXTRA):
             if _finals(env_id, model) is None:
@@ -308,7 +313,11 @@ def figure(tasks: list[str]) -> str:
         ax.set_xlabel("agent steps")
         ax.set_ylabel("the env's return")
         ax.legend(fontsize=7)
-    fig.savefig(ROOT / "benchmarks" / "classic_control.png", dpi=110)
+    dpi = 110
+    metadata = {"dpi": str(dpi)}  # with the smallest font: what the book check reads
+    if (smallest := smallest_font_pt(fig)) is not None:
+        metadata["min_font_pt"] = f"{smallest:g}"
+    fig.savefig(ROOT / "benchmarks" / "classic_control.png", dpi=dpi, metadata=metadata)
     made = ", ".join(sorted(c[:12] for c in commits))
     return (
         f"Each task's env return at each evaluation, {len(SEEDS)} seeds per reward: the "

@@ -59,6 +59,7 @@ from rse import pipeline as ex
 from rse.configs import make_config
 from rse.demos import Demos
 from rse.models import fit_state_model
+from rse.pages import LSTM_READINGS_EVERY_EPOCH
 from rse.pipeline.experts import ensure_expert, expert_for
 from rse.pipeline.reward_check import (
     check_passes,
@@ -144,6 +145,53 @@ def screen_passed(rows: list[dict]) -> bool:
     return all(marks[first:])
 
 
+def pick(rows: list[dict], epochs: int = 50) -> tuple[int | None, list[str]]:
+    """THE RULE's outcome from the measurements: the reading that becomes LSTM (16)
+    (``None``: none passes) and, per reading in the rule's order, what decided it."""
+    why = []
+    for n, (name, _) in READINGS.items():
+        mine = [r for r in rows if r["reading"] == n]
+        if not screen_passed(mine):
+            why.append(f"{n}. {name}: failed the screen")
+            continue
+        last = [r for r in mine if r["epoch"] == epochs]
+        if not last:
+            why.append(f"{n}. {name}: passed the screen; not yet fitted to {epochs} epochs")
+            return None, why
+        if passes(last[0]):
+            why.append(f"{n}. {name}: passed the screen and passes at {epochs} epochs: the pick")
+            return n, why
+        why.append(f"{n}. {name}: passed the screen, fails at {epochs} epochs")
+    return None, why
+
+
+def summary(rows: list[dict], epochs: int = 50) -> str:
+    """Markdown: one row per reading at its last fitted epoch, then the rule's outcome."""
+    lines = [
+        "| reading | epochs fitted | eval error | train error | expert | random | still "
+        "| passes there | epochs it passed |",
+        "|---|---:|---:|---:|---:|---:|---:|---|---:|",
+    ]
+    for n, (name, _) in READINGS.items():
+        mine = [r for r in rows if r["reading"] == n]
+        if not mine:
+            continue
+        r = mine[-1]
+        cell = {k: f"{r['check'][k]['mean']:.3f}" for k in POLICIES}
+        lines.append(
+            f"| {n}. {name} | {r['epoch']} | {r['eval_error']:.3g} | {r['train_error']:.3g} "
+            f"| {cell['expert']} | {cell['random']} | {cell['still']} | {passes(r)} "
+            f"| {sum(map(passes, mine))} of {len(mine)} |"
+        )
+    chosen, why = pick(rows, epochs)
+    outcome = (
+        f"**The pick: reading {chosen}, {READINGS[chosen][0]}.**"
+        if chosen
+        else "**No reading passes yet.**"
+    )
+    return "\n".join([*lines, "", *(f"- {w}" for w in why), "", outcome]) + "\n"
+
+
 def recorded() -> list[dict]:
     path = OUT.with_suffix(".json")
     return json.loads(path.read_text()) if path.exists() else []
@@ -187,7 +235,13 @@ def table() -> str:
             verdicts.append(
                 f"- {n}. {name}: screen {'passed' if screen_passed(mine) else 'failed'}"
             )
-    return "\n".join([*lines, "", *verdicts]) + "\n"
+    return (
+        "\n".join(
+            [summary(rows), f"{LSTM_READINGS_EVERY_EPOCH} (the screen's first, then on to 50):", ""]
+            + [*lines, "", *verdicts]
+        )
+        + "\n"
+    )
 
 
 def main() -> None:

@@ -59,15 +59,20 @@ display(Markdown(page.opening("paper")))
 # 2. **Scale of the profile**: the table after this list gives every field in which
 #    this profile departs from the `paper` profile (the paper's expert is "an agent
 #    trained with the dense reward", 1000 episodes in §4.1.1; the paper gives batch and
-#    epochs only for the GM, 16 and 50, and we use them for every state model but the
-#    LSTM, which trains fewer epochs: the table gives them; an epoch took about 3.5 min
-#    of a core, so its 50 would cost about 3 h).
+#    epochs only for the GM, 16 and 50, and we use them for every state model; the LSTM
+#    as first read, an ablation now, trains fewer epochs: the table gives them).
 # 3. **LSTM history.** The paper feeds "a finite state history" without its length; we
 #    use the last 5 states (`lstm_history`), padded with s_0 at the start of an episode.
 #    The LSTM's cells use tanh (PyTorch's); dropout 0.3 between the two layers.
 # 4. **All estimated rewards add $r^{env}$**, as eq. 14-17 write.
-# 5. **The predictors are the paper's**: NS, LSTM and FM output s_{t+1} directly; a
-#    residual form (s_t plus a predicted change) is an ablation (`predictor_residual`).
+# 5. **LSTM (16) predicts the change of the state.** §3.2.2 has the predictors output
+#    $s_{t+1}$; NS and FM do. LSTM (16) outputs $s_{t+1} − s_t$, added to $s_t$: of four
+#    readings of footnote 5 (dropout between the layers or on their inputs; $s_{t+1}$ or
+#    its change), it is the first that passes its reward check at the paper's 50 epochs,
+#    by a rule committed before any of them ran, which reads the check alone
+#    (`benchmarks/lstm_readings.py`; the readings are measured after the reward check
+#    below). The first reading, $s_{t+1}$ outright, is kept as the ablation
+#    `LSTM as first read`: its reward fails its check.
 
 # %% [markdown]
 # **Scale of this profile**: every field where it departs from the `paper` profile.
@@ -122,8 +127,9 @@ plt.show()
 # ## The reward models
 #
 # GM (400-300-400 autoencoder), NS (state → next state, 400-300-400), LSTM (history →
-# next state: two LSTM layers of 128 units, 30% dropout, a 40-unit ReLU layer) and FM
-# ((state, action) → next state, 400-300-400), all fit by squared error to τ.
+# the change to the next state: two LSTM layers of 128 units, 30% dropout, a 40-unit
+# ReLU layer; as first read, → next state) and FM ((state, action) → next state,
+# 400-300-400), all fit by squared error to τ.
 
 # %% tags=["hide-input"]
 models = page.state_models(demos)
@@ -140,6 +146,19 @@ display(Markdown(page.final_loss_table(demos)))
 # %% tags=["hide-input"]
 check = page.reward_check(expert)
 display(Markdown(page.reward_check_table(check)))
+
+# %% [markdown]
+# **Which reading of footnote 5 is LSTM (16).** Each reading fitted with seed 0 on the
+# same demonstrations, screened for 5 epochs and then fitted on to 50, measured after
+# every epoch on the check's held-out episodes: the median error
+# $‖s_{t+1} − \text{prediction}‖$ in eval mode (what the reward reads) and with dropout
+# on, and its reward on the three policies above. A reading passes at an epoch when its
+# eval-mode error is no more than its train-mode error and its check passes; the
+# readings at their last fitted epoch, and what the rule decided
+# (`python benchmarks/lstm_readings.py`; every epoch is on the reproducibility page):
+
+# %% tags=["hide-input"]
+display(Markdown(page.lstm_readings()))
 
 # %% [markdown]
 # ## The agents
@@ -175,23 +194,22 @@ plt.show()
 # **Ablation: the LSTM without dropout.** Footnote 5's 30% dropout is only on while
 # the LSTM trains; the reward reads it in eval mode. The table of final losses above
 # gives both losses (eval mode, and the mean of its draws with dropout on) and says when
-# they part. `LSTM (16) without dropout` is the same fit (epochs, batch, learning rate,
-# demonstrations) with no dropout, and DDPG on it at the same seeds and budget. The
-# claims below are §4.1.2's "best results" sentence, by the scoreboard's rule, on this
-# variant (not scoreboard rows: footnote 5 gives the dropout).
+# they part. `LSTM as first read, no dropout` is the first reading's fit (epochs, batch,
+# learning rate, demonstrations) with no dropout, and DDPG on it at the same seeds and
+# budget. The claims below are §4.1.2's "best results" sentence, by the scoreboard's
+# rule, on this variant (not scoreboard rows: footnote 5 gives the dropout).
 #
-# **Why LSTM (16)'s reward fails its check, and which reading replaces it.** Its
-# eval-mode predictions are far worse than those of any dropout mask it trained on
-# (the reproducibility page's section "The random reacher's LSTM (16): eval mode
-# against train mode" measures it and shows why), so its reward pays the held-out
-# expert less than standing still, and every scoreboard row that reads it says "reward
-# fails its check". Four readings of footnote 5 (dropout between the layers or on their
-# inputs; `s_{t+1}` or its change) are being fitted to the paper's 50 epochs; a rule
-# committed before any of them ran picks the one the book will call LSTM (16), by the
-# reward check and held-out error alone.
+# **Why the LSTM as first read fails its check.** Its eval-mode predictions are far
+# worse than those of any dropout mask it trained on (the reproducibility page's section
+# "The random reacher's LSTM (16): eval mode against train mode" measures it and shows
+# why), so its reward pays the held-out expert less than standing still. The figure
+# sets it beside LSTM (16), the reading that replaced it, and beside the first reading
+# without dropout.
 
 # %% tags=["hide-input"]
-page.ablation_figure(["dense", "ns", "lstm", "lstm_no_dropout"], "ablation_dropout.png")
+page.ablation_figure(
+    ["dense", "ns", "lstm_residual", "lstm", "lstm_no_dropout"], "ablation_dropout.png"
+)
 display(Markdown(page.ablation_claims()))
 
 # %% tags=["hide-input"]

@@ -116,7 +116,10 @@ def seed_plans(results: Path, profile: str = "default") -> str:
                 else "— (at the boundary)"
             )
             c = r["now"]
-            if r["planned_seeds"] is None:
+            if c is None:  # the claim compares other variants since this plan
+                planned, final = "re-pointed since the plan: not extended", "—"
+                verdict = "see the scoreboard"
+            elif r["planned_seeds"] is None:
                 planned, final = f"not extended: {r['why_not']}", "—"
                 verdict = verdict_badge(c["verdict"]) + " (the pilot's)"
             else:

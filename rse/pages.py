@@ -16,7 +16,13 @@ from rse import book, report
 from rse import pipeline as ex
 from rse.configs import ExperimentConfig, make_config, seed_list
 from rse.demos import Demos
+from rse.pipeline.context import REPO_ROOT
 from rse.store import REWARD_CHECK, ResultsStore, git_commit, model_key, run_key, shown_path
+
+#: the resolution of every saved figure (what the page shows is the saved file)
+FIGURE_DPI = 100
+#: the line of ``benchmarks/lstm_readings-*.md`` that ends its summary
+LSTM_READINGS_EVERY_EPOCH = "Every epoch measured"
 
 
 @dataclass
@@ -85,16 +91,22 @@ class Page:
         import matplotlib.pyplot as plt
         from IPython.display import Markdown, display
 
-        from rse.plots import figure_defects
+        from IPython.display import Image
+
+        from rse.plots import figure_defects, smallest_font_pt
 
         if defects := figure_defects(fig):
             plt.close(fig)
             raise ValueError(f"figure {name}: " + "; ".join(defects))
         if getattr(fig, "rse_caption", None) is None:
             self.caption(fig, [])
-        metadata = {"Description": fig.rse_caption}
-        fig.savefig(self.figures / name, dpi=120, bbox_inches="tight", metadata=metadata)
-        display(fig)
+        # the smallest font and the dpi travel in the file: the book check reads them
+        metadata = {"Description": fig.rse_caption, "dpi": str(FIGURE_DPI)}
+        if (smallest := smallest_font_pt(fig)) is not None:
+            metadata["min_font_pt"] = f"{smallest:g}"
+        path = self.figures / name
+        fig.savefig(path, dpi=FIGURE_DPI, bbox_inches="tight", metadata=metadata)
+        display(Image(filename=str(path)))  # the page shows the file it names
         display(Markdown(f"*{fig.rse_caption}*"))
         plt.close(fig)
 
@@ -317,6 +329,15 @@ class Page:
         if check is None:
             return "*The reward check is not in the store yet.*"
         return report.stored_reward_check_table(self.config, check)
+
+    def lstm_readings(self) -> str:
+        """Markdown: the summary of ``benchmarks/lstm_readings-<experiment>.md`` (each
+        reading of the LSTM at its last fitted epoch and the committed rule's pick; the
+        benchmark writes it from its measurements, and a test holds it to them)."""
+        path = REPO_ROOT / "benchmarks" / f"lstm_readings-{self.config.experiment}.md"
+        if not path.is_file():
+            return f"*{path.name} is not in this checkout.*"
+        return path.read_text().split(LSTM_READINGS_EVERY_EPOCH)[0]
 
     def scoreboard(self) -> str:
         """Markdown: this experiment's rows of the book's scoreboard."""

@@ -115,6 +115,19 @@ def figure_defects(fig) -> list[str]:
     return defects
 
 
+def smallest_font_pt(fig) -> float | None:
+    """The smallest font size (points) of any visible, non-empty text of ``fig`` (tick
+    labels, legends, titles, annotations); ``None`` for a figure without text."""
+    from matplotlib.text import Text
+
+    sizes = [
+        float(t.get_fontsize())
+        for t in fig.findobj(Text)
+        if t.get_visible() and t.get_text().strip() and t.figure is fig
+    ]
+    return min(sizes) if sizes else None
+
+
 def reward_map(
     reward_of_states: Callable[[np.ndarray], np.ndarray],
     make_states: Callable[[np.ndarray, np.ndarray], np.ndarray],

@@ -34,7 +34,7 @@ PENDING: dict[str, str] = {}
 #: one, into the committed store itself, whose finished runs of them are checked as a
 #: regenerating store's (as the fixed reacher's GM at learning rate 1e-4 and the random
 #: reacher's GAIfO were, until they were complete).
-ADDED_SINCE_DEFAULT: dict[str, set[str]] = {}
+ADDED_SINCE_DEFAULT: dict[str, set[str]] = {"reacher_random": {"lstm_residual"}}
 #: every committed or pending store: (experiment, profile)
 STORES = [(e, "default") for e in sorted(CONFIGS)] + sorted(PENDING.items())
 
@@ -320,3 +320,50 @@ def test_a_committed_predictor_is_no_worse_in_eval_mode_than_in_train_mode(exper
         train_error = np.median(np.linalg.norm(y - m(torch.from_numpy(x)).numpy(), axis=1))
     worse = eval_error > train_error * (1 + 1e-5)
     assert worse == ((experiment, model) in EVAL_MODE_WORSE), (eval_error, train_error)
+
+
+def _lstm_readings():
+    import importlib.util
+
+    from rse.pipeline.context import REPO_ROOT
+
+    path = REPO_ROOT / "benchmarks" / "lstm_readings.py"
+    spec = importlib.util.spec_from_file_location("lstm_readings", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_random_reachers_lstm_16_is_the_reading_its_committed_rule_picked():
+    """LSTM (16) is the reading ``benchmarks/lstm_readings.py``'s rule picks from the
+    committed measurements (its fit settings those of the reading, at the paper's 50
+    epochs); the committed table is the one those measurements give; and the store's
+    model is that reading's fit, weight for weight, once it is stored."""
+    import torch
+
+    from rse.models import load_state_model
+    from rse.pipeline.state_models import model_hyper
+    from rse.store import model_key
+
+    readings = _lstm_readings()
+    rows = readings.recorded()
+    chosen, why = readings.pick(rows)
+    assert chosen is not None, why
+    assert (readings.OUT.with_suffix(".md")).read_text() == readings.table()
+    config = make_config("reacher_random", "default")
+    (lstm,) = [v for v in config.variants if v.label == "LSTM (16)"]
+    spec = next(s for s in config.state_models if s.name == lstm.model)
+    hyper = model_hyper(config, spec)
+    assert {k: hyper[k] for k in ("dropout_at", "residual")} == readings.READINGS[chosen][1]
+    assert hyper["epochs"] == 50
+    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+    if not store.is_done(model_key(spec.name)):
+        pytest.skip(f"{spec.name} is not stored yet")
+    stored = load_state_model(store.path(model_key(spec.name)) / "model.pt")
+    fit = torch.load(
+        readings.HERE / "lstm_readings-work" / f"reading-{chosen}.pt", weights_only=True
+    )
+    assert len(fit["losses"]) == 50
+    assert stored.hyper["losses"] == fit["losses"]
+    for k, v in fit["model"].items():
+        assert torch.equal(stored.state_dict()[k], v), k

@@ -738,6 +738,32 @@ def test_the_built_books_check_finds_machine_paths_and_tables_left_as_text(tmp_p
     assert other.startswith("other.html: shows the machine's path /check/elsewhere/.venv")
 
 
+def test_a_saved_figure_records_its_smallest_font_and_dpi_for_the_book_check(tmp_path):
+    """``Page.save`` writes the figure's smallest font (a legend at 6 pt, below the tick
+    labels' 10) and its dpi into the PNG, and the book check reads back those numbers."""
+    import matplotlib
+
+    matplotlib.use("agg")
+    import matplotlib.pyplot as plt
+
+    from rse.book_check import png_font_record
+    from rse.pages import FIGURE_DPI, Page
+    from rse.plots import smallest_font_pt
+
+    fig, ax = plt.subplots(figsize=(3, 2))
+    ax.plot([0, 1], label="a curve")
+    ax.legend(fontsize=6)
+    ax.set_title("")  # an empty text is not a font the reader sees
+    assert smallest_font_pt(fig) == 6
+    page = Page.__new__(Page)
+    page.figures = tmp_path
+    page.save(fig, "a.png")
+    assert png_font_record((tmp_path / "a.png").read_bytes()) == (6.0, float(FIGURE_DPI))
+    empty = plt.figure()
+    assert smallest_font_pt(empty) is None
+    plt.close("all")
+
+
 def test_figure_defects_find_run_together_ticks_and_labels_in_another_panel():
     """Fig. 7's old x ticks (50000100000150000) and Fig. 8's old right label are found; a
     figure drawn with room is not flagged; and a page refuses to save a flagged one."""
@@ -1133,6 +1159,11 @@ def test_a_planned_claim_is_judged_at_its_planned_seeds_once_they_are_in(tmp_pat
     assert "took it to" not in findings(config, store, range(5), pilot, None)
     others = [t for t in after if t != row["claim"]]
     assert all(after[t]["seeds"] == 5 and "planned" not in after[t] for t in others)
+    # a claim re-pointed to other variants since the plan is not the plan's to extend
+    moved = plan | {"claims": [r | {"b": "elsewhere"} for r in plan["claims"]]}
+    repointed = {c["claim"]: c for c in claims_as_planned(config, store, range(5), moved)}
+    assert repointed[row["claim"]]["seeds"] == 5 and "planned" not in repointed[row["claim"]]
+    assert all(r["now"] is None for r in plan_outcomes(config, store, moved))
     with pytest.raises(RseInputError, match="is for store"):
         claims_as_planned(config, store, range(5), plan | {"store": "default-00000000"})
 
@@ -1147,13 +1178,19 @@ def test_the_book_gives_every_committed_plans_claims_and_what_they_cost():
     from rse.book import seed_plans
     from rse.report.tables import typeset
 
+    from rse.configs import make_config
+
     text = seed_plans(PLANS[0].parents[1] / "results")
     for path in PLANS:
         plan = json.loads(path.read_text())
         assert f"plan of `{plan['planned_at_commit'][:7]}`" in text, path.name
+        config = make_config(plan["experiment"], "default")
+        now = {(c.text, c.a, c.b) for c in config.claims}
         for r in plan["claims"]:
             (row,) = [x for x in text.splitlines() if x.startswith(f"| {typeset(r['claim'])} |")]
-            if r["planned_seeds"] is None:
+            if (r["claim"], r["a"], r["b"]) not in now:  # re-pointed since the plan
+                assert "re-pointed since the plan" in row, row
+            elif r["planned_seeds"] is None:
                 assert "not extended" in row and "(the pilot's)" in row, row
             elif "pending" in row:  # some of its planned runs are still to train
                 done, total = map(int, re.search(r"(\d+) of (\d+) runs in", row).groups())

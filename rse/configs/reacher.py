@@ -287,7 +287,7 @@ class ReacherRandomConfig(ReacherConfig):
     )
 
     experiment = "reacher_random"
-    later_against = "lstm"  # §4.1.2: "The LSTM based prediction method gives the best results"
+    later_against = "lstm_residual"  # §4.1.2: "The LSTM based prediction method gives the best results"
     section = "4.1.2"
     paper_figure = "Fig. 2b"
     title = "reacher to a random point"
@@ -296,15 +296,29 @@ class ReacherRandomConfig(ReacherConfig):
         RewardVariant("sparse", "Sparse (13)", env_reward="sparse"),
         RewardVariant("gm", "GM (14)", model="gm", env_term=True, scale="beta"),
         RewardVariant("ns", "NS (15)", model="ns", env_term=True, scale="gamma"),
-        RewardVariant("lstm", "LSTM (16)", model="lstm", env_term=True, scale="gamma"),
+        # LSTM (16) as benchmarks/lstm_readings.py's committed rule picked it from the
+        # reward check alone: reading 3 of footnote 5 (dropout between the layers, the
+        # change s_{t+1} − s_t predicted), the paper's 50 epochs
+        RewardVariant(
+            "lstm_residual", "LSTM (16)", model="lstm_residual", env_term=True, scale="gamma"
+        ),
         RewardVariant("fm", "FM (17)", model="fm", env_term=True, scale="gamma"),
         RewardVariant("bc", "Behaviour cloning", behaviour_cloning=True),
         # the state-only methods after the paper (issue 30; rse.lfo), not in Fig. 2b
         RewardVariant("gaifo", "GAIfO", lfo="gaifo", ablation=True),
         RewardVariant("bco", "BCO(α)", lfo="bco", ablation=True),
+        # the first reading (s_{t+1} outright, 20 epochs): its reward fails its check
+        RewardVariant(
+            "lstm",
+            "LSTM as first read",
+            model="lstm",
+            env_term=True,
+            scale="gamma",
+            ablation=True,
+        ),
         RewardVariant(
             "lstm_no_dropout",
-            "LSTM (16) without dropout",
+            "LSTM as first read, no dropout",
             model="lstm_no_dropout",
             env_term=True,
             scale="gamma",
@@ -320,6 +334,13 @@ class ReacherRandomConfig(ReacherConfig):
         # away from its training-mode ones as the fit goes on (the page measures it); the
         # same fit without it, an ablation
         StateModelSpec("lstm_no_dropout", "lstm", overrides=(("dropout", 0.0),)),
+        # the reading benchmarks/lstm_readings.py picked (its fit, resumed to the paper's
+        # 50 epochs, seeds this model's checkpoint: the same bits)
+        StateModelSpec(
+            "lstm_residual",
+            "lstm",
+            overrides=(("dropout_at", "between"), ("residual", True), ("epochs", 50)),
+        ),
     )
     claims = (
         *(
@@ -336,13 +357,13 @@ class ReacherRandomConfig(ReacherConfig):
             for name, label in (
                 ("gm", "GM (14)"),
                 ("ns", "NS (15)"),
-                ("lstm", "LSTM (16)"),
+                ("lstm_residual", "LSTM (16)"),
                 ("fm", "FM (17)"),
             )
         ),
         Claim(
             "LSTM (16) reaches a score near the dense reward (12)",
-            "lstm",
+            "lstm_residual",
             "dense",
             "near",
             "final",
@@ -351,7 +372,7 @@ class ReacherRandomConfig(ReacherConfig):
         ),
         Claim(
             "LSTM (16) is above NS (15): the best of the estimated rewards",
-            "lstm",
+            "lstm_residual",
             "ns",
             "above",
             "final",
@@ -360,7 +381,7 @@ class ReacherRandomConfig(ReacherConfig):
         ),
         Claim(
             "LSTM (16) is above GM (14), which fails",
-            "lstm",
+            "lstm_residual",
             "gm",
             "above",
             "final",
@@ -371,7 +392,7 @@ class ReacherRandomConfig(ReacherConfig):
         Claim(
             "NS (15) is comparable to LSTM (16) in the first episodes",
             "ns",
-            "lstm",
+            "lstm_residual",
             "near",
             "early",
             quote="The NS model estimated reward, which predicts next state given only the "
@@ -381,7 +402,7 @@ class ReacherRandomConfig(ReacherConfig):
         ),
         Claim(
             "LSTM (16) is above FM (17), which performs poorly",
-            "lstm",
+            "lstm_residual",
             "fm",
             "above",
             "final",
@@ -413,7 +434,7 @@ class ReacherRandomConfig(ReacherConfig):
         Claim(
             "Behaviour cloning is above LSTM (16), the paper's best estimated reward",
             "bc",
-            "lstm",
+            "lstm_residual",
             "above",
             "final",
             quote="Comparatively, the direct BC works relatively well. This indicates that it "
@@ -424,7 +445,7 @@ class ReacherRandomConfig(ReacherConfig):
     )
     ablation_claims = (
         Claim(
-            "LSTM (16) without dropout reaches a score near the dense reward (12)",
+            "The LSTM as first read, without dropout, reaches a score near the dense reward (12)",
             "lstm_no_dropout",
             "dense",
             "near",
@@ -433,7 +454,7 @@ class ReacherRandomConfig(ReacherConfig):
             source="§4.1.2",
         ),
         Claim(
-            "LSTM (16) without dropout is above NS (15): the best of the estimated rewards",
+            "The LSTM as first read, without dropout, is above NS (15): the best of the estimated rewards",
             "lstm_no_dropout",
             "ns",
             "above",

@@ -194,9 +194,9 @@ def claims_as_planned(
         raise RseInputError(
             f"the plan of {config.experiment} is for store {plan['store']}, not {store.dir.name}"
         )
-    planned = {r["claim"]: r for r in plan["claims"] if r["planned_seeds"]}
+    planned = {_compares(r): r for r in plan["claims"] if r["planned_seeds"]}
     for i, c in enumerate(out):
-        r = planned.get(c["claim"])
+        r = planned.get(_compares(c))
         if r is None:
             continue
         k = r["planned_seeds"]
@@ -230,12 +230,22 @@ def plan_outcomes(
     (its pilot numbers, the seeds that would decide it, the planned count or why not),
     with ``now``, the claim as the scoreboard takes it (:func:`claims_as_planned`: at
     the planned seeds once their runs are in), and ``spent_core_h``, the core-hours of
-    the runs it adds that are stored (a run shared by two claims counts in each)."""
-    now = {c["claim"]: c for c in claims_as_planned(config, store, plan["pilot_seeds"], plan)}
+    the runs it adds that are stored (a run shared by two claims counts in each);
+    ``now`` is ``None`` for a claim that compares other variants since the plan."""
+    now = {
+        _compares(c): c for c in claims_as_planned(config, store, plan["pilot_seeds"], plan)
+    }
     n = len(plan["pilot_seeds"])
     out = []
     for r in plan["claims"]:
         k = r["planned_seeds"]
         names = [run_key(v, s) for v in (r["a"], r["b"]) if v for s in range(n, k or n)]
-        out.append(r | {"now": now.get(r["claim"]), "spent_core_h": spent_core_h(store, names)})
+        out.append(r | {"now": now.get(_compares(r)), "spent_core_h": spent_core_h(store, names)})
     return out
+
+
+def _compares(row: dict[str, Any]) -> tuple[str, str, str | None]:
+    """A claim as a plan knows it: its sentence and the two variants it compares. A claim
+    re-pointed to another variant since the plan (the random reacher's LSTM (16), picked
+    by the reward check) is a claim the plan did not price: its seeds are not extended."""
+    return row["claim"], row["a"], row["b"]
