@@ -176,12 +176,12 @@ def train_remote(
     import platform
 
     from rse.pipeline.training import train_task
-    from rse.store import CODE_AT_IMPORT, COMMIT_AT_IMPORT
+    from rse.store import process_code_version, process_commit
 
-    if CODE_AT_IMPORT != code:
+    if process_code_version() != code:
         raise CommitMismatch(
-            f"node {platform.node()} runs other code ({CODE_AT_IMPORT}, commit "
-            f"{COMMIT_AT_IMPORT[:12]}) than the driver ({code}): check out the driver's "
+            f"node {platform.node()} runs other code ({process_code_version()}, commit "
+            f"{process_commit()[:12]}) than the driver ({code}): check out the driver's "
             "commit on every node"
         )
     remove_stale_scratch()
@@ -230,7 +230,7 @@ def run_tasks(
     runs whose tasks failed (the others are stored)."""
     from tqdm.auto import tqdm
 
-    from rse.store import CODE_AT_IMPORT, run_key
+    from rse.store import process_code_version, run_key
 
     ray = _import_ray()
     nodes = [n for n in ray.nodes() if n.get("Alive")]
@@ -248,7 +248,7 @@ def run_tasks(
     pending = {}
     for (runs, batched), need in zip(tasks, memory):
         ref = remote.options(num_cpus=1, memory=need, max_retries=MAX_RETRIES).remote(
-            config, store, artifacts, runs, batched, CODE_AT_IMPORT
+            config, store, artifacts, runs, batched, process_code_version()
         )
         pending[ref] = [run_key(v.name, s) for v, s in runs]
     total = sum(len(n) for n in pending.values())

@@ -57,7 +57,7 @@ from rse.imitation_methods import (
 )
 from rse.models import load_state_model
 from rse.rewards import PSI, EstimatedReward, Termination, check_absorbing
-from rse.store import MODEL_FILE, building, provenance, write_json
+from rse.store import MODEL_FILE, building, process_commit, provenance, write_json
 
 __all__ = [
     "AGENTS",
@@ -208,6 +208,7 @@ def imitate(
         has no reward), ``scale`` and how it was set, the reward check, and the settings.
     """
     start = time.time()
+    process_commit()  # the code that runs: read as the run starts, not as it ends
     if agent != "auto" and agent not in AGENTS:
         raise RseInputError(f"unknown agent {agent!r}; known: auto, {', '.join(AGENTS)}")
     known = MODELS + LFO_MODELS + CONTROLS

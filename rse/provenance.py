@@ -3,6 +3,7 @@ keeps (``provenance.json``), and the processor's description."""
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import platform
@@ -41,9 +42,13 @@ def git_commit() -> str:
         return "unknown"
 
 
-#: The commit of the code this process imported (provenance records the code that ran,
-#: not the working tree at the end of the run).
-COMMIT_AT_IMPORT = git_commit()
+@functools.cache
+def process_commit() -> str:
+    """:func:`git_commit` of the code this process runs, read once, on first use (so
+    that ``import rse`` starts no subprocess). A step reads it as it starts
+    (:meth:`rse.store.ResultsStore.writing`), so its provenance records the code that
+    ran, not the working tree at the end of the run."""
+    return git_commit()
 
 
 def code_version() -> str:
@@ -60,7 +65,7 @@ def code_version() -> str:
         ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         tree = "unknown"
-    dirty = "-dirty" if COMMIT_AT_IMPORT.endswith("-dirty") else ""
+    dirty = "-dirty" if process_commit().endswith("-dirty") else ""
     locks = ",".join(_lock_hash(name) for name in LOCKS)
     return f"rse tree {tree[:12]}{dirty}, locks {locks}"
 
@@ -81,8 +86,11 @@ def _lock_hash(name: str = "environment.lock") -> str:
     return hashlib.sha256(lock.read_bytes()).hexdigest()[:16]
 
 
-#: :func:`code_version` of the code this process imported
-CODE_AT_IMPORT = code_version()
+@functools.cache
+def process_code_version() -> str:
+    """:func:`code_version` of the code this process runs, read once, on first use (as
+    :func:`process_commit`)."""
+    return code_version()
 
 
 def provenance(wall_time_s: float) -> dict[str, Any]:
@@ -93,7 +101,7 @@ def provenance(wall_time_s: float) -> dict[str, Any]:
     import torch
 
     return {
-        "git_commit": COMMIT_AT_IMPORT,
+        "git_commit": process_commit(),
         "environment_lock_sha256": _lock_hash(),
         "lock_sha256": {name: _lock_hash(name) for name in LOCKS},
         "python": platform.python_version(),

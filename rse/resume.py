@@ -37,7 +37,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from rse.evaluation import EpisodeCurveCallback
 from rse.rewards import VecEstimatedReward
-from rse.store import CHECKPOINT_STATE_FILE, COMMIT_AT_IMPORT, cpu_description, save_torch
+from rse.store import CHECKPOINT_STATE_FILE, cpu_description, process_commit, save_torch
 
 STATE_FILE, ARRAYS_FILE, JSON_FILE = "state.pt", "arrays.npz", CHECKPOINT_STATE_FILE
 
@@ -241,7 +241,7 @@ class Checkpoints(BaseCallback):
                 "from_steps": self._start_steps,
                 "to_steps": self.num_timesteps,
                 "wall_time_s": round(time.time() - self._start_time, 2),
-                "git_commit": COMMIT_AT_IMPORT,
+                "git_commit": process_commit(),
                 "cpu": cpu_description(),
             },
         ]

@@ -52,12 +52,12 @@ from typing import Any
 from rse.errors import RseInputError
 
 # where and by what a step was made (re-exported: the store's API)
-from rse.provenance import CODE_AT_IMPORT as CODE_AT_IMPORT
-from rse.provenance import COMMIT_AT_IMPORT as COMMIT_AT_IMPORT
 from rse.provenance import REPO_ROOT as REPO_ROOT
 from rse.provenance import code_version as code_version
 from rse.provenance import cpu_description as cpu_description
 from rse.provenance import git_commit as git_commit
+from rse.provenance import process_code_version as process_code_version
+from rse.provenance import process_commit as process_commit
 from rse.provenance import provenance as provenance
 from rse.provenance import shown_path as shown_path
 from rse.watchdog import start_time
@@ -553,6 +553,7 @@ class ResultsStore:
         (a run resumed from a checkpoint: :mod:`rse.resume`).
         """
         start = time.time()
+        process_commit()  # the code that runs this step: read as it starts, not as it ends
         with building(self.path(name)) as tmp:
             yield tmp
             if not (tmp / RESULT_FILE).is_file():

@@ -1,11 +1,13 @@
 """The package's layout keeps its promises: modules of one job (none over 700 lines), no
-import circle between its modules, and the base configs declare every attribute the
-pipeline and the report read of a config."""
+import circle between its modules, the base configs declare every attribute the
+pipeline and the report read of a config, and importing the package starts no process."""
 
 from __future__ import annotations
 
 import ast
 import dataclasses
+import os
+import subprocess
 import sys
 import tomllib
 from pathlib import Path
@@ -155,6 +157,39 @@ def _third_party_imports() -> set[str]:
             elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
                 out.add(node.module.split(".")[0])
     return {n for n in out if n != "rse" and n not in sys.stdlib_module_names}
+
+
+#: run in a fresh interpreter: every way of starting a process is recorded, the package
+#: and its main entry points imported, then the commit read (which must start one)
+_SPY = """
+import os, subprocess, sys
+calls = []
+def spy(name, original):
+    def wrapper(*args, **kwargs):
+        calls.append((name, args[1] if name == "Popen" else args[:1]))
+        return original(*args, **kwargs)
+    return wrapper
+subprocess.Popen.__init__ = spy("Popen", subprocess.Popen.__init__)
+for name in ("system", "fork", "posix_spawn", "posix_spawnp", "execv", "execve"):
+    setattr(os, name, spy(name, getattr(os, name)))
+import rse, rse.cli, rse.pipeline, rse.report, rse.pages, rse.book, rse.cluster
+assert rse.__file__.startswith(sys.argv[1]), rse.__file__
+assert not calls, calls
+from rse.store import process_commit
+process_commit()
+assert calls and process_commit() == rse.store.git_commit(), calls
+"""
+
+
+def test_importing_the_package_starts_no_process():
+    """``import rse`` (and its CLI, pipeline, report and pages) runs no git or any other
+    subprocess: the commit a step records is read on first use
+    (:func:`rse.provenance.process_commit`), and that read does start one."""
+    env = {**os.environ, "PYTHONPATH": str(RSE.parent)}
+    done = subprocess.run(
+        [sys.executable, "-c", _SPY, str(RSE)], env=env, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
 
 
 def test_every_import_is_a_declared_dependency():
