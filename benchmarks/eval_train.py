@@ -3,7 +3,7 @@
 demonstrations (up to ``--sample`` transitions, drawn with seed 0), beside copying the
 last state (the error of predicting no change). A model trained with dropout should
 predict at least as well without it; where eval mode is worse, its reward is not the
-network the fit trained (issue 45).
+network the fit trained.
 
     python benchmarks/eval_train.py        # writes benchmarks/eval_train.md
 """

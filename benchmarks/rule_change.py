@@ -4,7 +4,8 @@ committed stores (the reproducibility page includes the table).
 Each commit's code is checked out into a scratch worktree and asked for its verdicts
 (``claims_as_planned`` on every experiment's `default` store, the book's seeds and its
 committed seed plan), so "before" is the code that made the book before a rule change,
-not a re-implementation of it. The rule changes of 2026-12-25 (issue 45):
+not a re-implementation of it. The rule changes of 2026-12-25 (verdicts only on rewards
+that pass their check):
 
 1. ``0fb79f0``: a claim row whose A or B is an estimated reward that fails its reward
    check gets the verdict "reward fails its check" (``rse.report.failing_rewards``),

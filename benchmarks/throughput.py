@@ -332,10 +332,10 @@ def mario_rows(args) -> list[tuple[str, float]]:
 
 GROUP_ROWS = {"env": env_rows, "flappy": flappy_rows, "mario": mario_rows}
 
-# -- the pipeline against its learner (issue 35) ---------------------------------------
+# -- the pipeline against its learner -------------------------------------------------
 
 #: agent steps of one measured batch: at least two evaluations after the first, and
-#: about a minute or more on an idle core (the issue's rates)
+#: about a minute or more on an idle core (at the profile-cost table's rates)
 PIPELINE_STEPS = {"reacher_fixed": 3_000, "reacher_random": 3_000, "mover": 12_000}
 
 

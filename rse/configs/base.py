@@ -215,7 +215,7 @@ class ExperimentConfig:
     #: the seeds (0 … n−1) of the curves the book shows
     book_seeds: ClassVar[int] = 5
     #: the hand-designed reward whose curve shows whether a budget lets the task be
-    #: learned at all (issue 13), and the level its final value must clear: the 95%
+    #: learned at all, and the level its final value must clear: the 95%
     #: interval over seeds at or above ``learned_level`` on ``learned_on`` (``"score"``,
     #: normalized: 0 random policy, 1 expert; or the measure)
     baseline: ClassVar[str] = "dense"

@@ -49,7 +49,7 @@ class FlappyConfig(StepBudget, ExperimentConfig):
     expert_kind = "scripted"
     expert_description = "look-ahead planner (rse.experts.FlappyPlanner)"
     measure = "pipes"
-    learned_level = 20.0  # of the 26 pipes of an episode (issue 13)
+    learned_level = 20.0  # of the 26 pipes of an episode
     learned_on = "pipes"
     measure_reduce = "last"
     measure_label = "pipes passed per episode"

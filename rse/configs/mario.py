@@ -207,8 +207,8 @@ class MarioConfig(StepBudget, ExperimentConfig):
 
 
 # Mario's default: the rewards of the two claims (3D-CNN against curiosity, the naïve
-# 3D-CNN collapsing) at 300k steps per curve, a tenth of the paper's (issue 13 asked for
-# at least that), the others at 40k; measured costs are on the reproducibility page.
+# 3D-CNN collapsing) at 300k steps per curve, a tenth of the paper's (the least at which
+# those claims are tested), the others at 40k; measured costs are on the reproducibility page.
 PROFILES: dict[str, dict[str, dict[str, Any]]] = {}
 PROFILES["mario"] = {
     "smoke": {

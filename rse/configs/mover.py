@@ -101,7 +101,7 @@ class MoverConfig(DDPGExperimentConfig):
             control_of="lstm_selected",
             ablation=True,
         ),
-        # the state-only methods after the paper (issue 30; rse.lfo), not in Fig. 5
+        # the state-only methods after the paper (rse.lfo), not in Fig. 5
         RewardVariant("gaifo", "GAIfO", lfo="gaifo", ablation=True),
         RewardVariant("bco", "BCO(α)", lfo="bco", ablation=True),
     )
@@ -184,7 +184,7 @@ PROFILES["mover"] = {
         "ddpg": {"buffer_size": 20_000, "learning_starts": 100},
     },
     # dense reached 0.47 of the guide in 50 episodes, still rising: 200; the LSTMs at
-    # batch 16 for 50 epochs (as the reacher's GM; issue 29)
+    # batch 16 for 50 epochs (as the reacher's GM)
     "default": {
         "agent_episodes": 200,
         "eval_every_episodes": 4,

@@ -299,7 +299,7 @@ class ReacherRandomConfig(ReacherConfig):
         RewardVariant("lstm", "LSTM (16)", model="lstm", env_term=True, scale="gamma"),
         RewardVariant("fm", "FM (17)", model="fm", env_term=True, scale="gamma"),
         RewardVariant("bc", "Behaviour cloning", behaviour_cloning=True),
-        # the state-only methods after the paper (issue 30; rse.lfo), not in Fig. 2b
+        # the state-only methods after the paper (rse.lfo), not in Fig. 2b
         RewardVariant("gaifo", "GAIfO", lfo="gaifo", ablation=True),
         RewardVariant("bco", "BCO(α)", lfo="bco", ablation=True),
         RewardVariant(
@@ -474,7 +474,7 @@ PROFILES["reacher_fixed"] = {
         "ddpg": {"buffer_size": 20_000, "learning_starts": 100},
     },
     # what the book shows: 5 seeds; the paper's expert (1k episodes), demonstrations and
-    # GMs (batch 16, 50 epochs; issue 29); the dense reward's agents end near the
+    # GMs (batch 16, 50 epochs); the dense reward's agents end near the
     # expert's level in 50 episodes (it needs no longer to test the claims)
     "default": {
         "agent_episodes": 50,
@@ -492,10 +492,10 @@ PROFILES["reacher_random"] = {
     "smoke": {
         k: v for k, v in PROFILES["reacher_fixed"]["smoke"].items() if not k.startswith("map_")
     },
-    # the expert learns between episodes 80 and 130: agents get 300 episodes (issue 13);
-    # the paper's expert (1k episodes), demonstrations and state models, as the fixed
-    # reacher's `default` (issue 29), but the LSTM at 20 of its 50 epochs (an epoch took
-    # about 3.5 min of a core: 50 would cost about 3 h)
+    # the expert learns between episodes 80 and 130: agents get 300 episodes (the dense
+    # reward learns in them); the paper's expert (1k episodes), demonstrations and state
+    # models, as the fixed reacher's `default`, but the LSTM at 20 of its 50 epochs (an
+    # epoch took about 3.5 min of a core: 50 would cost about 3 h)
     "default": {
         **PROFILES["reacher_fixed"]["default"],
         "agent_episodes": 300,

@@ -1,5 +1,5 @@
-"""The reward check (issue 11): every estimated reward on the expert's held-out
-episodes, a random policy and standing still, stored before any agent trains on it."""
+"""The reward check: every estimated reward on the expert's held-out episodes, a
+random policy and standing still, stored before any agent trains on it."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
-"""The paper's rewards against the state-only methods that came after it (issue 30):
-GAIfO and BCO (:mod:`rse.lfo`) beside the paper's best estimated reward, behaviour
+"""The paper's rewards against the state-only methods that came after it: GAIfO
+and BCO (:mod:`rse.lfo`) beside the paper's best estimated reward, behaviour
 cloning (which needs the actions) and the hand-designed baseline, on the same
 demonstrations, seeds and budget. Drawn beside the paper's scoreboard, not in it: the
 paper makes no claim about them."""

@@ -1,5 +1,5 @@
-"""The seed plan (issue 33): which inconclusive claims get more seeds, decided from the
-pilot (the store's first seeds) and committed before any of those seeds trains.
+"""The seed plan: which inconclusive claims get more seeds, decided from the pilot
+(the store's first seeds) and committed before any of those seeds trains.
 
 For every inconclusive claim the pilot's spread gives the seeds that would decide it
 either way (:func:`rse.report.seeds_to_decide`), were the mean difference to stay as
