@@ -186,7 +186,7 @@ plt.show()
 # %% [markdown]
 # **Final scores** of every curve, ablations included: each seed, the mean and its 95%
 # t-interval over seeds, against what the paper's text says of each curve of Fig. 5
-# (grey; `rse/paper_reference.toml` says how that was read).
+# (grey; `rse/report/paper_reference.toml` says how that was read).
 
 # %% tags=["hide-input"]
 fig = page.forest_figure()
