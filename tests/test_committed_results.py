@@ -12,6 +12,8 @@ import pytest
 
 from rse import pipeline as ex
 from rse.configs import CONFIGS, make_config
+from rse.report.plan import MAX_SEEDS
+from rse.store import RESULT_FILE
 
 #: Experiments whose `default` runs are committed (the book shows them), and their seeds.
 COMMITTED = {
@@ -24,10 +26,10 @@ COMMITTED = {
 #: Experiments whose `default` results are being regenerated, and why: their store may
 #: hold some finished runs (checked as the others), or none yet.
 REGENERATING: dict[str, str] = {}
-#: Profiles being trained to replace an experiment's `default` (issue 29: the paper's
-#: expert, demonstrations and state models): their stores are checked as a regenerating
-#: one's (finished steps from committed code, checkpoints of unfinished steps only,
-#: demonstrations that replay).
+#: Profiles being trained to replace an experiment's `default` (as the paper's expert,
+#: demonstrations and state models once replaced the smaller ones): their stores are
+#: checked as a regenerating one's (finished steps from committed code, checkpoints of
+#: unfinished steps only, demonstrations that replay).
 PENDING: dict[str, str] = {}
 #: Variants added after an experiment's committed `default` store (and the state models
 #: only they use): trained in its PENDING store, which replaces it complete, or, without
@@ -45,16 +47,18 @@ def test_committed_and_regenerating_are_experiments():
     assert not set(COMMITTED) & set(REGENERATING)
 
 
-@pytest.mark.parametrize("experiment", sorted(CONFIGS))
-def test_an_experiment_without_results_says_so(experiment):
-    """A store committed for an experiment that is in neither list is an error; an
-    experiment with none (a new one) is skipped, by name."""
-    store = ex.store_for(make_config(experiment, "default"), "default", ex.DEFAULT_RESULTS)
-    if experiment in COMMITTED or experiment in REGENERATING:
-        return
-    if not store.dir.exists():
-        pytest.skip(f"{experiment}: no committed default results")
-    raise AssertionError(f"{store.dir} is committed: list {experiment} in COMMITTED")
+def test_every_experiment_with_committed_results_is_listed():
+    """A `default` store committed for an experiment in neither COMMITTED nor
+    REGENERATING is an error (its completeness would go unchecked); an experiment with
+    none (a new one) is fine."""
+    committed = [
+        e
+        for e in sorted(CONFIGS)
+        if ex.store_for(make_config(e, "default"), "default", ex.DEFAULT_RESULTS).dir.exists()
+    ]
+    assert committed  # the check sees the committed stores
+    unlisted = [e for e in committed if e not in COMMITTED and e not in REGENERATING]
+    assert not unlisted, f"default results committed for {unlisted}: list them in COMMITTED"
 
 
 def _names(config, seeds):
@@ -108,14 +112,27 @@ def test_default_results_are_complete(experiment):
             assert result["timesteps"][-1] == config.agent_steps_of(v.name)
 
 
-@pytest.mark.parametrize(
-    ("experiment", "profile"),
-    [(e, "default") for e in sorted(REGENERATING)] + sorted(PENDING.items()),
-)
-def test_regenerated_runs_so_far_are_from_committed_code(experiment, profile):
+@pytest.mark.parametrize(("experiment", "profile"), STORES)
+def test_every_committed_step_is_a_finished_step_of_committed_code(experiment, profile):
+    """Every step a committed store holds (a complete one's seeds beyond the book's, a
+    seed plan's included; a regenerating or pending one's so far) is one of its config's
+    steps, finished (valid), and made by committed code."""
     config = make_config(experiment, profile)
     store = ex.store_for(config, profile, ex.DEFAULT_RESULTS)
-    _check_finished(experiment, store, _names(config, range(10)))
+    if not store.dir.exists():
+        pytest.skip(f"{experiment}: no committed {profile} results")
+    found = sorted(
+        p.parent.relative_to(store.dir).as_posix()
+        for p in store.dir.rglob(RESULT_FILE)
+        if p.relative_to(store.dir).parts[0] != "checkpoints"
+        and not any(part.startswith(".tmp-") for part in p.parts)
+    )
+    known = set(ex.step_names(config, range(MAX_SEEDS)))  # a seed plan's at most
+    stray = [n for n in found if n not in known]
+    assert not stray, f"{store.dir}: steps of no variant or seed of the config: {stray}"
+    broken = [n for n in found if not store.is_done(n)]
+    assert not broken, f"{store.dir}: not valid: {broken}"
+    _check_finished(experiment, store, found)
 
 
 @pytest.mark.parametrize(("experiment", "profile"), STORES)
@@ -178,26 +195,6 @@ def test_the_committed_demonstrations_are_recorded_or_documented(experiment, pro
     env.close()
 
 
-def _without_models(config, kept: set[str]):
-    """``config`` (the same fields, so the same store) whose class lacks the state models
-    not in ``kept`` and the rewards on them: the check of a store that has not fitted a
-    model added since (:data:`ADDED_SINCE_DEFAULT`)."""
-    import dataclasses
-
-    cls = type(config)
-    lean = type(
-        cls.__name__,
-        (cls,),
-        {
-            "variants": tuple(v for v in cls.variants if v.model is None or v.model in kept),
-            "state_models": tuple(m for m in cls.state_models if m.name in kept),
-        },
-    )
-    out = lean(**{f.name: getattr(config, f.name) for f in dataclasses.fields(config)})
-    assert out.hash() == config.hash()
-    return out
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("experiment", sorted(CONFIGS))
 def test_the_committed_reward_check_is_what_the_committed_models_give(experiment, tmp_path):
@@ -214,11 +211,10 @@ def test_the_committed_reward_check_is_what_the_committed_models_give(experiment
     store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
     if not store.is_done(REWARD_CHECK):
         pytest.skip(f"{experiment}: no committed reward check")
-    stored_models = [m for m in config.state_models if store.is_done(model_key(m.name))]
-    if len(stored_models) < len(config.state_models):  # a model of ADDED_SINCE_DEFAULT
-        config = _without_models(config, {m.name for m in stored_models})
+    models = [model_key(m.name) for m in config.state_models]
+    assert all(store.is_done(m) for m in models), f"{store.dir}: a state model is missing"
     fresh = ex.store_for(config, "default", tmp_path)
-    for name in (EXPERT, *(model_key(m.name) for m in stored_models)):
+    for name in (EXPERT, *models):
         shutil.copytree(store.path(name), fresh.path(name))
     expert, _ = ex.ensure_expert(config, fresh, progress=False)
     again = ex.ensure_reward_check(config, fresh, expert, progress=False)
