@@ -230,6 +230,9 @@ def test_a_stale_folder_of_a_reused_pid_is_not_running(tmp_path):
 def test_two_concurrent_runs_on_one_store_store_every_run_once(tmp_path):
     """Two `rse run`s of one experiment on one store: the second waits for the first's
     lock, then finds everything done; both exit 0 and every run is stored once, valid."""
+    from rse import pipeline as ex
+    from rse.configs import make_config
+
     args = ["run", "mover", "--profile", "smoke", "--seeds", "1,", "--rewards", "dense"]
     args += ["--results", str(tmp_path)]
     procs = [
@@ -237,7 +240,13 @@ def test_two_concurrent_runs_on_one_store_store_every_run_once(tmp_path):
             [sys.executable, "-m", "rse", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE
         )
     ]
-    time.sleep(2)
+    store = ex.store_for(make_config("mover", "smoke"), "smoke", tmp_path)
+    deadline = time.time() + 300  # the first holds the store's lock: then the second starts
+    while not store.locked_by_other() and procs[0].poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    if not store.locked_by_other():
+        procs[0].kill()
+        raise AssertionError(f"the first run never took the store's lock: {procs[0].communicate()}")
     procs.append(
         subprocess.Popen(
             [sys.executable, "-m", "rse", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE
@@ -248,12 +257,7 @@ def test_two_concurrent_runs_on_one_store_store_every_run_once(tmp_path):
     assert outs[0][0].decode().splitlines()[0].startswith("store ")
     assert "waiting for the store's lock" in outs[1][0].decode()
     assert "0 of 1 runs to train" in outs[1][0].decode()
-    from rse import pipeline as ex
-    from rse.configs import make_config
-
-    config = make_config("mover", "smoke")
-    store = ex.store_for(config, "smoke", tmp_path)
-    names = ex.step_names(config, [1])
+    names = ex.step_names(make_config("mover", "smoke"), [1])
     assert {r.state for r in store.status(names)} <= {"done", "pending"}
     assert store.is_done("dense/seed-1")
     assert not list(store.dir.rglob(".tmp-*"))
