@@ -1,5 +1,5 @@
-"""GAIfO's and BCO's pieces (rse.lfo) on the fixed reacher, against its committed
-expert's demonstrations (states only) and a uniformly random policy."""
+"""GAIfO's and BCO's pieces (rse.lfo) on the fixed reacher, against demonstrations
+(states only) of the tests' scripted expert and a uniformly random policy."""
 
 from __future__ import annotations
 
@@ -12,7 +12,6 @@ from scipy import stats
 
 from rse import pipeline as ex
 from rse.configs import make_config
-from rse.demos import Demos
 from rse.lfo import (
     DEFAULT_LFO,
     DiscriminatorTrainer,
@@ -25,16 +24,18 @@ from rse.lfo import (
     run_bco,
 )
 from rse.store import config_hash
+from tests.conftest import ik_policy, record
 
 CONFIG = make_config("reacher_fixed", "default")
 
 
 @pytest.fixture(scope="module")
 def expert_episodes():
-    """The committed expert's demonstrations: 60 episodes' states, s_t and s_{t+1}."""
-    store = ex.store_for(CONFIG, "default", ex.DEFAULT_RESULTS)
-    demos = Demos.load(store.demos_path, state_shape=ex.state_shape(CONFIG))
-    return [(s[:-1], s[1:]) for s in demos.states[:60]]
+    """60 episodes of the scripted expert (:func:`tests.conftest.ik_policy`), as long as
+    the config's: their states, s_t and s_{t+1} (recorded here, so that no committed
+    store's hash is read)."""
+    demos = record(ik_policy, range(3000, 3060), CONFIG.episode_steps)
+    return [(s[:-1], s[1:]) for s in demos.states]
 
 
 def _random_episodes(n: int, seed: int):
