@@ -100,6 +100,7 @@ def _leftovers(tmp_path: Path) -> list[str]:
     return sorted(p.name for p in (tmp_path / "store").rglob(".tmp-*"))
 
 
+@pytest.mark.integration
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads process groups from /proc")
 def test_kill_9_of_the_parent_stops_its_workers(tmp_path):
     proc = _start_pool_parent(tmp_path)
@@ -112,6 +113,7 @@ def test_kill_9_of_the_parent_stops_its_workers(tmp_path):
     assert _leftovers(tmp_path) == []  # each removed its run's temporary folder
 
 
+@pytest.mark.integration
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads process groups from /proc")
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_a_signal_to_the_parent_alone_stops_the_run_now(tmp_path, sig):
@@ -227,31 +229,35 @@ def test_a_stale_folder_of_a_reused_pid_is_not_running(tmp_path):
     assert not stale.exists() and store.is_done("dense/seed-0")
 
 
+@pytest.mark.slow
 def test_two_concurrent_runs_on_one_store_store_every_run_once(tmp_path):
     """Two `rse run`s of one experiment on one store: the second waits for the first's
-    lock, then finds everything done; both exit 0 and every run is stored once, valid."""
+    lock, then finds everything done; both exit 0 and every run is stored once, valid.
+    (The second imports the CLI beside the first, then starts when the first holds the
+    lock: its own start-up would otherwise outlast the first's short run.)"""
     from rse import pipeline as ex
     from rse.configs import make_config
 
     args = ["run", "mover", "--profile", "smoke", "--seeds", "1,", "--rewards", "dense"]
     args += ["--results", str(tmp_path)]
+    second = (
+        "import sys; from rse.cli import main; sys.stdin.readline(); sys.exit(main(sys.argv[1:]))"
+    )
+    pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE}
     procs = [
-        subprocess.Popen(
-            [sys.executable, "-m", "rse", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE
-        )
+        subprocess.Popen([sys.executable, "-m", "rse", *args], **pipes),
+        subprocess.Popen([sys.executable, "-c", second, *args], stdin=subprocess.PIPE, **pipes),
     ]
     store = ex.store_for(make_config("mover", "smoke"), "smoke", tmp_path)
-    deadline = time.time() + 300  # the first holds the store's lock: then the second starts
+    deadline = time.time() + 300
     while not store.locked_by_other() and procs[0].poll() is None and time.time() < deadline:
         time.sleep(0.05)
     if not store.locked_by_other():
-        procs[0].kill()
+        for p in procs:
+            p.kill()
         raise AssertionError(f"the first run never took the store's lock: {procs[0].communicate()}")
-    procs.append(
-        subprocess.Popen(
-            [sys.executable, "-m", "rse", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE
-        )
-    )
+    procs[1].stdin.write(b"go\n")
+    procs[1].stdin.flush()
     outs = [p.communicate(timeout=900) for p in procs]
     assert [p.returncode for p in procs] == [0, 0], [o[1][-2000:] for o in outs]
     assert outs[0][0].decode().splitlines()[0].startswith("store ")
@@ -295,6 +301,7 @@ def test_a_corrupt_run_is_reported_and_redone(tmp_path, damage, problem):
     assert store.result("dense/seed-0")["score"] == [0.7]
 
 
+@pytest.mark.integration
 def test_status_reports_a_corrupt_step_of_a_real_store(tmp_path):
     """`rse status` on a store with a truncated result: one "corrupt" row saying why,
     the other rows as they are, exit 0."""
@@ -385,6 +392,7 @@ def _sane(folder: Path) -> Path:
         ),
     ],
 )
+@pytest.mark.integration
 def test_fit_refuses_degenerate_input_and_writes_nothing(tmp_path, make, extra, message):
     demos = make(tmp_path)
     out = tmp_path / "out" / "m.pt"
@@ -393,6 +401,7 @@ def test_fit_refuses_degenerate_input_and_writes_nothing(tmp_path, make, extra, 
     assert not (tmp_path / "out").exists() or list((tmp_path / "out").iterdir()) == []
 
 
+@pytest.mark.integration
 def test_a_npy_renamed_npz_is_named(tmp_path):
     np.save(tmp_path / "a.npy", np.zeros((5, 9)))
     (tmp_path / "a.npy").rename(tmp_path / "a.npz")
@@ -402,6 +411,7 @@ def test_a_npy_renamed_npz_is_named(tmp_path):
     assert "a.npz" in line and "not an .npz archive" in line
 
 
+@pytest.mark.integration
 def test_fit_out_a_directory_is_refused_before_fitting(tmp_path, expert_demos):
     expert_demos.save(tmp_path / "d.npz")
     (tmp_path / "models").mkdir()
@@ -427,6 +437,7 @@ def tiny_disk(tmp_path):
     subprocess.run(["umount", str(mount)], check=False)
 
 
+@pytest.mark.integration
 def test_a_full_disk_is_one_line_naming_the_file(tiny_disk, tmp_path, expert_demos):
     expert_demos.save(tmp_path / "d.npz")
     out = tiny_disk / "gm.pt"  # a 400-300-400 GM is ~1 MB
@@ -437,6 +448,7 @@ def test_a_full_disk_is_one_line_naming_the_file(tiny_disk, tmp_path, expert_dem
     assert list(tiny_disk.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_a_full_disk_under_a_run_is_one_line_naming_the_file(tiny_disk):
     """The mover's smoke store (~1 MB) does not fit: one line naming the file that did
     not fit; every step that looks finished is complete, no temporary folder is left."""
@@ -463,6 +475,7 @@ def read_only_dir(tmp_path):
     subprocess.run(["chattr", "-i", str(folder)], check=False)
 
 
+@pytest.mark.integration
 def test_fit_out_in_a_read_only_folder_is_refused_before_fitting(read_only_dir, tmp_path):
     Demos.from_trajectories([np.eye(9)]).save(tmp_path / "d.npz")
     out = read_only_dir / "m.pt"
@@ -472,6 +485,7 @@ def test_fit_out_in_a_read_only_folder_is_refused_before_fitting(read_only_dir, 
     assert "--out" in line and "not writable" in line
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("where", ["file", "under_file", "read_only"])
 def test_a_bad_results_folder_is_refused_before_any_work(tmp_path, where, request):
     if where == "read_only":
@@ -485,6 +499,7 @@ def test_a_bad_results_folder_is_refused_before_any_work(tmp_path, where, reques
     assert "--results" in line and str(results).rstrip("/") in line
 
 
+@pytest.mark.integration
 def test_a_seed_numpy_cannot_take_is_refused_before_any_work(tmp_path):
     line = _one_error_line(
         run_cli(
@@ -538,6 +553,7 @@ def test_a_missing_mario_rom_is_one_error_line(monkeypatch, tmp_path):
     assert "missing.nes" in str(e.value) and "\n" not in str(e.value)
 
 
+@pytest.mark.integration
 def test_the_demos_command_says_its_store_first(tmp_path):
     proc = run_cli("demos", "mover", "--profile", "smoke", "--results", str(tmp_path))
     assert proc.returncode == 0, proc.stderr
@@ -658,6 +674,7 @@ def test_the_watchdog_kills_what_was_born_after_its_last_look():
         parent.wait()
 
 
+@pytest.mark.integration
 @pytest.mark.xdist_group("ray")
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads process trees from /proc")
 def test_kill_9_of_a_ray_driver_takes_its_local_cluster_with_it(tmp_path):
@@ -689,6 +706,7 @@ def test_kill_9_of_a_ray_driver_takes_its_local_cluster_with_it(tmp_path):
             os.killpg(proc.pid, signal.SIGKILL)
 
 
+@pytest.mark.slow
 def test_a_truncated_result_is_redone_by_the_next_run(tmp_path):
     """`rse run`, a run's result.json truncated afterwards, `rse run` again: the
     damaged run is trained again and stored valid; the others are kept as they were."""
@@ -740,6 +758,7 @@ def test_a_truncated_result_is_redone_by_the_next_run(tmp_path):
         ),
     ],
 )
+@pytest.mark.integration
 def test_a_value_that_would_train_nonsense_is_one_error_line(tmp_path, args, words):
     demos = Path(__file__).parents[1] / "data" / "imitate" / "demos" / "Pendulum-v1.npz"
     args = [str(demos) if a == "DEMOS" else a for a in args]
@@ -754,12 +773,14 @@ def test_a_value_that_would_train_nonsense_is_one_error_line(tmp_path, args, wor
     assert not (tmp_path / "out").exists() and not list(tmp_path.glob("results/*/*/*"))
 
 
+@pytest.mark.integration
 def test_status_of_a_results_path_that_is_a_file_is_one_error_line(tmp_path):
     (tmp_path / "f").write_text("x")
     line = _one_error_line(run_cli("status", "mover", "--results", str(tmp_path / "f")))
     assert "is a file" in line
 
 
+@pytest.mark.integration
 def test_a_model_of_another_env_and_complex_states_are_one_error_line(tmp_path):
     """``imitate --model-file`` with a model fitted on 9-d states on Pendulum's 3-d ones,
     and ``fit`` on complex-valued states (their imaginary parts were dropped with a
