@@ -98,11 +98,12 @@ test: venv
 	.venv/bin/ruff check .
 	$(PY) -m pytest -n 2 --dist loadgroup --durations=15
 
-# For development: the suite without the notebooks and the slow tests (minutes of
-# training or recomputation each). CI runs `make test`.
+# For development: the suite without the notebooks, the slow tests (training for more
+# than a few seconds) and the integration tests (the CLI, a driver or Ray in another
+# process), in under 3 minutes on 2 idle cores (CONTRIBUTING). CI runs `make test`.
 test-fast: venv
 	.venv/bin/ruff check .
-	$(PY) -m pytest -n 2 --dist loadgroup -m "not slow and not notebook"
+	$(PY) -m pytest -n 2 --dist loadgroup -m "not slow and not notebook and not integration" --durations=10
 
 lint: venv
 	.venv/bin/ruff check . && .venv/bin/ruff format --check rse tests benchmarks

@@ -76,6 +76,7 @@ def test_fit_rejects_bad_demos(tmp_path, kind, message, capsys):
     assert not out.exists()
 
 
+@pytest.mark.integration
 def test_fit_checks_state_size_against_env(tmp_path):
     path = _bad_demos(tmp_path, "wrong_size")
     line = _one_error_line(
@@ -130,6 +131,7 @@ def test_fit_writes_a_loadable_model(tmp_path, expert_demos):
         (["status", "reacher_moon"], "reacher_moon"),
     ],
 )
+@pytest.mark.integration
 def test_bad_names_exit_2_and_write_nothing(tmp_path, args, named):
     results = tmp_path / "results"
     extra = ["--results", str(results)] if args[0] in ("run", "status") else []
@@ -138,6 +140,7 @@ def test_bad_names_exit_2_and_write_nothing(tmp_path, args, named):
     assert not results.exists()
 
 
+@pytest.mark.integration
 def test_unknown_kind_named(tmp_path, expert_demos):
     expert_demos.save(tmp_path / "d.npz")
     line = _one_error_line(
@@ -147,6 +150,7 @@ def test_unknown_kind_named(tmp_path, expert_demos):
     assert not (tmp_path / "m.pt").exists()
 
 
+@pytest.mark.integration
 def test_status_lists_pending_runs(tmp_path):
     proc = run_cli(
         "status", "reacher_fixed", "--profile", "smoke", "--seeds", "2", "--results", str(tmp_path)
@@ -156,6 +160,7 @@ def test_status_lists_pending_runs(tmp_path):
     assert "0/" in proc.stdout
 
 
+@pytest.mark.slow
 def test_run_trains_only_the_rewards_asked(tmp_path):
     """``--rewards`` trains the curves of the rewards named (after the steps every curve
     needs) and leaves the others pending."""

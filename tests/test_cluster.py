@@ -95,6 +95,7 @@ def local_ray(monkeypatch):
     ray.shutdown()
 
 
+@pytest.mark.slow
 def test_ray_backend_stores_the_local_backends_runs_and_curves(prepared, tmp_path, local_ray):
     """Same finished runs, same curves to the bit: every run is seeded and
     single-threaded, and its batch is the same (a run's curve depends on its batch-mates
@@ -135,6 +136,7 @@ def _wait_for(condition, timeout: float = 240.0) -> None:
         time.sleep(0.1)
 
 
+@pytest.mark.slow
 def test_a_worker_killed_mid_run_is_redone(prepared, tmp_path):
     """SIGKILL to the worker of a batch while it trains: Ray runs the task again, the
     store ends complete with the reference curves and no partial folder, and the killed
@@ -169,6 +171,7 @@ def test_a_worker_killed_mid_run_is_redone(prepared, tmp_path):
     _assert_complete_and_clean(root, prepared[1])
 
 
+@pytest.mark.slow
 def test_a_driver_killed_and_restarted_skips_what_finished(prepared, tmp_path):
     """The driver (and the local Ray it started) killed once a run is stored: nothing
     half-written; a second driver trains the rest and keeps the finished runs as they
@@ -190,6 +193,7 @@ def test_a_driver_killed_and_restarted_skips_what_finished(prepared, tmp_path):
     assert {n: (store.path(n) / PROVENANCE_FILE).read_text() for n in first} == stamps
 
 
+@pytest.mark.slow
 def test_a_cluster_without_the_memory_of_a_run_is_refused(prepared, tmp_path, monkeypatch):
     monkeypatch.setenv("RAY_worker_niceness", "0")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, _memory=200 * 2**20)
@@ -239,11 +243,6 @@ def test_without_ray_installed_the_backend_is_one_error_line(tmp_path, capsys, m
     monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
     assert main([*RUN, "--results", str(tmp_path), "--backend", "ray"]) == 2
     assert "needs Ray: `make venv` installs it" in _one_error_line(capsys)
-
-
-def test_import_rse_does_not_import_ray():
-    code = "import sys, rse, rse.pipeline, rse.cli; sys.exit('ray' in sys.modules)"
-    assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
 
 def test_a_task_on_other_code_refuses_to_run(tmp_path):

@@ -40,6 +40,7 @@ def pendulum_demos() -> Demos:
     return _pendulum_demos()
 
 
+@pytest.mark.slow
 def test_imitate_trains_evaluates_and_writes_one_folder(tmp_path, pendulum_demos):
     out = tmp_path / "run"
     result = rse.imitate(
@@ -117,6 +118,7 @@ def test_dict_observations_get_an_error_naming_their_keys(tmp_path, pendulum_dem
         del gym.registry["rse-test/DictObs-v0"]
 
 
+@pytest.mark.slow
 def test_the_cli_runs_it_and_bad_input_is_one_line(tmp_path, pendulum_demos):
     pendulum_demos.save(tmp_path / "d.npz")
     args = ["imitate", "Pendulum-v1", "--demos", str(tmp_path / "d.npz")]
@@ -218,6 +220,7 @@ def test_a_shift_and_an_absorbing_state_pay_as_documented():
         of_psi(linear, "worst")
 
 
+@pytest.mark.slow
 def test_imitate_with_gaifo_checks_its_discriminator_at_the_end(tmp_path, pendulum_demos):
     out = tmp_path / "gaifo"
     result = rse.imitate(
@@ -246,6 +249,7 @@ def test_imitate_with_gaifo_checks_its_discriminator_at_the_end(tmp_path, pendul
     ]
 
 
+@pytest.mark.slow
 def test_imitate_with_bco_counts_its_exploration_and_recovers_actions(tmp_path, pendulum_demos):
     result = rse.imitate(
         "Pendulum-v1",
@@ -305,6 +309,7 @@ def _minari_dataset(dataset_id: str, env: gym.Env, episodes: list[tuple]) -> Non
         minari.create_dataset_from_buffers(dataset_id, buffers, env=env, algorithm_name="test")
 
 
+@pytest.mark.slow
 def test_minari_datasets_are_demonstrations(tmp_path, monkeypatch, pendulum_demos):
     pytest.importorskip("minari")
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
@@ -351,6 +356,7 @@ def test_minari_datasets_are_demonstrations(tmp_path, monkeypatch, pendulum_demo
     assert json.loads((tmp_path / "r" / "result.json").read_text())["fit_episodes"] == 3
 
 
+@pytest.mark.slow
 def test_tensorboard_logs_the_env_and_the_estimated_reward(tmp_path, pendulum_demos):
     pytest.importorskip("tensorboard")
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
@@ -400,6 +406,7 @@ def test_the_scripted_classic_control_experts_do_their_task(env_id, expert, leve
         assert total >= level, (env_id, seed, total)
 
 
+@pytest.mark.slow
 def test_the_controls_train_the_same_agent_on_the_envs_reward_and_on_zero(tmp_path, pendulum_demos):
     from rse.imitation_methods import _ZeroReward
 
@@ -491,6 +498,7 @@ def test_gaifo_on_a_terminating_env_warns_once_what_ending_pays():
     assert len(said) == 1 and "ending episodes early can pay" in said[0]
 
 
+@pytest.mark.slow
 def test_batched_ddpg_is_sb3_ddpg_as_imitate_runs_it(tmp_path, pendulum_demos):
     """``agent="batched_ddpg"``: stable-baselines3 DDPG's settings, the same actor before
     any update (the first evaluation equals SB3's), and it learns Pendulum on the env's
@@ -568,6 +576,7 @@ def test_batched_ddpg_is_sb3_ddpg_as_imitate_runs_it(tmp_path, pendulum_demos):
         )
 
 
+@pytest.mark.slow
 def test_a_reward_flat_away_from_the_demonstrations_is_named(tmp_path, pendulum_demos):
     """A scale so large that random torques and standing still are paid ψ's worst
     (tanh: −1) on every step warns that the agent gets little slope; a small one,
@@ -585,6 +594,7 @@ def test_a_reward_flat_away_from_the_demonstrations_is_named(tmp_path, pendulum_
     assert out["reward_check"]["random"]["mean"] > -0.99  # paid in between
 
 
+@pytest.mark.slow
 def test_the_random_policy_rule_puts_a_random_transition_at_psis_argument_one(
     tmp_path, pendulum_demos
 ):
@@ -628,6 +638,7 @@ def test_the_random_policy_rule_puts_a_random_transition_at_psis_argument_one(
         )
 
 
+@pytest.mark.slow
 def test_an_env_of_ones_own_by_its_module_by_import_or_as_a_function(tmp_path, pendulum_demos):
     """A user's env: gymnasium's ``module:EnvId``, ``--import MODULE`` then its id, or
     (the API) a function that makes it; a module that does not import, or an id nobody
@@ -671,6 +682,7 @@ def test_an_env_of_ones_own_by_its_module_by_import_or_as_a_function(tmp_path, p
     assert result["env_id"] == "my_pendulum"
 
 
+@pytest.mark.slow
 def test_the_trained_reward_and_agent_reload_and_score_as_in_training(tmp_path, pendulum_demos):
     """``rse.load_reward`` and ``rse.load_agent`` rebuild what ``imitate`` trained from
     its results folder: the reloaded agent on the reloaded reward, on the run's last

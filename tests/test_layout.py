@@ -175,6 +175,7 @@ for name in ("system", "fork", "posix_spawn", "posix_spawnp", "execv", "execve")
 import rse, rse.cli, rse.pipeline, rse.report, rse.pages, rse.book, rse.cluster
 assert rse.__file__.startswith(sys.argv[1]), rse.__file__
 assert not calls, calls
+assert "ray" not in sys.modules  # imported by the Ray backend only, when it runs
 from rse.store import process_commit
 process_commit()
 assert calls and process_commit() == rse.store.git_commit(), calls
@@ -182,9 +183,9 @@ assert calls and process_commit() == rse.store.git_commit(), calls
 
 
 def test_importing_the_package_starts_no_process():
-    """``import rse`` (and its CLI, pipeline, report and pages) runs no git or any other
-    subprocess: the commit a step records is read on first use
-    (:func:`rse.provenance.process_commit`), and that read does start one."""
+    """``import rse`` (and its CLI, pipeline, report, pages and Ray backend) runs no git
+    or any other subprocess, and imports no Ray: the commit a step records is read on
+    first use (:func:`rse.provenance.process_commit`), and that read does start one."""
     env = {**os.environ, "PYTHONPATH": str(RSE.parent)}
     done = subprocess.run(
         [sys.executable, "-c", _SPY, str(RSE)], env=env, capture_output=True, text=True

@@ -55,6 +55,7 @@ def _auc(positive: np.ndarray, negative: np.ndarray) -> float:
     return float(stats.mannwhitneyu(positive, negative).statistic / (len(positive) * len(negative)))
 
 
+@pytest.mark.slow
 def test_the_discriminator_separates_held_out_expert_from_random_transitions(expert_episodes):
     """Trained on 40 expert and 40 random episodes (1,500 steps at the default gradient
     penalty), tested on 20 others of each: the held-out expert episodes' mean reward
@@ -125,6 +126,7 @@ def test_discriminator_reward_is_the_logit_in_eval_mode():
     np.testing.assert_allclose(r.detach().numpy(), disc.predict(o.numpy(), n.numpy()), rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_the_inverse_dynamics_model_recovers_the_reachers_actions():
     """Fit on 20k transitions of a random policy, it infers the actions of 5k others to
     an RMSE under 0.12 (measured 0.082; a uniform action's spread is 0.58): the
@@ -197,6 +199,7 @@ def smoke_store(tmp_path_factory):
     return config, store
 
 
+@pytest.mark.slow
 def test_a_gaifo_run_trains_on_its_discriminator_and_stores_it(smoke_store):
     """A GAIfO run of 400 steps (warm-up 100, a discriminator phase every 100): SB3's
     DDPG on the relabelled replay, a phase at steps 100 … 400, the discriminator saved
@@ -224,6 +227,7 @@ def test_a_gaifo_run_trains_on_its_discriminator_and_stores_it(smoke_store):
     assert len(check["expert_first"]) == 1
 
 
+@pytest.mark.slow
 def test_a_bco_run_counts_its_exploration_in_the_budget(smoke_store):
     from rse.configs import RewardVariant
 

@@ -180,6 +180,7 @@ def test_recorder_saves_video_and_demos_headless(tmp_path, monkeypatch):
     assert back.checksum() == demos.checksum() and back.n_transitions == 60 // 6
 
 
+@pytest.mark.slow
 def test_icm_forward_loss_falls_and_it_replaces_the_reward():
     from stable_baselines3.common.env_util import make_vec_env
 
@@ -272,6 +273,7 @@ def runner_videos(tmp_path_factory):
     return paths
 
 
+@pytest.mark.slow
 def test_3d_cnn_predicts_held_out_expert_video_forward_not_backward(runner_videos):
     """A model of the expert's frame sequences: on a game it has not seen, its error is
     lower when the frames run forward than on the same frames played backwards (Mario
@@ -305,6 +307,7 @@ def test_3d_cnn_predicts_held_out_expert_video_forward_not_backward(runner_video
     assert fwd_all.mean() < 0.85 * copy_last.mean()
 
 
+@pytest.mark.slow
 def test_icm_inverse_loss_falls_where_actions_are_visible():
     """ICM's inverse model learns ``a_t`` from ``(s_t, s_{t+1})`` when the action shows
     in the frames: each of 4 actions moves a bright square a different way."""
@@ -335,6 +338,7 @@ def test_icm_inverse_loss_falls_where_actions_are_visible():
     assert np.mean(losses[-10:]) < 0.5 * np.log(4)
 
 
+@pytest.mark.slow
 def test_a_mario_run_killed_mid_way_resumes_to_the_same_result(tmp_path, monkeypatch):
     """``train_variant`` on the real emulator in subprocesses, killed after a checkpoint
     and run again: the stored run is the uninterrupted one (its curve and every

@@ -330,6 +330,7 @@ def test_residual_predictors_beat_copying(name, fitted, expert_demos, heldout_ex
     assert error < 0.75 * still
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["gm", "lstm"])
 def test_a_fit_cut_short_resumes_from_its_checkpoint_bitwise(
     expert_demos, tmp_path, kind, monkeypatch

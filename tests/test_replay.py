@@ -72,6 +72,7 @@ def test_frame_buffer_refuses_to_overwrite_a_frame_still_needed():
             buffer.add(o, n, np.zeros((1, 1)), np.zeros(1), np.zeros(1), [{}])
 
 
+@pytest.mark.slow
 def test_flappys_dqn_trains_as_with_sb3s_buffer():
     """``make_dqn`` on Flappy Bird's stacks uses the frame buffer, and 400 steps of DQN
     (75 updates, the buffer wrapped) end at bitwise the Q-network SB3's buffer gives."""

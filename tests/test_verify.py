@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from tests.test_cli import _one_error_line, run_cli
 
 
+@pytest.mark.slow
 def test_a_run_is_verified_bitwise_and_a_doctored_result_is_caught(tmp_path):
     results = tmp_path / "results"
     run = run_cli(
@@ -43,6 +46,7 @@ def test_a_run_is_verified_bitwise_and_a_doctored_result_is_caught(tmp_path):
     assert dry.returncode == 0 and "1 batch(es) of 2 runs to retrain, about" in dry.stdout
 
 
+@pytest.mark.integration
 def test_verify_refuses_what_it_cannot_do(tmp_path):
     line = _one_error_line(
         run_cli("verify", "mover", "--profile", "smoke", "--results", str(tmp_path))

@@ -78,6 +78,7 @@ def test_too_short_after_subsampling_is_an_error(tmp_path):
         demos_from_videos([tmp_path / "v.mp4"], frame_skip=0)
 
 
+@pytest.mark.slow
 def test_mario_runner_clears_1_1_on_video(tmp_path):
     from rse.experts import MarioRunner, play_mario
 
