@@ -1,5 +1,5 @@
-"""GAIfO's and BCO's pieces (rse.lfo) on the fixed reacher, against its committed
-expert's demonstrations (states only) and a uniformly random policy."""
+"""GAIfO's and BCO's pieces (rse.lfo) on the fixed reacher, against demonstrations
+(states only) of the tests' scripted expert and a uniformly random policy."""
 
 from __future__ import annotations
 
@@ -12,7 +12,6 @@ from scipy import stats
 
 from rse import pipeline as ex
 from rse.configs import make_config
-from rse.demos import Demos
 from rse.lfo import (
     DEFAULT_LFO,
     DiscriminatorTrainer,
@@ -25,16 +24,18 @@ from rse.lfo import (
     run_bco,
 )
 from rse.store import config_hash
+from tests.conftest import ik_policy, record
 
 CONFIG = make_config("reacher_fixed", "default")
 
 
 @pytest.fixture(scope="module")
 def expert_episodes():
-    """The committed expert's demonstrations: 60 episodes' states, s_t and s_{t+1}."""
-    store = ex.store_for(CONFIG, "default", ex.DEFAULT_RESULTS)
-    demos = Demos.load(store.demos_path, state_shape=ex.state_shape(CONFIG))
-    return [(s[:-1], s[1:]) for s in demos.states[:60]]
+    """60 episodes of the scripted expert (:func:`tests.conftest.ik_policy`), as long as
+    the config's: their states, s_t and s_{t+1} (recorded here, so that no committed
+    store's hash is read)."""
+    demos = record(ik_policy, range(3000, 3060), CONFIG.episode_steps)
+    return [(s[:-1], s[1:]) for s in demos.states]
 
 
 def _random_episodes(n: int, seed: int):
@@ -54,6 +55,7 @@ def _auc(positive: np.ndarray, negative: np.ndarray) -> float:
     return float(stats.mannwhitneyu(positive, negative).statistic / (len(positive) * len(negative)))
 
 
+@pytest.mark.slow
 def test_the_discriminator_separates_held_out_expert_from_random_transitions(expert_episodes):
     """Trained on 40 expert and 40 random episodes (1,500 steps at the default gradient
     penalty), tested on 20 others of each: the held-out expert episodes' mean reward
@@ -124,6 +126,7 @@ def test_discriminator_reward_is_the_logit_in_eval_mode():
     np.testing.assert_allclose(r.detach().numpy(), disc.predict(o.numpy(), n.numpy()), rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_the_inverse_dynamics_model_recovers_the_reachers_actions():
     """Fit on 20k transitions of a random policy, it infers the actions of 5k others to
     an RMSE under 0.12 (measured 0.082; a uniform action's spread is 0.58): the
@@ -196,6 +199,7 @@ def smoke_store(tmp_path_factory):
     return config, store
 
 
+@pytest.mark.slow
 def test_a_gaifo_run_trains_on_its_discriminator_and_stores_it(smoke_store):
     """A GAIfO run of 400 steps (warm-up 100, a discriminator phase every 100): SB3's
     DDPG on the relabelled replay, a phase at steps 100 … 400, the discriminator saved
@@ -223,6 +227,7 @@ def test_a_gaifo_run_trains_on_its_discriminator_and_stores_it(smoke_store):
     assert len(check["expert_first"]) == 1
 
 
+@pytest.mark.slow
 def test_a_bco_run_counts_its_exploration_in_the_budget(smoke_store):
     from rse.configs import RewardVariant
 
