@@ -755,6 +755,7 @@ def test_a_saved_figure_records_its_smallest_font_and_dpi_for_the_book_check(tmp
     ax.legend(fontsize=6)
     ax.set_title("")  # an empty text is not a font the reader sees
     assert smallest_font_pt(fig) == 6
+    fig.rse_caption = "profile smoke, 1 seed"
     page = Page.__new__(Page)
     page.figures = tmp_path
     page.save(fig, "a.png")
