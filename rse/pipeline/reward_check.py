@@ -17,43 +17,20 @@ from rse.models.base import StateModel
 from rse.pipeline.context import make_env, rollout, state_shape
 from rse.pipeline.experts import expert_for
 from rse.pipeline.state_models import estimated_reward
-from rse.rewards import PSI, PSI_WORST, EstimatedReward
-from rse.stats import bootstrap_interval
+from rse.reward_check_rule import (  # noqa: F401  (the rule's names, also read from here)
+    CHECK_MARGIN,
+    check_cell,
+    check_passes,
+    expert_first,
+    psi_range,
+)
+from rse.rewards import EstimatedReward
 from rse.store import (
     REWARD_CHECK,
     ResultsStore,
     model_key,
     run_key,
 )
-
-#: the least lead of the held-out expert's mean reward per step over both random play's
-#: and standing still's for a reward to pass its check, as a share of ψ's range (tanh,
-#: the Gaussians: 1; eq. 28's relu: ζ; eq. 27's unbounded linear ψ: from its best, 1, to
-#: random play's mean). Committed with the rule that first used it (the random reacher's
-#: LSTM readings, ``benchmarks/lstm_readings.py``) before any check it judges ran.
-CHECK_MARGIN = 0.01
-
-
-def psi_range(psi: str, offset: float, random_mean: float) -> float:
-    """The width of what ψ pays: from its best, ψ at zero error (``ψ(offset)``), to its
-    least (:data:`rse.rewards.PSI_WORST`), or to ``random_mean`` where ψ is unbounded
-    below."""
-    best = float(PSI[psi][0](np.float64(offset)))
-    worst = PSI_WORST[psi]
-    return best - (random_mean if worst is None else worst)
-
-
-def check_passes(cells: dict[str, Any], psi: str, offset: float = 0.0) -> bool:
-    """Whether a reward passes its check (``cells``: one reward's row of
-    :func:`ensure_reward_check`): the held-out expert's 95% interval lies above random
-    play's and standing still's (``expert_first``, a test across episodes), and its mean
-    leads both by at least :data:`CHECK_MARGIN` of :func:`psi_range` (standing still
-    where the check has it: ``rse imitate`` leaves it out where the zero action is not
-    in the action space)."""
-    others = [cells[k]["mean"] for k in ("random", "still") if k in cells]
-    lead = cells["expert"]["mean"] - max(others)
-    need = CHECK_MARGIN * psi_range(psi, offset, cells["random"]["mean"])
-    return bool(cells["expert_first"]) and lead >= need
 
 
 def check_policies(config: ExperimentConfig, expert) -> dict[str, tuple[Any, list[int]]]:
@@ -177,18 +154,8 @@ def ensure_reward_check(
                     for label, values in ((k, every), ("expert_moving", moving)):
                         if label == "expert_moving" and k != "expert":
                             continue
-                        low, high = bootstrap_interval(values)
-                        cells[label] = {
-                            "mean": float(values.mean()),
-                            "low": low,
-                            "high": high,
-                            "episodes": len(values),
-                            "per_episode": values.tolist(),
-                        }
-                e = cells["expert"]
-                cells["expert_first"] = bool(
-                    e["low"] > cells["random"]["high"] and e["low"] > cells["still"]["high"]
-                )
+                        cells[label] = check_cell(values)
+                cells["expert_first"] = expert_first(cells)
                 rows[v.name] = cells
             rows = {v.name: rows[v.name] for v in estimated}  # the config's order
             seeds = {k: s for k, (_, s) in policies.items()}

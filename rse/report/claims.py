@@ -14,6 +14,7 @@ from scipy import stats
 
 from rse.configs import Claim, ExperimentConfig
 from rse.errors import RseInputError
+from rse.reward_check_rule import CHECK_MARGIN, check_passes, psi_range
 from rse.stats import mean_interval, probability_of_improvement, seed_interval
 from rse.store import EXPERT, ResultsStore, ScoreReferences, run_key
 
@@ -266,11 +267,10 @@ def caveats(
 
 def failing_rewards(config: ExperimentConfig, store: ResultsStore) -> dict[str, str]:
     """The estimated rewards of ``config.variants`` that fail their stored check
-    (:func:`rse.pipeline.reward_check.check_passes`: the held-out expert's 95% interval
+    (:func:`rse.reward_check_rule.check_passes`: the held-out expert's 95% interval
     above random play's and standing still's, and its mean ahead of both by
-    :data:`~rse.pipeline.reward_check.CHECK_MARGIN` of ψ's range), each with the numbers
+    :data:`~rse.reward_check_rule.CHECK_MARGIN` of ψ's range), each with the numbers
     that fail it: variant → a few words. A reward the check has not seen is left out."""
-    from rse.pipeline.reward_check import CHECK_MARGIN, check_passes, psi_range
     from rse.store import REWARD_CHECK, model_key
 
     if not store.is_done(REWARD_CHECK):
