@@ -1,9 +1,15 @@
 """The stable-baselines3 agents of the paper's appendix (DDPG §6.1/6.3, DQN §6.4, A2C for
-§4.4's A3C): their settings, how each is built, and the numerics they run with."""
+§4.4's A3C): their settings, how each is built, and the numerics they run with; and
+``rse imitate``'s agents, stable-baselines3's algorithms by name at their library's
+defaults (:class:`NamedAgent`). :func:`make_agent` builds either."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import dataclasses
+import inspect
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
@@ -241,15 +247,126 @@ def make_a2c(env: VecEnv, settings: A2CSettings, seed: int) -> A2C:
     )
 
 
+#: the agents ``rse imitate --agent`` names (stable-baselines3's algorithms, and
+#: :data:`BATCHED`), and the action spaces they take
+AGENTS: dict[str, tuple[str, tuple[type, ...]]] = {
+    "ddpg": ("DDPG", (gym.spaces.Box,)),
+    "td3": ("TD3", (gym.spaces.Box,)),
+    "sac": ("SAC", (gym.spaces.Box,)),
+    "dqn": ("DQN", (gym.spaces.Discrete,)),
+    "a2c": ("A2C", (gym.spaces.Box, gym.spaces.Discrete)),
+    "ppo": ("PPO", (gym.spaces.Box, gym.spaces.Discrete)),
+    "batched_ddpg": ("BatchedDDPG", (gym.spaces.Box,)),
+}
+#: :class:`rse.batched.BatchedDDPG` with stable-baselines3 DDPG's defaults as
+#: ``agent="ddpg"`` runs it (:func:`batched_ddpg_settings`): the same algorithm in the
+#: batched learner's float32 arithmetic, one agent here
+BATCHED = "batched_ddpg"
+#: the stable-baselines3 agents that learn from a replay (GAIfO relabels it)
+OFF_POLICY = ("ddpg", "td3", "sac", "dqn")
+#: DDPG's and TD3's exploration: Gaussian noise of this σ on actions scaled to [-1, 1],
+#: a tenth of the half-range (stable-baselines3 adds none by default; RL Baselines3
+#: Zoo's TD3 uses 0.1)
+ACTION_NOISE = 0.1
+#: the discount of ``rse imitate``'s agents (stable-baselines3's default for every agent
+#: of :data:`AGENTS`), also that of an absorbing state's value
+#: (:class:`rse.rewards.Termination`)
+GAMMA = 0.99
+
+
+@dataclass(frozen=True)
+class NamedAgent:
+    """A stable-baselines3 algorithm of :data:`AGENTS` by name, with an ``MlpPolicy`` at
+    the library's defaults but :data:`GAMMA`, CPU, no output and, for DDPG and TD3,
+    Gaussian noise of :data:`ACTION_NOISE` (``rse imitate``'s agents; the paper's are
+    configured by :class:`DDPGSettings`, :class:`DQNSettings`, :class:`A2CSettings`).
+
+    :param kind: a key of :data:`AGENTS` but :data:`BATCHED`.
+    :param kwargs: the constructor's keyword arguments on top (``--agent-kwargs``,
+        checked by :func:`rse.agent_kwargs.check_agent_kwargs`; ``verbose`` and
+        ``device`` among them replace rse's).
+    :param tensorboard: stable-baselines3's ``tensorboard_log`` folder, or ``None``.
+    """
+
+    kind: str
+    kwargs: Mapping[str, Any] = field(default_factory=dict)
+    tensorboard: str | None = None
+
+
+def make_named_agent(env: VecEnv, agent: NamedAgent, seed: int, **replay: Any):
+    """The stable-baselines3 agent :class:`NamedAgent` describes, on ``env``; ``replay``:
+    constructor arguments besides (GAIfO's relabelled replay), which ``agent.kwargs``
+    come after."""
+    import stable_baselines3
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    kwargs = {**replay, **agent.kwargs}
+    if agent.kind in ("ddpg", "td3"):  # SB3 adds it to actions scaled to [-1, 1]
+        n = int(np.prod(env.action_space.shape))
+        kwargs.setdefault("action_noise", NormalActionNoise(np.zeros(n), np.full(n, ACTION_NOISE)))
+    cls = getattr(stable_baselines3, AGENTS[agent.kind][0])
+    # ``verbose`` and ``device`` are the user's to set (--agent-kwargs); the others
+    # rse's (:data:`rse.agent_kwargs.RSE_SETS`)
+    settings = {"verbose": 0, "device": "cpu", **kwargs}
+    return cls(
+        "MlpPolicy", env, seed=seed, gamma=GAMMA, tensorboard_log=agent.tensorboard, **settings
+    )
+
+
+def batched_ddpg_settings(
+    net_arch: Sequence[int] | None, overrides: Mapping[str, Any] | None = None
+) -> DDPGSettings:
+    """stable-baselines3 DDPG's defaults (2.x: 400-300 layers initialized as
+    ``nn.Linear`` is, learning rate 1e-3, batch 256, 100 uniform warm-up steps, τ 0.005,
+    a gradient step per env step, replay 1M) in :class:`DDPGSettings`, with
+    :data:`GAMMA`: :data:`BATCHED`'s settings.
+
+    :param net_arch: the hidden layers; ``None``: 400-300.
+    :param overrides: settings of :data:`rse.agent_kwargs.BATCHED_KWARGS` that replace
+        the defaults (``--agent-kwargs``, checked by
+        :func:`rse.agent_kwargs.check_agent_kwargs`).
+    """
+    import stable_baselines3
+
+    defaults = inspect.signature(stable_baselines3.DDPG.__init__).parameters
+    arch = tuple(net_arch) if net_arch is not None else (400, 300)  # TD3Policy's default
+    settings = DDPGSettings(
+        net_arch=arch,
+        final_layer_init=1 / math.sqrt(arch[-1]),  # nn.Linear's U(±1/√fan_in)
+        **{
+            f: defaults[f].default
+            for f in (
+                "buffer_size",
+                "learning_rate",
+                "batch_size",
+                "tau",
+                "learning_starts",
+                "train_freq",
+                "gradient_steps",
+            )
+        },
+        gamma=GAMMA,
+    )
+    return dataclasses.replace(settings, **dict(overrides or {}))
+
+
 def make_agent(
-    env: VecEnv, settings: DDPGSettings | DQNSettings | A2CSettings, seed: int, **ddpg: Any
+    env: VecEnv,
+    settings: DDPGSettings | DQNSettings | A2CSettings | NamedAgent,
+    seed: int,
+    **replay: Any,
 ):
-    """The stable-baselines3 agent that ``settings`` configure (DDPG, DQN or A2C);
-    ``ddpg``: :func:`make_ddpg`'s replay buffer options."""
+    """The one factory of the stable-baselines3 agents, the pipeline's and ``rse
+    imitate``'s: the agent that ``settings`` configure (the paper's DDPG, DQN or A2C), or
+    the algorithm a :class:`NamedAgent` names (:func:`make_named_agent`). ``replay``:
+    the replay buffer's options (:func:`make_ddpg`'s; GAIfO's relabelled replay), for
+    DDPG and the named agents."""
+    if isinstance(settings, NamedAgent):
+        return make_named_agent(env, settings, seed, **replay)
     if isinstance(settings, DDPGSettings):
-        return make_ddpg(env, settings, seed=seed, **ddpg)
-    if ddpg:
-        raise TypeError(f"replay buffer options are DDPG's: {sorted(ddpg)}")
+        return make_ddpg(env, settings, seed=seed, **replay)
+    if replay:
+        raise TypeError(f"replay buffer options are DDPG's: {sorted(replay)}")
     if isinstance(settings, DQNSettings):
         return make_dqn(env, settings, seed=seed)
     if isinstance(settings, A2CSettings):

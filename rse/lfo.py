@@ -14,14 +14,16 @@
   then α-sized rounds of running that policy, refitting both (:func:`run_bco`).
 
 Neither reads the demonstrations' actions. The paper's own rewards are in
-:mod:`rse.rewards`; the wiring into the experiments' runs is in
-:mod:`rse.pipeline.training`.
+:mod:`rse.rewards`. GAIfO's wiring into one run (:func:`gaifo_parts`) is the same for
+the experiments' runs (:mod:`rse.pipeline.training`) and ``rse imitate``'s
+(:func:`rse.imitation_methods.train_gaifo`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -31,7 +33,9 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from torch import nn
 
+from rse.agents import A2CSettings, DDPGSettings, DQNSettings, NamedAgent, make_agent
 from rse.bc import BCActor, fit_bc
+from rse.store import save_torch
 
 #: a GAIfO run's discriminator at the end of training (its state dict), in its folder
 DISCRIMINATOR_FILE = "discriminator.pt"
@@ -233,6 +237,56 @@ class GAIfOCallback(BaseCallback):
                 stats = self.trainer.update(batch.observations, batch.next_observations)
             self.history.append({"timesteps": n, **stats})
         return True
+
+
+@dataclass(frozen=True)
+class GAIfOParts:
+    """GAIfO's parts of one run: the discriminator, the off-policy agent whose replay it
+    relabels (:class:`RelabelledReplayBuffer`), and the callback that trains it on that
+    replay after the agent's warm-up (:class:`GAIfOCallback`)."""
+
+    discriminator: TransitionDiscriminator
+    agent: Any
+    callback: GAIfOCallback
+
+    def save(self, folder: Path) -> None:
+        """The discriminator's weights in a run's folder (:data:`DISCRIMINATOR_FILE`)."""
+        save_torch(self.discriminator.state_dict(), Path(folder) / DISCRIMINATOR_FILE)
+
+
+def gaifo_parts(
+    env: Any,
+    agent: DDPGSettings | DQNSettings | A2CSettings | NamedAgent,
+    expert_obs: np.ndarray,
+    expert_next: np.ndarray,
+    settings: LfOSettings,
+    seed: int,
+) -> GAIfOParts:
+    """GAIfO wired into one run, the experiments' and ``rse imitate``'s alike: the
+    discriminator (torch seeded with ``seed`` first), its trainer on the demonstrations'
+    transitions, the agent :func:`rse.agents.make_agent` builds from ``agent`` on
+    ``env`` with the discriminator's relabelled replay, and the callback that trains the
+    discriminator from the agent's ``learning_starts`` on.
+
+    :param env: the agent's VecEnv.
+    :param agent: the agent's settings (an off-policy one: the pipeline's DDPG, or
+        ``rse imitate``'s :class:`rse.agents.NamedAgent`).
+    :param expert_obs: ``(N, obs_dim)``, the demonstrations' ``s`` (states only).
+    :param expert_next: ``(N, obs_dim)``, their ``s′``.
+    :param settings: the discriminator's settings (:class:`LfOSettings`).
+    :param seed: the run's seed.
+    """
+    torch.manual_seed(seed)
+    disc = TransitionDiscriminator(expert_obs.shape[1], settings.disc_hidden)
+    trainer = DiscriminatorTrainer(disc, expert_obs, expert_next, settings, seed)
+    learner = make_agent(
+        env,
+        agent,
+        seed,
+        replay_buffer_class=RelabelledReplayBuffer,
+        replay_buffer_kwargs={"reward_fn": discriminator_reward(disc)},
+    )
+    return GAIfOParts(disc, learner, GAIfOCallback(trainer, learner.learning_starts))
 
 
 def fit_inverse_dynamics(

@@ -7,7 +7,6 @@ from __future__ import annotations
 import contextlib
 import shutil
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -22,15 +21,7 @@ from rse.bc import fit_bc, fit_bc_classifier
 from rse.configs import ExperimentConfig, RewardVariant
 from rse.demos import Demos
 from rse.evaluation import EpisodeCurveCallback, EvalCurveCallback
-from rse.lfo import (
-    DISCRIMINATOR_FILE,
-    DiscriminatorTrainer,
-    GAIfOCallback,
-    RelabelledReplayBuffer,
-    TransitionDiscriminator,
-    discriminator_reward,
-    run_bco,
-)
+from rse.lfo import gaifo_parts, run_bco
 from rse.models import StateModel, load_state_model
 from rse.pipeline.context import make_env, policy_measure, run_name, score_of, state_shape
 from rse.pipeline.state_models import estimated_reward
@@ -146,10 +137,15 @@ def train_variant(
                 from rse.curiosity import VecCuriosityReward
 
                 venv = VecCuriosityReward(venv, seed=seed)
-            gaifo = _gaifo(config, store, seed) if variant.lfo == "gaifo" else None
-            agent = make_agent(
-                venv, config.agent_settings, seed, **(gaifo.agent_kwargs if gaifo else {})
-            )
+            gaifo = None
+            if variant.lfo == "gaifo":
+                obs, nxt = _expert_transitions(config, store)
+                gaifo = gaifo_parts(
+                    venv, config.agent_settings, obs, nxt, config.lfo_settings, seed
+                )
+                agent = gaifo.agent
+            else:
+                agent = make_agent(venv, config.agent_settings, seed)
             learner = learner_name(config, variant)
             if config.curve_source == "training":
                 cb = EpisodeCurveCallback(
@@ -178,7 +174,7 @@ def train_variant(
                 venv.close()
             rows = cb.rows
             if gaifo is not None:  # its reward at the end: rse.pipeline.discriminator_check
-                torch.save(gaifo.discriminator.state_dict(), tmp / DISCRIMINATOR_FILE)
+                gaifo.save(tmp)
                 extras["discriminator"] = gaifo.callback.history
             if isinstance(cb, EpisodeCurveCallback):
                 extras |= {
@@ -222,34 +218,6 @@ def _expert_transitions(config: ExperimentConfig, store: ResultsStore) -> tuple[
     demos = Demos.load(store.demos_path, state_shape=state_shape(config))
     windows, nxt, _ = demos.transitions()
     return windows[:, -1], nxt
-
-
-@dataclass(frozen=True)
-class GAIfOParts:
-    """GAIfO's parts for one run (:mod:`rse.lfo`): the discriminator, the callback that
-    trains it on the agent's replay, and the agent's keyword arguments for its
-    relabelled replay."""
-
-    discriminator: TransitionDiscriminator
-    callback: GAIfOCallback
-    agent_kwargs: dict[str, Any]
-
-
-def _gaifo(config: ExperimentConfig, store: ResultsStore, seed: int) -> GAIfOParts:
-    """:class:`GAIfOParts` of one run, on the store's demonstrations (states only)."""
-    settings = config.lfo_settings
-    obs, nxt = _expert_transitions(config, store)
-    torch.manual_seed(seed)
-    disc = TransitionDiscriminator(obs.shape[1], settings.disc_hidden)
-    trainer = DiscriminatorTrainer(disc, obs, nxt, settings, seed)
-    return GAIfOParts(
-        disc,
-        GAIfOCallback(trainer, config.ddpg.learning_starts),
-        {
-            "replay_buffer_class": RelabelledReplayBuffer,
-            "replay_buffer_kwargs": {"reward_fn": discriminator_reward(disc)},
-        },
-    )
 
 
 def learner_name(config: ExperimentConfig, variant: RewardVariant | None = None) -> str:
