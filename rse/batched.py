@@ -237,7 +237,7 @@ class OUNoise:
 class GaussianNoise:
     """SB3's ``NormalActionNoise``, ``N(0, σ²)`` drawn anew at every step, for each agent
     from its own generator (as many as it is given): the exploration :func:`rse.imitate`
-    gives DDPG and TD3 (:data:`rse.imitation_methods.ACTION_NOISE`)."""
+    gives DDPG and TD3 (:data:`rse.agents.ACTION_NOISE`)."""
 
     def __init__(self, act_dim: int, sigma: float):
         self.act_dim, self.sigma = act_dim, sigma

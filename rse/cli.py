@@ -282,8 +282,8 @@ def _cmd_fit(args: argparse.Namespace) -> None:
 
 
 def _cmd_imitate(args: argparse.Namespace) -> None:
+    from rse.agent_kwargs import parse_agent_kwargs
     from rse.imitation import imitate
-    from rse.imitation_methods import parse_agent_kwargs
     from rse.pipeline import check_writable
 
     agent_kwargs = None if args.agent_kwargs is None else parse_agent_kwargs(args.agent_kwargs)

@@ -15,7 +15,7 @@ the batched learner's actor in ``actor.pt``) and ``curve.png``; :func:`load_rewa
 scale decides whether the reward is flat, so by default it is calibrated by one stated
 rule (:func:`calibrated_scale`): ψ's argument is 1 at the model's median error on a
 uniformly random policy's transitions of the env (``scale_rule="random"``,
-:data:`rse.imitation_methods.DEFAULT_SCALE_RULE`), or on the held-out demonstrations'
+:data:`rse.imitate_reward.DEFAULT_SCALE_RULE`), or on the held-out demonstrations'
 (``"expert"``, which left Pendulum's reward flat on the book's classic control page).
 """
 
@@ -33,25 +33,25 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from rse.agent_kwargs import check_agent_kwargs
+from rse.agents import AGENTS, BATCHED, OFF_POLICY
 from rse.demos import Demos
 from rse.errors import RseInputError
+from rse.imitate_evaluation import evaluation_seeds
+from rse.imitate_reward import (
+    CALIBRATED,
+    DEFAULT_SCALE_RULE,
+    SCALE_RULES,
+    calibrated_scale,
+    reward_check,
+)
 from rse.imitation_methods import (
     AGENT_FILE,
-    AGENTS,
-    BATCHED,
     BCO_HIDDEN,
-    CALIBRATED,
     CONTROLS,
-    DEFAULT_SCALE_RULE,
     LFO_MODELS,
     MODELS,
-    OFF_POLICY,
-    SCALE_RULES,
     Run,
-    calibrated_scale,
-    check_agent_kwargs,
-    evaluation_seeds,
-    reward_check,
     train_bco,
     train_control,
     train_gaifo,
@@ -179,15 +179,15 @@ def imitate(
         agent: a stable-baselines3 algorithm (:data:`AGENTS`; DDPG and TD3 explore with
             Gaussian noise of :data:`ACTION_NOISE` of the action range), or
             ``"batched_ddpg"``: the same DDPG in :class:`rse.batched.BatchedDDPG`
-            (:func:`rse.imitation_methods.batched_ddpg_settings`; no TensorBoard);
+            (:func:`rse.agents.batched_ddpg_settings`; no TensorBoard);
             ``"auto"``: TD3 for a ``Box`` action, DQN for a ``Discrete`` one.
         steps: the agent's env steps (BCO's exploration included).
         psi: ψ of the estimated reward (``rse.rewards.PSI``).
         scale: ψ's scale; ``None``: :func:`calibrated_scale` by ``scale_rule``.
         scale_rule: whose median error puts ψ's argument at 1
-            (:data:`rse.imitation_methods.SCALE_RULES`): ``"random"``, a uniformly
+            (:data:`rse.imitate_reward.SCALE_RULES`): ``"random"``, a uniformly
             random policy's on the env, or ``"expert"``, the held-out demonstrations';
-            ``None``: :data:`rse.imitation_methods.DEFAULT_SCALE_RULE` where a scale is
+            ``None``: :data:`rse.imitate_reward.DEFAULT_SCALE_RULE` where a scale is
             calibrated.
         model_file: a model saved by ``StateModel.save`` (or ``rse fit``) instead of
             fitting one.
@@ -206,10 +206,10 @@ def imitate(
         agent_kwargs: keyword arguments of the stable-baselines3 agent's constructor
             (``--agent-kwargs '{"learning_rate": 3e-4, "learning_starts": 1000,
             "verbose": 1}'``), checked before anything is fitted
-            (:func:`rse.imitation_methods.check_agent_kwargs`: arguments its ``__init__``
-            takes, not those rse sets, :data:`rse.imitation_methods.RSE_SETS`), and
+            (:func:`rse.agent_kwargs.check_agent_kwargs`: arguments its ``__init__``
+            takes, not those rse sets, :data:`rse.agent_kwargs.RSE_SETS`), and
             recorded in ``result.json``; for ``"batched_ddpg"`` the settings of
-            :data:`rse.imitation_methods.BATCHED_KWARGS`.
+            :data:`rse.agent_kwargs.BATCHED_KWARGS`.
         imports: modules to import first (:func:`env_factory`).
         log: where the progress lines go (one per evaluation).
 
@@ -221,7 +221,7 @@ def imitate(
         evaluation, the episodes' mean number of steps and how many the env terminated
         rather than truncated: whether a return came from ending episodes early),
         ``eval_seeds`` (the evaluation episodes' reset seeds,
-        :func:`rse.imitation_methods.evaluation_seeds`: no two seeds share one),
+        :func:`rse.imitate_evaluation.evaluation_seeds`: no two seeds share one),
         ``scale`` and how it was set, the reward check, and the settings.
     """
     start = time.time()
