@@ -18,9 +18,11 @@ from rse.reward_check_rule import CHECK_MARGIN, check_passes, psi_range
 from rse.stats import mean_interval, probability_of_improvement, seed_interval
 from rse.store import EXPERT, ResultsStore, ScoreReferences, run_key
 
-#: Two normalized scores within this of each other count as "near" in the claim checks
-#: (the default of ``ExperimentConfig.near_margin``, which each experiment may set).
-NEAR = 0.1
+#: Two normalized scores within this of each other count as "near" where no experiment's
+#: margin is given (:func:`verdict`'s default): ``ExperimentConfig.near_margin``'s default,
+#: the one definition (each experiment may set its own, which the claims, the findings,
+#: the plan and the pages read).
+NEAR = ExperimentConfig.near_margin
 #: "stays": the share of late episodes at the start the claim needs to exceed
 MOST = 0.5
 
