@@ -1,5 +1,5 @@
 """Every scoreboard claim's verdict under the rules of each commit given, from the same
-committed stores (the reproducibility page includes the table).
+committed stores (the book's rerun page includes the table).
 
 Each commit's code is checked out into a scratch worktree and asked for its verdicts
 (``claims_as_planned`` on every experiment's `default` store, the book's seeds and its

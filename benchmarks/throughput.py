@@ -4,7 +4,7 @@ a real ``default`` batch of the DDPG experiments against its learner alone, with
 pipeline's time by part and, last, one ``pipeline over learner: X.XX (EXPERIMENT)`` line
 each. Prints a markdown table per group and writes it to
 ``benchmarks/results-<group>.md`` (``results.md`` holds the whole table of 2026-12-14;
-the book's reproducibility page shows them). Run on an otherwise idle machine: ``make
+the book's engineering notes show them). Run on an otherwise idle machine: ``make
 benchmark`` (or ``--only ddpg``)."""
 
 from __future__ import annotations

@@ -7,5 +7,6 @@ chapters:
   - file: _executed/04_flappy
   - file: _executed/05_mario
   - file: own_task
-  - file: reproducibility
+  - file: rerunning
+  - file: engineering_notes
   - file: api

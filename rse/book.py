@@ -1,6 +1,6 @@
 """The book's tooling, what ``make pages`` and the tests call around the notebooks:
 the scoreboard and the tables of experiments and costs that the intro and the
-reproducibility page include, the check for numbers typed by hand, the rerun commands of
+rerun page include, the check for numbers typed by hand, the rerun commands of
 a page, and the executed notebooks' checks (figures shown, parameters hidden)."""
 
 from __future__ import annotations
@@ -357,6 +357,18 @@ def preparation_core_hours(results: Path, profile: str = "default") -> float:
     return total / 3600
 
 
+#: each profile in a few words, where the book first names it (the rerun page's
+#: "Profiles" section, label ``profiles``, says it in full)
+PROFILE_MEANS = {
+    "smoke": "a few steps of everything, which checks the plumbing",
+    "default": (
+        "the profile the book shows: the paper's settings with smaller agent budgets and "
+        "training sizes"
+    ),
+    "paper": "the paper's settings, our guess where the paper gives none",
+}
+
+
 def book_cost_sentence(results: Path, profile: str = "default") -> str:
     """One sentence: the core-hours of every page's agents at ``profile``
     (:func:`agent_core_hours`), summed over the experiments whose rate is measured, and
@@ -369,9 +381,11 @@ def book_cost_sentence(results: Path, profile: str = "default") -> str:
     missing = len(hours) - len(known)
     rest = f" ({missing} experiment(s) not measured)" if missing else ""
     before = preparation_core_hours(results, profile)
+    means = f" ({PROFILE_MEANS[profile]}; {{ref}}`the profiles <profiles>`)" if profile in PROFILE_MEANS else ""
     return (
-        f"Training every agent of the book at `{profile}` takes about {sum(known):,.0f} "
-        f"core-hours{rest}, at the idle rates of the reproducibility page's cost table; "
+        f"Training every agent of the book at `{profile}`{means} takes about "
+        f"{sum(known):,.0f} core-hours{rest}, at the idle rates of the "
+        "{ref}`cost table <cost-table>`; "
         "each page gives its own beside its commands. Before the agents, the experts, "
         f"demonstrations and state models of its stores took {before:,.0f} core-hours more "
         "(their recorded wall times, partly measured under load).\n"

@@ -265,7 +265,7 @@ class Page:
             f"{self.scoreboard()}\n\n"
             "**This experiment's rows of the scoreboard** (the introduction has all of "
             f"them), from this page's runs: {self.provenance}. The rest of the page shows "
-            "how they were obtained; the verdict rule is on the reproducibility page.\n\n"
+            "how they were obtained; {ref}`the verdict rule <verdict-rule>` is on the rerun page.\n\n"
             f"**The exact commands** that make this page at another profile (here "
             f"`{profile}`; the others take the same form), from the repository root: the "
             "first trains what the results store lacks and is resumable; the second reads "
@@ -285,7 +285,7 @@ class Page:
             return ""
         return (
             f" Training the agents takes {' and '.join(costs)} on one core of the machine "
-            "the benchmarks ran on (the reproducibility page's cost table; the expert and the "
+            "the benchmarks ran on (the {ref}`cost table <cost-table>`; the expert and the "
             "state models, minutes to hours more, are not counted)."
         )
 
@@ -420,7 +420,7 @@ class Page:
             Markdown(
                 "**The paper's claims**, tested on the seeds' normalized scores "
                 "(`final`: the final scores above; `early`: the mean over the first "
-                "third of training) by the rule on the reproducibility page "
+                "third of training) by {ref}`the verdict rule <verdict-rule>` "
                 "(`rse.report.verdict`), on the 95% interval of the paired difference "
                 f'A − B, with {self.config.near_margin:g} as the margin of "near".'
             )

@@ -1169,7 +1169,7 @@ def test_a_planned_claim_is_judged_at_its_planned_seeds_once_they_are_in(tmp_pat
 
 
 def test_the_book_gives_every_committed_plans_claims_and_what_they_cost():
-    """The reproducibility page's seed-plan table: a row per committed plan (its commit
+    """The rerun page's seed-plan table: a row per committed plan (its commit
     and cost) and one per claim of it, none left out, and a claim whose planned runs are
     all in gets its verdict at the planned count, not "pending"."""
     import json

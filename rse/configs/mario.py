@@ -208,7 +208,7 @@ class MarioConfig(StepBudget, ExperimentConfig):
 
 # Mario's default: the rewards of the two claims (3D-CNN against curiosity, the naïve
 # 3D-CNN collapsing) at 300k steps per curve, a tenth of the paper's (the least at which
-# those claims are tested), the others at 40k; measured costs are on the reproducibility page.
+# those claims are tested), the others at 40k; measured costs are on the book's rerun page.
 PROFILES: dict[str, dict[str, dict[str, Any]]] = {}
 PROFILES["mario"] = {
     "smoke": {

@@ -1,5 +1,5 @@
 """The paper's claims tested on the store: curves, final scores, paired differences,
-and the verdict of each by the written rule (the reproducibility page)."""
+and the verdict of each by the written rule (the book's rerun page, ``book/rerunning.md``)."""
 
 from __future__ import annotations
 
@@ -184,7 +184,7 @@ def untestable(
     window: dict[str, np.ndarray],
 ) -> str | None:
     """Why the agents of this budget cannot test ``claim``, or ``None`` where they can
-    (the rule on the reproducibility page): a comparison needs agents that learned
+    (the rule on the book's rerun page): a comparison needs agents that learned
     something.
 
     - "above": not testable only where A and B are both shown at a random policy's
