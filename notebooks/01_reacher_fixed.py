@@ -19,7 +19,7 @@
 # A two-link arm must bring its end effector to the fixed target (0.1, 0.1). An expert
 # (DDPG on the dense reward) provides **state-only** demonstrations; a generative model
 # (an autoencoder of expert states) is fit to them, and new DDPG agents learn from
-# `−tanh(β‖s_{t+1} − g(s_{t+1})‖)` alone. This page trains every curve of Fig. 2a,
+# $−\tanh(β‖s_{t+1} − g(s_{t+1})‖)$ alone. This page trains every curve of Fig. 2a,
 # draws the reward maps of Fig. 3 and the demonstrations of Fig. 8, and checks the
 # paper's claims against the numbers.
 
@@ -52,10 +52,10 @@ display(Markdown(page.opening("paper")))
 # %% [markdown]
 # ## Deviations from the paper
 #
-# 1. **Action cost.** The paper's $r^{env}$ is `−‖a_t‖` with `a ∈ [-1, 1]²`. With it, moving
+# 1. **Action cost.** The paper's $r^{env}$ is $−‖a_t‖$ with $a ∈ [−1, 1]^2$. With it, moving
 #    at full speed costs about what it gains in distance over DDPG's 100-step horizon
 #    (γ = 0.99), and DDPG on the dense reward learns far less with the printed form (the
-#    ablation curve below, `dense_paper_cost`, measures how much); we use
+#    ablation curve below, *Dense (6), $r^{env}$ = −‖a‖ as written*, measures how much); we use
 #    $r^{env} = −0.05‖a‖ = −‖d\theta‖$, the norm of the commanded angle change in radians
 #    (`action_cost_weight`; the env takes `action_cost_weight=1.0` for the printed form).
 # 2. **Scale of the profile.** The table after this list gives every field in which
@@ -71,7 +71,7 @@ display(Markdown(page.opening("paper")))
 #    shows one run per curve.
 # 5. **Simulator.** pybullet's `mjcf/reacher.xml` (the roboschool model) instead of
 #    roboschool, whose pybullet port no longer imports. Position control (gain 1) puts
-#    each joint at θ + 0.05·a within one 0.01 s physics step. The elbow stops at
+#    each joint at $θ + 0.05\,a$ within one 0.01 s physics step. The elbow stops at
 #    ±3.0 rad (the model's limit; the paper writes [-π, π]).
 # 6. **DDPG details the paper leaves open** (the config table's `ddpg` row): the
 #    learning rate of actor and critic, τ and γ are stable-baselines3's defaults; the
@@ -80,10 +80,10 @@ display(Markdown(page.opening("paper")))
 # 7. **GM training.** Inputs are standardized with the demonstrations' statistics
 #    (saved with the model); the loss is the squared error in the environment's units
 #    (eq. 2), and the reward's norm is taken in those units too. Adam, learning rate 1e-3
-#    (the paper gives none; the τ^2k GM at 10⁻⁴ is an ablation, at the end of the
+#    (the paper gives none; the $\tau^{2k}$ GM at 10⁻⁴ is an ablation, at the end of the
 #    results).
 # 8. **Behaviour cloning.** The DDPG actor's shape (400-300, tanh) regressed by mean
-#    squared error on τ^2k's (state, action) pairs for `bc_epochs` epochs (the config
+#    squared error on $\tau^{2k}$'s (state, action) pairs for `bc_epochs` epochs (the config
 #    table); evaluated once, so its
 #    curve is flat, as in the paper.
 # 9. **Fig. 3.** The paper averages over "1000 different states" per end-effector
@@ -109,7 +109,7 @@ display(Markdown(page.config_table()))
 # ## The expert and its demonstrations
 #
 # The paper's expert is a DDPG agent trained with the dense reward for 1000 episodes;
-# τ^2k holds the states of 2000 of its episodes and τ^1k 1000 of those at random. Our
+# $\tau^{2k}$ holds the states of 2000 of its episodes and $\tau^{1k}$ 1000 of those at random. Our
 # expert trains for `expert_episodes` episodes (see the config). The normalized score of
 # Fig. 2a maps the mean end-effector distance of a uniformly random policy to 0 and the
 # expert's to 1, both measured on the same evaluation episodes.
@@ -154,8 +154,8 @@ plt.show()
 # %% [markdown]
 # ## The reward models
 #
-# Three autoencoders 400-300-400 (eq. 2), each fit by mean squared error: on τ^2k (for
-# eq. 8 and 9), on τ^1k (eq. 10), and on `[s_{t+1}, a_t]` of τ^2k (eq. 11).
+# Three autoencoders 400-300-400 (eq. 2), each fit by mean squared error: on $\tau^{2k}$ (for
+# eq. 8 and 9), on $\tau^{1k}$ (eq. 10), and on $[s_{t+1}, a_t]$ of $\tau^{2k}$ (eq. 11).
 
 # %% tags=["hide-input"]
 models = page.state_models(demos)
@@ -257,7 +257,7 @@ plt.show()
 
 # %% [markdown]
 # **Ablation (deviation 1)**: the dense reward with the action cost as the paper writes
-# it, `−‖a‖`, beside the dense reward with ours, `−0.05‖a‖`; y-axis: mean end-effector
+# it, $−‖a‖$, beside the dense reward with ours, $−0.05‖a‖$; y-axis: mean end-effector
 # distance over the evaluation episodes (lower is better).
 
 # %% tags=["hide-input"]
@@ -265,7 +265,7 @@ costs = ["dense", *(v.name for v in config.variants if v.action_cost_weight is n
 page.ablation_figure(costs, "ablation_action_cost.png", "distance", "mean distance to target")
 
 # %% [markdown]
-# **Ablation (deviation 7)**: the τ^2k GM fit at a tenth of the learning rate (10⁻⁴;
+# **Ablation (deviation 7)**: the $\tau^{2k}$ GM fit at a tenth of the learning rate (10⁻⁴;
 # the paper gives none), the same epochs and batch, and GM (9) on it, beside GM (9)
 # on the GM at 10⁻³ and the dense reward. Where each fit ended is in the table of final
 # losses above; what each reward pays the held-out expert, in the reward check. The
@@ -286,7 +286,7 @@ headline = page.report()
 # Generated from the store each time this page runs (`page.findings()`): the budget, the
 # level the hand-designed baseline reached (this book counts the task learned when the
 # 95% interval of its final score is at or above `config.learned_level`), and each
-# claim's verdict by the rule of the reproducibility page. A claim
+# claim's verdict by {ref}`the verdict rule <verdict-rule>`. A claim
 # whose runs the store lacks (at other seeds or profiles) is not listed.
 
 # %% tags=["hide-input"]

@@ -60,10 +60,10 @@ display(Markdown(page.opening("paper")))
 #    states standing still, as an ablation).
 #    `python -m rse.recorders mover` lets a person record their own (see the end of this
 #    page).
-# 2. **The environment's geometry is ours**: the paper gives none. Arena [-1, 1]², steps
-#    of 0.02·a, an obstacle disc of radius 0.15 the point cannot enter (it stops on the
+# 2. **The environment's geometry is ours**: the paper gives none. Arena $[−1, 1]^2$, steps
+#    of $0.02\,a$, an obstacle disc of radius 0.15 the point cannot enter (it stops on the
 #    rim), starts at least 0.8 apart, the obstacle on the way half of the time.
-# 3. **s' of eq. 20 is the velocity ṗ** (state indices 2-3), the part of the state an
+# 3. **$s'$ of eq. 20 is the velocity $\dot p$** (state indices 2-3), the part of the state an
 #    action sets directly; the paper does not say which part it predicted.
 # 4. **LSTM**: two layers of 256 units as §4.2, but with PyTorch's tanh cells (the paper
 #    says ReLU), no dropout, a history of 5 states.
@@ -74,21 +74,21 @@ display(Markdown(page.opening("paper")))
 # 6. **Score**: mean distance to the target over fixed evaluation episodes, normalized so
 #    that a uniformly random policy scores 0 and the guide 1.
 # 7. **The Gaussian reward squares the error.** Eq. 19 and 20 print
-#    `exp(−‖s_{t+1} − h‖₂ / 2σ²)`. With σ1 = 0.005 that is `exp(−20000·‖e‖)`: an error
-#    of 0.001 already gives e^-20, so the reward is zero for every transition, the
+#    $\exp(−‖s_{t+1} − h‖_2 / 2σ^2)$. With $σ_1 = 0.005$ that is $\exp(−20000‖e‖)$: an error
+#    of 0.001 already gives $e^{−20}$, so the reward is zero for every transition, the
 #    guide's own included (the table below measures it). We read it as the usual Gaussian
-#    `exp(−‖e‖² / 2σ²)`, for which σ is on the scale of the errors. The printed form runs
-#    as an ablation (`LSTM (19), ‖e‖ unsquared as printed`), in the tables, not in Fig. 5.
-# 8. **Step size against σ.** A full action moves the point 0.02 per step; σ1 = 0.005
-#    and σ2 = 0.002 of eq. 19-20 are a quarter and a tenth of that: the rewards are
+#    $\exp(−‖e‖^2 / 2σ^2)$, for which σ is on the scale of the errors. The printed form runs
+#    as an ablation (*LSTM (19), ‖e‖ unsquared as printed*), in the tables, not in Fig. 5.
+# 8. **Step size against σ.** A full action moves the point 0.02 per step; $σ_1 = 0.005$
+#    and $σ_2 = 0.002$ of eq. 19-20 are a quarter and a tenth of that: the rewards are
 #    sharp on the scale of one step.
-# 9. **The predictors are the paper's**: the LSTMs output s_{t+1} (or s'_{t+1})
-#    directly. A residual form (s_t plus a predicted change) let standing still outrank
-#    the guide on eq. 20's reward in the reward check (reproducibility page); it is an
+# 9. **The predictors are the paper's**: the LSTMs output $s_{t+1}$ (or $s'_{t+1}$)
+#    directly. A residual form ($s_t$ plus a predicted change) let standing still outrank
+#    the guide on eq. 20's reward in the reward check ({ref}`predictor-form`); it is an
 #    ablation (`predictor_residual`).
 # 10. **The dense reward is eq. 18 as printed**, which is maximal on the whole ray behind
 #    the target, not at the target (section "Why the dense baseline stops short" below).
-#    The ablation `Dense (18) without the obstacle term` (`−‖p − p_tgt‖`, the env's
+#    The ablation *Dense (18) without the obstacle term* ($−‖p − p_{tgt}‖$, the env's
 #    `reward="target"`) is the control that tells a short budget from that.
 
 # %% [markdown]
@@ -196,7 +196,7 @@ plt.show()
 # %% [markdown]
 # ## Why the dense baseline stops short of the guide
 #
-# Eq. 18, `−‖p − p_tgt‖ + ‖p − p_obs‖`, is at most `‖p_tgt − p_obs‖` (the triangle
+# Eq. 18, $−‖p − p_{tgt}‖ + ‖p − p_{obs}‖$, is at most $‖p_{tgt} − p_{obs}‖$ (the triangle
 # inequality), and equal to it on the whole ray from the obstacle through the target and
 # beyond: an agent that runs past the target, away from the obstacle, loses nothing
 # (`tests/test_mover.py` checks it on the env). The map below is eq. 18 over the arena of
@@ -204,13 +204,13 @@ plt.show()
 # target*, does count the overshoot; so the dense curve can level off below the guide
 # however long it trains. Two measurements tell that from a budget too short:
 # `benchmarks/mover_paths.py` trains one agent on eq. 18 and one on the target term
-# alone (`dense_target`, the ablation `Dense (18) without the obstacle term`: maximal at
+# alone (`dense_target`, the ablation *Dense (18) without the obstacle term*: maximal at
 # the target only) and follows their evaluation episodes (table after the map: where
 # each comes closest, where it ends, how far behind the target; its agents are trained
 # for the table, not the store's seed-0 runs, so their scores are not the forest plot's,
-# see the reproducibility page on batches); and the `dense_target`
-# curves of the store, at the same budget and seeds as dense (the forest plot above, and
-# the **Control** line of the findings below).
+# see {ref}`batched-ddpg`); and the store's curves of *Dense (18) without the obstacle
+# term*, at the same budget and seeds as dense (the forest plot above, and the
+# **Control** line of the findings below).
 
 # %% tags=["hide-input"]
 import numpy as np
@@ -276,7 +276,7 @@ display(Markdown(page.later_methods(guide)))
 # Generated from the store each time this page runs (`page.findings()`): the budget, the
 # level the hand-designed baseline reached (this book counts the task learned when the
 # 95% interval of its final score is at or above `config.learned_level`), and each
-# claim's verdict by the rule of the reproducibility page.
+# claim's verdict by {ref}`the verdict rule <verdict-rule>`.
 
 # %% tags=["hide-input"]
 display(Markdown(page.findings()))

@@ -21,7 +21,7 @@
 # absolute position; a CNN-LSTM learns to predict, from the frames, where the expert's
 # bird will be next, and the agent is rewarded by a Gaussian of the distance between
 # where its bird really is and that prediction (eq. 22):
-# `r_t = exp(−‖s'_{t+1} − h'(s_t)‖² / 2σ²)`, σ = 0.02 on positions as fractions of the
+# $r_t = \exp(−‖s'_{t+1} − h'(s_t)‖^2 / 2σ^2)$, $σ = 0.02$ on positions as fractions of the
 # screen. DQN learns from that reward, from the game's own reward (eq. 21), and
 # behaviour cloning learns from the expert's actions.
 
@@ -76,7 +76,7 @@ display(Markdown(page.opening("paper")))
 #    linear layer gives the next position (x/288, y/512; x never changes); epochs and
 #    batch in the config table, Adam 1e-3.
 # 4. **The Gaussian squares the error**, as on the mover page (its deviation 7): eq. 22
-#    prints `exp(−‖e‖₂ / 2σ²)`, which with σ = 0.02 is `exp(−1250‖e‖)`, zero for any
+#    prints $\exp(−‖e‖_2 / 2σ^2)$, which with $σ = 0.02$ is $\exp(−1250‖e‖)$, zero for any
 #    error of more than a few pixels.
 # 5. **DQN at the `default` scale.** §6.4's network exactly (SB3's `CnnPolicy`: 8×8/4,
 #    4×4/2, 3×3/1 convolutions of 32/64/64 filters, 512 units, ReLU), the target network
@@ -102,7 +102,7 @@ display(Markdown(page.opening("paper")))
 #     (`rse.replay.FrameReplayBuffer`, every DQN on stacked frames) keeps each 80×80
 #     frame once and samples exactly what SB3's buffer samples (tested, and a DQN trains
 #     to bitwise the same network with either); the memory a `paper` task needs is in
-#     the reproducibility page's cost table.
+#     the {ref}`cost table <cost-table>`.
 
 # %% [markdown]
 # **Scale of this profile**: every field where it departs from the `paper` profile.
@@ -271,7 +271,7 @@ headline = page.report()
 # Generated from the store each time this page runs (`page.findings()`): the budget, the
 # level the hand-designed baseline reached (this book counts the task learned when the
 # 95% interval of its final score is at or above `config.learned_level`), and each
-# claim's verdict by the rule of the reproducibility page. A claim
+# claim's verdict by {ref}`the verdict rule <verdict-rule>`. A claim
 # whose runs the store lacks (at other seeds or profiles) is not listed.
 
 # %% tags=["hide-input"]

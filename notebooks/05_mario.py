@@ -20,7 +20,7 @@
 # combinations, held for 6 emulator frames. The demonstrations are gameplay videos of
 # cleared games, frames only: a 3D-CNN learns to predict the next frame from the four
 # before it, and the agent is paid for transitions the model predicts well, either
-# `1 − ‖s_{t+1} − h(s_t)‖` (eq. 27, "naïve") or `max(0, ζ − ‖s_{t+1} − h(s_t)‖)`
+# $1 − ‖s_{t+1} − h(s_t)‖$ (eq. 27, \"naïve\") or $\max(0, ζ − ‖s_{t+1} − h(s_t)‖)$
 # (eq. 28), with ζ the error of standing still at the start. A2C learns from these, from
 # no reward (eq. 23), from the distance moved (eq. 24), from the score (eq. 25) and from
 # the curiosity of Pathak et al. (2017) (eq. 26).
@@ -80,11 +80,11 @@ display(Markdown(page.opening("paper")))
 #    (`benchmarks/mario_frame_skip.py`, results in `benchmarks/mario_frame_skip.md`):
 #    trained on frames 36 apart and read on the agent's, the model predicts a jump six
 #    times too large and predicts a random policy's play better than the expert's (the
-#    benchmark's 2-norm over the frame, 42 times the per-pixel ‖e‖ of deviation 4: 2.08 against
+#    benchmark's 2-norm over the frame, 42 times the per-pixel $‖e‖$ of deviation 4: 2.08 against
 #    2.72); trained on frames 6 apart, the expert's better (1.03 against 1.13). 8 epochs
 #    of the 3,858 transitions that spacing gives are as many samples as the paper's 50
 #    epochs of the 636 at 36. The `paper` profile keeps 36 and 50.
-# 4. **‖e‖ is the per-pixel RMS error**, `‖s_{t+1} − h(s_t)‖₂ / 42`. With ζ = 0.025 the
+# 4. **$‖e‖$ is the per-pixel RMS error**, $‖s_{t+1} − h(s_t)‖_2 / 42$. With ζ = 0.025 the
 #    paper's norm cannot be the plain 2-norm of a 42×42 frame in [0, 1] units (standing
 #    still costs about 0.5 on that scale); per pixel it is about the paper's number.
 # 5. **ζ is calibrated, not copied.** §4.4 takes ζ = 0.025 as "the reward value obtained
@@ -105,7 +105,7 @@ display(Markdown(page.opening("paper")))
 #    give; the findings below state both against the paper's. The table after this list
 #    gives every field in which this profile departs from the `paper` profile (whose
 #    agent steps per curve are the paper's: footnote 14 says 3.0M steps reach x ≈
-#    600-700 with the distance reward); the reproducibility page gives what the `paper`
+#    600-700 with the distance reward); the {ref}`cost table <cost-table>` gives what the `paper`
 #    profile costs here.
 # 9. **Curiosity is ours**, written to Pathak et al.'s published sizes (`rse.curiosity`):
 #    its forward and inverse models train online, one Adam step every `update_every` steps of all
@@ -117,7 +117,7 @@ display(Markdown(page.opening("paper")))
 # 11. **The 3D-CNN is residual**: it predicts the next frame as the last input frame
 #     plus a change, where the paper's "final layer" reconstructs the image outright.
 #     Measured both ways by the reward check (`benchmarks/predictor_form_mario.py`,
-#     results on the reproducibility page): the paper's direct form, at our frame
+#     results in {ref}`mario-3d-cnn`): the paper's direct form, at our frame
 #     spacing or at the paper's settings (the paper's frames 36 apart, 50 epochs,
 #     batch 8), predicts the held-out games no better than a random policy's play and
 #     pays them with eq. 28 no more than standing still; with the residual form eq. 28
@@ -128,7 +128,7 @@ display(Markdown(page.opening("paper")))
 #     training stay float32), several times faster on the CPU of the first runs (AMX),
 #     where the 3D-CNN's forward pass was half the cost of a run. Measured against float32 on
 #     the reward check's transitions (`benchmarks/reward_precision_mario.py`, its table
-#     on the reproducibility page): ζ and the mean errors agree to the precision the
+#     in {ref}`mario-bfloat16`): ζ and the mean errors agree to the precision the
 #     check reports, and eq. 28 pays the same held-out expert transitions. On a CPU
 #     without bfloat16 kernels (AVX2 only: torch's fallback is far slower than float32,
 #     the benchmark's table) `predict` emulates them in float32, rounding each
@@ -137,7 +137,7 @@ display(Markdown(page.opening("paper")))
 #     provenance's `cpu`) computed it so, at float32's speed, the earlier ones natively.
 #     On 20 windows the emulation gives native autocast's outputs to within bfloat16
 #     roundings, far closer than float32 (`benchmarks/bfloat16_emulation.py`, its table
-#     on the reproducibility page).
+#     in {ref}`mario-bfloat16`).
 # 13. **The claims as §4.4 words them.** The 3D-CNN (28) "learns relatively faster as
 #     compared to the curiosity-based agent" is tested on the first third of training
 #     (the `early` window). The naïve reward (27) "converged to a solution of remaining
@@ -250,7 +250,7 @@ page.save(fig, "predicted_frames.png")
 plt.show()
 
 # %% [markdown]
-# The model's error (per-pixel RMS, the ‖e‖ of eq. 27-28 here) on the held-out game at
+# The model's error (per-pixel RMS, the $‖e‖$ of eq. 27-28 here) on the held-out game at
 # the model's frame spacing and at the agent's (every 6th frame), on a random policy's
 # first steps from the start (`steps` of `play` below), on standing still at the start
 # (what ζ is), and on running right without jumping; and, for scale, the error of no
@@ -358,7 +358,7 @@ display(Markdown(page.episode_table()))
 # Generated from the store each time this page runs (`page.findings()`): the budget, the
 # level the distance reward reached (this book counts the task learned when the 95%
 # interval of its normalized final score is above a random policy's), and each claim's
-# verdict by the rule of the reproducibility page.
+# verdict by {ref}`the verdict rule <verdict-rule>`.
 
 # %% tags=["hide-input"]
 display(Markdown(page.findings()))
