@@ -30,11 +30,16 @@ import numpy as np
 
 import rse
 from rse.cli import main as rse_main
+from rse.configs.base import ExperimentConfig
 from rse.experts import acrobot_swing, cartpole_balance, mountain_car_pump, pendulum_swing_up
 from rse.imitation_methods import flat_away
 from rse.stats import seed_interval
 
 ROOT = Path(__file__).resolve().parents[1]
+#: the book's rule for a baseline that learned: the lower end of the 95% t-interval of
+#: its agents' final returns, normalized (0 the random policy, 1 the expert), at or
+#: above the experiments' default ``learned_level``
+LEARNED_LEVEL = ExperimentConfig.learned_level
 OUT = Path("data/imitate")  # relative to the repository: the commands as printed
 SEEDS = list(range(5))
 MODELS = ("ns", "env", "zero")
@@ -124,13 +129,42 @@ def _finals(env_id: str, model: str) -> np.ndarray | None:
     return np.array([json.loads(p.read_text())["env_return"][-1] for p in paths])
 
 
+def number(x: float, digits: int = 1) -> str:
+    """``x`` to ``digits`` decimals, a value that rounds to zero printed as 0, not -0."""
+    text = f"{x:.{digits}f}"
+    return text.lstrip("-") if float(text) == 0 else text
+
+
+def gap_share(mean: float, zero: float, gap: float) -> str:
+    """One sentence: how much of the gap from zero reward's mean to the env's own
+    reward's (``gap``, their difference) a reward's mean ``mean`` closes, a share between
+    0 and 100%; beyond either end, that it ends past the env's reward, or below zero
+    reward, and by how much of the gap."""
+    if not gap > 0:
+        return (
+            "The env's own reward ends no higher than zero reward here, so there is no gap "
+            "for it to close."
+        )
+    share = (mean - zero) / gap
+    if share > 1:
+        return (
+            f"Its mean ends past the env's own reward's, by {share - 1:.0%} of the gap from "
+            "zero reward to the env's own reward (it closes all of the gap)."
+        )
+    if share < 0:
+        return (
+            f"Its mean ends below zero reward's, by {-share:.0%} of the gap from zero reward "
+            "to the env's own reward (it closes none of the gap)."
+        )
+    return f"It closes {share:.0%} of the gap from zero reward to the env's own reward."
+
+
 def _estimated_lines(env_id: str, model: str, name: str, finals: dict) -> list[str]:
     """An estimated reward's paired difference from zero reward, the share of the gap
     to the env's reward it closes, and its reward checks."""
     diff = finals[model] - finals["zero"]
     low, high = seed_interval(diff)
     gap = finals["env"].mean() - finals["zero"].mean()
-    share = (finals[model].mean() - finals["zero"].mean()) / gap if gap else float("nan")
     verdict = "above zero reward" if low > 0 else "below" if high < 0 else "not separated"
     fits = [
         json.loads((OUT / env_id / f"{model}-seed{s}" / "result.json").read_text()) for s in SEEDS
@@ -145,9 +179,10 @@ def _estimated_lines(env_id: str, model: str, name: str, finals: dict) -> list[s
     )
     return [
         "",
-        f"{name} minus zero reward, paired by seed: {diff.mean():.1f} [{low:.1f}, {high:.1f}] "
-        f"(**{verdict}**); it closes {share:.0%} of the gap from zero reward to the env's "
-        f"own reward. Its reward check: the held-out expert ranks first (intervals apart) in "
+        f"{name} minus zero reward, paired by seed: {number(diff.mean())} "
+        f"[{number(low)}, {number(high)}] "
+        f"(**{verdict}**). {gap_share(finals[model].mean(), finals['zero'].mean(), gap)} "
+        "Its reward check: the held-out expert ranks first (intervals apart) in "
         f"{first} of {len(SEEDS)} seeds' fits; per step (mean over the fits) it pays {paid} "
         f"(scale {np.mean([r['scale'] for r in fits]):.4g} on average), and is nearly flat "
         f"away from the demonstrations (`rse.imitation_methods.flat_away`) in {flat} of "
@@ -216,6 +251,28 @@ def scale_rule_decision(tasks: list[str]) -> list[str]:
     ]
 
 
+def baseline_sentence(env: np.ndarray, levels: dict) -> str:
+    """How far the env's own reward gets its agents from the random policy to the expert
+    (their final returns normalized: 0 the random policy, 1 the expert), and whether it
+    learned by the book's rule (:data:`LEARNED_LEVEL`: the lower end of the normalized
+    returns' 95% t-interval); only where it did not, that the shares of the gap it
+    leaves to an estimated reward mean little."""
+    normalized = (env - levels["random"]) / (levels["expert"] - levels["random"])
+    low = seed_interval(normalized)[0]
+    said = (
+        f"The env's own reward gets its agents {normalized.mean():.0%} of the way from the "
+        f"random policy to the expert (the lower end of its 95% t-interval over seeds: "
+        f"{low:.0%})"
+    )
+    if low >= LEARNED_LEVEL:
+        return f"{said}: it learned the task, by the book's rule ({LEARNED_LEVEL:.0%})."
+    return (
+        f"{said}: below the {LEARNED_LEVEL:.0%} the book counts as learned, so this baseline "
+        "did not learn the task at this budget, and the share of the gap from zero reward "
+        "to it that an estimated reward closes means little here."
+    )
+
+
 def table(env_id: str, levels: dict) -> list[str]:
     finals = {m: v for m in (*MODELS, *EXTRA) if (v := _finals(env_id, m)) is not None}
     demos = OUT / "demos" / f"{env_id}.npz"
@@ -234,7 +291,7 @@ def table(env_id: str, levels: dict) -> list[str]:
     lines = [
         f"## {env_id}",
         "",
-        f"Expert {levels['expert']:.1f}, random policy {levels['random']:.1f} (mean return "
+        f"Expert {number(levels['expert'])}, random policy {number(levels['random'])} (mean return "
         f"on imitate's evaluation seeds at seed 0). Commands (seed {SEEDS[0]}; seeds "
         f"{', '.join(map(str, SEEDS))} ran):",
         "",
@@ -248,15 +305,11 @@ def table(env_id: str, levels: dict) -> list[str]:
     for model in shown:
         v = finals[model]
         low, high = seed_interval(v)
-        per = ", ".join(f"{x:.0f}" for x in v)
-        lines.append(f"| {NAMES[model]} | {per} | {v.mean():.1f} [{low:.1f}, {high:.1f}] |")
-    reach = (finals["env"].mean() - levels["random"]) / (levels["expert"] - levels["random"])
-    lines += [
-        "",
-        f"The env's own reward gets its agents {reach:.0%} of the way from the random policy "
-        "to the expert (the share of the gap an estimated reward closes means little where "
-        "this baseline itself did not learn).",
-    ]
+        per = ", ".join(number(x, 0) for x in v)
+        lines.append(
+            f"| {NAMES[model]} | {per} | {number(v.mean())} [{number(low)}, {number(high)}] |"
+        )
+    lines += ["", baseline_sentence(finals["env"], levels)]
     lines += _estimated_lines(env_id, "ns", NAMES["ns"], finals)
     for model in EXTRA:
         if model in finals:
