@@ -381,7 +381,11 @@ def book_cost_sentence(results: Path, profile: str = "default") -> str:
     missing = len(hours) - len(known)
     rest = f" ({missing} experiment(s) not measured)" if missing else ""
     before = preparation_core_hours(results, profile)
-    means = f" ({PROFILE_MEANS[profile]}; {{ref}}`the profiles <profiles>`)" if profile in PROFILE_MEANS else ""
+    means = (
+        f" ({PROFILE_MEANS[profile]}; {{ref}}`the profiles <profiles>`)"
+        if profile in PROFILE_MEANS
+        else ""
+    )
     return (
         f"Training every agent of the book at `{profile}`{means} takes about "
         f"{sum(known):,.0f} core-hours{rest}, at the idle rates of the "
