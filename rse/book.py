@@ -12,6 +12,7 @@ from pathlib import Path
 
 from rse import pipeline as ex
 from rse.configs import CONFIGS, make_config, seeds_text
+from rse.configs.base import kind_name
 from rse.report.claims import UNTESTED, VERDICTS
 from rse.report.plan import (
     claims_as_planned,
@@ -230,7 +231,7 @@ def experiments_table(notebooks: Path) -> str:
     pages = {experiment: path.stem for path, experiment in page_notebooks(notebooks).items()}
     rows = ["| § | experiment | state models | agent | page |", "|---|---|---|---|---|"]
     for name, cls in sorted(CONFIGS.items(), key=lambda kv: kv[1].section):
-        kinds = ", ".join(dict.fromkeys(m.kind.upper().replace("_", "-") for m in cls.state_models))
+        kinds = ", ".join(dict.fromkeys(kind_name(m.kind) for m in cls.state_models))
         agent = AGENT_NAMES[type(make_config(name, "smoke").agent_settings).__name__]
         page = f"{{doc}}`_executed/{pages[name]}`" if name in pages else "(no page)"
         rows.append(f"| {cls.section} | {cls.title} | {kinds} | {agent} | {page} |")

@@ -75,6 +75,12 @@ class Page:
     def labels(self) -> dict[str, str]:
         return {v.name: v.label for v in self.config.variants}
 
+    @property
+    def model_labels(self) -> dict[str, str]:
+        """Each state model by the rewards it gives
+        (:meth:`~rse.configs.ExperimentConfig.model_label`), as the tables name it."""
+        return {m.name: self.config.model_label(m.name) for m in self.config.state_models}
+
     def caption(self, fig, names: list[str], n_seeds: int = 1) -> None:
         """Profile, seeds and the commits of the runs ``names`` under the figure."""
         from rse.plots import provenance_caption
@@ -188,7 +194,8 @@ class Page:
     ) -> None:
         """Draw the ``key`` curves of the variants ``names`` whose runs are all in on one
         axis (seeds thin, mean and 95% t-band), with the caption of the runs drawn; save
-        it as ``filename`` and show it. ``ylabel``: the axis' (default: the key's)."""
+        it as ``filename`` and show it. ``ylabel``: the axis' (default: the key's, "normalized
+        score" for the score)."""
         import matplotlib.pyplot as plt
 
         from rse.plots import plot_curves
@@ -198,7 +205,15 @@ class Page:
         fig, ax = plt.subplots(figsize=(6, 3.5))
         plot_curves(ax, {self.labels[k]: curves[k] for k in shown})
         xlabel = "training episode" if self.config.curve_x == "episode" else "training step"
-        ax.set(xlabel=xlabel, ylabel=ylabel or key.replace("_", " "))
+        if not ylabel:  # the key's, as the score figure names it
+            ylabel = (
+                "normalized score"
+                if key == "score"
+                else self.config.measure_label
+                if key == self.config.measure
+                else key.replace("_", " ")
+            )
+        ax.set(xlabel=xlabel, ylabel=ylabel)
         if shown:
             ax.legend(fontsize=8)
         self.caption(fig, [run_key(k, s) for k in shown for s in self.seeds], len(self.seeds))
@@ -309,7 +324,7 @@ class Page:
             "iterate (Adam at a fixed learning rate, no decay), whose reward pays the "
             "expert less than its loss curve suggests."
         )
-        return lead + "\n\n" + report.final_loss_table(self._final_losses(demos))
+        return lead + "\n\n" + report.final_loss_table(self._final_losses(demos), self.model_labels)
 
     def iterate_comparison(self, variants: Sequence[str], demos: Demos) -> str:
         """Markdown: for an ablation that compares rewards on different fits, how far
@@ -317,7 +332,9 @@ class Page:
         the comparison (:func:`rse.report.iterate_comparison`). ``variants``: the
         curves' names; their state models are compared."""
         models = [self.config.variant(v).model for v in variants]
-        return report.iterate_comparison(self._final_losses(demos), [m for m in models if m])
+        return report.iterate_comparison(
+            self._final_losses(demos), [m for m in models if m], self.model_labels
+        )
 
     def _final_losses(self, demos: Demos) -> dict[str, tuple[float, float, float | None]]:
         """:func:`rse.pipeline.final_losses`, computed once per page."""

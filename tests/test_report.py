@@ -208,7 +208,8 @@ def test_wall_time_table_counts_a_batchs_wall_time_once(tmp_path):
     table = wall_time_table(config, store, [0])
     assert "| **total** | | **700** |" in table
     assert len(batch) > 1
-    assert f"| agents: {batch[0][0]} | 1/1 | {700 / len(batch):,.0f} |" in table
+    label = config.variant(batch[0][0]).label  # a curve by its label, not its store name
+    assert f"| agents: {label} | 1/1 | {700 / len(batch):,.0f} |" in table
 
 
 def _store_with_dense(tmp_path, final: list[float], variant: str = "dense"):
@@ -1239,11 +1240,58 @@ def test_the_final_loss_table_and_an_ablation_say_when_a_fit_ended_on_a_noisy_it
     assert "`gm_low` ended at 20× its last epoch's loss" in table
     assert "`gm` ended" not in table
     text = iterate_comparison(losses, ["gm", "gm_low", "absent"])
-    assert "`gm` 2.7×, `gm_low` 20.0×" in text and "absent" not in text
+    assert "`gm` 2.7×; `gm_low` 20.0×" in text and "absent" not in text
     assert "does not tell the fits' settings apart" in text
     near = {"gm": (2e-5, 5.4e-5, None), "gm_low": (4e-6, 4e-6 * ITERATE_GAP * 0.9, None)}
     assert "the comparison is of the fits" in iterate_comparison(near, ["gm", "gm_low"])
     assert iterate_comparison(losses, ["absent"]) == ""
+
+
+def test_tables_name_state_models_by_their_rewards_not_their_store_names():
+    """A state model is shown by the labels of the paper's curves that read it (an
+    ablation's only where no paper curve does), each once; a kind by the book's name
+    (3D-CNN, not CNN3D); with those names the final-loss table and the ablation's
+    sentence print no store name."""
+    from rse.configs.base import kind_name
+    from rse.report import final_loss_table, iterate_comparison
+
+    fixed = make_config("reacher_fixed", "default")
+    assert fixed.model_label("gm_2k") == "GM (8), GM with $r^{env}$ (9)"
+    assert "learning rate" in fixed.model_label("gm_2k_low_lr")
+    assert make_config("mover", "default").model_label("lstm") == "LSTM (19)"
+    assert kind_name("cnn3d") == "3D-CNN" and kind_name("cnn_lstm") == "CNN-LSTM"
+    names = {m.name: fixed.model_label(m.name) for m in fixed.state_models}
+    losses = {"gm_2k": (2e-5, 5.4e-5, None), "gm_2k_low_lr": (4e-6, 8e-5, None)}
+    table = final_loss_table(losses, names)
+    text = iterate_comparison(losses, ["gm_2k", "gm_2k_low_lr"], names)
+    for shown in (table, text):
+        assert "gm_2k" not in shown
+    assert f"| {names['gm_2k']} | 2e-05 |" in table
+    assert f"The model of *{names['gm_2k_low_lr']}* ended above" in text
+
+
+def test_the_forest_plot_calls_a_later_method_a_later_method(tmp_path):
+    """GAIfO and BCO (``RewardVariant.lfo``) are later methods, not ablations, beside
+    their row of the forest plot; an ablation stays an ablation."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from rse.report import forest_figure
+    from rse.store import ResultsStore
+
+    config = make_config("mover", "default")
+    curves = {
+        v: (np.arange(3.0), np.tile(np.linspace(0, 1, 3), (2, 1)))
+        for v in ("gaifo", "dense_target")
+    }
+    store = ResultsStore(tmp_path, "mover", "default", config.hash())
+    fig = forest_figure(config, store, curves, "default", [0, 1], "0" * 12)
+    texts = [t.get_text().replace("\n", " ") for t in fig.axes[0].texts]
+    assert "later method (not in the paper)" in texts
+    assert "ablation (not in the paper)" in texts
+    plt.close("all")
 
 
 def test_saved_figures_reads_every_way_a_page_saves_one():

@@ -75,6 +75,23 @@ class RewardVariant:
     lfo: Literal["gaifo", "bco"] | None = None
 
 
+#: a state model's kind as the book names it (the paper's names; ``kind.upper()``
+#: for any other)
+KIND_NAMES = {
+    "gm": "GM",
+    "ns": "NS",
+    "fm": "FM",
+    "lstm": "LSTM",
+    "cnn_lstm": "CNN-LSTM",
+    "cnn3d": "3D-CNN",
+}
+
+
+def kind_name(kind: str) -> str:
+    """A state model's kind as the book names it (:data:`KIND_NAMES`)."""
+    return KIND_NAMES.get(kind, kind.upper().replace("_", "-"))
+
+
 @dataclass(frozen=True)
 class StateModelSpec:
     """A state model to fit: its kind, which demonstrations, and kind-specific options;
@@ -310,6 +327,15 @@ class ExperimentConfig:
     def eval_every(self) -> dict[str, int | None]:  # pragma: no cover
         """``every_episodes`` and ``every_steps`` of :class:`rse.evaluation.EvalCurveCallback`."""
         raise NotImplementedError
+
+    def model_label(self, name: str) -> str:
+        """The state model of this name as the pages name it: by the legend labels of
+        the paper's curves whose reward it gives (an ablation's where only ablations
+        read it), else by its kind (:func:`kind_name`); never by its store name."""
+        spec = next(m for m in self.state_models if m.name == name)
+        users = [v for v in self.variants if v.model == name]
+        labels = [v.label for v in users if not v.ablation] or [v.label for v in users]
+        return ", ".join(labels) if labels else kind_name(spec.kind)
 
     def variant(self, name: str) -> RewardVariant:
         """The variant (curve) of this name."""

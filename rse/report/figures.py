@@ -30,8 +30,7 @@ def loss_figure(config: ExperimentConfig, store: ResultsStore) -> tuple[Any, lis
         if not store.is_done(model_key(spec.name)):
             continue
         drawn.append(model_key(spec.name))
-        users = [v.label for v in config.variants if v.model == spec.name]
-        label = ", ".join(users) if users else spec.kind.upper()
+        label = config.model_label(spec.name)  # its rewards' labels, each once
         losses = store.result(model_key(spec.name))["losses"]
         ax.plot(range(1, len(losses) + 1), losses, label=label)
     ax.set(xlabel="epoch", ylabel="training loss (squared error)", yscale="log")
@@ -257,7 +256,13 @@ def forest_figure(
         text = (
             f"paper: {s.says}"
             if s
-            else ("ablation (not in the paper)" if config.variant(name).ablation else "")
+            else (
+                "later method (not in the paper)"
+                if config.variant(name).lfo
+                else "ablation (not in the paper)"
+                if config.variant(name).ablation
+                else ""
+            )
         )
         ax.text(
             1.03,

@@ -224,7 +224,7 @@ def wall_time_table(config: ExperimentConfig, store: ResultsStore, seeds: Sequen
         "expert": [EXPERT],
         "demonstrations": [DEMOS],
         "state models": [model_key(m.name) for m in config.state_models],
-        **{f"agents: {v.name}": [run_key(v.name, s) for s in seeds] for v in config.variants},
+        **{f"agents: {v.label}": [run_key(v.name, s) for s in seeds] for v in config.variants},
     }
     rows = [
         "| step | runs done | core-seconds (a process's wall time on its core; a batch's "
@@ -252,58 +252,81 @@ DROPOUT_GAP = 2.0
 ITERATE_GAP = 5.0
 
 
-def final_loss_table(losses: dict[str, tuple[float, float, float | None]]) -> str:
+def _shown(name: str, names: dict[str, str] | None, sentence: bool = False) -> str:
+    """A state model as a table shows it: its label in ``names`` (a page's:
+    :meth:`~rse.configs.ExperimentConfig.model_label`; in a ``sentence``, "the model of
+    *label*"), else its name as code."""
+    if not names or name not in names:
+        return f"`{name}`"
+    return f"the model of *{names[name]}*" if sentence else names[name]
+
+
+def _capital(text: str) -> str:
+    return text[:1].upper() + text[1:]
+
+
+def final_loss_table(
+    losses: dict[str, tuple[float, float, float | None]], names: dict[str, str] | None = None
+) -> str:
     """Markdown: each state model's last-epoch mean training loss beside its loss at the
     weights it ended with and, for a model with dropout, the loss of the mean of its
-    predictions with dropout on (:func:`rse.pipeline.state_models.final_losses`)."""
+    predictions with dropout on (:func:`rse.pipeline.state_models.final_losses`).
+    ``names``: each model's label (:func:`_shown`)."""
     rows = [
-        "| model | last epoch's mean loss | loss at its final weights "
-        f"(up to {TRAINING_LOSS_SAMPLE:,} transitions) | ratio | with dropout on (the "
-        "mean of its draws; — without dropout) |",
+        "| state model (by the rewards it gives) | last epoch's mean loss "
+        f"| loss at its final weights (up to {TRAINING_LOSS_SAMPLE:,} transitions) | ratio "
+        "| with dropout on (the mean of its draws; — without dropout) |",
         "|---|---|---|---|---|",
     ]
     notes = []
-    for name, (epoch, final, dropout) in losses.items():
+    for key, (epoch, final, dropout) in losses.items():
+        name = _capital(_shown(key, names, sentence=True))
         on = "—" if dropout is None else f"{dropout:.3g}"
-        rows.append(f"| `{name}` | {epoch:.3g} | {final:.3g} | {final / epoch:.2f} | {on} |")
+        rows.append(
+            f"| {_shown(key, names)} | {epoch:.3g} | {final:.3g} | {final / epoch:.2f} | {on} |"
+        )
         if final > ITERATE_GAP * epoch:
             notes.append(
-                f"`{name}` ended at {final / epoch:.0f}× its last epoch's loss: its final "
+                f"{name} ended at {final / epoch:.0f}× its last epoch's loss: its final "
                 "weights are a worse iterate than the fit's level (Adam at a fixed rate, no "
                 "decay, stopped on an excursion), so its reward is not the model its loss "
                 "curve shows."
             )
         if dropout is not None and final > DROPOUT_GAP * dropout:
             notes.append(
-                f"`{name}`'s loss in eval mode (the reward's) is {final / dropout:.0f}× its "
+                f"{name}'s loss in eval mode (the reward's) is {final / dropout:.0f}× its "
                 "loss with dropout on: the network has come to rely on dropout's noise, and "
                 "its eval-mode predictions are of inputs unlike any it trained on."
             )
         elif dropout is not None:
             notes.append(
-                f"`{name}`'s loss in eval mode (the reward's) is within {DROPOUT_GAP:g}× its "
+                f"{name}'s loss in eval mode (the reward's) is within {DROPOUT_GAP:g}× its "
                 "loss with dropout on."
             )
     return "\n".join(rows) + "".join("\n\n" + n for n in notes)
 
 
 def iterate_comparison(
-    losses: dict[str, tuple[float, float, float | None]], models: Sequence[str]
+    losses: dict[str, tuple[float, float, float | None]],
+    models: Sequence[str],
+    names: dict[str, str] | None = None,
 ) -> str:
     """Markdown, one paragraph: for rewards compared on different fits of one model (an
     ablation), each fit's final-weights loss as a multiple of its last epoch's
     (:func:`final_loss_table`), and whether the comparison is then of the fits or of
     where Adam's last step fell (a ratio above :data:`ITERATE_GAP`). ``models``: the
-    state models' names; one not in ``losses`` (not stored yet) is left out."""
+    state models' names; one not in ``losses`` (not stored yet) is left out. ``names``:
+    each model's label (:func:`_shown`)."""
     shown = [m for m in models if m in losses]
     if not shown:
         return ""
     ratios = {m: losses[m][1] / losses[m][0] for m in shown}
-    listed = ", ".join(f"`{m}` {r:.1f}×" for m, r in ratios.items())
+    listed = "; ".join(f"{_shown(m, names, sentence=True)} {r:.1f}×" for m, r in ratios.items())
     noisy = [m for m, r in ratios.items() if r > ITERATE_GAP]
     if noisy:
         verdict = (
-            f"{' and '.join(f'`{m}`' for m in noisy)} ended above {ITERATE_GAP:g}× its "
+            f"{_capital(' and '.join(_shown(m, names, sentence=True) for m in noisy))} ended "
+            f"above {ITERATE_GAP:g}× its "
             "last epoch's loss, on a worse iterate than its fit: this comparison does not "
             "tell the fits' settings apart from where Adam's last step fell. Telling them "
             "apart needs fits whose final weights are at their epoch's level (a decayed "
