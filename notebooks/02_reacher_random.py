@@ -149,8 +149,9 @@ display(Markdown(page.reward_check_table(check)))
 
 # %% [markdown]
 # **Which reading of footnote 5 is LSTM (16).** Each reading fitted with seed 0 on the
-# same demonstrations, screened for 5 epochs and then fitted on to 50, measured after
-# every epoch on the check's held-out episodes: the median error
+# same demonstrations, screened over its first epochs and, where it passed, fitted on to
+# the full fit's epochs (the rule's counts are in `benchmarks/lstm_readings.py`; *epochs
+# fitted* below), measured after every epoch on the check's held-out episodes: the median error
 # $‖s_{t+1} − \text{prediction}‖$ in eval mode (what the reward reads) and with dropout
 # on, and its reward on the three policies above. A reading passes at an epoch when its
 # eval-mode error is no more than its train-mode error and its check passes; the

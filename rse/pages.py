@@ -95,9 +95,7 @@ class Page:
         tick labels or an axis label in another panel (:func:`rse.plots.figure_defects`)
         is not saved: the page fails, naming them."""
         import matplotlib.pyplot as plt
-        from IPython.display import Markdown, display
-
-        from IPython.display import Image
+        from IPython.display import Image, Markdown, display
 
         from rse.plots import figure_defects, smallest_font_pt
 

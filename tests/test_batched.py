@@ -179,16 +179,19 @@ def test_rewards_computed_when_sampled_are_the_rewards_of_their_steps():
     psi = EstimatedReward(model, psi="gaussian", scale=0.5)
     tanh = EstimatedReward(model, psi="tanh", scale=2.0)
     spec = [(psi, None, None), None, (tanh, "cost", None)]
-    settings = DDPGSettings(net_arch=(32, 32), buffer_size=300, learning_starts=50, batch_size=16)
+    # The two runs' rewards differ in float32's last bits (batch sizes), and training
+    # amplifies that: by 700 steps agent 2's actions differed by 0.26 on an AVX-512 Xeon
+    # (1e-5 at 300 steps), so the run is short enough to stay within rounding.
+    settings = DDPGSettings(net_arch=(32, 32), buffer_size=150, learning_starts=50, batch_size=16)
     out = []
     for kind in (AgentRewards, _PerStep):
         calls.clear()
         agent = BatchedDDPG(3, 1, settings, seeds=[0, 1, 2])
         envs = [_Cost(gym.make("Pendulum-v1")) for _ in range(3)]
-        run_agents(agent, envs, [0, 1, 2], 700, kind(spec))  # the buffer wraps twice
+        run_agents(agent, envs, [0, 1, 2], 300, kind(spec))  # the buffer is overwritten once
         out.append((agent, len(calls)))
     (deferred, n_deferred), (per_step, n_per_step) = out
-    assert n_per_step == 700 and n_deferred < 700 / 3
+    assert n_per_step == 300 and n_deferred < 300 / 3
     assert not deferred.buffers.pending.any()
     np.testing.assert_allclose(deferred.buffers.rewards, per_step.buffers.rewards, rtol=1e-5)
     assert np.abs(deferred.buffers.rewards[1] - per_step.buffers.rewards[1]).max() == 0

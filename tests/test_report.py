@@ -82,9 +82,9 @@ def test_a_reward_that_fails_its_check_gets_no_verdict_unless_the_claim_is_its_f
     from rse.report import FAILS_CHECK
 
     config = make_config("reacher_random", "smoke")
-    means = {"dense": 0.9, "sparse": 0.1, "gm": 0.2, "ns": 0.8, "lstm": 0.85, "fm": 0.3, "bc": 0.9}
-    curves = _curves(means)
-    failing = {"lstm": "LSTM (16)'s reward fails its check (...)", "gm": "GM (14)'s ..."}
+    means = {"dense": 0.9, "sparse": 0.1, "gm": 0.2, "ns": 0.8, "fm": 0.3, "bc": 0.9}
+    curves = _curves({**means, "lstm_residual": 0.85})
+    failing = {"lstm_residual": "LSTM (16)'s reward fails its check (...)", "gm": "GM (14)'s ..."}
     rows = {c["claim"]: c for c in check_claims(config, curves, failing=failing)}
     plain = {c["claim"]: c for c in check_claims(config, curves)}
     fails = {c.text: c.fails for c in config.claims}
@@ -859,8 +859,8 @@ def test_every_claim_quotes_the_paper_verbatim():
             assert _squash(c.quote) in paper, (experiment, c.text)
             assert c.source == f"§{config.section}", (experiment, c.text)
     rows = {(c.a, c.b, c.window) for c in make_config("reacher_random", "default").claims}
-    assert {("lstm", "ns", "final")} | {
-        (x, "sparse", "final") for x in ("gm", "ns", "lstm", "fm")
+    assert {("lstm_residual", "ns", "final")} | {
+        (x, "sparse", "final") for x in ("gm", "ns", "lstm_residual", "fm")
     } <= rows
     rows = {(c.a, c.b, c.window) for c in make_config("reacher_fixed", "default").claims}
     assert {("gm_env", "dense", "early"), ("gm_env", "sparse", "early")} <= rows
@@ -886,21 +886,25 @@ def test_a_claim_on_agents_that_learned_nothing_is_not_testable():
     by = lambda claims: {(c["a"], c["b"], c["window"]): c for c in claims}  # noqa: E731
     # both at a random policy's level: GM above sparse is not testable, whatever the gap
     curves = _curves(
-        {"gm": 0.05, "sparse": -0.04, "lstm": 0.9, "dense": 0.95, "ns": 0.5, "fm": 0.2}
+        {"gm": 0.05, "sparse": -0.04, "lstm_residual": 0.9, "dense": 0.95, "ns": 0.5, "fm": 0.2}
     )
     got = by(check_claims(config, curves))
     gm = got[("gm", "sparse", "final")]
     assert gm["verdict"] == "not testable" and "both at a random policy's level" in gm["reason"]
     assert gm["difference"] > 0.05  # the gap alone would have said "reproduced"
-    assert got[("lstm", "sparse", "final")]["verdict"] == "reproduced"  # A learned
-    assert got[("lstm", "dense", "final")]["verdict"] == "reproduced"  # dense at its level
-    assert got[("lstm", "sparse", "final")]["reason"] is None
+    assert got[("lstm_residual", "sparse", "final")]["verdict"] == "reproduced"  # A learned
+    assert got[("lstm_residual", "dense", "final")]["verdict"] == "reproduced"  # dense's level
+    assert got[("lstm_residual", "sparse", "final")]["reason"] is None
     # one of them below random play by more than the margin: not at its level, tested
-    below = _curves({"gm": -0.05, "sparse": -0.3, "lstm": 0.9, "dense": 0.95, "ns": 0.5, "fm": 0.2})
+    below = _curves(
+        {"gm": -0.05, "sparse": -0.3, "lstm_residual": 0.9, "dense": 0.95, "ns": 0.5, "fm": 0.2}
+    )
     assert by(check_claims(config, below))[("gm", "sparse", "final")]["verdict"] == "reproduced"
     # the reference of a "near" claim below its learned level (0.7): not testable
-    low = _curves({"lstm": 0.3, "dense": 0.35, "sparse": 0.0, "gm": 0.0, "ns": 0.3, "fm": 0.1})
-    near = by(check_claims(config, low))[("lstm", "dense", "final")]
+    low = _curves(
+        {"lstm_residual": 0.3, "dense": 0.35, "sparse": 0.0, "gm": 0.0, "ns": 0.3, "fm": 0.1}
+    )
+    near = by(check_claims(config, low))[("lstm_residual", "dense", "final")]
     assert near["verdict"] == "not testable" and "learned level 0.7" in near["reason"]
     assert "not testable" in VERDICTS
 
@@ -1178,9 +1182,8 @@ def test_the_book_gives_every_committed_plans_claims_and_what_they_cost():
     import re
 
     from rse.book import seed_plans
-    from rse.report.tables import typeset
-
     from rse.configs import make_config
+    from rse.report.tables import typeset
 
     text = seed_plans(PLANS[0].parents[1] / "results")
     for path in PLANS:

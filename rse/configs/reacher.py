@@ -287,7 +287,8 @@ class ReacherRandomConfig(ReacherConfig):
     )
 
     experiment = "reacher_random"
-    later_against = "lstm_residual"  # §4.1.2: "The LSTM based prediction method gives the best results"
+    # §4.1.2: "The LSTM based prediction method gives the best results"
+    later_against = "lstm_residual"
     section = "4.1.2"
     paper_figure = "Fig. 2b"
     title = "reacher to a random point"
@@ -454,7 +455,8 @@ class ReacherRandomConfig(ReacherConfig):
             source="§4.1.2",
         ),
         Claim(
-            "The LSTM as first read, without dropout, is above NS (15): the best of the estimated rewards",
+            "The LSTM as first read, without dropout, is above NS (15): "
+            "the best of the estimated rewards",
             "lstm_no_dropout",
             "ns",
             "above",

@@ -232,9 +232,7 @@ def plan_outcomes(
     the planned seeds once their runs are in), and ``spent_core_h``, the core-hours of
     the runs it adds that are stored (a run shared by two claims counts in each);
     ``now`` is ``None`` for a claim that compares other variants since the plan."""
-    now = {
-        _compares(c): c for c in claims_as_planned(config, store, plan["pilot_seeds"], plan)
-    }
+    now = {_compares(c): c for c in claims_as_planned(config, store, plan["pilot_seeds"], plan)}
     n = len(plan["pilot_seeds"])
     out = []
     for r in plan["claims"]:
