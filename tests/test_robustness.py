@@ -811,3 +811,27 @@ def test_a_model_of_another_env_and_complex_states_are_one_error_line(tmp_path):
         run_cli("fit", "gm", "--demos", str(tmp_path / "c.npz"), "--out", str(tmp_path / "m.pt"))
     )
     assert "complex dtype complex64" in line and not (tmp_path / "m.pt").exists()
+
+
+@pytest.mark.integration
+def test_a_worker_stopped_in_its_start_up_leaves_at_once_not_after_the_grace_timer():
+    """A pool worker whose parent died before its initializer ran stops itself there
+    (``SystemExit`` from :func:`rse.pipeline.run._worker_init`); the backstop timer that
+    stop arms must not hold the interpreter open for ``STOP_GRACE_S`` (it did: a
+    non-daemon timer kept such workers about 20 s past a ``kill -9`` of the parent)."""
+    from rse.pipeline.run import STOP_GRACE_S
+
+    code = textwrap.dedent(
+        """
+        import sys, time
+        from rse.pipeline.run import _worker_init
+        print(time.monotonic(), flush=True)
+        _worker_init(-1)  # not this process's parent: as if it had died
+        """
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    started = float(proc.stdout.readline())
+    proc.wait(timeout=60)
+    gone = time.monotonic()
+    assert proc.returncode == 128 + signal.SIGTERM
+    assert gone - started < STOP_GRACE_S / 2, f"{gone - started:.1f} s after the stop"
