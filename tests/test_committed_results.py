@@ -275,7 +275,7 @@ def test_a_reward_check_lacking_a_reward_gets_it_and_keeps_the_others(tmp_path):
 
 
 #: the committed models whose eval mode predicts worse than their train mode, each with
-#: what shows it (issue 45: the reward reads eval mode, so these rewards are not the
+#: what shows it (the reward reads eval mode, so these rewards are not the
 #: network their fit trained); a model listed here that no longer fails is an error
 EVAL_MODE_WORSE = {
     ("reacher_random", "lstm"): "footnote 5's dropout between the layers at 20 epochs: "

@@ -122,7 +122,7 @@ def test_only_marios_budget_is_the_papers():
 
 def test_a_field_added_at_none_leaves_older_stores_their_folder():
     """``lstm_epochs`` came after the random reacher's first `default` store (82a411e6,
-    replaced by issue 29's): at ``None`` (the GM's epochs, what that store did) it is not
+    since replaced): at ``None`` (the GM's epochs, what that store did) it is not
     hashed, so that store's config still finds its folder; set, it is hashed."""
     settings = {"expert_episodes": 200, "gm_batch_size": 256, "gm_epochs": 5}
     former = make_config("reacher_random", "default", **settings, lstm_epochs=None)
