@@ -169,8 +169,8 @@ def summary(rows: list[dict], epochs: int = 50) -> str:
     """Markdown: one row per reading at its last fitted epoch, then the rule's outcome."""
     lines = [
         "| reading | epochs fitted | eval error | train error | expert | random | still "
-        "| passes there | epochs it passed |",
-        "|---|---:|---:|---:|---:|---:|---:|---|---:|",
+        "| passes there | epochs it passed | eval / train there (its worst epoch) |",
+        "|---|---:|---:|---:|---:|---:|---:|---|---:|---:|",
     ]
     for n, (name, _) in READINGS.items():
         mine = [r for r in rows if r["reading"] == n]
@@ -181,7 +181,9 @@ def summary(rows: list[dict], epochs: int = 50) -> str:
         lines.append(
             f"| {n}. {name} | {r['epoch']} | {r['eval_error']:.3g} | {r['train_error']:.3g} "
             f"| {cell['expert']} | {cell['random']} | {cell['still']} | {passes(r)} "
-            f"| {sum(map(passes, mine))} of {len(mine)} |"
+            f"| {sum(map(passes, mine))} of {len(mine)} "
+            f"| {r['eval_error'] / r['train_error']:.2f} "
+            f"({max(x['eval_error'] / x['train_error'] for x in mine):.2f}) |"
         )
     chosen, why = pick(rows, epochs)
     outcome = (

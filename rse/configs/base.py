@@ -335,7 +335,7 @@ class ExperimentConfig:
         spec = next(m for m in self.state_models if m.name == name)
         users = [v for v in self.variants if v.model == name]
         labels = [v.label for v in users if not v.ablation] or [v.label for v in users]
-        return ", ".join(labels) if labels else kind_name(spec.kind)
+        return ", ".join(dict.fromkeys(labels)) if labels else kind_name(spec.kind)
 
     def variant(self, name: str) -> RewardVariant:
         """The variant (curve) of this name."""
