@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 import rse.models.base as base
-from rse import pipeline as ex
+from rse import pipeline
 from rse.configs import make_config
 from rse.demos import Demos
 from rse.models import load_state_model
@@ -36,7 +36,7 @@ from rse.store import cpu_description, git_commit, model_key
 def main() -> None:
     torch.set_num_threads(1)
     config = make_config("mario", "default")
-    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+    store = pipeline.store_for(config, "default", pipeline.DEFAULT_RESULTS)
     spec = config.state_models[0]
     model = load_state_model(store.path(model_key(spec.name)) / "model.pt")
     demos = Demos.load(store.demos_path)

@@ -1,6 +1,6 @@
 """The package's defaults on tasks nobody here tuned: gymnasium's classic control.
 
-For each task, 50 state-only episodes of a scripted expert (``rse.experts``), then
+For each task, 50 state-only episodes of a scripted expert (``rse.scripted_experts``), then
 ``python -m rse imitate`` with the NS model and ψ = tanh, ψ's scale calibrated from the
 held-out demonstrations (``--scale-rule expert``, imitate's default when these ran),
 against the same agent at the same steps on the env's own reward (``--model env``) and
@@ -31,8 +31,13 @@ import numpy as np
 import rse
 from rse.cli import main as rse_main
 from rse.configs.base import ExperimentConfig
-from rse.experts import acrobot_swing, cartpole_balance, mountain_car_pump, pendulum_swing_up
-from rse.imitation_methods import flat_away
+from rse.own_task_methods import flat_away
+from rse.scripted_experts import (
+    acrobot_swing,
+    cartpole_balance,
+    mountain_car_pump,
+    pendulum_swing_up,
+)
 from rse.stats import seed_interval
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -185,7 +190,7 @@ def _estimated_lines(env_id: str, model: str, name: str, finals: dict) -> list[s
         "Its reward check: the held-out expert ranks first (intervals apart) in "
         f"{first} of {len(SEEDS)} seeds' fits; per step (mean over the fits) it pays {paid} "
         f"(scale {np.mean([r['scale'] for r in fits]):.4g} on average), and is nearly flat "
-        f"away from the demonstrations (`rse.imitation_methods.flat_away`) in {flat} of "
+        f"away from the demonstrations (`rse.own_task_methods.flat_away`) in {flat} of "
         f"{len(SEEDS)}.",
     ]
 
@@ -405,19 +410,18 @@ def main() -> None:
                     if rse_main(cmd) != 0:
                         raise SystemExit(f"failed: python -m rse {shlex.join(cmd)}")
     lines = [
-        f"Gymnasium's classic control with scripted experts (`rse.experts`): {DEMO_EPISODES} "
-        "state-only "
-        "demonstration episodes each, `python -m rse imitate` with the NS model and ψ = "
-        "tanh, ψ's scale calibrated from the held-out demonstrations (`--scale-rule "
-        "expert`, imitate's default when these ran), against the same agent at the same "
-        f"steps on the env's own reward and on zero reward, {len(SEEDS)} seeds; the final "
-        f"return is the last evaluation's ({EVAL_EPISODES} episodes, deterministic "
-        "policy). Beside them, once all its seeds are in: NS with ψ's scale calibrated on "
-        "a random policy's transitions instead (`--scale-rule random`), added after the "
-        "expert rule's Pendulum runs, whose reward was nearly flat away from the "
-        "demonstrations; the last section decides, by a rule committed before most of "
-        "its runs, which rule is imitate's default. Written by "
-        "`benchmarks/classic_control.py` from `data/imitate/`.",
+        "Gymnasium's classic control with scripted experts (`rse.scripted_experts`): "
+        f"{DEMO_EPISODES} state-only demonstration episodes each, `python -m rse imitate` "
+        "with the NS model and ψ = tanh, ψ's scale calibrated from the held-out "
+        "demonstrations (`--scale-rule expert`, imitate's default when these ran), against "
+        "the same agent at the same steps on the env's own reward and on zero reward, "
+        f"{len(SEEDS)} seeds; the final return is the last evaluation's "
+        f"({EVAL_EPISODES} episodes, deterministic policy). Beside them, "
+        "once all its seeds are in: NS with ψ's scale calibrated on a random policy's "
+        "transitions instead (`--scale-rule random`), added after the expert rule's "
+        "Pendulum runs, whose reward was nearly flat away from the demonstrations; the "
+        "last section decides, by a rule committed before most of its runs, which rule is "
+        "imitate's default. Written by `benchmarks/classic_control.py` from `data/imitate/`.",
         "",
     ]
     caption = figure(args.tasks)

@@ -27,7 +27,7 @@ from scipy import stats
 import rse
 from rse.agents import DDPGSettings
 from rse.batched import AgentRewards, BatchedDDPG, evaluate_agents, run_agents
-from rse.experts import pendulum_swing_up
+from rse.scripted_experts import pendulum_swing_up
 
 SEEDS = list(range(5))
 STEPS = 6000

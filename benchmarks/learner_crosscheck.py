@@ -20,8 +20,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from rse import pipeline as ex
-from rse import report
+from rse import pipeline, report
 from rse.configs import make_config, seed_list
 from rse.store import EXPERT
 
@@ -32,25 +31,25 @@ def main() -> None:
     p.add_argument("--profile", default="default")
     p.add_argument("--seeds", default="5")
     p.add_argument("--variant", default="dense")
-    p.add_argument("--results", type=Path, default=ex.DEFAULT_RESULTS)
+    p.add_argument("--results", type=Path, default=pipeline.DEFAULT_RESULTS)
     p.add_argument("--scratch", type=Path, default=Path("data/crosscheck"))
     args = p.parse_args()
     seeds = seed_list(args.seeds)
     batched = make_config(args.experiment, args.profile)
     sb3 = dataclasses.replace(batched, learner="sb3")
-    source = ex.store_for(batched, args.profile, args.results)
-    target = ex.store_for(sb3, args.profile, args.scratch)
+    source = pipeline.store_for(batched, args.profile, args.results)
+    target = pipeline.store_for(sb3, args.profile, args.scratch)
     if not target.is_done(EXPERT):
         shutil.copytree(source.path(EXPERT), target.path(EXPERT))
     variant = next(v for v in sb3.variants if v.name == args.variant)
     for seed in seeds:
-        ex.train_variant(sb3, target, variant, seed)
+        pipeline.train_variant(sb3, target, variant, seed)
     finals = {}
     for name, config, store in (("batched", batched, source), ("sb3", sb3, target)):
         curves = report.load_curves(config, store, seeds)
         finals[name] = report.final_scores(curves, config.final_evaluations)[args.variant]
     welch = stats.ttest_ind(finals["batched"], finals["sb3"], equal_var=False)
-    learners = {n: ex.learner_name(c) for n, c in (("batched", batched), ("sb3", sb3))}
+    learners = {n: pipeline.learner_name(c) for n, c in (("batched", batched), ("sb3", sb3))}
     lines = [
         f"`{args.experiment}` at `{args.profile}`, reward `{args.variant}`, seeds {seeds}: "
         "final normalized score (mean of each seed's last "

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import torch
 
-from rse import pipeline as ex
+from rse import pipeline
 from rse.configs import RewardVariant, make_config
 from rse.store import DEMOS, EXPERT
 
@@ -37,13 +37,15 @@ OUT = Path(__file__).with_suffix(".md")
 def one_run(experiment: str, variant: RewardVariant, episodes: int) -> tuple[float, int]:
     """Seconds and env steps of one run of ``variant`` at ``episodes`` training episodes."""
     config = make_config(experiment, "default", agent_episodes=episodes)
-    committed = ex.store_for(make_config(experiment, "default"), "default", ex.DEFAULT_RESULTS)
+    committed = pipeline.store_for(
+        make_config(experiment, "default"), "default", pipeline.DEFAULT_RESULTS
+    )
     with tempfile.TemporaryDirectory() as tmp:
-        store = ex.store_for(config, "default", tmp)
+        store = pipeline.store_for(config, "default", tmp)
         for name in (EXPERT, DEMOS):
             shutil.copytree(committed.path(name), store.path(name))
         t = time.perf_counter()
-        ex.train_variant(config, store, variant, 0, progress=False)
+        pipeline.train_variant(config, store, variant, 0, progress=False)
         return time.perf_counter() - t, config.agent_steps_of(variant.name)
 
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from rse import pipeline as ex
+from rse import pipeline
 from rse.configs import make_config
 from rse.demos import Demos
 from rse.models import load_state_model
@@ -96,7 +96,7 @@ def anatomy(model, x: np.ndarray) -> dict[str, float]:
 def main() -> None:
     torch.set_num_threads(1)
     config = make_config("reacher_random", "default")
-    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+    store = pipeline.store_for(config, "default", pipeline.DEFAULT_RESULTS)
     held = Demos.load(WORK / "check-expert.npz")
     models = {
         "store: LSTM (16), 20 epochs": store.path(model_key("lstm")) / "model.pt",

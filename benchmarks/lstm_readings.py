@@ -55,12 +55,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from rse import pipeline as ex
+from rse import pipeline
 from rse.configs import make_config
 from rse.demos import Demos
 from rse.models import fit_state_model
 from rse.pages import LSTM_READINGS_EVERY_EPOCH
-from rse.pipeline.experts import ensure_expert, expert_for
+from rse.pipeline.expert_policy import ensure_expert, expert_for
 from rse.pipeline.reward_check import (
     check_passes,
     check_policies,
@@ -92,7 +92,7 @@ def held_out(config, store, scratch: Path) -> dict[str, Demos]:
             demos = (
                 expert_for(config).held_out(config, store, policy, seeds, scratch)[0]
                 if k == "expert"
-                else ex.rollout(config, policy, seeds, progress=False)
+                else pipeline.rollout(config, policy, seeds, progress=False)
             )
             demos.save(paths[k])
     return {k: Demos.load(p) for k, p in paths.items()}
@@ -264,7 +264,7 @@ def main() -> None:
         return
     torch.set_num_threads(1)
     config = make_config("reacher_random", "default")
-    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+    store = pipeline.store_for(config, "default", pipeline.DEFAULT_RESULTS)
     args.scratch.mkdir(parents=True, exist_ok=True)
     rollouts = held_out(config, store, args.scratch)
     demos = Demos.load(store.demos_path)

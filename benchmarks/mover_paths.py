@@ -25,11 +25,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from rse import pipeline as ex
+from rse import pipeline
 from rse.configs import make_config
 from rse.envs.mover import ARENA
-from rse.experts import MoverGuide
 from rse.rewards import normalized_score
+from rse.scripted_experts import MoverGuide
 
 REWARDS = ("dense", "dense_target")
 
@@ -72,16 +72,16 @@ def main() -> None:
         ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True
     ).stdout.strip()
     config = make_config("mover", "default")
-    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+    store = pipeline.store_for(config, "default", pipeline.DEFAULT_RESULTS)
     refs = store.result("expert")
     variants = {v.name: v for v in config.variants}
     runs = [(variants[name], 0) for name in REWARDS]
     start = time.perf_counter()
-    agent, _ = ex.train_ddpg_agents(
+    agent, _ = pipeline.train_ddpg_agents(
         config, store, runs, config.agent_steps_of("dense"), progress=False
     )
     wall = time.perf_counter() - start
-    env = ex.make_env(config)
+    env = pipeline.make_env(config)
     rows = {}
     for k, name in enumerate(REWARDS):
         act = lambda o, k=k: agent.predict(np.repeat(np.asarray(o)[None], len(runs), 0))[k]  # noqa: E731

@@ -19,15 +19,15 @@ from pathlib import Path
 
 import torch
 
-from rse import pipeline as ex
+from rse import pipeline
 from rse.configs import make_config
 
 COLUMNS = ("expert", "expert_moving", "random", "still")
 
 
 def check(config, profile: str, results: Path) -> dict:
-    store = ex.store_for(config, profile, results)
-    return ex.prepare(config, store), store
+    store = pipeline.store_for(config, profile, results)
+    return pipeline.prepare(config, store), store
 
 
 def share_expert_and_demos(source, target) -> None:
@@ -46,7 +46,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("experiment")
     p.add_argument("--profile", default="default")
-    p.add_argument("--results", type=Path, default=ex.DEFAULT_RESULTS)
+    p.add_argument("--results", type=Path, default=pipeline.DEFAULT_RESULTS)
     p.add_argument(
         "--scratch",
         type=Path,
@@ -73,8 +73,8 @@ def main() -> None:
         cfg = forms[residual]
         root = args.results if cfg is config else args.scratch
         if cfg is not config:  # the expert and demonstrations do not depend on the form
-            source = ex.store_for(config, args.profile, args.results)
-            share_expert_and_demos(source, ex.store_for(cfg, args.profile, root))
+            source = pipeline.store_for(config, args.profile, args.results)
+            share_expert_and_demos(source, pipeline.store_for(cfg, args.profile, root))
         result, store = check(cfg, args.profile, root)
         for variant, cells in result["rewards"].items():
             model = next(v.model for v in cfg.variants if v.name == variant)

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from rse import pipeline as ex
+from rse import pipeline
 from rse.configs import make_config
 from rse.models import fit_state_model
 from rse.rewards import EstimatedReward
@@ -42,7 +42,7 @@ def measure(config, model, policies: dict) -> dict:
     for name, demos in policies.items():
         w, nxt, a = demos.transitions(history=1)
         e = config.error_scale * model.prediction_error(w, None, nxt)
-        low, high = ex.bootstrap_interval(e)
+        low, high = pipeline.bootstrap_interval(e)
         rows[name] = {
             "error": (float(e.mean()), low, high),
             "below_zeta": float(np.mean(e < zeta)),
@@ -56,26 +56,26 @@ def measure(config, model, policies: dict) -> dict:
 def main() -> None:
     torch.set_num_threads(1)
     config = make_config("mario", "default")
-    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
-    store_path = store.dir.relative_to(ex.DEFAULT_RESULTS.parents[1])  # repo-relative
-    expert, expert_result = ex.ensure_expert(config, store)
-    demos = ex.ensure_demos(config, store, expert)
+    store = pipeline.store_for(config, "default", pipeline.DEFAULT_RESULTS)
+    store_path = store.dir.relative_to(pipeline.DEFAULT_RESULTS.parents[1])  # repo-relative
+    expert, expert_result = pipeline.ensure_expert(config, store)
+    demos = pipeline.ensure_demos(config, store, expert)
     folder = Path(tempfile.mkdtemp(prefix="rse-mario-form-"))
-    held, _ = ex.held_out_games(config, expert_result, HELD_OUT_GAMES, folder)
+    held, _ = pipeline.held_out_games(config, expert_result, HELD_OUT_GAMES, folder)
     rng = np.random.default_rng(0)
     seeds = range(config.eval_seed, config.eval_seed + HELD_OUT_GAMES)
     policies = {
         f"held-out runner games ({HELD_OUT_GAMES})": demos_from_videos(held, frame_skip=6),
-        "uniformly random policy": ex.rollout(
+        "uniformly random policy": pipeline.rollout(
             config, lambda obs: rng.integers(0, 14, len(obs)), seeds, progress=False
         ),
-        "standing still (NOOP)": ex.rollout(
+        "standing still (NOOP)": pipeline.rollout(
             config, lambda obs: np.zeros(len(obs), dtype=np.int64), seeds[:1], progress=False
         ),
     }
     spec = config.state_models[0]
     models = {
-        "residual (ours), default settings (the store's)": ex.ensure_state_model(
+        "residual (ours), default settings (the store's)": pipeline.ensure_state_model(
             config, store, spec, demos
         )
     }

@@ -17,21 +17,22 @@ from pathlib import Path
 import ray
 import torch
 
-from rse import cluster
-from rse import pipeline as ex
+from rse import cluster, pipeline
 from rse.configs import make_config
 
 
 def _prepared(root: Path):
     config = make_config("reacher_fixed", "smoke")
-    ex.prepare(config, ex.store_for(config, "smoke", root), progress=False)
+    pipeline.prepare(config, pipeline.store_for(config, "smoke", root), progress=False)
     return config
 
 
 def _timed_runs(config, source: Path, target: Path, **kwargs) -> float:
     shutil.copytree(source, target)
     start = time.perf_counter()
-    ex.run_experiment(config, "smoke", [0], target, progress=False, log=lambda _: None, **kwargs)
+    pipeline.run_experiment(
+        config, "smoke", [0], target, progress=False, log=lambda _: None, **kwargs
+    )
     return time.perf_counter() - start
 
 

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from rse import pipeline as ex
+from rse import pipeline
 from rse.configs import make_config
 from rse.envs.mario import FRAME_SKIP
 from rse.models import load_state_model
@@ -54,18 +54,18 @@ def batch_ms(model, windows: np.ndarray, repeats: int = 7) -> float:
 def main() -> None:
     torch.set_num_threads(1)
     config = make_config("mario", "default")
-    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
-    store_path = store.dir.relative_to(ex.DEFAULT_RESULTS.parents[1])  # repo-relative
+    store = pipeline.store_for(config, "default", pipeline.DEFAULT_RESULTS)
+    store_path = store.dir.relative_to(pipeline.DEFAULT_RESULTS.parents[1])  # repo-relative
     spec = config.state_models[0]
     model = load_state_model(store.path(model_key(spec.name)) / "model.pt")
-    policies = ex.check_policies(config, None)  # the expert's are the held-out videos
+    policies = pipeline.check_policies(config, None)  # the expert's are the held-out videos
     transitions = {
-        k: ex.rollout(config, policy, seeds, progress=False)
+        k: pipeline.rollout(config, policy, seeds, progress=False)
         for k, (policy, seeds) in policies.items()
         if k != "expert"
     }
     with tempfile.TemporaryDirectory(prefix="rse-mario-precision-") as folder:
-        videos, _ = ex.held_out_games(
+        videos, _ = pipeline.held_out_games(
             config, store.result(EXPERT), config.reward_check_episodes, folder
         )
         transitions = {"expert": demos_from_videos(videos, frame_skip=FRAME_SKIP)} | transitions

@@ -31,13 +31,13 @@ REPO = Path(__file__).resolve().parents[1]
 
 _DRIVER = """
 import json
-from rse import pipeline as ex
+from rse import pipeline
 from rse.configs import CONFIGS, make_config
 from rse.report.plan import claims_as_planned, plan_for
 out = {}
 for name in CONFIGS:
     config = make_config(name, "default")
-    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+    store = pipeline.store_for(config, "default", pipeline.DEFAULT_RESULTS)
     seeds = range(config.book_seeds)
     rows = claims_as_planned(config, store, seeds, plan_for(config, store, seeds))
     out[name] = {c["claim"]: c["verdict"] for c in rows}

@@ -218,7 +218,7 @@ def ddpg_ceiling(rows: dict[str, float]) -> str:
 def flappy_steps_per_s(steps: int, planner: bool = False) -> float:
     """Flappy Bird frames per second under random actions (10% flaps, so that games
     last), or with the planner deciding every frame."""
-    from rse.experts import FlappyPlanner
+    from rse.scripted_experts import FlappyPlanner
 
     env = gym.make("rse/FlappyBird-v0")
     expert = FlappyPlanner()
@@ -392,11 +392,11 @@ class Timers:
 
 def pipeline_runs(experiment: str) -> list:
     """Seed 0 of every variant the batched learner trains."""
-    from rse import pipeline as ex
+    from rse import pipeline
     from rse.configs import make_config
 
     config = make_config(experiment, "default")
-    return [(v, 0) for v in config.variants if ex.uses_batched_learner(config, v)]
+    return [(v, 0) for v in config.variants if pipeline.uses_batched_learner(config, v)]
 
 
 def pipeline_over_learner(experiment: str, steps: int) -> tuple[float, float, int, dict]:
@@ -406,11 +406,11 @@ def pipeline_over_learner(experiment: str, steps: int) -> tuple[float, float, in
     the same number of :meth:`BatchedDDPG.train_step` calls alone (same K, networks and
     settings, buffers pre-filled). Returns ``(pipeline s, learner s, updates, parts)``."""
     import rse.batched as batched
-    from rse import pipeline as ex
+    from rse import pipeline
     from rse.configs import make_config
 
     config = make_config(experiment, "default")
-    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+    store = pipeline.store_for(config, "default", pipeline.DEFAULT_RESULTS)
     runs = pipeline_runs(experiment)
     timers = Timers()
     wraps = [
@@ -422,11 +422,11 @@ def pipeline_over_learner(experiment: str, steps: int) -> tuple[float, float, in
         (batched.BatchedDDPG, "explore", "actions", False),
         (batched.ReplayBuffers, "add", "replay add", False),
     ]
-    pipeline = timers.run(
-        wraps, lambda: ex.train_ddpg_agents(config, store, runs, steps, progress=False)
+    pipeline_s = timers.run(
+        wraps, lambda: pipeline.train_ddpg_agents(config, store, runs, steps, progress=False)
     )
     parts = dict(timers.seconds)
-    env = ex.make_env(config)
+    env = pipeline.make_env(config)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     env.close()
     updates = steps - config.ddpg.learning_starts
@@ -445,7 +445,7 @@ def pipeline_over_learner(experiment: str, steps: int) -> tuple[float, float, in
     for _ in range(updates):
         agent.train_step()
     learner = time.perf_counter() - start
-    return pipeline, learner, updates, parts
+    return pipeline_s, learner, updates, parts
 
 
 def pipeline_rows(experiments: list[str], rates: dict) -> tuple[list[str], list[str]]:
@@ -453,18 +453,18 @@ def pipeline_rows(experiments: list[str], rates: dict) -> tuple[list[str], list[
     second of this core go to ``rates``."""
     rows, ratios = [], []
     for name in experiments:
-        pipeline, learner, updates, parts = pipeline_over_learner(name, PIPELINE_STEPS[name])
-        rates[name] = PIPELINE_STEPS[name] * len(pipeline_runs(name)) / pipeline
-        share = ", ".join(f"{k} {v:.1f} s ({v / pipeline:.0%})" for k, v in parts.items())
+        pipeline_s, learner, updates, parts = pipeline_over_learner(name, PIPELINE_STEPS[name])
+        rates[name] = PIPELINE_STEPS[name] * len(pipeline_runs(name)) / pipeline_s
+        share = ", ".join(f"{k} {v:.1f} s ({v / pipeline_s:.0%})" for k, v in parts.items())
         # what the ratio could reach were everything but the estimated rewards' model
         # calls free: their FLOPs are the paper's models', not overhead
         ceiling = learner / (learner + parts.get("reward model", 0.0))
         rows.append(
-            f"| {name} | {PIPELINE_STEPS[name]:,} steps in {pipeline:.1f} s | "
-            f"{updates:,} updates in {learner:.1f} s | {learner / pipeline:.2f} "
+            f"| {name} | {PIPELINE_STEPS[name]:,} steps in {pipeline_s:.1f} s | "
+            f"{updates:,} updates in {learner:.1f} s | {learner / pipeline_s:.2f} "
             f"(at most {ceiling:.2f} beside its reward model) | {share} |"
         )
-        ratios.append(f"pipeline over learner: {learner / pipeline:.2f} ({name})")
+        ratios.append(f"pipeline over learner: {learner / pipeline_s:.2f} ({name})")
     return rows, ratios
 
 
@@ -488,7 +488,7 @@ def sb3_pipeline(experiment: str) -> tuple[float, float, int, dict, str]:
     from stable_baselines3.common.logger import Logger
 
     import rse.pipeline.training as training
-    from rse import pipeline as ex
+    from rse import pipeline
     from rse.agents import make_agent
     from rse.configs import make_config
     from rse.store import EXPERT, model_key
@@ -499,8 +499,8 @@ def sb3_pipeline(experiment: str) -> tuple[float, float, int, dict, str]:
     if "subprocess_envs" in {f.name for f in fields(committed)}:
         changes["subprocess_envs"] = False
     config = replace(committed, **changes)
-    source = ex.store_for(committed, "default", ex.DEFAULT_RESULTS)
-    probe = ex.make_env(config)
+    source = pipeline.store_for(committed, "default", pipeline.DEFAULT_RESULTS)
+    probe = pipeline.make_env(config)
     agent_class = type(make_agent(probe, config.agent_settings, 0))  # whose train to time
     probe.close()
     timers = Timers()
@@ -511,15 +511,15 @@ def sb3_pipeline(experiment: str) -> tuple[float, float, int, dict, str]:
         (agent_class, "train", "update", False),
     ]
     with tempfile.TemporaryDirectory() as tmp:
-        store = ex.store_for(config, "default", Path(tmp))
+        store = pipeline.store_for(config, "default", Path(tmp))
         for name in (EXPERT, *(model_key(m.name) for m in config.state_models)):
             shutil.copytree(source.path(name), store.path(name))
         variant = config.variant(variant_name)
-        pipeline = timers.run(
-            wraps, lambda: ex.train_variant(config, store, variant, 0, progress=False)
+        pipeline_s = timers.run(
+            wraps, lambda: pipeline.train_variant(config, store, variant, 0, progress=False)
         )
     parts = dict(timers.seconds)
-    venv = sb3_vec.DummyVecEnv([lambda: ex.make_env(config)] * config.n_envs)
+    venv = sb3_vec.DummyVecEnv([lambda: pipeline.make_env(config)] * config.n_envs)
     venv.seed(0)
     venv.reset()
     space = venv.action_space
@@ -531,7 +531,7 @@ def sb3_pipeline(experiment: str) -> tuple[float, float, int, dict, str]:
             venv.step(rng.integers(0, space.n, venv.num_envs))
         alone = time.perf_counter() - start
         venv.close()
-        return pipeline, alone, n, parts, "emulator"
+        return pipeline_s, alone, n, parts, "emulator"
     agent = make_agent(venv, config.agent_settings, 0)  # DQN: its updates alone
     agent.set_logger(Logger(None, []))
     obs = venv.reset()
@@ -546,7 +546,7 @@ def sb3_pipeline(experiment: str) -> tuple[float, float, int, dict, str]:
         agent.train(gradient_steps=agent.gradient_steps, batch_size=agent.batch_size)
     alone = time.perf_counter() - start
     venv.close()
-    return pipeline, alone, n, parts, "learner"
+    return pipeline_s, alone, n, parts, "learner"
 
 
 def sb3_pipeline_rows(experiments: list[str], rates: dict) -> tuple[list[str], list[str]]:
@@ -554,15 +554,15 @@ def sb3_pipeline_rows(experiments: list[str], rates: dict) -> tuple[list[str], l
     :func:`pipeline_rows`)."""
     rows, ratios = [], []
     for name in experiments:
-        pipeline, alone, n, parts, what = sb3_pipeline(name)
-        rates[name] = SB3_PIPELINE[name][1] / pipeline
-        share = ", ".join(f"{k} {v:.1f} s ({v / pipeline:.0%})" for k, v in parts.items())
+        pipeline_s, alone, n, parts, what = sb3_pipeline(name)
+        rates[name] = SB3_PIPELINE[name][1] / pipeline_s
+        share = ", ".join(f"{k} {v:.1f} s ({v / pipeline_s:.0%})" for k, v in parts.items())
         unit = "vector env steps" if what == "emulator" else "updates"
         rows.append(
-            f"| {name} | {SB3_PIPELINE[name][1]:,} steps in {pipeline:.1f} s | {what} alone: "
-            f"{n:,} {unit} in {alone:.1f} s | {alone / pipeline:.2f} | {share} |"
+            f"| {name} | {SB3_PIPELINE[name][1]:,} steps in {pipeline_s:.1f} s | {what} alone: "
+            f"{n:,} {unit} in {alone:.1f} s | {alone / pipeline_s:.2f} | {share} |"
         )
-        ratios.append(f"pipeline over {what}: {alone / pipeline:.2f} ({name})")
+        ratios.append(f"pipeline over {what}: {alone / pipeline_s:.2f} ({name})")
     return rows, ratios
 
 

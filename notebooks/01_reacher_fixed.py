@@ -37,7 +37,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Markdown, display
 
-from rse import pipeline as ex
+from rse import pipeline
 from rse.envs.reacher import FIXED_TARGET, LINK_LENGTHS, states_at_end_effector
 from rse.pages import Page
 from rse.plots import reward_map, show_reward_maps
@@ -115,9 +115,9 @@ display(Markdown(page.config_table()))
 # expert's to 1, both measured on the same evaluation episodes.
 
 # %% tags=["hide-input"]
-expert, expert_result = ex.ensure_expert(config, store)
-demos = ex.ensure_demos(config, store, expert)
-demos_1k = ex.demo_subset(config, demos)
+expert, expert_result = pipeline.ensure_expert(config, store)
+demos = pipeline.ensure_demos(config, store, expert)
+demos_1k = pipeline.demo_subset(config, demos)
 page.describe_demos(demos)  # and, for a re-recording, what it is
 page.describe_expert(expert_result)
 
@@ -189,7 +189,7 @@ def distance_of(states):
 
 def gm_reward(model):
     # the GM (8) reward (ψ, β) of this model, as the pipeline builds it
-    reward = ex.estimated_reward(config, store, config.variant("gm"), model=model)
+    reward = pipeline.estimated_reward(config, store, config.variant("gm"), model=model)
     return lambda s: reward(s[:, None], None, s)
 
 

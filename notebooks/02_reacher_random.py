@@ -38,7 +38,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Markdown, display
 
-from rse import pipeline as ex
+from rse import pipeline
 from rse.configs import make_config
 from rse.envs.reacher import LINK_LENGTHS, RANDOM_TARGET_RANGE, forward_kinematics
 from rse.pages import Page
@@ -87,8 +87,8 @@ display(Markdown(page.config_table()))
 # ## The expert and its demonstrations
 
 # %% tags=["hide-input"]
-expert, expert_result = ex.ensure_expert(config, store)
-demos = ex.ensure_demos(config, store, expert)
+expert, expert_result = pipeline.ensure_expert(config, store)
+demos = pipeline.ensure_demos(config, store, expert)
 page.describe_demos(demos)  # and, for a re-recording, what it is
 page.describe_expert(expert_result)
 

@@ -36,7 +36,7 @@ import gymnasium as gym
 import matplotlib.pyplot as plt
 from IPython.display import Markdown, display
 
-from rse import pipeline as ex
+from rse import pipeline
 from rse.pages import Page
 from rse.store import REPO_ROOT
 
@@ -51,7 +51,7 @@ display(Markdown(page.opening("paper")))
 #
 # 1. **Scripted, not human, demonstrations.** The paper used 800 "human-guided"
 #    episodes. The figures here use as many (`demo_episodes`) of a scripted guide
-#    (`rse.experts.MoverGuide`) that heads for the target, detours around the obstacle on
+#    (`rse.scripted_experts.MoverGuide`) that heads for the target, detours around the obstacle on
 #    whichever side it happens to be, and plays imperfectly: a wandering heading and a
 #    speed of its own each episode. Each demonstration ends when the mover reaches the
 #    target (distance < 0.05), as the paper's demonstrations guide the mover *to* it; the
@@ -121,8 +121,8 @@ plt.show()
 # ## The demonstrations
 
 # %% tags=["hide-input"]
-guide, expert_result = ex.ensure_expert(config, store)
-demos = ex.ensure_demos(config, store, guide)
+guide, expert_result = pipeline.ensure_expert(config, store)
+demos = pipeline.ensure_demos(config, store, guide)
 page.describe_demos(demos)  # and, for a re-recording, what it is
 print(
     f"guide: mean distance {expert_result['expert_distance']:.4f}, "

@@ -40,7 +40,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Markdown, display
 
-from rse import pipeline as ex
+from rse import pipeline
 from rse.envs.flappy import SCREEN_HEIGHT
 from rse.pages import Page
 from rse.store import model_key
@@ -64,7 +64,7 @@ display(Markdown(page.opening("paper")))
 #    the ground's texture, which are gone. Frames are sampled at 80×80 pixel centres with
 #    rows as y (Lau resizes the transposed screen).
 # 2. **A scripted expert.** The paper's τ is 10 episodes of the trained agent of Lau's
-#    repository. Ours come from `rse.experts.FlappyPlanner`, which searches the next
+#    repository. Ours come from `rse.scripted_experts.FlappyPlanner`, which searches the next
 #    `FlappyPlanner.horizon` frames of flap / no-flap with the game's own physics and
 #    the pipes on screen; it passes every pipe within the episode limit. It reads the
 #    game state, not the pixels; the reward model sees only the frames and the bird's
@@ -120,7 +120,7 @@ display(Markdown(page.config_table()))
 # moment: the last four 80×80 frames, oldest first.
 
 # %% tags=["hide-input"]
-expert, expert_result = ex.ensure_expert(config, store)
+expert, expert_result = pipeline.ensure_expert(config, store)
 env = gym.make(config.env_id, render_mode="rgb_array")
 obs, info = env.reset(seed=config.eval_seed)
 for _ in range(90):  # the first pipe on screen
@@ -139,7 +139,7 @@ plt.show()
 # ## The expert's demonstrations
 
 # %% tags=["hide-input"]
-demos = ex.ensure_demos(config, store, expert)
+demos = pipeline.ensure_demos(config, store, expert)
 page.describe_demos(demos)  # and, for a re-recording, what it is
 print(
     f"expert: {expert_result['expert_pipes']:.1f} pipes per evaluation episode, "
@@ -164,8 +164,10 @@ page.loss_figure()
 # %% tags=["hide-input"]
 rng = np.random.default_rng(0)
 held_out = {
-    "expert (held-out episode)": ex.rollout(config, expert, [config.eval_seed], progress=False),
-    "random policy": ex.rollout(
+    "expert (held-out episode)": pipeline.rollout(
+        config, expert, [config.eval_seed], progress=False
+    ),
+    "random policy": pipeline.rollout(
         config, lambda o: rng.integers(0, 2, len(o)), [config.eval_seed], progress=False
     ),
 }
@@ -223,9 +225,9 @@ for name, policy in {
     "hover at y=180": Hover(180),
     "hover at y=250": Hover(250),
 }.items():
-    d = ex.rollout(config, policy, config.eval_seeds, progress=False)
+    d = pipeline.rollout(config, policy, config.eval_seeds, progress=False)
     windows, _, actions = d.transitions(history=1)
-    reward = ex.estimated_reward(config, store, config.variant("lstm"), model=model)
+    reward = pipeline.estimated_reward(config, store, config.variant("lstm"), model=model)
     r = reward(windows, actions, d.next_positions())
     length = np.mean([len(s) - 1 for s in d.states])
     rows.append(f"| {name} | {r.mean():.3f} | {length:.0f} | {r.sum() / d.n_episodes:.1f} |")

@@ -42,7 +42,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Markdown, display
 
-from rse import pipeline as ex
+from rse import pipeline
 from rse.envs.mario import FRAME_SIZE, standing_still
 from rse.evaluation import play_transitions
 from rse.pages import Page
@@ -61,7 +61,7 @@ display(Markdown(page.opening("paper")))
 #
 # 1. **The videos are a rule-based player's, not people's.** The paper used 15 videos
 #    of cleared games by five people (the paper's 25,000 frames). Ours are as many games of
-#    `rse.experts.MarioRunner`, which reads the game's RAM every frame, runs right and
+#    `rse.scripted_experts.MarioRunner`, which reads the game's RAM every frame, runs right and
 #    jumps for enemies, walls and 1-1's three pits, with per-game imperfections (jump
 #    length and timing, short pauses); games that do not clear the stage are left out,
 #    as the paper's were. Each game is encoded to an ordinary H.264 mp4 and the
@@ -187,8 +187,8 @@ plt.show()
 # `video_frame_skip`-th frame, gray 42×42, in stacks of four.
 
 # %% tags=["hide-input"]
-videos, expert_result = ex.ensure_expert(config, store)
-demos = ex.ensure_demos(config, store, videos)
+videos, expert_result = pipeline.ensure_expert(config, store)
+demos = pipeline.ensure_demos(config, store, videos)
 games = expert_result["games"]
 print(
     f"{len(videos)} videos (runner seeds {expert_result['seeds']}), "
@@ -230,7 +230,7 @@ page.loss_figure()
 # absolute error.
 
 # %% tags=["hide-input"]
-(held_out_video,), _ = ex.held_out_games(config, expert_result, 1, tempfile.mkdtemp())
+(held_out_video,), _ = pipeline.held_out_games(config, expert_result, 1, tempfile.mkdtemp())
 held_out = demos_from_videos([held_out_video], frame_skip=config.video_frame_skip)
 windows, nexts, _ = held_out.transitions(history=1)
 picks = np.linspace(5, len(windows) - 5, 4).astype(int)

@@ -3,8 +3,8 @@
 from rse.demos import Demos
 from rse.envs import register_envs
 from rse.errors import RseInputError
-from rse.imitation import imitate, load_agent, load_reward
 from rse.models import fit_state_model, load_state_model
+from rse.own_task import imitate, load_agent, load_reward
 from rse.rewards import EstimatedReward, EstimatedRewardWrapper, VecEstimatedReward
 
 register_envs()

@@ -97,7 +97,7 @@ def check_agent_kwargs(
     :param net_arch: ``--net-arch``'s layers, put in ``policy_kwargs["net_arch"]``.
     :param make: the env's factory, for the trial build (``None``: no trial build).
     :returns: the keyword arguments the agent is built with
-        (:class:`rse.imitation_methods.Run`'s ``agent_kwargs``).
+        (:class:`rse.own_task_methods.Run`'s ``agent_kwargs``).
     :raises RseInputError: one line naming the argument and why.
     """
     given = dict(kwargs or {})

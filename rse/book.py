@@ -10,7 +10,7 @@ import re
 from collections.abc import Sequence
 from pathlib import Path
 
-from rse import pipeline as ex
+from rse import pipeline
 from rse.configs import CONFIGS, make_config, seeds_text
 from rse.configs.base import kind_name
 from rse.report.claims import UNTESTED, VERDICTS
@@ -30,7 +30,7 @@ def _experiments(results: Path, profile: str):
     """Every registered experiment's config and store at ``profile``, the paper's order."""
     for name in sorted(CONFIGS, key=lambda n: CONFIGS[n].section):
         config = make_config(name, profile)
-        yield config, ex.store_for(config, profile, results)
+        yield config, pipeline.store_for(config, profile, results)
 
 
 def scoreboard(results: Path, profile: str = "default") -> str:
@@ -66,13 +66,13 @@ def scoreboard_tally(results: Path, profile: str = "default") -> str:
 def later_methods(results: Path, profile: str = "default") -> str:
     """The paper's best estimated rewards against the state-only methods after it
     (GAIfO, BCO), with BC and the baseline, for every experiment that has them
-    (:func:`rse.report.later.later_table`), at the book's seeds."""
-    from rse.report import later
+    (:func:`rse.report.later_methods.later_table`), at the book's seeds."""
+    from rse.report import later_methods
 
-    rows = [later.HEADER]
+    rows = [later_methods.HEADER]
     for config, store in _experiments(results, profile):
-        if later.compared_methods(config):
-            table = later.later_table(config, store, range(config.book_seeds), header=False)
+        if later_methods.compared_methods(config):
+            table = later_methods.later_table(config, store, range(config.book_seeds), header=False)
             rows.append(table.rstrip("\n"))
     return "\n".join(rows) + "\n"
 
@@ -329,7 +329,7 @@ def agent_core_hours(
     if name in idle:
         steps = config.book_seeds * sum(config.agent_steps_of(v.name) for v in rl)
         return f"{idle[name]:.0f} (idle)", steps / idle[name] / 3600
-    default_store = ex.store_for(make_config(name, "default"), "default", results)
+    default_store = pipeline.store_for(make_config(name, "default"), "default", results)
     measured = measured_rate(default_store)
     if measured is None:
         return "not measured", None
@@ -344,13 +344,13 @@ def preparation_core_hours(results: Path, profile: str = "default") -> float:
     """The core-hours the stores of ``profile`` under ``results`` spent before any agent:
     their experts, demonstrations and state models (each step's recorded wall time, on
     one core)."""
-    from rse import pipeline as ex
+    from rse import pipeline
     from rse.store import DEMOS, EXPERT, model_key
 
     total = 0.0
     for name in CONFIGS:
         config = make_config(name, profile)
-        store = ex.store_for(config, profile, results)
+        store = pipeline.store_for(config, profile, results)
         steps = [EXPERT, DEMOS, *(model_key(m.name) for m in config.state_models)]
         for step in steps:
             if store.is_done(step):
@@ -424,10 +424,10 @@ def profile_costs(
             rl = [v for v in config.variants if not v.behaviour_cloning]
             steps = config.book_seeds * sum(config.agent_steps_of(v.name) for v in rl)
             runs = [(v, s) for s in range(config.book_seeds) for v in rl]
-            planned = ex.plan_tasks(config, runs, 2, lambda _: None)
+            planned = pipeline.plan_tasks(config, runs, 2, lambda _: None)
             batch = max((len(t) for t, _ in planned), default=1)
             try:
-                memory = f"{ex.task_memory_bytes(config, runs[:batch]) / 2**30:.1f} GiB"
+                memory = f"{pipeline.task_memory_bytes(config, runs[:batch]) / 2**30:.1f} GiB"
             except Exception as e:  # an env this machine cannot make (Mario without its ROM)
                 memory = f"unknown ({type(e).__name__})"
             rate, core_hours = agent_core_hours(name, profile, results, rates)
@@ -435,7 +435,7 @@ def profile_costs(
             if core_hours is not None:
                 hours = f"{core_hours:.1f}"
                 wall = f"{core_hours / min(32, len(runs)):.1f}"  # one run or batch per core
-            store = ex.store_for(config, profile, results).dir
+            store = pipeline.store_for(config, profile, results).dir
             disk = (
                 f"{sum(f.stat().st_size for f in store.rglob('*') if f.is_file()) / 2**20:.1f} MiB"
                 if store.is_dir()

@@ -169,14 +169,14 @@ def _parser() -> argparse.ArgumentParser:
 def _cmd_verify(args: argparse.Namespace) -> int:
     import tempfile
 
-    from rse import pipeline as ex
+    from rse import pipeline
     from rse.configs import make_config
     from rse.verify import batches, cost_s, report_lines, verify_batch
 
     if (args.run is None) == (not args.all):
         raise RseInputError("give one run (e.g. gm/seed-0) or --all")
     config = make_config(args.experiment, args.profile)
-    store = ex.store_for(config, args.profile, args.results or ex.DEFAULT_RESULTS)
+    store = pipeline.store_for(config, args.profile, args.results or pipeline.DEFAULT_RESULTS)
     if args.run:
         names = [args.run]
     else:
@@ -206,7 +206,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _cmd_plan(args: argparse.Namespace) -> None:
-    from rse import pipeline as ex
+    from rse import pipeline
     from rse.configs import make_config
     from rse.report.plan import PLANS, seed_plan, write_plan
     from rse.store import git_commit
@@ -214,7 +214,7 @@ def _cmd_plan(args: argparse.Namespace) -> None:
     if not 0 <= args.budget < math.inf:
         raise RseInputError(f"--budget must be finite core-hours ≥ 0, got {args.budget}")
     config = make_config(args.experiment, args.profile)
-    store = ex.store_for(config, args.profile, args.results or ex.DEFAULT_RESULTS)
+    store = pipeline.store_for(config, args.profile, args.results or pipeline.DEFAULT_RESULTS)
     plan = seed_plan(config, store, range(config.book_seeds), args.budget)
     plan |= {"profile": args.profile, "planned_at_commit": git_commit()}
     path = write_plan(plan, args.out or PLANS)
@@ -225,7 +225,7 @@ def _cmd_plan(args: argparse.Namespace) -> None:
 
 
 def _cmd_run(args: argparse.Namespace) -> None:
-    from rse import pipeline as ex
+    from rse import pipeline
     from rse.configs import make_config, seed_list
 
     overrides = {} if args.learner is None else {"learner": args.learner}
@@ -238,11 +238,11 @@ def _cmd_run(args: argparse.Namespace) -> None:
     rewards = None if args.rewards is None else [r for r in args.rewards.split(",") if r]
     if rewards == []:
         raise RseInputError(f"--rewards {args.rewards!r}: names no reward (a list: dense,gm)")
-    ex.run_experiment(
+    pipeline.run_experiment(
         config,
         args.profile,
         seeds,
-        args.results or ex.DEFAULT_RESULTS,
+        args.results or pipeline.DEFAULT_RESULTS,
         jobs=args.jobs,
         progress=sys.stderr.isatty(),  # no progress bars in a log file
         backend=args.backend,
@@ -283,7 +283,7 @@ def _cmd_fit(args: argparse.Namespace) -> None:
 
 def _cmd_imitate(args: argparse.Namespace) -> None:
     from rse.agent_kwargs import parse_agent_kwargs
-    from rse.imitation import imitate
+    from rse.own_task import imitate
     from rse.pipeline import check_writable
 
     agent_kwargs = None if args.agent_kwargs is None else parse_agent_kwargs(args.agent_kwargs)
@@ -317,20 +317,20 @@ def _cmd_imitate(args: argparse.Namespace) -> None:
 def _cmd_demos(args: argparse.Namespace) -> None:
     import shutil
 
-    from rse import pipeline as ex
+    from rse import pipeline
     from rse.configs import make_config
 
     config = make_config(args.experiment, args.profile)
-    store = ex.store_for(config, args.profile, args.results or ex.DEFAULT_RESULTS)
-    ex.check_writable(store.root)
+    store = pipeline.store_for(config, args.profile, args.results or pipeline.DEFAULT_RESULTS)
+    pipeline.check_writable(store.root)
     if args.out is not None:
         if args.out.is_dir():
             raise RseInputError(f"--out {args.out}: is a directory; give the file's path")
-        ex.check_writable(args.out.parent, "--out")
+        pipeline.check_writable(args.out.parent, "--out")
     print(f"store {store.dir}")
     with store.lock():
-        expert, _ = ex.ensure_expert(config, store)
-        demos = ex.ensure_demos(config, store, expert)
+        expert, _ = pipeline.ensure_expert(config, store)
+        demos = pipeline.ensure_demos(config, store, expert)
     print(f"{demos!r} in {store.demos_path}")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -338,7 +338,7 @@ def _cmd_demos(args: argparse.Namespace) -> None:
 
 
 def _cmd_status(args: argparse.Namespace) -> None:
-    from rse import pipeline as ex
+    from rse import pipeline
     from rse.configs import CONFIGS, make_config, seed_list
     from rse.store import LOCK_FILE
 
@@ -347,9 +347,9 @@ def _cmd_status(args: argparse.Namespace) -> None:
     names = [args.experiment] if args.experiment else list(CONFIGS)
     for name in names:
         config = make_config(name, args.profile)
-        store = ex.store_for(config, args.profile, args.results or ex.DEFAULT_RESULTS)
+        store = pipeline.store_for(config, args.profile, args.results or pipeline.DEFAULT_RESULTS)
         seeds = seed_list(config.book_seeds if args.seeds is None else args.seeds)
-        rows = store.status(ex.step_names(config, seeds))
+        rows = store.status(pipeline.step_names(config, seeds))
         print(f"store {store.dir}")
         if store.locked_by_other():
             holder = (store.dir / LOCK_FILE).read_text().strip()

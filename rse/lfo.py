@@ -16,7 +16,7 @@
 Neither reads the demonstrations' actions. The paper's own rewards are in
 :mod:`rse.rewards`. GAIfO's wiring into one run (:func:`gaifo_parts`) is the same for
 the experiments' runs (:mod:`rse.pipeline.training`) and ``rse imitate``'s
-(:func:`rse.imitation_methods.train_gaifo`).
+(:func:`rse.own_task_methods.train_gaifo`).
 """
 
 from __future__ import annotations

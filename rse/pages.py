@@ -12,8 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from rse import book, report
-from rse import pipeline as ex
+from rse import book, pipeline, report
 from rse.configs import ExperimentConfig, make_config, seed_list
 from rse.demos import Demos
 from rse.pipeline.context import REPO_ROOT
@@ -56,7 +55,7 @@ class Page:
         """``seeds``: a count (seeds 0 … n−1), the seeds themselves (``[3, 4, 5]``), or
         ``None``: the seeds the book shows (``config.book_seeds``)."""
         config = make_config(experiment, profile)
-        store = ex.store_for(config, profile, results_dir or ex.DEFAULT_RESULTS)
+        store = pipeline.store_for(config, profile, results_dir or pipeline.DEFAULT_RESULTS)
         figures = Path(figures_dir)
         figures.mkdir(parents=True, exist_ok=True)
         chosen = seed_list(config.book_seeds if seeds is None else seeds)
@@ -135,7 +134,7 @@ class Page:
         """Print the demonstrations and, where the committed file is a re-recording,
         what :func:`rse.pipeline.demos_note` says of it."""
         print(demos)
-        if note := ex.demos_note(self.store):
+        if note := pipeline.demos_note(self.store):
             print(note)
 
     @property
@@ -156,14 +155,16 @@ class Page:
         missing = [s.name for s in self.config.state_models if s not in specs]
         if missing:
             print(f"not in the store yet (this page fits nothing): {', '.join(missing)}")
-        return {s.name: ex.ensure_state_model(self.config, self.store, s, demos) for s in specs}
+        return {
+            s.name: pipeline.ensure_state_model(self.config, self.store, s, demos) for s in specs
+        }
 
     def reward_check(self, expert) -> dict[str, Any] | None:
         """The stored reward check (``rse.pipeline.ensure_reward_check``), extended to the
         rewards it lacks; when the page does not train (:attr:`trains`), as stored (rows
         of rewards whose models are not in yet left out; ``None`` before any)."""
         if self.trains:
-            return ex.ensure_reward_check(self.config, self.store, expert)
+            return pipeline.ensure_reward_check(self.config, self.store, expert)
         return self.store.result(REWARD_CHECK) if self.store.is_done(REWARD_CHECK) else None
 
     def train(self, jobs: int = 1) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -173,7 +174,7 @@ class Page:
         and its claims pending."""
         if self.trains:
             here = str(self.store.dir)  # a page shows the store relative to the repository
-            ex.run_experiment(
+            pipeline.run_experiment(
                 self.config,
                 self.profile,
                 self.seeds,
@@ -337,7 +338,7 @@ class Page:
     def _final_losses(self, demos: Demos) -> dict[str, tuple[float, float, float | None]]:
         """:func:`rse.pipeline.final_losses`, computed once per page."""
         if self._losses is None:
-            self._losses = ex.final_losses(self.config, self.store, demos)
+            self._losses = pipeline.final_losses(self.config, self.store, demos)
         return self._losses
 
     def reward_check_table(self, check: dict[str, Any] | None) -> str:
@@ -393,20 +394,20 @@ class Page:
         return "\n\n".join(parts)
 
     def later_methods(self, expert) -> str:
-        """Markdown: how GAIfO and BCO run (:func:`rse.report.later.methods_description`),
+        """Markdown: how GAIfO and BCO run (:func:`rse.report.later_methods.methods_description`),
         the paper's best estimated reward against them, behaviour cloning and the baseline
-        (:func:`rse.report.later.later_table`), then what GAIfO's
+        (:func:`rse.report.later_methods.later_table`), then what GAIfO's
         reward pays the reward check's policies at the end of training (``expert``: the
         stored expert's policy; :func:`rse.pipeline.discriminator_check`)."""
-        from rse.report import later
+        from rse.report import later_methods
 
-        check = ex.discriminator_check(self.config, self.store, expert, "gaifo", self.seeds)
+        check = pipeline.discriminator_check(self.config, self.store, expert, "gaifo", self.seeds)
         return (
-            later.methods_description(self.config)
+            later_methods.methods_description(self.config)
             + "\n"
-            + later.later_table(self.config, self.store, self.seeds)
+            + later_methods.later_table(self.config, self.store, self.seeds)
             + "\n"
-            + later.discriminator_table(self.config, check)
+            + later_methods.discriminator_table(self.config, check)
         )
 
     def episode_table(self) -> str:

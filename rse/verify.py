@@ -137,7 +137,7 @@ def _code(commit: str, code: str, scratch: Path) -> tuple[Path, _Worktree | None
 _DRIVER = """
 import json, shutil, sys
 from pathlib import Path
-from rse import pipeline as ex
+from rse import pipeline
 from rse.configs import PROFILES, make_config
 from rse.pipeline.training import train_task
 experiment, profile, root, store_dir, batched, runs, source, inputs = json.loads(sys.argv[1])
@@ -148,7 +148,7 @@ found = [p for p in names if make_config(experiment, p).hash() == config_hash]
 if not found:
     sys.exit(f"no profile of this code's {experiment} makes the store's config {config_hash}")
 config = make_config(experiment, found[0])
-store = ex.store_for(config, found[0], root)
+store = pipeline.store_for(config, found[0], root)
 for name in inputs:  # the run's inputs, as stored
     if (Path(source) / name).is_dir():
         shutil.copytree(Path(source) / name, store.path(name))

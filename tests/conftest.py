@@ -9,7 +9,7 @@ import torch
 
 import rse  # noqa: F401  (registers the environments)
 from rse.demos import Demos
-from rse.experts import record_episodes
+from rse.scripted_experts import record_episodes
 
 torch.set_num_threads(1)
 
@@ -36,7 +36,7 @@ def ik_policy(obs: np.ndarray) -> np.ndarray:
 
 def record(policy, seeds, steps: int = 100) -> Demos:
     """Episodes of ``policy`` on the fixed reacher, ``steps`` long (the package's
-    recorder, :func:`rse.experts.record_episodes`)."""
+    recorder, :func:`rse.scripted_experts.record_episodes`)."""
     return record_episodes(
         lambda: gym.make("rse/ReacherFixed-v0", max_episode_steps=steps),
         policy,

@@ -164,7 +164,7 @@ def test_status_lists_pending_runs(tmp_path):
 def test_run_trains_only_the_rewards_asked(tmp_path):
     """``--rewards`` trains the curves of the rewards named (after the steps every curve
     needs) and leaves the others pending."""
-    from rse import pipeline as ex
+    from rse import pipeline
     from rse.configs import make_config
 
     code = main(
@@ -182,11 +182,11 @@ def test_run_trains_only_the_rewards_asked(tmp_path):
         ]
     )
     assert code == 0
-    store = ex.store_for(make_config("reacher_fixed", "smoke"), "smoke", tmp_path)
+    store = pipeline.store_for(make_config("reacher_fixed", "smoke"), "smoke", tmp_path)
     done = {
         v.name
         for v in make_config("reacher_fixed", "smoke").variants
-        if store.is_done(ex.run_name(v, 0))
+        if store.is_done(pipeline.run_name(v, 0))
     }
     assert done == {"sparse"}
     assert store.is_done("checks/rewards")

@@ -19,8 +19,7 @@ from pathlib import Path
 import pytest
 import ray
 
-from rse import cluster
-from rse import pipeline as ex
+from rse import cluster, pipeline
 from rse.cli import main
 from rse.configs import make_config
 from rse.errors import RseInputError
@@ -34,10 +33,10 @@ SEEDS = [0]
 DRIVER = textwrap.dedent(
     """
     import sys
-    from rse import pipeline as ex
+    from rse import pipeline
     from rse.configs import make_config
     config = make_config("reacher_fixed", "smoke", **{overrides!r})
-    ex.run_experiment(config, "smoke", {seeds!r}, sys.argv[1], progress=False,
+    pipeline.run_experiment(config, "smoke", {seeds!r}, sys.argv[1], progress=False,
                       backend="ray")
     """
 )
@@ -54,10 +53,12 @@ def prepared(tmp_path_factory):
     batches are those of a 2-CPU Ray, so its curves must be the same to the bit)."""
     root = tmp_path_factory.mktemp("prepared")
     config = _config()
-    ex.prepare(config, ex.store_for(config, "smoke", root), progress=False)
+    pipeline.prepare(config, pipeline.store_for(config, "smoke", root), progress=False)
     local = tmp_path_factory.mktemp("local")
     shutil.copytree(root, local, dirs_exist_ok=True)
-    ex.run_experiment(config, "smoke", SEEDS, local, jobs=2, progress=False, log=lambda _: None)
+    pipeline.run_experiment(
+        config, "smoke", SEEDS, local, jobs=2, progress=False, log=lambda _: None
+    )
     return root, local
 
 
@@ -69,8 +70,8 @@ def _copy(prepared_root: Path, tmp_path: Path) -> Path:
 
 def _runs(root: Path) -> dict[str, dict]:
     config = _config()
-    store = ex.store_for(config, "smoke", root)
-    return {n: store.result(n) for n in ex.run_names(config, SEEDS) if store.is_done(n)}
+    store = pipeline.store_for(config, "smoke", root)
+    return {n: store.result(n) for n in pipeline.run_names(config, SEEDS) if store.is_done(n)}
 
 
 def _curves(results: dict[str, dict]) -> dict[str, tuple]:
@@ -81,7 +82,7 @@ def _assert_complete_and_clean(root: Path, reference: Path | None) -> None:
     """Every run finished, no temporary folder left, and (``reference``) the curves of
     the reference store."""
     runs = _runs(root)
-    assert set(runs) == set(ex.run_names(_config(), SEEDS))
+    assert set(runs) == set(pipeline.run_names(_config(), SEEDS))
     assert not list(root.rglob(".tmp-*"))
     if reference is not None:
         assert _curves(runs) == _curves(_runs(reference))
@@ -101,7 +102,7 @@ def test_ray_backend_stores_the_local_backends_runs_and_curves(prepared, tmp_pat
     single-threaded, and its batch is the same (a run's curve depends on its batch-mates
     only through floating-point rounding, but that is enough to change it)."""
     root = _copy(prepared[0], tmp_path)
-    ex.run_experiment(_config(), "smoke", SEEDS, root, progress=False, backend="ray")
+    pipeline.run_experiment(_config(), "smoke", SEEDS, root, progress=False, backend="ray")
     _assert_complete_and_clean(root, prepared[1])
     prov = json.loads((root / "reacher_fixed").rglob(PROVENANCE_FILE).__next__().read_text())
     assert prov["node"] and prov["git_commit"]
@@ -183,8 +184,8 @@ def test_a_driver_killed_and_restarted_skips_what_finished(prepared, tmp_path):
     finally:
         _kill_group(proc)
     first = _runs(root)
-    assert 0 < len(first) < len(ex.run_names(_config(), SEEDS))
-    store = ex.store_for(_config(), "smoke", root)
+    assert 0 < len(first) < len(pipeline.run_names(_config(), SEEDS))
+    store = pipeline.store_for(_config(), "smoke", root)
     stamps = {n: (store.path(n) / PROVENANCE_FILE).read_text() for n in first}
     proc = _driver(root)
     out, _ = proc.communicate(timeout=300)
@@ -199,7 +200,7 @@ def test_a_cluster_without_the_memory_of_a_run_is_refused(prepared, tmp_path, mo
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, _memory=200 * 2**20)
     try:
         with pytest.raises(RseInputError, match=r"needs .* GiB of memory; the largest node"):
-            ex.run_experiment(
+            pipeline.run_experiment(
                 _config(),
                 "smoke",
                 SEEDS,

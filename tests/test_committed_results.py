@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from rse import pipeline as ex
+from rse import pipeline
 from rse.configs import CONFIGS, make_config
 from rse.report.plan import MAX_SEEDS
 from rse.store import RESULT_FILE
@@ -54,7 +54,9 @@ def test_every_experiment_with_committed_results_is_listed():
     committed = [
         e
         for e in sorted(CONFIGS)
-        if ex.store_for(make_config(e, "default"), "default", ex.DEFAULT_RESULTS).dir.exists()
+        if pipeline.store_for(
+            make_config(e, "default"), "default", pipeline.DEFAULT_RESULTS
+        ).dir.exists()
     ]
     assert committed  # the check sees the committed stores
     unlisted = [e for e in committed if e not in COMMITTED and e not in REGENERATING]
@@ -67,7 +69,7 @@ def _names(config, seeds):
         "demos",
         *(f"models/{m.name}" for m in config.state_models),
         "checks/rewards",
-        *ex.run_names(config, seeds),
+        *pipeline.run_names(config, seeds),
     ]
 
 
@@ -83,20 +85,21 @@ def _check_finished(experiment, store, names):
 def test_only_the_current_store_is_committed(experiment):
     profiles = ["default", *([PENDING[experiment]] if experiment in PENDING else [])]
     current = {
-        ex.store_for(make_config(experiment, p), p, ex.DEFAULT_RESULTS).dir.name for p in profiles
+        pipeline.store_for(make_config(experiment, p), p, pipeline.DEFAULT_RESULTS).dir.name
+        for p in profiles
     }
-    found = [p.name for p in (ex.DEFAULT_RESULTS / experiment).glob("*") if p.is_dir()]
+    found = [p.name for p in (pipeline.DEFAULT_RESULTS / experiment).glob("*") if p.is_dir()]
     assert set(found) <= current, f"{experiment}: stale stores {sorted(set(found) - current)}"
 
 
 @pytest.mark.parametrize("experiment", sorted(COMMITTED))
 def test_default_results_are_complete(experiment):
     config = make_config(experiment, "default")
-    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+    store = pipeline.store_for(config, "default", pipeline.DEFAULT_RESULTS)
     seeds = COMMITTED[experiment]
     new = [config.variant(v) for v in ADDED_SINCE_DEFAULT.get(experiment, ())]
     older_models = {v.model for v in config.variants if v not in new}
-    added = {ex.run_name(v, s) for v in new for s in seeds} | {
+    added = {pipeline.run_name(v, s) for v in new for s in seeds} | {
         f"models/{v.model}" for v in new if v.model and v.model not in older_models
     }
     names = [n for n in _names(config, seeds) if n not in added]
@@ -107,7 +110,7 @@ def test_default_results_are_complete(experiment):
         if v.name in ADDED_SINCE_DEFAULT.get(experiment, ()):
             continue
         for s in seeds:
-            result = store.result(ex.run_name(v, s))
+            result = store.result(pipeline.run_name(v, s))
             assert len(result["score"]) == len(result["episode"]) >= 2
             assert result["timesteps"][-1] == config.agent_steps_of(v.name)
 
@@ -118,7 +121,7 @@ def test_every_committed_step_is_a_finished_step_of_committed_code(experiment, p
     seed plan's included; a regenerating or pending one's so far) is one of its config's
     steps, finished (valid), and made by committed code."""
     config = make_config(experiment, profile)
-    store = ex.store_for(config, profile, ex.DEFAULT_RESULTS)
+    store = pipeline.store_for(config, profile, pipeline.DEFAULT_RESULTS)
     if not store.dir.exists():
         pytest.skip(f"{experiment}: no committed {profile} results")
     found = sorted(
@@ -127,7 +130,7 @@ def test_every_committed_step_is_a_finished_step_of_committed_code(experiment, p
         if p.relative_to(store.dir).parts[0] != "checkpoints"
         and not any(part.startswith(".tmp-") for part in p.parts)
     )
-    known = set(ex.step_names(config, range(MAX_SEEDS)))  # a seed plan's at most
+    known = set(pipeline.step_names(config, range(MAX_SEEDS)))  # a seed plan's at most
     stray = [n for n in found if n not in known]
     assert not stray, f"{store.dir}: steps of no variant or seed of the config: {stray}"
     broken = [n for n in found if not store.is_done(n)]
@@ -143,11 +146,11 @@ def test_committed_checkpoints_are_of_unfinished_runs(experiment, profile):
     from rse.store import model_key
 
     config = make_config(experiment, profile)
-    store = ex.store_for(config, profile, ex.DEFAULT_RESULTS)
+    store = pipeline.store_for(config, profile, pipeline.DEFAULT_RESULTS)
     root = store.dir / "checkpoints"
     for state in root.glob("**/state.json"):
         name = state.parent.relative_to(root).as_posix()
-        assert name in ex.run_names(config, range(10)), f"{state.parent}: no such run"
+        assert name in pipeline.run_names(config, range(10)), f"{state.parent}: no such run"
         assert not store.is_done(name), f"{state.parent}: its run is finished"
         assert json.loads(state.read_text())["num_timesteps"] > 0
     for fit in root.glob("**/fit.pt"):  # a state model's fit in progress
@@ -167,13 +170,13 @@ def test_the_committed_demonstrations_are_recorded_or_documented(experiment, pro
     from rse.store import DEMOS, RE_RECORDED_FILE
 
     config = make_config(experiment, profile)
-    store = ex.store_for(config, profile, ex.DEFAULT_RESULTS)
+    store = pipeline.store_for(config, profile, pipeline.DEFAULT_RESULTS)
     if not store.is_done(DEMOS):
         pytest.skip(f"{experiment}: no committed demonstrations")
     assert store.demos_path.is_file(), f"{store.demos_path}: not committed"
-    demos = Demos.load(store.demos_path, state_shape=ex.state_shape(config))
+    demos = Demos.load(store.demos_path, state_shape=pipeline.state_shape(config))
     recorded = store.result(DEMOS)
-    assert demos.checksum() in ex.accepted_demo_checksums(store)
+    assert demos.checksum() in pipeline.accepted_demo_checksums(store)
     re_recorded = (store.path(DEMOS) / RE_RECORDED_FILE).is_file()
     assert re_recorded == (demos.checksum() != recorded["checksum"])
     assert (demos.n_episodes, demos.n_transitions) == (
@@ -182,7 +185,7 @@ def test_the_committed_demonstrations_are_recorded_or_documented(experiment, pro
     )
     if demos.actions is None:  # Mario's, read from videos
         return
-    env = ex.make_env(config)
+    env = pipeline.make_env(config)
     discrete = isinstance(env.action_space, gym.spaces.Discrete)
     for i in range(0, demos.n_episodes, max(1, demos.n_episodes // 3)):
         obs, _ = env.reset(seed=demos.seeds[i])
@@ -208,16 +211,16 @@ def test_the_committed_reward_check_is_what_the_committed_models_give(experiment
     from rse.store import EXPERT, REWARD_CHECK, model_key
 
     config = make_config(experiment, "default")
-    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+    store = pipeline.store_for(config, "default", pipeline.DEFAULT_RESULTS)
     if not store.is_done(REWARD_CHECK):
         pytest.skip(f"{experiment}: no committed reward check")
     models = [model_key(m.name) for m in config.state_models]
     assert all(store.is_done(m) for m in models), f"{store.dir}: a state model is missing"
-    fresh = ex.store_for(config, "default", tmp_path)
+    fresh = pipeline.store_for(config, "default", tmp_path)
     for name in (EXPERT, *models):
         shutil.copytree(store.path(name), fresh.path(name))
-    expert, _ = ex.ensure_expert(config, fresh, progress=False)
-    again = ex.ensure_reward_check(config, fresh, expert, progress=False)
+    expert, _ = pipeline.ensure_expert(config, fresh, progress=False)
+    again = pipeline.ensure_reward_check(config, fresh, expert, progress=False)
     stored = store.result(REWARD_CHECK)
     assert again["seeds"] == stored["seeds"]
     assert set(again["rewards"]) == set(stored["rewards"])
@@ -247,8 +250,8 @@ def test_a_reward_check_lacking_a_reward_gets_it_and_keeps_the_others(tmp_path):
     from rse.store import EXPERT, PROVENANCE_FILE, RESULT_FILE, REWARD_CHECK, model_key
 
     config = make_config("mover", "default")
-    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
-    fresh = ex.store_for(config, "default", tmp_path)
+    store = pipeline.store_for(config, "default", pipeline.DEFAULT_RESULTS)
+    fresh = pipeline.store_for(config, "default", tmp_path)
     for name in (EXPERT, REWARD_CHECK, *(model_key(m.name) for m in config.state_models)):
         shutil.copytree(store.path(name), fresh.path(name))
     stored = store.result(REWARD_CHECK)
@@ -256,8 +259,8 @@ def test_a_reward_check_lacking_a_reward_gets_it_and_keeps_the_others(tmp_path):
     del lacking["rewards"]["lstm_selected"]
     (fresh.path(REWARD_CHECK) / RESULT_FILE).write_text(json.dumps(lacking))
     provenance = (fresh.path(REWARD_CHECK) / PROVENANCE_FILE).read_text()
-    expert, _ = ex.ensure_expert(config, fresh, progress=False)
-    again = ex.ensure_reward_check(config, fresh, expert, progress=False)
+    expert, _ = pipeline.ensure_expert(config, fresh, progress=False)
+    again = pipeline.ensure_reward_check(config, fresh, expert, progress=False)
     assert list(again["rewards"]) == [v.name for v in config.variants if v.model is not None]
     assert again["rewards"]["lstm"] == stored["rewards"]["lstm"]  # kept, not recomputed
     assert (fresh.path(REWARD_CHECK) / PROVENANCE_FILE).read_text() != provenance
@@ -270,7 +273,7 @@ def test_a_reward_check_lacking_a_reward_gets_it_and_keeps_the_others(tmp_path):
         )
     # a complete check is left alone
     before = (fresh.path(REWARD_CHECK) / PROVENANCE_FILE).read_text()
-    ex.ensure_reward_check(config, fresh, expert, progress=False)
+    pipeline.ensure_reward_check(config, fresh, expert, progress=False)
     assert (fresh.path(REWARD_CHECK) / PROVENANCE_FILE).read_text() == before
 
 
@@ -303,7 +306,7 @@ def test_a_committed_predictor_is_no_worse_in_eval_mode_than_in_train_mode(exper
     from rse.store import model_key
 
     config = make_config(experiment, "default")
-    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+    store = pipeline.store_for(config, "default", pipeline.DEFAULT_RESULTS)
     m = load_state_model(store.path(model_key(model)) / "model.pt")
     demos = Demos.load(store.demos_path)
     w, nxt, a = demos.transitions(history=max(m.history_length, 1))
@@ -352,7 +355,7 @@ def test_the_random_reachers_lstm_16_is_the_reading_its_committed_rule_picked():
     hyper = model_hyper(config, spec)
     assert {k: hyper[k] for k in ("dropout_at", "residual")} == readings.READINGS[chosen][1]
     assert hyper["epochs"] == 50
-    store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+    store = pipeline.store_for(config, "default", pipeline.DEFAULT_RESULTS)
     if not store.is_done(model_key(spec.name)):
         pytest.skip(f"{spec.name} is not stored yet")
     stored = load_state_model(store.path(model_key(spec.name)) / "model.pt")

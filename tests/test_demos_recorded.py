@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from rse import pipeline as ex
+from rse import pipeline
 from rse.configs import make_config
 from rse.demos import Demos
 
@@ -44,35 +44,35 @@ def test_ddpg_expert_rollout_matches_env():
     from rse.agents import make_ddpg
 
     config = make_config("reacher_random", "smoke")
-    venv = make_vec_env(lambda: ex.make_env(config), n_envs=1)
+    venv = make_vec_env(lambda: pipeline.make_env(config), n_envs=1)
     actor = make_ddpg(venv, config.ddpg, seed=0).policy.actor
 
     @torch.no_grad()
     def policy(obs):
         return actor(torch.as_tensor(obs, dtype=torch.float32)).numpy()
 
-    demos = ex.rollout(config, policy, seeds=range(5, 9), batch=3, progress=False)
+    demos = pipeline.rollout(config, policy, seeds=range(5, 9), batch=3, progress=False)
     assert demos.seeds == (5, 6, 7, 8)
-    assert_matches_env(demos, lambda: ex.make_env(config))
+    assert_matches_env(demos, lambda: pipeline.make_env(config))
     # s_0 differs from s_T (the old recorder's signature)
     assert not np.allclose(demos.states[0][0], demos.states[0][-1])
 
 
 def test_guide_rollout_matches_env():
-    from rse.experts import MoverGuide
+    from rse.scripted_experts import MoverGuide
 
     config = make_config("mover", "smoke")
-    demos = ex.rollout(config, MoverGuide(seed=0), seeds=range(3), batch=2, progress=False)
-    assert_matches_env(demos, lambda: ex.make_env(config))
+    demos = pipeline.rollout(config, MoverGuide(seed=0), seeds=range(3), batch=2, progress=False)
+    assert_matches_env(demos, lambda: pipeline.make_env(config))
 
 
 def test_planner_rollout_matches_env():
-    from rse.experts import FlappyPlanner
+    from rse.scripted_experts import FlappyPlanner
 
     config = make_config("flappy", "smoke")
-    demos = ex.rollout(config, FlappyPlanner(horizon=20), seeds=[0, 1], progress=False)
+    demos = pipeline.rollout(config, FlappyPlanner(horizon=20), seeds=[0, 1], progress=False)
     assert demos.positions is not None
-    assert_matches_env(demos, lambda: ex.make_env(config), position_key="bird_position")
+    assert_matches_env(demos, lambda: pipeline.make_env(config), position_key="bird_position")
 
 
 @pytest.mark.parametrize("which", ["mover", "flappy"])

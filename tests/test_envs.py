@@ -12,7 +12,7 @@ from rse.envs.reacher import (
     forward_kinematics,
     sparse_reward,
 )
-from rse.experts import FlappyPlanner
+from rse.scripted_experts import FlappyPlanner
 
 
 @pytest.mark.parametrize("env_id", list(ENV_IDS))
@@ -144,7 +144,7 @@ def test_sparse_alpha_is_the_configs():
     """α of eq. 7 reaches the env from the config: a different α, a different reward."""
     import dataclasses
 
-    from rse import pipeline as ex
+    from rse import pipeline
     from rse.configs import make_config
 
     config = make_config("reacher_fixed", "smoke")
@@ -152,7 +152,7 @@ def test_sparse_alpha_is_the_configs():
     rewards = []
     a = np.array([0.3, -0.8], np.float32)
     for alpha in (100.0, 10.0):
-        env = ex.make_env(dataclasses.replace(config, alpha=alpha), sparse)
+        env = pipeline.make_env(dataclasses.replace(config, alpha=alpha), sparse)
         env.reset(seed=0)
         _, r, _, _, info = env.step(a)
         weight = env.unwrapped.action_cost_weight

@@ -10,8 +10,8 @@ import pytest
 from rse import EstimatedReward, EstimatedRewardWrapper
 from rse.demos import Demos
 from rse.envs import flappy
-from rse.experts import FlappyPlanner
 from rse.models import fit_state_model, load_state_model
+from rse.scripted_experts import FlappyPlanner
 from tests.test_models_rewards import permutation_p_value
 
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from rse import pipeline as ex
+from rse import pipeline
 from rse.configs import make_config
 from rse.store import DEMOS, EXPERT, REWARD_CHECK, ResultsStore, model_key
 
@@ -104,7 +104,7 @@ def test_a_step_made_from_an_input_redone_since_is_corrupt(tmp_path):
 
 def test_step_inputs_of_a_config():
     config = make_config("reacher_random", "smoke")
-    inputs = ex.step_inputs(config)
+    inputs = pipeline.step_inputs(config)
     assert inputs[DEMOS] == (EXPERT,)
     assert inputs[model_key("lstm")] == (DEMOS,)
     assert inputs["lstm"] == (model_key("lstm"),)
@@ -115,25 +115,25 @@ def test_step_inputs_of_a_config():
 def test_the_committed_stores_have_no_step_older_than_its_inputs():
     """The rule holds for what is committed: nothing there is made from an input that
     was redone after it (else the store would retrain it)."""
-    for store_dir in sorted(ex.DEFAULT_RESULTS.glob("*/default-*")):
+    for store_dir in sorted(pipeline.DEFAULT_RESULTS.glob("*/default-*")):
         config = make_config(store_dir.parent.name, "default")
-        store = ex.store_for(config, "default", ex.DEFAULT_RESULTS)
+        store = pipeline.store_for(config, "default", pipeline.DEFAULT_RESULTS)
         assert store.dir == store_dir
-        rows = store.status(ex.step_names(config, range(5)))
+        rows = store.status(pipeline.step_names(config, range(5)))
         bad = [(r.name, r.problem) for r in rows if r.state == "corrupt"]
         assert not bad, bad
 
 
 def test_a_damaged_demonstrations_file_is_regenerated_and_checked(tmp_path):
     config = make_config("mover", "smoke")
-    store = ex.store_for(config, "smoke", tmp_path)
-    expert, _ = ex.ensure_expert(config, store, progress=False)
-    demos = ex.ensure_demos(config, store, expert, progress=False)
+    store = pipeline.store_for(config, "smoke", tmp_path)
+    expert, _ = pipeline.ensure_expert(config, store, progress=False)
+    demos = pipeline.ensure_demos(config, store, expert, progress=False)
     before = json.loads((store.path(DEMOS) / "provenance.json").read_text())
     data = store.demos_path.read_bytes()
     store.demos_path.write_bytes(data[: len(data) // 3])
     assert store.is_done(DEMOS) is False
-    again = ex.ensure_demos(config, store, expert, progress=False)
+    again = pipeline.ensure_demos(config, store, expert, progress=False)
     assert again.checksum() == demos.checksum() == store.result(DEMOS)["checksum"]
     assert store.demos_path.read_bytes() == data
     # the step itself was not redone: what was made from it stays done
@@ -146,10 +146,10 @@ def test_a_scripted_experts_demonstrations_come_out_the_same_every_time(tmp_path
     expert that ``ensure_expert`` returned were different before (the second call went
     on drawing), so a regenerated file could never match its checksum."""
     config = make_config(experiment, "smoke")
-    store = ex.store_for(config, "smoke", tmp_path)
-    expert, _ = ex.ensure_expert(config, store, progress=False)
-    first = ex.generate_demos(config, expert, progress=False)
-    assert ex.generate_demos(config, expert, progress=False).checksum() == first.checksum()
+    store = pipeline.store_for(config, "smoke", tmp_path)
+    expert, _ = pipeline.ensure_expert(config, store, progress=False)
+    first = pipeline.generate_demos(config, expert, progress=False)
+    assert pipeline.generate_demos(config, expert, progress=False).checksum() == first.checksum()
 
 
 def test_identical_stores_have_identical_models(tmp_path):
@@ -158,11 +158,11 @@ def test_identical_stores_have_identical_models(tmp_path):
     config = make_config("mover", "smoke")
     files = []
     for root in ("a", "b"):
-        store = ex.store_for(config, "smoke", tmp_path / root)
-        expert, _ = ex.ensure_expert(config, store, progress=False)
-        demos = ex.ensure_demos(config, store, expert, progress=False)
+        store = pipeline.store_for(config, "smoke", tmp_path / root)
+        expert, _ = pipeline.ensure_expert(config, store, progress=False)
+        demos = pipeline.ensure_demos(config, store, expert, progress=False)
         spec = config.state_models[0]
-        model = ex.ensure_state_model(config, store, spec, demos, progress=False)
+        model = pipeline.ensure_state_model(config, store, spec, demos, progress=False)
         assert model.hyper["demos"].startswith("demos/demos.npz")
         files.append((store.path(model_key(spec.name)) / "model.pt").read_bytes())
     assert files[0] == files[1]
@@ -173,8 +173,8 @@ def test_a_model_redone_gets_its_reward_checked_again_and_the_others_kept(tmp_pa
     the next check recomputes the rewards made of it and keeps every other cell as it
     was (a whole new check would recompute them all)."""
     config = make_config("mover", "smoke")
-    store = ex.store_for(config, "smoke", tmp_path)
-    ex.prepare(config, store)
+    store = pipeline.store_for(config, "smoke", tmp_path)
+    pipeline.prepare(config, store)
     spec = config.state_models[-1]
     made_of = {v.name for v in config.variants if v.model == spec.name}
     # a mark in every cell's expert mean: kept cells keep it, recomputed ones lose it
@@ -187,7 +187,7 @@ def test_a_model_redone_gets_its_reward_checked_again_and_the_others_kept(tmp_pa
     (store.path(model_key(spec.name)) / "model.pt").unlink()
     assert not store.is_done(model_key(spec.name))
     time.sleep(1.1)  # finished times have a second's resolution
-    ex.prepare(config, store)  # the model refitted, then the check
+    pipeline.prepare(config, store)  # the model refitted, then the check
     after = store.result(REWARD_CHECK)["rewards"]
     assert made_of and set(after) == set(before) and len(made_of) < len(after)
     for reward, cells in before.items():

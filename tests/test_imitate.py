@@ -13,10 +13,10 @@ import pytest
 import rse
 from rse.demos import Demos
 from rse.errors import RseInputError
-from rse.experts import pendulum_swing_up
-from rse.imitation import calibrated_scale
-from rse.imitation_methods import SCALE_RULES
 from rse.models import fit_state_model, load_state_model
+from rse.own_task import calibrated_scale
+from rse.own_task_methods import SCALE_RULES
+from rse.scripted_experts import pendulum_swing_up
 from tests.test_cli import _one_error_line, run_cli
 
 
@@ -396,9 +396,9 @@ def test_tensorboard_logs_the_env_and_the_estimated_reward(tmp_path, pendulum_de
     ],
 )
 def test_the_scripted_classic_control_experts_do_their_task(env_id, expert, level):
-    import rse.experts
+    import rse.scripted_experts
 
-    policy = getattr(rse.experts, expert)
+    policy = getattr(rse.scripted_experts, expert)
     env = gym.make(env_id)
     for seed in range(5):
         obs, _ = env.reset(seed=seed)
@@ -412,7 +412,7 @@ def test_the_scripted_classic_control_experts_do_their_task(env_id, expert, leve
 
 @pytest.mark.slow
 def test_the_controls_train_the_same_agent_on_the_envs_reward_and_on_zero(tmp_path, pendulum_demos):
-    from rse.imitation_methods import _ZeroReward
+    from rse.own_task_methods import _ZeroReward
 
     env = _ZeroReward(gym.make("Pendulum-v1"))
     rewards, infos, _ = _constant_episode(env, np.ones(1, np.float32))
@@ -463,7 +463,7 @@ def test_the_committed_classic_control_demonstrations_replay():
     policy moves the next state by 1e-3 or more."""
     from pathlib import Path
 
-    import rse.experts as experts
+    import rse.scripted_experts as experts
 
     policies = {
         "CartPole-v1": experts.cartpole_balance,
@@ -491,7 +491,7 @@ def test_the_committed_classic_control_demonstrations_replay():
 
 
 def test_gaifo_on_a_terminating_env_warns_once_what_ending_pays():
-    from rse.imitation_methods import _WarnAtTermination
+    from rse.own_task_methods import _WarnAtTermination
 
     env = _WarnAtTermination(gym.make("CartPole-v1"))
     with warnings.catch_warnings(record=True) as caught:
@@ -511,7 +511,7 @@ def test_batched_ddpg_is_sb3_ddpg_as_imitate_runs_it(tmp_path, pendulum_demos):
     import stable_baselines3
 
     from rse.batched import GaussianNoise
-    from rse.imitation_methods import ACTION_NOISE, batched_ddpg_settings
+    from rse.own_task_methods import ACTION_NOISE, batched_ddpg_settings
 
     sb3 = stable_baselines3.DDPG("MlpPolicy", "Pendulum-v1", gamma=0.99)
     settings = batched_ddpg_settings(None)
@@ -734,7 +734,7 @@ def test_the_trained_reward_and_agent_reload_and_score_as_in_training(tmp_path, 
 def test_evaluation_seeds_of_different_training_seeds_are_disjoint():
     """Each training seed evaluates on its own reset seeds (before, seed ``s`` played
     ``1000 + s … 1000 + s + 4``: neighbours shared 4 of 5); seed 0's are unchanged."""
-    from rse.imitation_methods import evaluation_seeds
+    from rse.own_task_methods import evaluation_seeds
 
     assert evaluation_seeds(0, 5) == [1000, 1001, 1002, 1003, 1004]
     assert set(evaluation_seeds(0, 5)).isdisjoint(evaluation_seeds(1, 5))
@@ -845,7 +845,7 @@ def test_agent_kwargs_reach_the_agent_and_a_bad_one_is_one_line(tmp_path, pendul
         run_cli(*common, "--results", str(tmp_path / "x"), "--agent-kwargs", '{"n_epochs": 3}')
     )
     assert "--agent-kwargs n_epochs: TD3 takes no such argument" in line
-    from rse.imitation_methods import parse_agent_kwargs
+    from rse.own_task_methods import parse_agent_kwargs
 
     with pytest.raises(RseInputError, match="not valid JSON"):
         parse_agent_kwargs('{"tau": NaN}')
@@ -870,7 +870,7 @@ def test_agent_kwargs_reach_the_agent_and_a_bad_one_is_one_line(tmp_path, pendul
             )
     assert lines == [] and not (tmp_path / "x").exists()  # nothing fitted, nothing written
     # the batched learner: its settings of stable-baselines3 DDPG's, and nothing else
-    from rse.imitation_methods import batched_ddpg_settings
+    from rse.own_task_methods import batched_ddpg_settings
 
     settings = batched_ddpg_settings(None, {"learning_rate": 1e-4, "learning_starts": 7})
     assert (settings.learning_rate, settings.learning_starts) == (1e-4, 7)
@@ -911,7 +911,7 @@ def test_the_reward_checks_verdict_says_what_fails_by_the_pipelines_rule():
     """The check's line names what fails, as ``check_passes`` judges: where the expert's
     mean is highest but its interval overlaps random play's, that overlap (not "the
     expert is not first"); a lead under 1% of ψ's range; a passing check says nothing."""
-    from rse.imitation_methods import _check_line, check_failures
+    from rse.own_task_methods import _check_line, check_failures
     from rse.pipeline.reward_check import check_passes
 
     overlap = _cells((-0.3, -0.5, -0.1), (-0.4, -0.6, -0.2), (-0.9, -0.95, -0.85))

@@ -10,7 +10,7 @@ import pytest
 import torch
 from scipy import stats
 
-from rse import pipeline as ex
+from rse import pipeline
 from rse.configs import make_config
 from rse.lfo import (
     DEFAULT_LFO,
@@ -39,7 +39,7 @@ def expert_episodes():
 
 
 def _random_episodes(n: int, seed: int):
-    env = ex.make_env(CONFIG)
+    env = pipeline.make_env(CONFIG)
     rng = np.random.default_rng(seed)
     out = []
     for i in range(n):
@@ -131,7 +131,7 @@ def test_the_inverse_dynamics_model_recovers_the_reachers_actions():
     """Fit on 20k transitions of a random policy, it infers the actions of 5k others to
     an RMSE under 0.12 (measured 0.082; a uniform action's spread is 0.58): the
     reacher's velocities answer its torques."""
-    env = ex.make_env(CONFIG)
+    env = pipeline.make_env(CONFIG)
     rng = np.random.default_rng(1)
     rand = lambda _: rng.uniform(-1, 1, 2).astype(np.float32)  # noqa: E731
     obs, act, nxt, _ = explore(env, rand, 20_000, seed=0)
@@ -145,7 +145,7 @@ def test_exploration_keeps_copies_and_seeds_its_episodes():
     """What explore keeps is the env's states, not views of a reused buffer: the first
     state is reset(seed)'s, each next state the following state, and a later episode
     starts at reset(seed + 1)."""
-    env = ex.make_env(CONFIG)
+    env = pipeline.make_env(CONFIG)
     steps = CONFIG.episode_steps + 3
     obs, act, nxt, episodes = explore(env, lambda _: np.full(2, 0.5, np.float32), steps, seed=7)
     assert episodes == 1 and len(obs) == steps
@@ -163,7 +163,7 @@ def test_bco_spends_exactly_its_budget_and_improves_on_random(expert_episodes):
     nxt = np.concatenate([n for _, n in expert_episodes[:20]])
     calls = []
     rows, extras = run_bco(
-        lambda: ex.make_env(CONFIG),
+        lambda: pipeline.make_env(CONFIG),
         obs,
         nxt,
         4_000,
@@ -193,9 +193,9 @@ def smoke_store(tmp_path_factory):
         "smoke",
         lfo=dataclasses.replace(DEFAULT_LFO, disc_every=100, disc_updates=5, idm_epochs=2),
     )
-    store = ex.store_for(config, "smoke", tmp_path_factory.mktemp("lfo"))
-    expert, _ = ex.ensure_expert(config, store, progress=False)
-    ex.ensure_demos(config, store, expert, progress=False)
+    store = pipeline.store_for(config, "smoke", tmp_path_factory.mktemp("lfo"))
+    expert, _ = pipeline.ensure_expert(config, store, progress=False)
+    pipeline.ensure_demos(config, store, expert, progress=False)
     return config, store
 
 
@@ -208,21 +208,23 @@ def test_a_gaifo_run_trains_on_its_discriminator_and_stores_it(smoke_store):
 
     config, store = smoke_store
     variant = RewardVariant("gaifo", "GAIfO", lfo="gaifo", ablation=True)
-    assert not ex.uses_batched_learner(config, variant)
-    result = ex.train_variant(config, store, variant, 0, progress=False)
+    assert not pipeline.uses_batched_learner(config, variant)
+    result = pipeline.train_variant(config, store, variant, 0, progress=False)
     assert "GAIfO" in result["learner"]
     assert [h["timesteps"] for h in result["discriminator"]] == [100, 200, 300, 400]
     assert result["timesteps"][-1] == config.agent_steps_of("gaifo")
-    state = torch.load(store.path(ex.run_name(variant, 0)) / "discriminator.pt", weights_only=True)
+    state = torch.load(
+        store.path(pipeline.run_name(variant, 0)) / "discriminator.pt", weights_only=True
+    )
     disc = TransitionDiscriminator(9, DEFAULT_LFO.disc_hidden)
     disc.load_state_dict(state)
-    expert, _ = ex.ensure_expert(config, store, progress=False)
-    check = ex.discriminator_check(config, store, expert, "gaifo", [0, 1])
+    expert, _ = pipeline.ensure_expert(config, store, progress=False)
+    check = pipeline.discriminator_check(config, store, expert, "gaifo", [0, 1])
     assert check["seeds"] == [0]  # seed 1 has no run
     for policy in ("expert", "random", "still"):
         assert np.array(check[policy]).shape == (1, config.reward_check_episodes)
-    policy, seeds = ex.check_policies(config, expert)["expert"]
-    first = ex.rollout(config, policy, seeds[:1], progress=False).states[0]
+    policy, seeds = pipeline.check_policies(config, expert)["expert"]
+    first = pipeline.rollout(config, policy, seeds[:1], progress=False).states[0]
     assert check["expert"][0][0] == pytest.approx(float(disc.predict(first[:-1], first[1:]).mean()))
     assert len(check["expert_first"]) == 1
 
@@ -233,7 +235,7 @@ def test_a_bco_run_counts_its_exploration_in_the_budget(smoke_store):
 
     config, store = smoke_store
     variant = RewardVariant("bco", "BCO", lfo="bco", ablation=True)
-    result = ex.train_variant(config, store, variant, 0, progress=False)
+    result = pipeline.train_variant(config, store, variant, 0, progress=False)
     budget = config.agent_steps_of("bco")
     assert result["timesteps"][0] == budget // 2 and result["timesteps"][-1] == budget
     assert result["bco_pre_steps"] == budget // 2

@@ -346,7 +346,7 @@ def test_a_mario_run_killed_mid_way_resumes_to_the_same_result(tmp_path, monkeyp
     checkpoint behind. The emulators are brought back by replaying their episodes."""
     import json
 
-    from rse import pipeline as ex
+    from rse import pipeline
     from rse.configs import make_config
     from rse.evaluation import EpisodeCurveCallback
     from rse.store import EXPERT
@@ -356,12 +356,12 @@ def test_a_mario_run_killed_mid_way_resumes_to_the_same_result(tmp_path, monkeyp
     variant = next(v for v in config.variants if v.name == "distance")
 
     def stored_run(root):
-        store = ex.store_for(config, "smoke", root)
+        store = pipeline.store_for(config, "smoke", root)
         with store.writing(EXPERT) as tmp:  # the score's references, not a real expert
             store.finish(tmp, {"random_x_pos": 500.0, "expert_x_pos": 3000.0})
         return store
 
-    whole = ex.train_variant(config, stored_run(tmp_path / "a"), variant, 0, progress=False)
+    whole = pipeline.train_variant(config, stored_run(tmp_path / "a"), variant, 0, progress=False)
     assert "segments" not in whole
 
     store = stored_run(tmp_path / "b")
@@ -375,12 +375,12 @@ def test_a_mario_run_killed_mid_way_resumes_to_the_same_result(tmp_path, monkeyp
 
     monkeypatch.setattr(EpisodeCurveCallback, "_on_step", killed)
     with pytest.raises(KeyboardInterrupt):
-        ex.train_variant(config, store, variant, 0, progress=False)
-    name = ex.run_name(variant, 0)
+        pipeline.train_variant(config, store, variant, 0, progress=False)
+    name = pipeline.run_name(variant, 0)
     assert store.checkpoint_path(name).is_dir() and not store.is_done(name)
     assert store.status([name])[0].checkpoint_steps == 320
     monkeypatch.setattr(EpisodeCurveCallback, "_on_step", real)
-    resumed = ex.train_variant(config, store, variant, 0, progress=False)
+    resumed = pipeline.train_variant(config, store, variant, 0, progress=False)
     for key in ("x_pos", "timesteps", "episode_values", "episode_timesteps", "episode_lengths"):
         assert resumed[key] == whole[key], key
     assert [s["from_steps"] for s in resumed["segments"]] == [0, 320]

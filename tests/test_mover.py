@@ -75,7 +75,7 @@ def test_render_draws_the_three_discs():
 
 
 def test_guide_reaches_targets_around_the_obstacle_imperfectly():
-    from rse.experts import MoverGuide
+    from rse.scripted_experts import MoverGuide
 
     env = gym.make("rse/MoverObstacle-v0")
     guide = MoverGuide(seed=0)

@@ -820,21 +820,21 @@ def test_a_pages_cost_and_the_books_are_the_cost_tables():
     total = sum(agent_core_hours(n, "default", Path("/nonexistent"))[1] or 0 for n in CONFIGS)
     assert f"about {total:,.0f} core-hours" in book_cost_sentence(Path("/nonexistent"))
     # and what the stores spent before the agents: their steps' recorded wall times
-    from rse import pipeline as ex
+    from rse import pipeline
     from rse.book import preparation_core_hours
     from rse.configs import make_config
     from rse.store import EXPERT
 
     assert preparation_core_hours(Path("/nonexistent")) == 0.0
-    committed = preparation_core_hours(ex.DEFAULT_RESULTS)
+    committed = preparation_core_hours(pipeline.DEFAULT_RESULTS)
     expert_s = sum(
-        ex.store_for(make_config(n, "default"), "default", ex.DEFAULT_RESULTS).provenance(EXPERT)[
-            "wall_time_s"
-        ]
+        pipeline.store_for(
+            make_config(n, "default"), "default", pipeline.DEFAULT_RESULTS
+        ).provenance(EXPERT)["wall_time_s"]
         for n in CONFIGS
     )
     assert committed > expert_s / 3600
-    assert f"took {committed:,.0f} core-hours more" in book_cost_sentence(ex.DEFAULT_RESULTS)
+    assert f"took {committed:,.0f} core-hours more" in book_cost_sentence(pipeline.DEFAULT_RESULTS)
 
 
 PAPER_TEXT = Path(__file__).resolve().parents[2] / "shared" / "paper"
@@ -956,7 +956,7 @@ def test_the_later_methods_table_sets_each_method_against_the_papers_reward(tmp_
     """On the mover: LSTM (s') at 0.8, GAIfO at 0.3, dense at 0.8 (3 seeds each, a little
     spread), BCO missing. LSTM (s') is above GAIfO (P = 1), neither is above against
     dense, BCO's row is pending with its count; the table prints all of it."""
-    from rse.report.later import later_rows, later_table
+    from rse.report.later_methods import later_rows, later_table
 
     for variant, level in (("lstm_selected", 0.8), ("gaifo", 0.3), ("dense", 0.8)):
         config, store = _store_with_dense(
@@ -1210,7 +1210,7 @@ def test_the_later_methods_description_states_the_runs_settings():
 
     from rse.configs import make_config
     from rse.lfo import LfOSettings
-    from rse.report.later import methods_description
+    from rse.report.later_methods import methods_description
 
     config = make_config("mover", "smoke")
     text = methods_description(config)

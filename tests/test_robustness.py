@@ -235,7 +235,7 @@ def test_two_concurrent_runs_on_one_store_store_every_run_once(tmp_path):
     lock, then finds everything done; both exit 0 and every run is stored once, valid.
     (The second imports the CLI beside the first, then starts when the first holds the
     lock: its own start-up would otherwise outlast the first's short run.)"""
-    from rse import pipeline as ex
+    from rse import pipeline
     from rse.configs import make_config
 
     args = ["run", "mover", "--profile", "smoke", "--seeds", "1,", "--rewards", "dense"]
@@ -248,7 +248,7 @@ def test_two_concurrent_runs_on_one_store_store_every_run_once(tmp_path):
         subprocess.Popen([sys.executable, "-m", "rse", *args], **pipes),
         subprocess.Popen([sys.executable, "-c", second, *args], stdin=subprocess.PIPE, **pipes),
     ]
-    store = ex.store_for(make_config("mover", "smoke"), "smoke", tmp_path)
+    store = pipeline.store_for(make_config("mover", "smoke"), "smoke", tmp_path)
     deadline = time.time() + 300
     while not store.locked_by_other() and procs[0].poll() is None and time.time() < deadline:
         time.sleep(0.05)
@@ -263,7 +263,7 @@ def test_two_concurrent_runs_on_one_store_store_every_run_once(tmp_path):
     assert outs[0][0].decode().splitlines()[0].startswith("store ")
     assert "waiting for the store's lock" in outs[1][0].decode()
     assert "0 of 1 runs to train" in outs[1][0].decode()
-    names = ex.step_names(make_config("mover", "smoke"), [1])
+    names = pipeline.step_names(make_config("mover", "smoke"), [1])
     assert {r.state for r in store.status(names)} <= {"done", "pending"}
     assert store.is_done("dense/seed-1")
     assert not list(store.dir.rglob(".tmp-*"))
@@ -305,11 +305,11 @@ def test_a_corrupt_run_is_reported_and_redone(tmp_path, damage, problem):
 def test_status_reports_a_corrupt_step_of_a_real_store(tmp_path):
     """`rse status` on a store with a truncated result: one "corrupt" row saying why,
     the other rows as they are, exit 0."""
-    from rse import pipeline as ex
+    from rse import pipeline
     from rse.configs import make_config
 
     config = make_config("mover", "smoke")
-    store = ex.store_for(config, "smoke", tmp_path)
+    store = pipeline.store_for(config, "smoke", tmp_path)
     with store.writing("expert") as tmp:
         store.finish(tmp, {"kind": "scripted"})
     (store.path("expert") / "result.json").write_text('{"kind": "scr')
@@ -324,7 +324,7 @@ def test_status_reports_a_corrupt_step_of_a_real_store(tmp_path):
 
 def test_a_truncated_expert_actor_is_one_error_line(tmp_path):
     from rse.configs import make_config
-    from rse.pipeline.experts import _load_actor
+    from rse.pipeline.expert_policy import _load_actor
 
     path = tmp_path / "actor.pt"
     torch.save({"w": torch.zeros(3)}, path)
@@ -710,13 +710,13 @@ def test_kill_9_of_a_ray_driver_takes_its_local_cluster_with_it(tmp_path):
 def test_a_truncated_result_is_redone_by_the_next_run(tmp_path):
     """`rse run`, a run's result.json truncated afterwards, `rse run` again: the
     damaged run is trained again and stored valid; the others are kept as they were."""
-    from rse import pipeline as ex
+    from rse import pipeline
     from rse.configs import make_config
 
     args = ["run", "mover", "--profile", "smoke", "--seeds", "1", "--rewards", "dense,lstm"]
     args += ["--results", str(tmp_path)]
     assert run_cli(*args).returncode == 0
-    store = ex.store_for(make_config("mover", "smoke"), "smoke", tmp_path)
+    store = pipeline.store_for(make_config("mover", "smoke"), "smoke", tmp_path)
     kept = (store.path("lstm/seed-0") / "provenance.json").read_text()
     damaged = store.path("dense/seed-0") / "result.json"
     damaged.write_text(damaged.read_text()[:40])

@@ -83,43 +83,43 @@ def test_config_hash_is_stable_and_sensitive():
 def test_demos_are_regenerated_and_checked(tmp_path, monkeypatch):
     """A missing demonstrations file is rolled out again from the expert and must match
     the recorded checksum."""
-    from rse import pipeline as ex
+    from rse import pipeline
     from rse.configs import make_config
 
     config = make_config("reacher_fixed", "smoke", demo_episodes=3, demo_subset_episodes=2)
-    store = ex.store_for(config, "smoke", tmp_path)
+    store = pipeline.store_for(config, "smoke", tmp_path)
 
     def policy(obs):
         return np.tanh(obs[..., 7:9] * -10.0)
 
-    first = ex.ensure_demos(config, store, policy, progress=False)
+    first = pipeline.ensure_demos(config, store, policy, progress=False)
     (store.path("demos") / "demos.npz").unlink()
-    again = ex.ensure_demos(config, store, policy, progress=False)
+    again = pipeline.ensure_demos(config, store, policy, progress=False)
     assert again.checksum() == first.checksum()
     (store.path("demos") / "demos.npz").unlink()
     with pytest.raises(RuntimeError, match="differ from the recorded"):
-        ex.ensure_demos(config, store, lambda obs: policy(obs) * 0.5, progress=False)
+        pipeline.ensure_demos(config, store, lambda obs: policy(obs) * 0.5, progress=False)
     assert not (store.path("demos") / "demos.npz").exists()  # a mismatch is not kept
     Demos = type(first)
     Demos.from_trajectories([s * 2 for s in first.states]).save(store.path("demos") / "demos.npz")
     with pytest.raises(RuntimeError, match="differ from the recorded"):  # nor a replaced file
-        ex.ensure_demos(config, store, policy, progress=False)
+        pipeline.ensure_demos(config, store, policy, progress=False)
     monkeypatch.setenv("RSE_ACCEPT_DEMOS", "1")
     (store.path("demos") / "demos.npz").unlink()
     with pytest.warns(UserWarning, match="using them"):
-        ex.ensure_demos(config, store, lambda obs: policy(obs) * 0.5, progress=False)
+        pipeline.ensure_demos(config, store, lambda obs: policy(obs) * 0.5, progress=False)
 
 
 def test_a_re_recording_is_accepted_only_as_documented(tmp_path):
     """Where the recording cannot be made again bitwise, :func:`re_record_demos` keeps
     the regeneration beside a note; the recorded result is untouched, the note's
     checksum is accepted from then on (and nothing else is), and a page says so."""
-    from rse import pipeline as ex
+    from rse import pipeline
     from rse.configs import make_config
     from rse.errors import RseInputError
 
     config = make_config("reacher_fixed", "smoke", demo_episodes=3, demo_subset_episodes=2)
-    store = ex.store_for(config, "smoke", tmp_path)
+    store = pipeline.store_for(config, "smoke", tmp_path)
 
     def policy(obs):
         return np.tanh(obs[..., 7:9] * -10.0)
@@ -127,31 +127,39 @@ def test_a_re_recording_is_accepted_only_as_documented(tmp_path):
     def other(obs):  # the same expert on other floating point, as far as the test goes
         return policy(obs) * (1 - 1e-6)
 
-    recorded = ex.ensure_demos(config, store, policy, progress=False)
+    recorded = pipeline.ensure_demos(config, store, policy, progress=False)
     result = store.result("demos")
-    assert ex.demos_note(store) == ""
-    ex.re_record_demos(store, ex.generate_demos(config, policy, progress=False), why="x")
-    assert ex.demos_note(store) == ""  # the recording itself: kept, no note
+    assert pipeline.demos_note(store) == ""
+    pipeline.re_record_demos(
+        store, pipeline.generate_demos(config, policy, progress=False), why="x"
+    )
+    assert pipeline.demos_note(store) == ""  # the recording itself: kept, no note
     short = make_config("reacher_fixed", "smoke", demo_episodes=2, demo_subset_episodes=2)
     with pytest.raises(RseInputError, match="not the same demonstrations"):
-        ex.re_record_demos(store, ex.generate_demos(short, other, progress=False), why="x")
-    assert store.demos_path.is_file() and ex.demos_note(store) == ""
+        pipeline.re_record_demos(
+            store, pipeline.generate_demos(short, other, progress=False), why="x"
+        )
+    assert store.demos_path.is_file() and pipeline.demos_note(store) == ""
 
-    again = ex.generate_demos(config, other, progress=False)
-    ex.re_record_demos(store, again, why="the test says so")
+    again = pipeline.generate_demos(config, other, progress=False)
+    pipeline.re_record_demos(store, again, why="the test says so")
     assert again.checksum() != recorded.checksum()
     assert store.result("demos") == result  # the recording's record stays
-    assert ex.ensure_demos(config, store, policy, progress=False).checksum() == again.checksum()
-    note = ex.demos_note(store)
+    assert (
+        pipeline.ensure_demos(config, store, policy, progress=False).checksum() == again.checksum()
+    )
+    note = pipeline.demos_note(store)
     assert "re-recording" in note and "the test says so" in note
     assert recorded.checksum()[:12] in note and again.checksum()[:12] in note
     store.demos_path.unlink()  # regenerated as the re-recording: accepted
-    assert ex.ensure_demos(config, store, other, progress=False).checksum() == again.checksum()
+    assert (
+        pipeline.ensure_demos(config, store, other, progress=False).checksum() == again.checksum()
+    )
     store.demos_path.unlink()  # the original expert: accepted (the recorded checksum)
-    ex.ensure_demos(config, store, policy, progress=False)
+    pipeline.ensure_demos(config, store, policy, progress=False)
     store.demos_path.unlink()  # anything else: refused
     with pytest.raises(RuntimeError, match="differ from the recorded"):
-        ex.ensure_demos(config, store, lambda obs: policy(obs) * 0.5, progress=False)
+        pipeline.ensure_demos(config, store, lambda obs: policy(obs) * 0.5, progress=False)
 
 
 def test_a_batch_that_fails_leaves_no_finished_run(tmp_path, monkeypatch):
@@ -159,12 +167,12 @@ def test_a_batch_that_fails_leaves_no_finished_run(tmp_path, monkeypatch):
     kill would) leaves none finished and no temporary folder, and the next call trains
     them all."""
     import rse.batched
-    from rse import pipeline as ex
+    from rse import pipeline
     from rse.configs import make_config
 
     config = make_config("reacher_fixed", "smoke", expert_episodes=2, agent_episodes=2)
-    store = ex.store_for(config, "smoke", tmp_path)
-    ex.ensure_expert(config, store, progress=False)
+    store = pipeline.store_for(config, "smoke", tmp_path)
+    pipeline.ensure_expert(config, store, progress=False)
     runs = [(v, 0) for v in config.variants if v.model is None and not v.behaviour_cloning]
     real = rse.batched.run_agents
 
@@ -174,14 +182,14 @@ def test_a_batch_that_fails_leaves_no_finished_run(tmp_path, monkeypatch):
 
     monkeypatch.setattr(rse.batched, "run_agents", dies)
     with pytest.raises(KeyboardInterrupt):
-        ex.train_batch(config, store, runs, progress=False)
-    assert not any(store.is_done(ex.run_name(v, s)) for v, s in runs)
+        pipeline.train_batch(config, store, runs, progress=False)
+    assert not any(store.is_done(pipeline.run_name(v, s)) for v, s in runs)
     assert not list(store.dir.rglob(".tmp-*"))
     monkeypatch.setattr(rse.batched, "run_agents", real)
-    names = ex.train_batch(config, store, runs, progress=False)
-    assert names == [ex.run_name(v, s) for v, s in runs]
+    names = pipeline.train_batch(config, store, runs, progress=False)
+    assert names == [pipeline.run_name(v, s) for v, s in runs]
     for v, s in runs:
-        result = store.result(ex.run_name(v, s))
+        result = store.result(pipeline.run_name(v, s))
         assert result["batch"] == len(runs) and result["learner"] == rse.batched.LEARNER
         assert result["timesteps"][-1] == config.agent_steps_of(v.name)
 
@@ -190,7 +198,7 @@ def test_a_batch_shares_one_budget(tmp_path, monkeypatch):
     """Where a config gives some rewards a budget of their own, the DDPG runs are
     batched only with runs of the same budget, and a batch that mixes budgets is refused
     before anything is written."""
-    from rse import pipeline as ex
+    from rse import pipeline
     from rse.configs import make_config
     from rse.configs.reacher import ReacherConfig
 
@@ -199,16 +207,18 @@ def test_a_batch_shares_one_budget(tmp_path, monkeypatch):
         ReacherConfig, "agent_steps_of", lambda self, v: 200 if v in ("gm", "dense") else 400
     )
     todo = [(v, s) for s in range(3) for v in config.variants if not v.behaviour_cloning]
-    tasks = ex.plan_tasks(config, todo, 2, lambda _: None)
+    tasks = pipeline.plan_tasks(config, todo, 2, lambda _: None)
     batched = [runs for runs, b in tasks if b]
-    names = sorted(ex.run_name(v, s) for runs in batched for v, s in runs)
-    assert names == sorted(ex.run_name(v, s) for v, s in todo if ex.uses_batched_learner(config, v))
+    names = sorted(pipeline.run_name(v, s) for runs in batched for v, s in runs)
+    assert names == sorted(
+        pipeline.run_name(v, s) for v, s in todo if pipeline.uses_batched_learner(config, v)
+    )
     for runs in batched:
         assert len({config.agent_steps_of(v.name) for v, _ in runs}) == 1
-    store = ex.store_for(config, "smoke", tmp_path)
+    store = pipeline.store_for(config, "smoke", tmp_path)
     by = {v.name: v for v in config.variants}
     with pytest.raises(ValueError, match="must share a budget"):
-        ex.train_batch(config, store, [(by["gm"], 0), (by["sparse"], 0)], progress=False)
+        pipeline.train_batch(config, store, [(by["gm"], 0), (by["sparse"], 0)], progress=False)
     assert not store.dir.exists() or not list(store.dir.rglob("*"))
 
 

@@ -80,7 +80,7 @@ def test_too_short_after_subsampling_is_an_error(tmp_path):
 
 @pytest.mark.slow
 def test_mario_runner_clears_1_1_on_video(tmp_path):
-    from rse.experts import MarioRunner, play_mario
+    from rse.scripted_experts import MarioRunner, play_mario
 
     info = play_mario(MarioRunner(seed=0), str(tmp_path / "run.mp4"))
     assert info["flag_get"] and info["x_pos"] > 3100

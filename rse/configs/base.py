@@ -13,7 +13,7 @@ from rse.errors import RseInputError
 from rse.lfo import DEFAULT_LFO, LfOSettings
 from rse.store import config_hash
 
-#: The version of the recorder of expert rollouts (``rse.experts.record_episodes``), in
+#: The version of the recorder of expert rollouts (``rse.scripted_experts.record_episodes``), in
 #: the config hash of every experiment whose demonstrations it records. Version 1 (the
 #: results before 2026-12-15) kept each episode's first state as a view of a reused
 #: buffer, so s_0 held the episode's last state: its demonstrations, the models fit to
@@ -255,7 +255,7 @@ class ExperimentConfig:
     #: paper gives it is read from their sources (:attr:`paper_gives_budget`)
     budget_fields: ClassVar[tuple[str, ...]] = ()
     #: the paper's estimated reward the later methods (``RewardVariant.lfo``) are set
-    #: against, its best by its own words (:mod:`rse.report.later`)
+    #: against, its best by its own words (:mod:`rse.report.later_methods`)
     later_against: ClassVar[str | None] = None
     #: episodes of each policy in :func:`rse.pipeline.ensure_reward_check`
     reward_check_episodes: ClassVar[int] = 20

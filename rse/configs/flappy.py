@@ -47,7 +47,7 @@ class FlappyConfig(StepBudget, ExperimentConfig):
     paper_figure = "Fig. 6"
     title = "Flappy Bird from pixels"
     expert_kind = "scripted"
-    expert_description = "look-ahead planner (rse.experts.FlappyPlanner)"
+    expert_description = "look-ahead planner (rse.scripted_experts.FlappyPlanner)"
     measure = "pipes"
     learned_level = 20.0  # of the 26 pipes of an episode
     learned_on = "pipes"
@@ -97,7 +97,7 @@ class FlappyConfig(StepBudget, ExperimentConfig):
 
     def scripted_expert(self, seed: int) -> Any:
         """The look-ahead planner (deterministic: ``seed`` is not used)."""
-        from rse.experts import FlappyPlanner
+        from rse.scripted_experts import FlappyPlanner
 
         return FlappyPlanner(horizon=self.planner_horizon)
 

@@ -64,7 +64,7 @@ class MoverConfig(DDPGExperimentConfig):
     title = "mover avoiding an obstacle"
     expert_kind = "scripted"
     control = "dense_target"  # eq. 18 is flat behind the target (rse.envs.mover)
-    expert_description = "scripted guide (rse.experts.MoverGuide)"
+    expert_description = "scripted guide (rse.scripted_experts.MoverGuide)"
     variants = (
         RewardVariant("dense", "Dense (18)", env_reward="dense"),
         RewardVariant("lstm", "LSTM (19)", model="lstm", psi="gaussian", scale="lstm_scale"),
@@ -138,7 +138,7 @@ class MoverConfig(DDPGExperimentConfig):
     )
 
     def scripted_expert(self, seed: int) -> Any:
-        from rse.experts import MoverGuide
+        from rse.scripted_experts import MoverGuide
 
         return MoverGuide(seed=seed, pause_rate=self.guide_pause_rate)
 

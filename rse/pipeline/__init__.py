@@ -2,7 +2,7 @@
 step:
 
 - :mod:`~rse.pipeline.context`: an experiment's store, step names, env, the task's measure
-- :mod:`~rse.pipeline.experts`: the expert of each ``expert_kind`` (:data:`EXPERTS`)
+- :mod:`~rse.pipeline.expert_policy`: the expert of each ``expert_kind`` (:data:`EXPERTS`)
 - :mod:`~rse.pipeline.demonstrations`: τ^2k, recorded once and checked
 - :mod:`~rse.pipeline.state_models`: the fitted state models and their estimated rewards
 - :mod:`~rse.pipeline.reward_check`: every estimated reward checked before agents train
@@ -38,7 +38,7 @@ from rse.pipeline.demonstrations import (
     generate_demos,
     re_record_demos,
 )
-from rse.pipeline.experts import (
+from rse.pipeline.expert_policy import (
     EXPERTS,
     Expert,
     ScriptedExpert,

@@ -119,8 +119,8 @@ def rollout(
     """One episode of ``policy`` per reset seed in the experiment's env, at most
     ``episode_steps`` long and ended where ``config.demo_ends(info)``, with
     ``info[config.position_key]`` when the config names one
-    (:func:`rse.experts.record_episodes`)."""
-    from rse.experts import record_episodes
+    (:func:`rse.scripted_experts.record_episodes`)."""
+    from rse.scripted_experts import record_episodes
 
     return record_episodes(
         lambda: make_env(config),

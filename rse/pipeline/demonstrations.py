@@ -12,7 +12,7 @@ from rse.configs import ExperimentConfig
 from rse.demos import Demos
 from rse.errors import RseInputError
 from rse.pipeline.context import state_shape
-from rse.pipeline.experts import expert_for
+from rse.pipeline.expert_policy import expert_for
 from rse.store import (
     DEMOS,
     DEMOS_FILE,
@@ -64,7 +64,7 @@ def ensure_demos(
 
 def generate_demos(config: ExperimentConfig, expert, progress: bool = True) -> Demos:
     """The expert's ``demo_episodes`` episodes from seed ``demo_seed`` on (or its videos'
-    frames), made anew (:meth:`rse.pipeline.experts.Expert.demonstrations`): what
+    frames), made anew (:meth:`rse.pipeline.expert_policy.Expert.demonstrations`): what
     :func:`ensure_demos` stores and checks."""
     return expert_for(config).demonstrations(config, expert, progress)
 

@@ -15,7 +15,7 @@ from rse.demos import Demos
 from rse.lfo import DISCRIMINATOR_FILE, TransitionDiscriminator
 from rse.models.base import StateModel
 from rse.pipeline.context import make_env, rollout, state_shape
-from rse.pipeline.experts import expert_for
+from rse.pipeline.expert_policy import expert_for
 from rse.pipeline.state_models import estimated_reward
 from rse.reward_check_rule import (  # noqa: F401  (the rule's names, also read from here)
     CHECK_MARGIN,

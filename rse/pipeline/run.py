@@ -19,7 +19,7 @@ from rse.configs import ExperimentConfig
 from rse.errors import RseInputError
 from rse.pipeline.context import DEFAULT_RESULTS, run_name, store_for
 from rse.pipeline.demonstrations import ensure_demos
-from rse.pipeline.experts import ensure_expert
+from rse.pipeline.expert_policy import ensure_expert
 from rse.pipeline.planning import plan_tasks, task_memory_bytes
 from rse.pipeline.reward_check import ensure_reward_check
 from rse.pipeline.state_models import ensure_state_model

@@ -55,13 +55,13 @@ def _load_actor(config: ExperimentConfig, path: Path) -> Callable[[np.ndarray], 
     return act
 
 
-VIDEO_EXPERT = "rule-based runner (rse.experts.MarioRunner), recorded to mp4"
+VIDEO_EXPERT = "rule-based runner (rse.scripted_experts.MarioRunner), recorded to mp4"
 
 
 def record_runner(seed: int, path: str | os.PathLike) -> dict:
-    """Record one game of :class:`rse.experts.MarioRunner` to an mp4; its last frame's
+    """Record one game of :class:`rse.scripted_experts.MarioRunner` to an mp4; its last frame's
     ``frames``, ``x_pos``, ``flag_get`` and ``score``."""
-    from rse.experts import MarioRunner, play_mario
+    from rse.scripted_experts import MarioRunner, play_mario
 
     return play_mario(MarioRunner(seed), video=str(path))
 

@@ -45,7 +45,8 @@ from rse.imitate_reward import (
     calibrated_scale,
     reward_check,
 )
-from rse.imitation_methods import (
+from rse.models import load_state_model
+from rse.own_task_methods import (
     AGENT_FILE,
     BCO_HIDDEN,
     CONTROLS,
@@ -57,7 +58,6 @@ from rse.imitation_methods import (
     train_gaifo,
     train_paper_reward,
 )
-from rse.models import load_state_model
 from rse.rewards import PSI, EstimatedReward, Termination, check_absorbing
 from rse.store import MODEL_FILE, building, process_commit, provenance, write_json
 
