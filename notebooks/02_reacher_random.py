@@ -38,7 +38,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Markdown, display
 
-from rse import pipeline
+from rse import pipeline, report
 from rse.configs import make_config
 from rse.envs.reacher import LINK_LENGTHS, RANDOM_TARGET_RANGE, forward_kinematics
 from rse.pages import Page
@@ -212,6 +212,25 @@ page.ablation_figure(
     ["dense", "ns", "lstm_residual", "lstm", "lstm_no_dropout"], "ablation_dropout.png"
 )
 display(Markdown(page.ablation_claims()))
+# a passing check is not an agent that learns: LSTM (16) against the no-dropout fit
+finals = report.final_scores(curves, config.final_evaluations)
+pair = ("lstm_residual", "lstm_no_dropout")
+if set(pair) <= finals.keys() and not set(pair) & report.failing_rewards(config, store).keys():
+    ours, other = (finals[v] for v in pair)
+    mean, half = report.difference(ours, other)
+    display(
+        Markdown(
+            f"Both rewards pass their check. LSTM (16)'s agents end at {ours.mean():.2f}, "
+            f"the first reading without dropout's at {other.mean():.2f} ({len(ours)} seeds; "
+            f"paired difference {mean:+.2f} ± {half:.2f}, 95% t-interval). "
+            + (
+                "The check ranks three fixed policies; it does not measure how a reward "
+                "rises along the way an agent learns, and DDPG learns less on LSTM (16)'s."
+                if mean + half < 0
+                else "Their agents are not told apart at these seeds."
+            )
+        )
+    )
 
 # %% tags=["hide-input"]
 headline = page.report()
