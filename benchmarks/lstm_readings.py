@@ -87,7 +87,7 @@ def held_out(config, store, scratch: Path) -> dict[str, Demos]:
     """The reward check's episodes, rolled out once and kept in ``scratch``."""
     paths = {k: scratch / f"check-{k}.npz" for k in POLICIES}
     if not all(p.exists() for p in paths.values()):
-        expert, _ = ensure_expert(config, store, progress=False)
+        expert = ensure_expert(config, store, progress=False).policy
         for k, (policy, seeds) in check_policies(config, expert).items():
             demos = (
                 expert_for(config).held_out(config, store, policy, seeds, scratch)[0]

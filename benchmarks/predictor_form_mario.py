@@ -58,7 +58,8 @@ def main() -> None:
     config = make_config("mario", "default")
     store = pipeline.store_for(config, "default", pipeline.DEFAULT_RESULTS)
     store_path = store.dir.relative_to(pipeline.DEFAULT_RESULTS.parents[1])  # repo-relative
-    expert, expert_result = pipeline.ensure_expert(config, store)
+    handle = pipeline.ensure_expert(config, store)
+    expert, expert_result = handle.policy, handle.result
     demos = pipeline.ensure_demos(config, store, expert)
     folder = Path(tempfile.mkdtemp(prefix="rse-mario-form-"))
     held, _ = pipeline.held_out_games(config, expert_result, HELD_OUT_GAMES, folder)

@@ -40,7 +40,7 @@ for name in CONFIGS:
     store = pipeline.store_for(config, "default", pipeline.DEFAULT_RESULTS)
     seeds = range(config.book_seeds)
     rows = claims_as_planned(config, store, seeds, plan_for(config, store, seeds))
-    out[name] = {c["claim"]: c["verdict"] for c in rows}
+    out[name] = {c.claim: c.verdict for c in rows}
 print(json.dumps(out))
 """
 

@@ -115,7 +115,8 @@ display(Markdown(page.config_table()))
 # expert's to 1, both measured on the same evaluation episodes.
 
 # %% tags=["hide-input"]
-expert, expert_result = pipeline.ensure_expert(config, store)
+handle = pipeline.ensure_expert(config, store)  # the expert and its stored result
+expert, expert_result = handle.policy, handle.result
 demos = pipeline.ensure_demos(config, store, expert)
 demos_1k = pipeline.demo_subset(config, demos)
 page.describe_demos(demos)  # and, for a re-recording, what it is

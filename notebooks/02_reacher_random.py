@@ -87,7 +87,8 @@ display(Markdown(page.config_table()))
 # ## The expert and its demonstrations
 
 # %% tags=["hide-input"]
-expert, expert_result = pipeline.ensure_expert(config, store)
+handle = pipeline.ensure_expert(config, store)  # the expert and its stored result
+expert, expert_result = handle.policy, handle.result
 demos = pipeline.ensure_demos(config, store, expert)
 page.describe_demos(demos)  # and, for a re-recording, what it is
 page.describe_expert(expert_result)

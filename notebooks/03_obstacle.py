@@ -121,7 +121,8 @@ plt.show()
 # ## The demonstrations
 
 # %% tags=["hide-input"]
-guide, expert_result = pipeline.ensure_expert(config, store)
+handle = pipeline.ensure_expert(config, store)  # the expert and its stored result
+guide, expert_result = handle.policy, handle.result
 demos = pipeline.ensure_demos(config, store, guide)
 page.describe_demos(demos)  # and, for a re-recording, what it is
 print(

@@ -120,7 +120,8 @@ display(Markdown(page.config_table()))
 # moment: the last four 80×80 frames, oldest first.
 
 # %% tags=["hide-input"]
-expert, expert_result = pipeline.ensure_expert(config, store)
+handle = pipeline.ensure_expert(config, store)  # the expert and its stored result
+expert, expert_result = handle.policy, handle.result
 env = gym.make(config.env_id, render_mode="rgb_array")
 obs, info = env.reset(seed=config.eval_seed)
 for _ in range(90):  # the first pipe on screen

@@ -187,7 +187,8 @@ plt.show()
 # `video_frame_skip`-th frame, gray 42×42, in stacks of four.
 
 # %% tags=["hide-input"]
-videos, expert_result = pipeline.ensure_expert(config, store)
+handle = pipeline.ensure_expert(config, store)  # the expert and its stored result
+videos, expert_result = handle.policy, handle.result
 demos = pipeline.ensure_demos(config, store, videos)
 games = expert_result["games"]
 print(

@@ -48,7 +48,7 @@ def scoreboard_tally(results: Path, profile: str = "default") -> str:
     verdicts: list[str] = []
     for config, store in _experiments(results, profile):
         tested = {
-            c["claim"]: c["verdict"]
+            c.claim: c.verdict
             for c in claims_as_planned(
                 config,
                 store,
@@ -122,16 +122,13 @@ def seed_plans(results: Path, profile: str = "default") -> str:
                 verdict = "see the scoreboard"
             elif r["planned_seeds"] is None:
                 planned, final = f"not extended: {r['why_not']}", "—"
-                verdict = verdict_badge(c["verdict"]) + " (the pilot's)"
+                verdict = verdict_badge(c.verdict) + " (the pilot's)"
             else:
                 planned = f"{r['planned_seeds']} (±{r['expected_half_width']:.2f})"
-                if "planned" in c:
-                    final, verdict = (
-                        _interval(c["difference"], c["interval"]),
-                        verdict_badge(c["verdict"]),
-                    )
+                if c.planned is not None:
+                    final, verdict = _interval(c.difference, c.interval), verdict_badge(c.verdict)
                 else:
-                    final, verdict = c["planned_pending"], "pending"
+                    final, verdict = c.planned_pending, "pending"
             pilot = _interval(p["difference"], p["high"] - p["difference"])
             rows.append(
                 f"| {typeset(r['claim'])} | {pilot} "

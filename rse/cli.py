@@ -329,7 +329,7 @@ def _cmd_demos(args: argparse.Namespace) -> None:
         pipeline.check_writable(args.out.parent, "--out")
     print(f"store {store.dir}")
     with store.lock():
-        expert, _ = pipeline.ensure_expert(config, store)
+        expert = pipeline.ensure_expert(config, store).policy
         demos = pipeline.ensure_demos(config, store, expert)
     print(f"{demos!r} in {store.demos_path}")
     if args.out:

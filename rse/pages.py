@@ -16,6 +16,7 @@ from rse import book, pipeline, report
 from rse.configs import ExperimentConfig, make_config, seed_list
 from rse.demos import Demos
 from rse.pipeline.context import REPO_ROOT
+from rse.reward_check_rule import RewardCheck
 from rse.store import REWARD_CHECK, ResultsStore, git_commit, model_key, run_key, shown_path
 
 #: the resolution of every saved figure (what the page shows is the saved file)
@@ -345,7 +346,7 @@ class Page:
         """Markdown of the stored reward check (:meth:`reward_check`)."""
         if check is None:
             return "*The reward check is not in the store yet.*"
-        return report.stored_reward_check_table(self.config, check)
+        return report.stored_reward_check_table(self.config, RewardCheck.from_json(check))
 
     def lstm_readings(self) -> str:
         """Markdown: the summary of ``benchmarks/lstm_readings-<experiment>.md`` (each
@@ -369,7 +370,9 @@ class Page:
         from the store (:func:`rse.report.findings`)."""
         from rse.report.plan import claims_as_planned, plan_for
 
-        check = self.store.result(REWARD_CHECK) if self.store.is_done(REWARD_CHECK) else None
+        check = None
+        if self.store.is_done(REWARD_CHECK):
+            check = RewardCheck.from_json(self.store.result(REWARD_CHECK))
         claims = report.claims_on_store(self.config, self.store, self.seeds, self.curves())
         plan = plan_for(self.config, self.store, self.seeds)
         planned = claims_as_planned(self.config, self.store, self.seeds, plan) if plan else []
@@ -385,7 +388,7 @@ class Page:
         failing = report.failing_rewards(self.config, self.store)
         rows = report.check_claims(self.config, self.curves(), claims=claims, failing=failing)
         parts = [report.claims_table(rows)] if rows else []
-        tested = {r["claim"] for r in rows}
+        tested = {r.claim for r in rows}
         for c in claims:
             if c.text not in tested:
                 names = [run_key(v, s) for v in (c.a, c.b) if v for s in self.seeds]
@@ -442,7 +445,8 @@ class Page:
                 f'A − B, with {self.config.near_margin:g} as the margin of "near".'
             )
         )
-        display(Markdown(report.claims_table(headline["claims"])))
+        claims = [report.ClaimResult.from_json(c) for c in headline["claims"]]
+        display(Markdown(report.claims_table(claims)))
         display(
             Markdown(
                 "**Core-seconds** of every step (a process's wall time on its core), from "

@@ -2,10 +2,13 @@
 (:mod:`rse.pipeline.reward_check`), the report's verdicts on them and ``rse imitate``'s
 check (:func:`rse.imitate_reward.reward_check`): a policy's cell (its mean estimated
 reward per step over episodes, with a 95% bootstrap interval), whether the held-out
-expert comes first, whether a reward passes, and in words what fails."""
+expert comes first, whether a reward passes, and in words what fails; and the stored
+check typed (:class:`RewardCheck`, its rows :class:`RewardCheckRow` and cells
+:class:`CheckCell`), what the report and the pipeline read."""
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
@@ -119,3 +122,153 @@ def check_failures(
                 f"{CHECK_MARGIN:.0%} of ψ's range ({need:.3g})"
             )
     return failures
+
+
+@dataclasses.dataclass(frozen=True)
+class CheckCell:
+    """One policy's cell of a stored reward check (:func:`check_cell`'s dict, typed).
+
+    :param mean: the mean over episodes of each episode's estimated reward per step.
+    :param low: the lower end of its 95% bootstrap interval.
+    :param high: the upper end.
+    :param per_episode: each episode's mean reward per step.
+    :param episodes: how many episodes (``None`` where the cell does not count them:
+        ``rse imitate``'s check).
+    :raises ValueError: on an interval whose ends are out of order, or a count that is
+        not the episodes'.
+    """
+
+    mean: float
+    low: float
+    high: float
+    per_episode: tuple[float, ...]
+    episodes: int | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "per_episode", tuple(self.per_episode))
+        if self.low > self.high:
+            raise ValueError(f"a check cell's interval [{self.low}, {self.high}] is empty")
+        if self.episodes is not None and self.episodes != len(self.per_episode):
+            raise ValueError(
+                f"a check cell counts {self.episodes} episodes and holds {len(self.per_episode)}"
+            )
+
+    def to_json(self) -> dict[str, Any]:
+        """The cell as :func:`check_cell` gives it (the same keys, in its order)."""
+        out: dict[str, Any] = {"mean": self.mean, "low": self.low, "high": self.high}
+        if self.episodes is not None:
+            out["episodes"] = self.episodes
+        out["per_episode"] = list(self.per_episode)
+        return out
+
+    @classmethod
+    def from_json(cls, cell: Mapping[str, Any]) -> CheckCell:
+        """The record of a stored cell (:meth:`to_json`'s dict).
+
+        :raises ValueError: on a key missing or unknown.
+        """
+        _keys(cell, {"mean", "low", "high", "per_episode"}, {"episodes"}, "a check cell")
+        return cls(**cell)
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardCheckRow:
+    """One estimated reward's row of a stored reward check
+    (:func:`rse.pipeline.ensure_reward_check`): its cell on each policy, and whether the
+    held-out expert comes first (:func:`expert_first`, stored when the check ran).
+
+    :param expert: the held-out expert's episodes.
+    :param random: a uniformly random policy's.
+    :param still: standing still's (``None`` where the check has no such policy).
+    :param expert_moving: the expert's moving phase alone (``None`` where not stored).
+    :param expert_first: whether the expert's interval lies above the others'.
+    """
+
+    expert: CheckCell
+    random: CheckCell
+    still: CheckCell | None
+    expert_moving: CheckCell | None
+    expert_first: bool
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.expert_first, bool):
+            raise ValueError(f"expert_first={self.expert_first!r}, not a bool")
+
+    def to_json(self) -> dict[str, Any]:
+        """The row as the check stores it: a cell per policy (expert, its moving phase,
+        random, still, those it has), then ``expert_first``."""
+        out: dict[str, Any] = {"expert": self.expert.to_json()}
+        for k in ("expert_moving", "random", "still"):
+            if getattr(self, k) is not None:
+                out[k] = getattr(self, k).to_json()
+        out["expert_first"] = self.expert_first
+        return out
+
+    @classmethod
+    def from_json(cls, row: Mapping[str, Any]) -> RewardCheckRow:
+        """The record of a stored row (:meth:`to_json`'s dict).
+
+        :raises ValueError: on a key missing or unknown, or a cell :class:`CheckCell`
+            refuses.
+        """
+        _keys(row, {"expert", "random", "expert_first"}, {"still", "expert_moving"}, "a row")
+        cells = {
+            k: None if k not in row else CheckCell.from_json(row[k])
+            for k in ("expert", "random", "still", "expert_moving")
+        }
+        return cls(**cells, expert_first=row["expert_first"])
+
+    def passes(self, psi: str, offset: float = 0.0) -> bool:
+        """Whether the reward passes its check, by the one rule (:func:`check_passes`).
+
+        :param psi: the reward's ψ. :param offset: ψ's offset.
+        """
+        return check_passes(self.to_json(), psi, offset)
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardCheck:
+    """The stored reward check (``checks/rewards``, :func:`rse.pipeline.ensure_reward_check`),
+    typed: read it as ``RewardCheck.from_json(store.result(REWARD_CHECK))``; the stored
+    JSON is its :meth:`to_json`.
+
+    :param seeds: each policy's reset seeds (``"expert"``, ``"random"``, ``"still"``;
+        a video expert's: the runner's seeds of its held-out games).
+    :param still_below: the max-norm change below which a transition counts as still
+        (the moving phase's bound); ``None`` where not stored.
+    :param rewards: each estimated reward's row, by variant name, in the config's order.
+    """
+
+    seeds: Mapping[str, tuple[int, ...]]
+    still_below: float | None
+    rewards: Mapping[str, RewardCheckRow]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "seeds", {k: tuple(v) for k, v in self.seeds.items()})
+
+    def to_json(self) -> dict[str, Any]:
+        """The check as it is stored."""
+        out: dict[str, Any] = {"seeds": {k: list(v) for k, v in self.seeds.items()}}
+        if self.still_below is not None:
+            out["still_below"] = self.still_below
+        out["rewards"] = {k: r.to_json() for k, r in self.rewards.items()}
+        return out
+
+    @classmethod
+    def from_json(cls, check: Mapping[str, Any]) -> RewardCheck:
+        """The record of a stored check (:meth:`to_json`'s dict).
+
+        :raises ValueError: on a key missing or unknown, or a row that
+            :class:`RewardCheckRow` refuses.
+        """
+        _keys(check, {"seeds", "rewards"}, {"still_below"}, "a reward check")
+        rows = {k: RewardCheckRow.from_json(r) for k, r in check["rewards"].items()}
+        return cls(check["seeds"], check.get("still_below"), rows)
+
+
+def _keys(row: Mapping[str, Any], needed: set[str], optional: set[str], what: str) -> None:
+    """Raise :class:`ValueError` where ``row`` lacks a key of ``needed`` or has one in
+    neither ``needed`` nor ``optional``."""
+    missing, extra = needed - set(row), set(row) - needed - optional
+    if missing or extra:
+        raise ValueError(f"{what} lacks {sorted(missing)} or has unknown keys {sorted(extra)}")

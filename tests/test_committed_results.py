@@ -219,7 +219,7 @@ def test_the_committed_reward_check_is_what_the_committed_models_give(experiment
     fresh = pipeline.store_for(config, "default", tmp_path)
     for name in (EXPERT, *models):
         shutil.copytree(store.path(name), fresh.path(name))
-    expert, _ = pipeline.ensure_expert(config, fresh, progress=False)
+    expert = pipeline.ensure_expert(config, fresh, progress=False).policy
     again = pipeline.ensure_reward_check(config, fresh, expert, progress=False)
     stored = store.result(REWARD_CHECK)
     assert again["seeds"] == stored["seeds"]
@@ -259,7 +259,7 @@ def test_a_reward_check_lacking_a_reward_gets_it_and_keeps_the_others(tmp_path):
     del lacking["rewards"]["lstm_selected"]
     (fresh.path(REWARD_CHECK) / RESULT_FILE).write_text(json.dumps(lacking))
     provenance = (fresh.path(REWARD_CHECK) / PROVENANCE_FILE).read_text()
-    expert, _ = pipeline.ensure_expert(config, fresh, progress=False)
+    expert = pipeline.ensure_expert(config, fresh, progress=False).policy
     again = pipeline.ensure_reward_check(config, fresh, expert, progress=False)
     assert list(again["rewards"]) == [v.name for v in config.variants if v.model is not None]
     assert again["rewards"]["lstm"] == stored["rewards"]["lstm"]  # kept, not recomputed

@@ -127,7 +127,7 @@ def test_the_committed_stores_have_no_step_older_than_its_inputs():
 def test_a_damaged_demonstrations_file_is_regenerated_and_checked(tmp_path):
     config = make_config("mover", "smoke")
     store = pipeline.store_for(config, "smoke", tmp_path)
-    expert, _ = pipeline.ensure_expert(config, store, progress=False)
+    expert = pipeline.ensure_expert(config, store, progress=False).policy
     demos = pipeline.ensure_demos(config, store, expert, progress=False)
     before = json.loads((store.path(DEMOS) / "provenance.json").read_text())
     data = store.demos_path.read_bytes()
@@ -147,7 +147,7 @@ def test_a_scripted_experts_demonstrations_come_out_the_same_every_time(tmp_path
     on drawing), so a regenerated file could never match its checksum."""
     config = make_config(experiment, "smoke")
     store = pipeline.store_for(config, "smoke", tmp_path)
-    expert, _ = pipeline.ensure_expert(config, store, progress=False)
+    expert = pipeline.ensure_expert(config, store, progress=False).policy
     first = pipeline.generate_demos(config, expert, progress=False)
     assert pipeline.generate_demos(config, expert, progress=False).checksum() == first.checksum()
 
@@ -159,7 +159,7 @@ def test_identical_stores_have_identical_models(tmp_path):
     files = []
     for root in ("a", "b"):
         store = pipeline.store_for(config, "smoke", tmp_path / root)
-        expert, _ = pipeline.ensure_expert(config, store, progress=False)
+        expert = pipeline.ensure_expert(config, store, progress=False).policy
         demos = pipeline.ensure_demos(config, store, expert, progress=False)
         spec = config.state_models[0]
         model = pipeline.ensure_state_model(config, store, spec, demos, progress=False)

@@ -194,7 +194,7 @@ def smoke_store(tmp_path_factory):
         lfo=dataclasses.replace(DEFAULT_LFO, disc_every=100, disc_updates=5, idm_epochs=2),
     )
     store = pipeline.store_for(config, "smoke", tmp_path_factory.mktemp("lfo"))
-    expert, _ = pipeline.ensure_expert(config, store, progress=False)
+    expert = pipeline.ensure_expert(config, store, progress=False).policy
     pipeline.ensure_demos(config, store, expert, progress=False)
     return config, store
 
@@ -218,7 +218,7 @@ def test_a_gaifo_run_trains_on_its_discriminator_and_stores_it(smoke_store):
     )
     disc = TransitionDiscriminator(9, DEFAULT_LFO.disc_hidden)
     disc.load_state_dict(state)
-    expert, _ = pipeline.ensure_expert(config, store, progress=False)
+    expert = pipeline.ensure_expert(config, store, progress=False).policy
     check = pipeline.discriminator_check(config, store, expert, "gaifo", [0, 1])
     assert check["seeds"] == [0]  # seed 1 has no run
     for policy in ("expert", "random", "still"):

@@ -8,7 +8,10 @@ import numpy as np
 import pytest
 
 from rse.configs import make_config
-from rse.report import NEAR, VERDICTS, check_claims, final_scores, verdict
+from rse.report import NEAR, VERDICTS, ClaimResult, check_claims, final_scores, verdict
+
+#: the committed stores (``data/results``)
+COMMITTED = Path(__file__).resolve().parent.parent / "data" / "results"
 
 
 @pytest.mark.parametrize(
@@ -60,16 +63,16 @@ def test_claims_on_hand_made_curves():
     are reproduced; LSTM vs dense early equal: not reproduced."""
     config = make_config("mover", "smoke")
     curves = _curves({"dense": 0.5, "lstm": 0.5, "lstm_selected": 0.9, "lstm_unsquared": 0.0})
-    by = {c["claim"]: c for c in check_claims(config, curves)}
+    by = {c.claim: c for c in check_claims(config, curves)}
     assert len(by) == len(config.claims)
-    verdicts = {c.text: by[c.text]["verdict"] for c in config.claims}
+    verdicts = {c.text: by[c.text].verdict for c in config.claims}
     assert verdicts["LSTM (s') (20) is above LSTM (19)"] == "reproduced"
     assert verdicts["LSTM (s') (20) is above dense (18)"] == "reproduced"
     assert verdicts["LSTM (19) reaches the target faster than dense (18)"] == "not reproduced"
-    assert all(by[t]["holds"] == (v == "reproduced") for t, v in verdicts.items())
+    assert all(by[t].holds == (v == "reproduced") for t, v in verdicts.items())
     # the opposite ordering contradicts
     flipped = _curves({"dense": 0.9, "lstm": 0.9, "lstm_selected": 0.2, "lstm_unsquared": 0.0})
-    assert {c["verdict"] for c in check_claims(config, flipped) if c["a"] == "lstm_selected"} == {
+    assert {c.verdict for c in check_claims(config, flipped) if c.a == "lstm_selected"} == {
         "contradicted"
     }
 
@@ -85,21 +88,21 @@ def test_a_reward_that_fails_its_check_gets_no_verdict_unless_the_claim_is_its_f
     means = {"dense": 0.9, "sparse": 0.1, "gm": 0.2, "ns": 0.8, "fm": 0.3, "bc": 0.9}
     curves = _curves({**means, "lstm_residual": 0.85})
     failing = {"lstm_residual": "LSTM (16)'s reward fails its check (...)", "gm": "GM (14)'s ..."}
-    rows = {c["claim"]: c for c in check_claims(config, curves, failing=failing)}
-    plain = {c["claim"]: c for c in check_claims(config, curves)}
+    rows = {c.claim: c for c in check_claims(config, curves, failing=failing)}
+    plain = {c.claim: c for c in check_claims(config, curves)}
     fails = {c.text: c.fails for c in config.claims}
     for text, row in rows.items():
         if "LSTM (16)" in text:
-            assert row["verdict"] == FAILS_CHECK and "LSTM (16)'s reward fails" in row["reason"]
-        elif "gm" in (row["a"], row["b"]) and "gm" not in fails[text]:
-            assert row["verdict"] == FAILS_CHECK
+            assert row.verdict == FAILS_CHECK and "LSTM (16)'s reward fails" in row.reason
+        elif "gm" in (row.a, row.b) and "gm" not in fails[text]:
+            assert row.verdict == FAILS_CHECK
         else:
             assert row == plain[text], text
-    assert rows["NS (15) is above the sparse reward (13)"]["verdict"] == "reproduced"
-    only_gm = {c["claim"]: c for c in check_claims(config, curves, failing={"gm": "x"})}
+    assert rows["NS (15) is above the sparse reward (13)"].verdict == "reproduced"
+    only_gm = {c.claim: c for c in check_claims(config, curves, failing={"gm": "x"})}
     fails_gm = "LSTM (16) is above GM (14), which fails"
-    assert only_gm[fails_gm]["verdict"] == "reproduced"  # GM failing is the claim
-    assert rows["GM (14) fails to work well: the dense reward (12) is above it"]["verdict"] == (
+    assert only_gm[fails_gm].verdict == "reproduced"  # GM failing is the claim
+    assert rows["GM (14) fails to work well: the dense reward (12) is above it"].verdict == (
         "reproduced"
     )
     assert FAILS_CHECK in VERDICTS
@@ -114,8 +117,8 @@ def test_ablation_claims_take_the_scoreboards_rule_and_stay_off_it():
     for level, expected in ((0.98, "reproduced"), (0.5, "contradicted")):
         curves = _curves({"dense": 1.0, "gm_env": 0.4, "gm_env_low_lr": level})
         (row,) = check_claims(config, curves, claims=config.ablation_claims)
-        assert (row["claim"], row["verdict"]) == (claim.text, expected)
-        assert claim.text not in {c["claim"] for c in check_claims(config, curves)}
+        assert (row.claim, row.verdict) == (claim.text, expected)
+        assert claim.text not in {c.claim for c in check_claims(config, curves)}
 
 
 def test_claims_skip_missing_variants_and_final_uses_the_last_evaluations():
@@ -265,22 +268,40 @@ def test_findings_tell_a_short_budget_from_a_baseline_reward_by_the_control(
     assert "**Control**" not in findings(config, learned, range(3), [], None)  # no control
 
 
+def _mover_check(first: dict[str, bool]):
+    """The committed mover store's reward check, each reward of ``first`` kept with its
+    ``expert_first`` set as given (the others left out)."""
+    import dataclasses
+    import json
+
+    from rse.reward_check_rule import RewardCheck
+
+    path = COMMITTED / "mover" / "default-e46d0688" / "checks" / "rewards" / "result.json"
+    check = RewardCheck.from_json(json.loads(path.read_text()))
+    rows = {k: dataclasses.replace(check.rewards[k], expert_first=v) for k, v in first.items()}
+    return dataclasses.replace(check, rewards=rows)
+
+
 def test_findings_flag_a_claim_on_a_reward_that_failed_its_check(tmp_path):
     from rse.report import findings
 
     config, store = _store_with_dense(tmp_path, [0.9] * 3)
-    claim = {
-        "claim": "LSTM (s') (20) is above dense (18)",
-        "a": "lstm_selected",
-        "b": "dense",
-        "test": "above",
-        "window": "final",
-        "difference": 0.1,
-        "interval": 0.05,
-        "verdict": "reproduced",
-        "reason": None,
-    }
-    check = {"rewards": {"lstm_selected": {"expert_first": False}, "lstm": {"expert_first": True}}}
+    claim = ClaimResult(
+        claim="LSTM (s') (20) is above dense (18)",
+        a="lstm_selected",
+        b="dense",
+        test="above",
+        window="final",
+        difference=0.1,
+        interval=0.05,
+        p_improvement=1.0,
+        seeds=3,
+        caveats=(),
+        verdict="reproduced",
+        reason=None,
+        holds=True,
+    )
+    check = _mover_check({"lstm_selected": False, "lstm": True})
     text = findings(config, store, range(3), [claim], check)
     (line,) = [
         x
@@ -290,9 +311,7 @@ def test_findings_flag_a_claim_on_a_reward_that_failed_its_check(tmp_path):
     assert "**reproduced** (final scores, A − B = +0.10 ± 0.05)" in line
     assert "LSTM (s') (eq. 20) not clearly paying the held-out expert more" in line
     assert "the reward's result" in line
-    ok = findings(
-        config, store, range(3), [claim], {"rewards": {"lstm_selected": {"expert_first": True}}}
-    )
+    ok = findings(config, store, range(3), [claim], _mover_check({"lstm_selected": True}))
     assert "reward's result" not in ok
 
 
@@ -883,29 +902,29 @@ def test_a_claim_on_agents_that_learned_nothing_is_not_testable():
     needs its reference at the learned level. There the verdict is "not testable", with
     the reason; elsewhere the usual verdict."""
     config = make_config("reacher_random", "smoke")
-    by = lambda claims: {(c["a"], c["b"], c["window"]): c for c in claims}  # noqa: E731
+    by = lambda claims: {(c.a, c.b, c.window): c for c in claims}  # noqa: E731
     # both at a random policy's level: GM above sparse is not testable, whatever the gap
     curves = _curves(
         {"gm": 0.05, "sparse": -0.04, "lstm_residual": 0.9, "dense": 0.95, "ns": 0.5, "fm": 0.2}
     )
     got = by(check_claims(config, curves))
     gm = got[("gm", "sparse", "final")]
-    assert gm["verdict"] == "not testable" and "both at a random policy's level" in gm["reason"]
-    assert gm["difference"] > 0.05  # the gap alone would have said "reproduced"
-    assert got[("lstm_residual", "sparse", "final")]["verdict"] == "reproduced"  # A learned
-    assert got[("lstm_residual", "dense", "final")]["verdict"] == "reproduced"  # dense's level
-    assert got[("lstm_residual", "sparse", "final")]["reason"] is None
+    assert gm.verdict == "not testable" and "both at a random policy's level" in gm.reason
+    assert gm.difference > 0.05  # the gap alone would have said "reproduced"
+    assert got[("lstm_residual", "sparse", "final")].verdict == "reproduced"  # A learned
+    assert got[("lstm_residual", "dense", "final")].verdict == "reproduced"  # dense's level
+    assert got[("lstm_residual", "sparse", "final")].reason is None
     # one of them below random play by more than the margin: not at its level, tested
     below = _curves(
         {"gm": -0.05, "sparse": -0.3, "lstm_residual": 0.9, "dense": 0.95, "ns": 0.5, "fm": 0.2}
     )
-    assert by(check_claims(config, below))[("gm", "sparse", "final")]["verdict"] == "reproduced"
+    assert by(check_claims(config, below))[("gm", "sparse", "final")].verdict == "reproduced"
     # the reference of a "near" claim below its learned level (0.7): not testable
     low = _curves(
         {"lstm_residual": 0.3, "dense": 0.35, "sparse": 0.0, "gm": 0.0, "ns": 0.3, "fm": 0.1}
     )
     near = by(check_claims(config, low))[("lstm_residual", "dense", "final")]
-    assert near["verdict"] == "not testable" and "learned level 0.7" in near["reason"]
+    assert near.verdict == "not testable" and "learned level 0.7" in near.reason
     assert "not testable" in VERDICTS
 
 
@@ -933,8 +952,8 @@ def test_a_stays_claim_reads_the_agents_own_late_episodes(tmp_path):
                 run = {"episode_timesteps": t, "episode_values": x, "episode_lengths": [50] * 7}
                 _write_run(path, {**run, "score": [0.0] * 7})
         shares = late_stuck_shares(config, store, range(4))
-        (c,) = [c for c in check_claims(config, {}, shares) if c["test"] == "stays"]
-        verdicts[name], reasons[name] = c["verdict"], c["reason"]
+        (c,) = [c for c in check_claims(config, {}, shares) if c.test == "stays"]
+        verdicts[name], reasons[name] = c.verdict, c.reason
     # the floor (rule of 2026-12-25): where not even the zero reward's agents stay, an
     # agent that stays or not says nothing of the naive reward
     assert verdicts == {"stuck": "reproduced", "moving": "contradicted", "no floor": "not testable"}
@@ -981,20 +1000,19 @@ def test_caveats_say_what_decides_how_to_read_a_verdict():
     curves = _curves({"dense": 0.5, "lstm": 0.6, "lstm_selected": 0.9})
     for c in check_claims(mover, curves):
         said = "baseline not learned (final score: the interval's lower end 0.4"
-        assert any(x.startswith(said) for x in c["caveats"]), c
-        assert not any("floor" in x for x in c["caveats"])
+        assert any(x.startswith(said) for x in c.caveats), c
+        assert not any("floor" in x for x in c.caveats)
     low = _curves({"dense": 0.1, "lstm": 0.1, "lstm_selected": 0.15})
-    assert all("floor: A and B below 0.2" in c["caveats"] for c in check_claims(mover, low))
+    assert all("floor: A and B below 0.2" in c.caveats for c in check_claims(mover, low))
     reacher = make_config("reacher_random", "smoke")
     names = {v.name for v in reacher.variants}
     by = {
-        c["claim"]: c
-        for c in check_claims(reacher, _curves({n: 0.8 for n in names} | {"dense": 1.3}))
+        c.claim: c for c in check_claims(reacher, _curves({n: 0.8 for n in names} | {"dense": 1.3}))
     }
     for claim in reacher.claims:
         if claim.text not in by:
             continue
-        flagged = any(x.startswith("expert below the baseline") for x in by[claim.text]["caveats"])
+        flagged = any(x.startswith("expert below the baseline") for x in by[claim.text].caveats)
         assert flagged == ("dense" in (claim.a, claim.b))
 
 
@@ -1039,14 +1057,14 @@ def test_the_seed_plan_extends_the_cheapest_decidable_claims_within_its_budget(t
     from rse.report.plan import seed_plan, write_plan
 
     config, store = _planned_store(tmp_path / "store")
-    tested = {c["claim"]: c for c in claims_on_store(config, store, range(5))}
+    tested = {c.claim: c for c in claims_on_store(config, store, range(5))}
     plan = seed_plan(config, store, range(5), budget_core_h=1e6)
     rows = {r["claim"]: r for r in plan["claims"]}
-    assert set(rows) == {t for t, c in tested.items() if c["verdict"] == "inconclusive"}
+    assert set(rows) == {t for t, c in tested.items() if c.verdict == "inconclusive"}
     assert len(rows) >= 2
     for text, r in rows.items():
         c = tested[text]
-        want = seeds_to_decide(c["test"], c["difference"], c["interval"], 5, config.near_margin)
+        want = seeds_to_decide(c.test, c.difference, c.interval, 5, config.near_margin)
         assert r["seeds_to_decide"] == (want and want[0])
     planned = [r for r in rows.values() if r["planned_seeds"] is not None]
     assert planned and all(r["seeds_to_decide"] <= 20 for r in planned)
@@ -1132,12 +1150,12 @@ def test_a_planned_claim_is_judged_at_its_planned_seeds_once_they_are_in(tmp_pat
     plan = seed_plan(config, store, range(5), budget_core_h=1e6)
     (row,) = [r for r in plan["claims"] if r["planned_seeds"]]
     k = row["planned_seeds"]
-    before = {c["claim"]: c for c in claims_as_planned(config, store, range(5), plan)}
-    assert before[row["claim"]]["planned_pending"] == f"planned {k} seeds: 10 of {2 * k} runs in"
+    before = {c.claim: c for c in claims_as_planned(config, store, range(5), plan)}
+    assert before[row["claim"]].planned_pending == f"planned {k} seeds: 10 of {2 * k} runs in"
     outcome = {r["claim"]: r for r in plan_outcomes(config, store, plan)}
-    assert "planned_pending" in outcome[row["claim"]]["now"]
+    assert outcome[row["claim"]]["now"].planned_pending is not None
     assert all(r["spent_core_h"] == 0 for r in outcome.values())
-    assert before[row["claim"]]["seeds"] == 5
+    assert before[row["claim"]].seeds == 5
     assert "(the pilot's; planned" in scoreboard_rows(config, store, range(5), plan)
     for variant, level in ((row["a"], 0.7), (row["b"], 0.5)):
         for seed in range(5, k):
@@ -1148,8 +1166,8 @@ def test_a_planned_claim_is_judged_at_its_planned_seeds_once_they_are_in(tmp_pat
                 json.dumps({"episode": list(range(6)), "score": [value] * 6})
             )
             (path / "provenance.json").write_text(json.dumps({"git_commit": "t", "wall_time_s": 1}))
-    after = {c["claim"]: c for c in claims_as_planned(config, store, range(5), plan)}
-    assert after[row["claim"]]["planned"] == k and after[row["claim"]]["seeds"] == k
+    after = {c.claim: c for c in claims_as_planned(config, store, range(5), plan)}
+    assert after[row["claim"]].planned == k and after[row["claim"]].seeds == k
     # the plan's outcome: the claim as the scoreboard takes it, and the added runs' cost
     outcome = {r["claim"]: r for r in plan_outcomes(config, store, plan)}
     assert outcome[row["claim"]]["now"] == after[row["claim"]]
@@ -1161,14 +1179,14 @@ def test_a_planned_claim_is_judged_at_its_planned_seeds_once_they_are_in(tmp_pat
     pilot = claims_on_store(config, store, range(5))
     text = findings(config, store, range(5), pilot, None, list(after.values()))
     (line,) = [x for x in text.splitlines() if "took it to" in x]
-    assert f"took it to {k} seeds" in line and f"**{after[row['claim']]['verdict']}**" in line
+    assert f"took it to {k} seeds" in line and f"**{after[row['claim']].verdict}**" in line
     assert "took it to" not in findings(config, store, range(5), pilot, None)
     others = [t for t in after if t != row["claim"]]
-    assert all(after[t]["seeds"] == 5 and "planned" not in after[t] for t in others)
+    assert all(after[t].seeds == 5 and after[t].planned is None for t in others)
     # a claim re-pointed to other variants since the plan is not the plan's to extend
     moved = plan | {"claims": [r | {"b": "elsewhere"} for r in plan["claims"]]}
-    repointed = {c["claim"]: c for c in claims_as_planned(config, store, range(5), moved)}
-    assert repointed[row["claim"]]["seeds"] == 5 and "planned" not in repointed[row["claim"]]
+    repointed = {c.claim: c for c in claims_as_planned(config, store, range(5), moved)}
+    assert repointed[row["claim"]].seeds == 5 and repointed[row["claim"]].planned is None
     assert all(r["now"] is None for r in plan_outcomes(config, store, moved))
     with pytest.raises(RseInputError, match="is for store"):
         claims_as_planned(config, store, range(5), plan | {"store": "default-00000000"})

@@ -14,6 +14,7 @@ from rse.configs import ExperimentConfig, RewardVariant
 from rse.demos import Demos
 from rse.errors import RseInputError
 from rse.evaluation import evaluate
+from rse.reward_check_rule import RewardCheck
 from rse.rewards import ConstantReward, normalized_score
 from rse.store import (
     DEMOS,
@@ -92,13 +93,13 @@ def make_env(
 def control_value(store: ResultsStore, variant: RewardVariant) -> float:
     """A constant control's reward per step: the mean per step that the estimated reward
     of ``variant.control_of`` pays the held-out expert, from the stored reward check."""
-    check = store.result(REWARD_CHECK)["rewards"]
+    check = RewardCheck.from_json(store.result(REWARD_CHECK)).rewards
     if variant.control_of not in check:
         raise RseInputError(
             f"{store.path(REWARD_CHECK)}: no reward check of {variant.control_of!r}, which "
             f"{variant.name!r} controls"
         )
-    return float(check[variant.control_of]["expert"]["mean"])
+    return float(check[variant.control_of].expert.mean)
 
 
 def state_shape(config: ExperimentConfig) -> tuple[int, ...]:

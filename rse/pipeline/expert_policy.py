@@ -66,6 +66,22 @@ def record_runner(seed: int, path: str | os.PathLike) -> dict:
     return play_mario(MarioRunner(seed), video=str(path))
 
 
+@dataclasses.dataclass(frozen=True)
+class ExpertHandle:
+    """The experiment's expert as :func:`ensure_expert` gives it.
+
+    :param policy: what the expert's kind acts with, what :meth:`Expert.demonstrations`
+        and :meth:`Expert.check_policy` take: a trained actor ``(…, obs) → (…, act)``
+        (``ddpg``), a scripted policy (``scripted``), or for a video expert (Mario's
+        runner) the paths of its recorded games.
+    :param result: the expert's stored result (``store.result(EXPERT)``): its score
+        references (the normalized score's 0 and 1) and what its kind records.
+    """
+
+    policy: Any
+    result: dict[str, Any]
+
+
 class Expert:
     """One kind of expert (``config.expert_kind``). Subclasses say how it is made (or
     loaded) and stored, and may change what its demonstrations and its held-out episodes
@@ -75,11 +91,11 @@ class Expert:
     #: the ``expert_kind`` it serves
     kind: str = ""
 
-    def ensure(self, config: ExperimentConfig, store: ResultsStore, progress: bool) -> tuple:
+    def ensure(self, config: ExperimentConfig, store: ResultsStore, progress: bool) -> ExpertHandle:
         """Make the expert unless the store has it, with the references of the
         normalized score (the measure of a random policy, score 0, and of the expert,
-        score 1). Returns ``(expert, stored result)``: what :meth:`demonstrations` and
-        :meth:`check_policy` take."""
+        score 1). Returns an :class:`ExpertHandle`, its policy what :meth:`demonstrations`
+        and :meth:`check_policy` take."""
         raise NotImplementedError
 
     def demonstrations(self, config: ExperimentConfig, expert: Any, progress: bool) -> Demos:
@@ -110,7 +126,7 @@ class TrainedExpert(Expert):
 
     kind = "ddpg"
 
-    def ensure(self, config: ExperimentConfig, store: ResultsStore, progress: bool) -> tuple:
+    def ensure(self, config: ExperimentConfig, store: ResultsStore, progress: bool) -> ExpertHandle:
         name = EXPERT
         if not store.is_done(name):
             torch.set_num_threads(1)
@@ -141,7 +157,7 @@ class TrainedExpert(Expert):
                 }
                 refs = score_references(config, eval_env, policy)
                 store.finish(tmp, {"curve": curve, "learner": learner_name(config), **refs})
-        return _load_actor(config, store.path(name) / ACTOR_FILE), store.result(name)
+        return ExpertHandle(_load_actor(config, store.path(name) / ACTOR_FILE), store.result(name))
 
 
 class ScriptedExpert(Expert):
@@ -150,13 +166,13 @@ class ScriptedExpert(Expert):
 
     kind = "scripted"
 
-    def ensure(self, config: ExperimentConfig, store: ResultsStore, progress: bool) -> tuple:
+    def ensure(self, config: ExperimentConfig, store: ResultsStore, progress: bool) -> ExpertHandle:
         if not store.is_done(EXPERT):
             with store.writing(EXPERT) as tmp:
                 expert = config.scripted_expert(seed=config.eval_seed)
                 refs = score_references(config, make_env(config), expert)
                 store.finish(tmp, {"kind": config.expert_description, **refs})
-        return config.scripted_expert(seed=config.demo_seed), store.result(EXPERT)
+        return ExpertHandle(config.scripted_expert(seed=config.demo_seed), store.result(EXPERT))
 
     def demonstrations(self, config: ExperimentConfig, expert: Any, progress: bool) -> Demos:
         """τ^2k made anew by a fresh policy (the planner draws from its own generator:
@@ -181,7 +197,7 @@ class VideoExpert(Expert):
 
     kind = "video"
 
-    def ensure(self, config: ExperimentConfig, store: ResultsStore, progress: bool) -> tuple:
+    def ensure(self, config: ExperimentConfig, store: ResultsStore, progress: bool) -> ExpertHandle:
         if not store.is_done(EXPERT):
             with store.writing(EXPERT) as tmp:
                 seeds, games, seed = [], [], config.demo_seed
@@ -217,7 +233,7 @@ class VideoExpert(Expert):
         for seed, path in zip(result["seeds"], paths):
             if not path.is_file():
                 record_runner(seed, path)
-        return paths, result
+        return ExpertHandle(paths, result)
 
     def demonstrations(self, config: ExperimentConfig, expert: Any, progress: bool) -> Demos:
         from rse.video import demos_from_videos
@@ -258,10 +274,12 @@ def expert_for(config: ExperimentConfig) -> Expert:
     return EXPERTS[config.expert_kind]
 
 
-def ensure_expert(config: ExperimentConfig, store: ResultsStore, progress: bool = True) -> tuple:
+def ensure_expert(
+    config: ExperimentConfig, store: ResultsStore, progress: bool = True
+) -> ExpertHandle:
     """The experiment's expert, made unless the store has it (:meth:`Expert.ensure`):
-    ``(expert, stored result)``, the expert a policy (a trained actor ``(…, obs) → (…,
-    act)``, a scripted policy) or a list of videos."""
+    its :class:`ExpertHandle`, ``.policy`` a policy (a trained actor ``(…, obs) → (…,
+    act)``, a scripted policy) or a list of videos, ``.result`` its stored result."""
     return expert_for(config).ensure(config, store, progress)
 
 

@@ -34,7 +34,7 @@ BACKENDS = ("local", "ray")
 def prepare(config: ExperimentConfig, store: ResultsStore, progress: bool = True) -> dict:
     """Every step before the agents, each skipped when stored: the expert, the
     demonstrations, the state models and the reward check. Returns the check."""
-    expert, _ = ensure_expert(config, store, progress)
+    expert = ensure_expert(config, store, progress).policy
     demos = ensure_demos(config, store, expert, progress)
     for spec in config.state_models:
         ensure_state_model(config, store, spec, demos, progress)

@@ -1,6 +1,7 @@
 """Reading the results store back into what a page shows, one module a job:
 
 - :mod:`~rse.report.claims`: curves, final scores, the paper's claims and their verdicts
+- :mod:`~rse.report.records`: the typed record of a claim's result (:class:`ClaimResult`)
 - :mod:`~rse.report.findings`: the findings in prose, computed from the store
 - :mod:`~rse.report.tables`: the markdown tables of a page and the scoreboard's rows
 - :mod:`~rse.report.figures`: the curves, the forest plot, the losses
@@ -32,6 +33,7 @@ from rse.report.claims import (
 )
 from rse.report.figures import forest_figure, loss_figure, reference_levels, score_figure
 from rse.report.findings import budget_text, budget_to_level, findings, late_trend
+from rse.report.records import ClaimResult
 from rse.report.tables import (
     SCOREBOARD_HEADER,
     claims_table,
@@ -56,6 +58,7 @@ __all__ = [
     "SCOREBOARD_HEADER",
     "UNTESTED",
     "VERDICTS",
+    "ClaimResult",
     "PaperSays",
     "budget_text",
     "budget_to_level",

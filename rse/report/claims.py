@@ -14,7 +14,8 @@ from scipy import stats
 
 from rse.configs import Claim, ExperimentConfig
 from rse.errors import RseInputError
-from rse.reward_check_rule import CHECK_MARGIN, check_passes, psi_range
+from rse.report.records import FAILS_CHECK, VERDICTS, ClaimResult  # noqa: F401 (read from here)
+from rse.reward_check_rule import CHECK_MARGIN, RewardCheck, psi_range
 from rse.stats import mean_interval, probability_of_improvement, seed_interval
 from rse.store import EXPERT, ResultsStore, ScoreReferences, run_key
 
@@ -120,18 +121,6 @@ def difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     return float(mean[0]), float(half[0])
 
 
-#: the verdicts: from the claim holding to its opposite holding, then a claim the
-#: agents of this budget cannot test (:func:`untestable`)
-VERDICTS = (
-    "reproduced",
-    "not reproduced",
-    "inconclusive",
-    "contradicted",
-    "not testable",
-    "reward fails its check",
-)
-#: the verdict of a row whose estimated reward fails its check (:func:`failing_rewards`)
-FAILS_CHECK = "reward fails its check"
 #: what a claim row shows that the store cannot test at all (its ``Claim.why``)
 UNTESTED = "not tested"
 
@@ -277,15 +266,15 @@ def failing_rewards(config: ExperimentConfig, store: ResultsStore) -> dict[str, 
 
     if not store.is_done(REWARD_CHECK):
         return {}
-    check = store.result(REWARD_CHECK)["rewards"]
+    check = RewardCheck.from_json(store.result(REWARD_CHECK)).rewards
     out = {}
     for v in config.variants:
         if v.model is None or v.name not in check:
             continue
-        cells = check[v.name]
+        row = check[v.name]
         offset = config.reward_offset(v, store.result(model_key(v.model)))
-        if not check_passes(cells, v.psi, offset):
-            e, r, s = (cells[k]["mean"] for k in ("expert", "random", "still"))
+        if not row.passes(v.psi, offset):
+            e, r, s = row.expert.mean, row.random.mean, row.still.mean
             need = CHECK_MARGIN * psi_range(v.psi, offset, r)
             out[v.name] = (
                 f"{v.label}'s reward fails its check (per step: expert {e:.4g}, random "
@@ -302,7 +291,7 @@ def check_claims(
     claims: Sequence[Claim] | None = None,
     failing: dict[str, str] | None = None,
     measure_final: dict[str, np.ndarray] | None = None,
-) -> list[dict[str, Any]]:
+) -> list[ClaimResult]:
     """The paper's findings (``config.claims``, or ``claims``: tests of an ablation the
     scoreboard leaves out), each tested on normalized scores by :func:`verdict` on the
     95% t-interval of the paired (by seed) difference A − B, with
@@ -353,21 +342,21 @@ def check_claims(
         if broken:
             v, reason = FAILS_CHECK, "; ".join(broken)
         out.append(
-            {
-                "claim": c.text,
-                "a": c.a,
-                "b": c.b,
-                "test": c.test,
-                "window": c.window,
-                "difference": m,
-                "interval": h,
-                "p_improvement": improvement,
-                "seeds": n,
-                "caveats": caveats(config, c, final, measure_final),
-                "verdict": v,
-                "reason": reason,
-                "holds": v == "reproduced",
-            }
+            ClaimResult(
+                claim=c.text,
+                a=c.a,
+                b=c.b,
+                test=c.test,
+                window=c.window,
+                difference=m,
+                interval=h,
+                p_improvement=improvement,
+                seeds=n,
+                caveats=tuple(caveats(config, c, final, measure_final)),
+                verdict=v,
+                reason=reason,
+                holds=v == "reproduced",
+            )
         )
     return out
 
@@ -402,7 +391,7 @@ def claims_on_store(
     store: ResultsStore,
     seeds: Sequence[int],
     curves: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
-) -> list[dict[str, Any]]:
+) -> list[ClaimResult]:
     """:func:`check_claims` on the store's runs of ``seeds`` (``curves``: their score
     curves, where already loaded)."""
     if curves is None:
@@ -475,5 +464,5 @@ def headline(
             k: {"mean": float(v.mean()), "per_seed": v.tolist()} for k, v in final.items()
         },
         f"final_{m}": {k: float(v.mean()) for k, v in measure.items()},
-        "claims": claims_on_store(config, store, seeds, curves),
+        "claims": [c.to_json() for c in claims_on_store(config, store, seeds, curves)],
     }

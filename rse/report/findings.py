@@ -4,7 +4,6 @@ and its trend, computed from the store (no number typed by hand)."""
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 
@@ -17,7 +16,9 @@ from rse.report.claims import (
     load_curves,
     seeds_to_decide,
 )
+from rse.report.records import ClaimResult
 from rse.report.tables import claim_numbers, typeset
+from rse.reward_check_rule import RewardCheck
 from rse.stats import mean_interval, seed_interval
 from rse.store import EXPERT, ResultsStore, ScoreReferences
 
@@ -49,9 +50,9 @@ def findings(
     config: ExperimentConfig,
     store: ResultsStore,
     seeds: Sequence[int],
-    claims: Sequence[dict[str, Any]],
-    check: dict[str, Any] | None,
-    planned: Sequence[dict[str, Any]] = (),
+    claims: Sequence[ClaimResult],
+    check: RewardCheck | None,
+    planned: Sequence[ClaimResult] = (),
 ) -> str:
     """Markdown, every number from the store: the budget against the paper's, whether
     the hand-designed baseline learned the task at it (``config.learned_level``), where
@@ -61,7 +62,7 @@ def findings(
     claims as a committed seed plan takes them (:func:`rse.report.plan.claims_as_planned`):
     a claim it extends says at how many seeds, and the verdict there, or how many of its
     planned runs are in."""
-    as_planned = {c["claim"]: c for c in planned}
+    as_planned = {c.claim: c for c in planned}
 
     lines = [
         f"- **Budget**: {budget_text(config)}; {len(seeds)} seeds.",
@@ -121,25 +122,25 @@ def findings(
     lines += constant_control_lines(config, scores, check)
     failed = set()
     if check is not None:
-        failed = {name for name, cells in check["rewards"].items() if not cells["expert_first"]}
+        failed = {name for name, row in check.rewards.items() if not row.expert_first}
     for c in claims:
         note = ""
-        bad = [typeset(labels[x]) for x in (c["a"], c["b"]) if x in failed]
+        bad = [typeset(labels[x]) for x in (c.a, c.b) if x in failed]
         if bad:
             note = (
                 f" The reward check found {', '.join(bad)} not clearly paying the held-out "
                 f"expert more than random play and {config.still_label} (their intervals "
                 "overlap or are above it): this is the reward's result, not the agent's."
             )
-        if c["reason"]:
-            note += f" Not testable at this budget: {c['reason']}."
-        if c["verdict"] == "inconclusive":
-            if c["window"] == "final" and c["b"] is not None:
-                note += _difference_trend_sentence(scores, c["a"], c["b"])
+        if c.reason:
+            note += f" Not testable at this budget: {c.reason}."
+        if c.verdict == "inconclusive":
+            if c.window == "final" and c.b is not None:
+                note += _difference_trend_sentence(scores, c.a, c.b)
             decided = seeds_to_decide(
-                c["test"], c["difference"], c["interval"], len(seeds), config.near_margin
+                c.test, c.difference, c.interval, len(seeds), config.near_margin
             )
-            if len(seeds) < 2 or c["interval"] <= 0:
+            if len(seeds) < 2 or c.interval <= 0:
                 note += " Without a spread over seeds, the seeds that would decide it are unknown."
             elif decided is None:
                 note += (
@@ -151,22 +152,22 @@ def findings(
                     f" At the spread of these seeds, about {decided[0]} seeds would decide it "
                     f"(as {decided[1]}), were the mean difference to stay where it is."
                 )
-        later = as_planned.get(c["claim"], {})
-        if "planned" in later:
+        later = as_planned.get(c.claim)
+        if later is not None and later.planned is not None:
             note += (
                 f" The committed seed plan (`data/plans/{config.experiment}.json`) took it to "
-                f"{later['planned']} seeds: A − B = {later['difference']:+.2f} ± "
-                f"{later['interval']:.2f}, **{later['verdict']}**, the verdict the "
+                f"{later.planned} seeds: A − B = {later.difference:+.2f} ± "
+                f"{later.interval:.2f}, **{later.verdict}**, the verdict the "
                 "scoreboard shows."
             )
-        elif "planned_pending" in later:
-            note += f" The committed seed plan extends it ({later['planned_pending']})."
-        if c["test"] == "stays":
+        elif later is not None and later.planned_pending is not None:
+            note += f" The committed seed plan extends it ({later.planned_pending})."
+        if c.test == "stays":
             numbers = claim_numbers(c)
         else:
-            numbers = f"{c['window']} scores, A − B = {c['difference']:+.2f} ± {c['interval']:.2f}"
-        lines.append(f"- {typeset(c['claim'])}: **{c['verdict']}** ({numbers}).{note}")
-    tested = {c["claim"] for c in claims}
+            numbers = f"{c.window} scores, A − B = {c.difference:+.2f} ± {c.interval:.2f}"
+        lines.append(f"- {typeset(c.claim)}: **{c.verdict}** ({numbers}).{note}")
+    tested = {c.claim for c in claims}
     for claim in config.claims:
         if claim.test == "untested":
             lines.append(f"- {typeset(claim.text)}: **{UNTESTED}**: {claim.why}.")
@@ -178,7 +179,7 @@ def findings(
 def constant_control_lines(
     config: ExperimentConfig,
     scores: dict[str, tuple[np.ndarray, np.ndarray]],
-    check: dict[str, Any] | None,
+    check: RewardCheck | None,
 ) -> list[str]:
     """A line per constant control (``control_of``) whose runs and estimated reward's
     are in: how far the estimated reward's final score is above its control's (paired by
@@ -193,8 +194,8 @@ def constant_control_lines(
         )
         m, h = difference(final[v.control_of], final[v.name])
         paid = ""
-        if check is not None and v.control_of in check["rewards"]:
-            paid = f", {check['rewards'][v.control_of]['expert']['mean']:.3g} per step"
+        if check is not None and v.control_of in check.rewards:
+            paid = f", {check.rewards[v.control_of].expert.mean:.3g} per step"
         lines.append(
             f"- **Constant control** of {labels[v.control_of]} ({labels[v.name]}{paid}): "
             f"the estimated reward's final score is {m:+.2f} ({m - h:+.2f}, {m + h:+.2f}) "

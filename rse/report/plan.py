@@ -25,6 +25,7 @@ from scipy import stats
 from rse.configs import ExperimentConfig, seeds_text
 from rse.errors import RseInputError
 from rse.report.claims import claims_on_store, seeds_to_decide
+from rse.report.records import ClaimResult
 from rse.store import ResultsStore, run_key, write_json
 
 #: the most seeds a plan gives any variant of one experiment
@@ -70,20 +71,20 @@ def seed_plan(
     rates = variant_rates(config, store, pilot)
     rows = []
     for c in claims_on_store(config, store, pilot):
-        if c["verdict"] != "inconclusive":
+        if c.verdict != "inconclusive":
             continue
-        decided = seeds_to_decide(c["test"], c["difference"], c["interval"], n, config.near_margin)
+        decided = seeds_to_decide(c.test, c.difference, c.interval, n, config.near_margin)
         rows.append(
             {
-                "claim": c["claim"],
-                "a": c["a"],
-                "b": c["b"],
-                "test": c["test"],
+                "claim": c.claim,
+                "a": c.a,
+                "b": c.b,
+                "test": c.test,
                 "pilot": {
                     "seeds": n,
-                    "difference": c["difference"],
-                    "low": c["difference"] - c["interval"],
-                    "high": c["difference"] + c["interval"],
+                    "difference": c.difference,
+                    "low": c.difference - c.interval,
+                    "high": c.difference + c.interval,
                 },
                 "seeds_to_decide": None if decided is None else decided[0],
                 "would_be": None if decided is None else decided[1],
@@ -182,10 +183,11 @@ def claims_as_planned(
     store: ResultsStore,
     seeds: Sequence[int],
     plan: dict[str, Any] | None,
-) -> list[dict[str, Any]]:
+) -> list[ClaimResult]:
     """:func:`claims_on_store` at ``seeds`` (the pilot), each claim that ``plan`` extends
-    taken at its planned seeds instead once all their runs are stored (``"planned"``:
-    the count), or, until then, the pilot's with ``"planned_pending"`` saying how many
+    taken at its planned seeds instead once all their runs are stored
+    (:attr:`~rse.report.records.ClaimResult.planned`: the count), or, until then, the
+    pilot's with :attr:`~rse.report.records.ClaimResult.planned_pending` saying how many
     of its planned runs are in. A plan of another config's store is an error."""
     out = claims_on_store(config, store, seeds)
     if plan is None:
@@ -200,13 +202,13 @@ def claims_as_planned(
         if r is None:
             continue
         k = r["planned_seeds"]
-        at_k = {x["claim"]: x for x in claims_on_store(config, store, range(k))}
-        if c["claim"] in at_k:
-            out[i] = at_k[c["claim"]] | {"planned": k}
+        at_k = {x.claim: x for x in claims_on_store(config, store, range(k))}
+        if c.claim in at_k:
+            out[i] = at_k[c.claim].at_planned(k)
         else:
             names = [run_key(v, s) for v in (r["a"], r["b"]) if v for s in range(k)]
             done = sum(map(store.is_done, names))
-            out[i] = c | {"planned_pending": f"planned {k} seeds: {done} of {len(names)} runs in"}
+            out[i] = c.pending(f"planned {k} seeds: {done} of {len(names)} runs in")
     return out
 
 
@@ -228,7 +230,8 @@ def plan_outcomes(
 ) -> list[dict[str, Any]]:
     """Each claim of ``plan`` (the pilot's inconclusive ones) as it stands: the plan's row
     (its pilot numbers, the seeds that would decide it, the planned count or why not),
-    with ``now``, the claim as the scoreboard takes it (:func:`claims_as_planned`: at
+    with ``now``, the claim as the scoreboard takes it (a
+    :class:`~rse.report.records.ClaimResult` of :func:`claims_as_planned`: at
     the planned seeds once their runs are in), and ``spent_core_h``, the core-hours of
     the runs it adds that are stored (a run shared by two claims counts in each);
     ``now`` is ``None`` for a claim that compares other variants since the plan."""
@@ -242,8 +245,11 @@ def plan_outcomes(
     return out
 
 
-def _compares(row: dict[str, Any]) -> tuple[str, str, str | None]:
-    """A claim as a plan knows it: its sentence and the two variants it compares. A claim
-    re-pointed to another variant since the plan (the random reacher's LSTM (16), picked
-    by the reward check) is a claim the plan did not price: its seeds are not extended."""
+def _compares(row: dict[str, Any] | ClaimResult) -> tuple[str, str, str | None]:
+    """A claim as a plan knows it: its sentence and the two variants it compares (of a
+    plan's row or a claim's result). A claim re-pointed to another variant since the plan
+    (the random reacher's LSTM (16), picked by the reward check) is a claim the plan did
+    not price: its seeds are not extended."""
+    if isinstance(row, ClaimResult):
+        return row.claim, row.a, row.b
     return row["claim"], row["a"], row["b"]

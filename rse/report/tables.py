@@ -20,6 +20,8 @@ from rse.report.claims import (
     paper_reference,
 )
 from rse.report.plan import claims_as_planned
+from rse.report.records import ClaimResult
+from rse.reward_check_rule import CheckCell, RewardCheck
 from rse.stats import mean_interval
 from rse.store import DEMOS, EXPERT, ResultsStore, model_key, run_key
 
@@ -82,7 +84,7 @@ def scoreboard_rows(
     (:func:`rse.report.plan.claims_as_planned`)."""
 
     paper_config = make_config(config.experiment, "paper")
-    tested = {c["claim"]: c for c in claims_as_planned(config, store, seeds, plan)}
+    tested = {c.claim: c for c in claims_as_planned(config, store, seeds, plan)}
     _, paper = paper_reference(config)
     shares = sorted(
         {
@@ -101,17 +103,17 @@ def scoreboard_rows(
     ]
     for claim in config.claims:
         c = tested.get(claim.text)
-        notes = "; ".join(c["caveats"]) if c is not None else ""
+        notes = "; ".join(c.caveats) if c is not None else ""
         if claim.test == "untested":
             ours, verdict = "—", f"{verdict_badge(UNTESTED)}: {claim.why}"
         elif c is None:
             ours, verdict = f"pending: {_runs_done(claim, store, seeds)}", "—"
         else:
-            ours, verdict = claim_numbers(c), verdict_badge(c["verdict"])
-            if c["reason"]:
-                verdict += f": {c['reason']}"
-            if "planned_pending" in c:
-                verdict += f" (the pilot's; {c['planned_pending']})"
+            ours, verdict = claim_numbers(c), verdict_badge(c.verdict)
+            if c.reason:
+                verdict += f": {c.reason}"
+            if c.planned_pending is not None:
+                verdict += f" (the pilot's; {c.planned_pending})"
         says = " · ".join(
             f"{x}: {paper[name].says if name in paper else '—'}"
             for x, name in (("A", claim.a), ("B", claim.b))
@@ -126,19 +128,19 @@ def scoreboard_rows(
     return "\n".join(rows)
 
 
-def claim_numbers(c: dict[str, Any]) -> str:
+def claim_numbers(c: ClaimResult) -> str:
     """A tested claim's numbers as the tables show them: A − B with its 95% interval and
     window and P(A > B) over seed pairs, or for "stays" A's share of late episodes at the
     start; then the seeds."""
-    low, high = c["difference"] - c["interval"], c["difference"] + c["interval"]
-    if c["test"] == "stays":
+    low, high = c.difference - c.interval, c.difference + c.interval
+    if c.test == "stays":
         return (
-            f"{c['difference'] + MOST:.2f} ({low + MOST:.2f}, {high + MOST:.2f}) of late "
-            f"episodes at the start (the claim: above {MOST:g}); {c['seeds']} seeds"
+            f"{c.difference + MOST:.2f} ({low + MOST:.2f}, {high + MOST:.2f}) of late "
+            f"episodes at the start (the claim: above {MOST:g}); {c.seeds} seeds"
         )
     return (
-        f"{c['difference']:+.2f} ({low:+.2f}, {high:+.2f}), {c['window']}; "
-        f"P(A > B) {c['p_improvement']:.2f}; {c['seeds']} seeds"
+        f"{c.difference:+.2f} ({low:+.2f}, {high:+.2f}), {c.window}; "
+        f"P(A > B) {c.p_improvement:.2f}; {c.seeds} seeds"
     )
 
 
@@ -203,15 +205,15 @@ def score_table(
     return "\n".join(rows)
 
 
-def claims_table(claims: list[dict[str, Any]]) -> str:
+def claims_table(claims: Sequence[ClaimResult]) -> str:
     """Markdown: each tested claim, its numbers (:func:`claim_numbers`), the verdict (and
     why a claim is not testable at this budget)."""
     if not claims:
         return "*No claim has all its runs in the store yet (the scoreboard rows count them).*"
     rows = ["| claim of the paper | ours | verdict |", "|---|---|---|"]
     for c in claims:
-        v = verdict_badge(c["verdict"]) + (f": {c['reason']}" if c["reason"] else "")
-        rows.append(f"| {typeset(c['claim'])} | {claim_numbers(c)} | {v} |")
+        v = verdict_badge(c.verdict) + (f": {c.reason}" if c.reason else "")
+        rows.append(f"| {typeset(c.claim)} | {claim_numbers(c)} | {v} |")
     return "\n".join(rows)
 
 
@@ -343,28 +345,27 @@ def iterate_comparison(
     )
 
 
-def stored_reward_check_table(config: ExperimentConfig, check: dict[str, Any]) -> str:
+def stored_reward_check_table(config: ExperimentConfig, check: RewardCheck) -> str:
     """Markdown of the stored reward check (:func:`ensure_reward_check`): per estimated
     reward, the mean per-step reward [95% interval] on each policy's episodes, and
     whether the held-out expert comes first; where it does not, the row says that an
     agent's failure on that reward is the reward's."""
-    seeds = check["seeds"]
-    n = {k: len(v) for k, v in seeds.items()}
+    n = {k: len(v) for k, v in check.seeds.items()}
     rows = [
         f"| reward | held-out expert ({n['expert']} episodes) | its moving phase | "
         f"random policy ({n['random']}) | {config.still_label} ({n['still']}) | expert first? |",
         "|---|---|---|---|---|---|",
     ]
     for v in config.variants:
-        cells = check["rewards"].get(v.name)
+        cells = check.rewards.get(v.name)
         if cells is None:
             continue
 
-        def fmt(c: dict[str, Any]) -> str:
-            return f"{c['mean']:.3g} [{c['low']:.3g}, {c['high']:.3g}]"
+        def fmt(c: CheckCell) -> str:
+            return f"{c.mean:.3g} [{c.low:.3g}, {c.high:.3g}]"
 
-        first = "yes" if cells["expert_first"] else "**no**: a failure here is the reward's"
-        row = [fmt(cells[k]) for k in ("expert", "expert_moving", "random", "still")]
+        first = "yes" if cells.expert_first else "**no**: a failure here is the reward's"
+        row = [fmt(c) for c in (cells.expert, cells.expert_moving, cells.random, cells.still)]
         rows.append(f"| {v.label} | " + " | ".join(row) + f" | {first} |")
     return "\n".join(rows)
 
