@@ -128,9 +128,10 @@ def test_a_constant_control_pays_the_estimated_rewards_expert_mean(tmp_path):
         make_env(config, by["lstm_control"])
     check = store.path(REWARD_CHECK)
     check.mkdir(parents=True)
-    (check / "result.json").write_text(
-        json.dumps({"rewards": {"lstm": {"expert": {"mean": 0.37}}}})
-    )
+    cell = {"mean": 0.37, "low": 0.37, "high": 0.37, "episodes": 1, "per_episode": [0.37]}
+    cells = {"expert": cell, "random": cell, "still": cell, "expert_first": False}
+    seeds = {"expert": [0], "random": [0], "still": [0]}
+    (check / "result.json").write_text(json.dumps({"seeds": seeds, "rewards": {"lstm": cells}}))
     (check / "provenance.json").write_text(json.dumps({"git_commit": "t", "wall_time_s": 0.0}))
     plain, control = make_env(config), make_env(config, by["lstm_control"], store)
     plain.reset(seed=3)

@@ -41,8 +41,8 @@ from rse.pipeline.demonstrations import (
 from rse.pipeline.expert_policy import (
     EXPERTS,
     Expert,
-    ScriptedExpert,
     ExpertHandle,
+    ScriptedExpert,
     TrainedExpert,
     VideoExpert,
     ensure_expert,
