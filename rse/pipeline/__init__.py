@@ -41,6 +41,7 @@ from rse.pipeline.demonstrations import (
 from rse.pipeline.expert_policy import (
     EXPERTS,
     Expert,
+    ExpertHandle,
     ScriptedExpert,
     TrainedExpert,
     VideoExpert,
@@ -90,6 +91,7 @@ __all__ = [
     "demos_note",
     "ensure_demos",
     "ensure_expert",
+    "ExpertHandle",
     "discriminator_check",
     "ensure_reward_check",
     "ensure_state_model",
