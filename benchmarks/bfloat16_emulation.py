@@ -30,7 +30,8 @@ from rse import pipeline
 from rse.configs import make_config
 from rse.demos import Demos
 from rse.models import load_state_model
-from rse.store import cpu_description, git_commit, model_key
+from rse.store import cpu_description, git_commit
+from rse.store_layout import model_key
 
 
 def main() -> None:

@@ -22,7 +22,7 @@ from scipy import stats
 
 from rse import pipeline, report
 from rse.configs import make_config, seed_list
-from rse.store import EXPERT
+from rse.store_layout import EXPERT
 
 
 def main() -> None:

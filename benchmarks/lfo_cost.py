@@ -28,7 +28,7 @@ import torch
 
 from rse import pipeline
 from rse.configs import RewardVariant, make_config
-from rse.store import DEMOS, EXPERT
+from rse.store_layout import DEMOS, EXPERT
 
 STEPS = 5_000
 OUT = Path(__file__).with_suffix(".md")

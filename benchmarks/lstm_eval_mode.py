@@ -26,7 +26,7 @@ from rse import pipeline
 from rse.configs import make_config
 from rse.demos import Demos
 from rse.models import load_state_model
-from rse.store import model_key
+from rse.store_layout import model_key
 
 HERE = Path(__file__).parent
 WORK = HERE / "lstm_readings-work"

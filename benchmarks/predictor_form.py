@@ -35,7 +35,7 @@ def share_expert_and_demos(source, target) -> None:
     ``target`` (a config that differs only in its predictors has the same ones)."""
     import shutil
 
-    from rse.store import DEMOS, EXPERT
+    from rse.store_layout import DEMOS, EXPERT
 
     for name in (EXPERT, DEMOS):
         if source.is_done(name) and not target.is_done(name):

@@ -28,7 +28,7 @@ from rse import pipeline
 from rse.configs import make_config
 from rse.models import fit_state_model
 from rse.rewards import EstimatedReward
-from rse.store import EXPERT
+from rse.store_layout import EXPERT
 from rse.video import demos_from_videos
 
 HELD_OUT_GAMES = 3

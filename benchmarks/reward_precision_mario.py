@@ -33,7 +33,7 @@ from rse import pipeline
 from rse.configs import make_config
 from rse.envs.mario import FRAME_SKIP
 from rse.models import load_state_model
-from rse.store import EXPERT, model_key
+from rse.store_layout import EXPERT, model_key
 from rse.video import demos_from_videos
 
 PRECISIONS = ("float32", "bfloat16")

@@ -491,7 +491,7 @@ def sb3_pipeline(experiment: str) -> tuple[float, float, int, dict, str]:
     from rse import pipeline
     from rse.agents import make_agent
     from rse.configs import make_config
-    from rse.store import EXPERT, model_key
+    from rse.store_layout import EXPERT, model_key
 
     variant_name, steps = SB3_PIPELINE[experiment]
     committed = make_config(experiment, "default")

@@ -41,7 +41,7 @@ from rse import pipeline
 from rse.envs.reacher import FIXED_TARGET, LINK_LENGTHS, states_at_end_effector
 from rse.pages import Page
 from rse.plots import reward_map, show_reward_maps
-from rse.store import model_key
+from rse.store_layout import model_key
 
 page = Page.open("reacher_fixed", profile, seeds, results_dir, figures_dir)
 config, store = page.config, page.store

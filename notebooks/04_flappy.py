@@ -43,7 +43,7 @@ from IPython.display import Markdown, display
 from rse import pipeline
 from rse.envs.flappy import SCREEN_HEIGHT
 from rse.pages import Page
-from rse.store import model_key
+from rse.store_layout import model_key
 
 page = Page.open("flappy", profile, seeds, results_dir, figures_dir)
 config, store = page.config, page.store

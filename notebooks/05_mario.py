@@ -47,7 +47,7 @@ from rse.envs.mario import FRAME_SIZE, standing_still
 from rse.evaluation import play_transitions
 from rse.pages import Page
 from rse.report import error_table
-from rse.store import model_key
+from rse.store_layout import model_key
 from rse.video import demos_from_videos
 
 page = Page.open("mario", profile, seeds, results_dir, figures_dir)

@@ -23,7 +23,8 @@ from rse.report.plan import (
     spent_core_h,
 )
 from rse.report.tables import SCOREBOARD_HEADER, scoreboard_rows, typeset, verdict_badge
-from rse.store import PROVENANCE_FILE, REPO_ROOT
+from rse.store import REPO_ROOT
+from rse.store_layout import PROVENANCE_FILE
 
 
 def _experiments(results: Path, profile: str):
@@ -345,7 +346,7 @@ def preparation_core_hours(results: Path, profile: str = "default") -> float:
     their experts, demonstrations and state models (each step's recorded wall time, on
     one core)."""
     from rse import pipeline
-    from rse.store import DEMOS, EXPERT, model_key
+    from rse.store_layout import DEMOS, EXPERT, model_key
 
     total = 0.0
     for name in CONFIGS:

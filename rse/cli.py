@@ -340,7 +340,7 @@ def _cmd_demos(args: argparse.Namespace) -> None:
 def _cmd_status(args: argparse.Namespace) -> None:
     from rse import pipeline
     from rse.configs import CONFIGS, make_config, seed_list
-    from rse.store import LOCK_FILE
+    from rse.store_layout import LOCK_FILE
 
     if args.results is not None and args.results.exists() and not args.results.is_dir():
         raise RseInputError(f"--results {args.results}: is a file, not a results folder")

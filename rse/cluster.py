@@ -198,7 +198,7 @@ def train_remote(
 def remove_stale_scratch(root: str | os.PathLike | None = None) -> list[Path]:
     """Remove the scratch folders (``rse-task-<hash>-<pid>-…`` under ``root``, the
     temporary directory by default) whose worker process is gone; returns them."""
-    from rse.store import writer_alive
+    from rse.atomic_write import writer_alive
 
     removed = []
     for folder in Path(root or tempfile.gettempdir()).glob(f"{SCRATCH_PREFIX}*"):
@@ -230,7 +230,8 @@ def run_tasks(
     runs whose tasks failed (the others are stored)."""
     from tqdm.auto import tqdm
 
-    from rse.store import process_code_version, run_key
+    from rse.store import process_code_version
+    from rse.store_layout import run_key
 
     ray = _import_ray()
     nodes = [n for n in ray.nodes() if n.get("Alive")]

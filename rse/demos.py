@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rse.atomic_write import write_atomically
 from rse.errors import RseInputError
-from rse.store import write_atomically
 
 
 def _episodes(arrays: object, what: str, source: str) -> tuple:

@@ -34,8 +34,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 from torch import nn
 
 from rse.agents import A2CSettings, DDPGSettings, DQNSettings, NamedAgent, make_agent
+from rse.atomic_write import save_torch
 from rse.bc import BCActor, fit_bc
-from rse.store import save_torch
 
 #: a GAIfO run's discriminator at the end of training (its state dict), in its folder
 DISCRIMINATOR_FILE = "discriminator.pt"

@@ -6,7 +6,7 @@ observation: fit a state model to the demonstrations (or load one), check the es
 reward on held-out demonstrations, a random policy and standing still before anything
 trains on it, train an agent (stable-baselines3's, or the batched DDPG learner) on the
 estimated reward alone, and evaluate it on the env's own reward. Everything lands in
-one folder, written atomically (:func:`rse.store.building`): ``result.json``,
+one folder, written atomically (:func:`rse.atomic_write.building`): ``result.json``,
 ``provenance.json``, ``model.pt``, the trained agent (``agent.zip``, stable-baselines3's;
 the batched learner's actor in ``actor.pt``) and ``curve.png``; :func:`load_reward` and
 :func:`load_agent` rebuild what was trained.
@@ -35,6 +35,7 @@ import torch
 
 from rse.agent_kwargs import check_agent_kwargs
 from rse.agents import AGENTS, BATCHED, OFF_POLICY
+from rse.atomic_write import building, write_json
 from rse.demos import Demos
 from rse.errors import RseInputError
 from rse.imitate_evaluation import evaluation_seeds
@@ -59,7 +60,8 @@ from rse.own_task_methods import (
     train_paper_reward,
 )
 from rse.rewards import PSI, EstimatedReward, Termination, check_absorbing
-from rse.store import MODEL_FILE, building, process_commit, provenance, write_json
+from rse.store import process_commit, provenance
+from rse.store_layout import MODEL_FILE
 
 __all__ = [
     "AGENTS",

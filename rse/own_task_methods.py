@@ -38,6 +38,7 @@ from rse.agents import (
     batched_ddpg_settings,
     make_agent,
 )
+from rse.atomic_write import save_torch
 from rse.demos import Demos
 from rse.errors import RseInputError
 from rse.imitate_evaluation import (
@@ -70,7 +71,7 @@ from rse.rewards import (
     Termination,
     VecEstimatedReward,
 )
-from rse.store import ACTOR_FILE, MODEL_FILE, save_torch
+from rse.store_layout import ACTOR_FILE, MODEL_FILE
 
 __all__ = [
     # the methods and what they read

@@ -16,7 +16,8 @@ from rse import book, pipeline, report
 from rse.configs import ExperimentConfig, make_config, seed_list
 from rse.demos import Demos
 from rse.pipeline.context import REPO_ROOT
-from rse.store import REWARD_CHECK, ResultsStore, git_commit, model_key, run_key, shown_path
+from rse.store import ResultsStore, git_commit, shown_path
+from rse.store_layout import REWARD_CHECK, model_key, run_key
 
 #: the resolution of every saved figure (what the page shows is the saved file)
 FIGURE_DPI = 100

@@ -35,9 +35,11 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
+from rse.atomic_write import save_torch
 from rse.evaluation import EpisodeCurveCallback
 from rse.rewards import VecEstimatedReward
-from rse.store import CHECKPOINT_STATE_FILE, cpu_description, process_commit, save_torch
+from rse.store import cpu_description, process_commit
+from rse.store_layout import CHECKPOINT_STATE_FILE
 
 STATE_FILE, ARRAYS_FILE, JSON_FILE = "state.pt", "arrays.npz", CHECKPOINT_STATE_FILE
 

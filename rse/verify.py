@@ -26,16 +26,8 @@ from typing import Any
 
 from rse.configs import ExperimentConfig
 from rse.errors import RseInputError
-from rse.store import (
-    DEMOS,
-    EXPERT,
-    REPO_ROOT,
-    RESULT_FILE,
-    REWARD_CHECK,
-    ResultsStore,
-    cpu_description,
-    model_key,
-)
+from rse.store import REPO_ROOT, ResultsStore, cpu_description
+from rse.store_layout import DEMOS, EXPERT, RESULT_FILE, REWARD_CHECK, model_key
 
 #: the code a run is retrained with: the commit its provenance records, or this checkout
 CODE = ("recorded", "current")

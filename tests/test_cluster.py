@@ -23,7 +23,7 @@ from rse import cluster, pipeline
 from rse.cli import main
 from rse.configs import make_config
 from rse.errors import RseInputError
-from rse.store import PROVENANCE_FILE
+from rse.store_layout import PROVENANCE_FILE
 
 #: one Ray cluster at a time under ``pytest -n 2 --dist loadgroup`` (make test)
 pytestmark = pytest.mark.xdist_group("ray")

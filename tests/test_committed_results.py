@@ -13,7 +13,7 @@ import pytest
 from rse import pipeline
 from rse.configs import CONFIGS, make_config
 from rse.report.plan import MAX_SEEDS
-from rse.store import RESULT_FILE
+from rse.store_layout import RESULT_FILE
 
 #: Experiments whose `default` runs are committed (the book shows them), and their seeds.
 COMMITTED = {
@@ -143,7 +143,7 @@ def test_committed_checkpoints_are_of_unfinished_runs(experiment, profile):
     """A checkpoint is committed only so that another session resumes its run
     (:mod:`rse.resume`) or its state model's fit: one of a finished run or model, or of
     none of the config's, is stale."""
-    from rse.store import model_key
+    from rse.store_layout import model_key
 
     config = make_config(experiment, profile)
     store = pipeline.store_for(config, profile, pipeline.DEFAULT_RESULTS)
@@ -167,7 +167,7 @@ def test_the_committed_demonstrations_are_recorded_or_documented(experiment, pro
     replay: from ``reset(seed)``, the recorded actions give the recorded states (to
     float32 rounding: another processor's kernels may differ in the last bits)."""
     from rse.demos import Demos
-    from rse.store import DEMOS, RE_RECORDED_FILE
+    from rse.store_layout import DEMOS, RE_RECORDED_FILE
 
     config = make_config(experiment, profile)
     store = pipeline.store_for(config, profile, pipeline.DEFAULT_RESULTS)
@@ -208,7 +208,7 @@ def test_the_committed_reward_check_is_what_the_committed_models_give(experiment
     the same verdicts."""
     import shutil
 
-    from rse.store import EXPERT, REWARD_CHECK, model_key
+    from rse.store_layout import EXPERT, REWARD_CHECK, model_key
 
     config = make_config(experiment, "default")
     store = pipeline.store_for(config, "default", pipeline.DEFAULT_RESULTS)
@@ -247,7 +247,7 @@ def test_a_reward_check_lacking_a_reward_gets_it_and_keeps_the_others(tmp_path):
     import json
     import shutil
 
-    from rse.store import EXPERT, PROVENANCE_FILE, RESULT_FILE, REWARD_CHECK, model_key
+    from rse.store_layout import EXPERT, PROVENANCE_FILE, RESULT_FILE, REWARD_CHECK, model_key
 
     config = make_config("mover", "default")
     store = pipeline.store_for(config, "default", pipeline.DEFAULT_RESULTS)
@@ -303,7 +303,7 @@ def test_a_committed_predictor_is_no_worse_in_eval_mode_than_in_train_mode(exper
 
     from rse.demos import Demos
     from rse.models import load_state_model
-    from rse.store import model_key
+    from rse.store_layout import model_key
 
     config = make_config(experiment, "default")
     store = pipeline.store_for(config, "default", pipeline.DEFAULT_RESULTS)
@@ -342,7 +342,7 @@ def test_the_random_reachers_lstm_16_is_the_reading_its_committed_rule_picked():
 
     from rse.models import load_state_model
     from rse.pipeline.state_models import model_hyper
-    from rse.store import model_key
+    from rse.store_layout import model_key
 
     readings = _lstm_readings()
     rows = readings.recorded()

@@ -12,7 +12,8 @@ import torch
 
 from rse import pipeline
 from rse.configs import make_config
-from rse.store import DEMOS, EXPERT, REWARD_CHECK, ResultsStore, model_key
+from rse.store import ResultsStore
+from rse.store_layout import DEMOS, EXPERT, REWARD_CHECK, model_key
 
 
 def _finished(store: ResultsStore, name: str, result: dict, files: dict | None = None) -> None:

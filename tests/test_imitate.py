@@ -816,6 +816,7 @@ def test_episode_ends_are_recorded_and_the_termination_warning_names_the_options
     )
 
 
+@pytest.mark.integration
 def test_agent_kwargs_reach_the_agent_and_a_bad_one_is_one_line(tmp_path, pendulum_demos):
     """``--agent-kwargs``: the stable-baselines3 agent is built with them (the saved one
     has them) and ``result.json`` records them; not JSON, not an object, an argument

@@ -1,6 +1,7 @@
-"""The package's layout keeps its promises: modules of one job (none over 700 lines), no
-import circle between its modules, the base configs declare every attribute the
-pipeline and the report read of a config, and importing the package starts no process."""
+"""The package's layout keeps its promises: modules of one job (none over 500 lines but
+the batched learner), no import circle between its modules, the base configs declare
+every attribute the pipeline and the report read of a config, and importing the package
+starts no process."""
 
 from __future__ import annotations
 
@@ -12,10 +13,15 @@ import sys
 import tomllib
 from pathlib import Path
 
+import pytest
+
 from rse.configs.base import DDPGExperimentConfig, ExperimentConfig
 
 RSE = Path(__file__).resolve().parent.parent / "rse"
-MAX_LINES = 700
+MAX_LINES = 500
+#: modules allowed longer, with their limit: the batched DDPG learner is one algorithm
+#: (K agents' update in one process), kept whole
+LONGER = {"rse.batched": 700}
 
 
 def _modules() -> dict[str, Path]:
@@ -79,7 +85,7 @@ def import_circle(modules: dict[str, Path]) -> list[str] | None:
 
 def test_no_module_does_several_jobs_by_its_size():
     long = {n: len(p.read_text().splitlines()) for n, p in MODULES.items()}
-    assert {n: k for n, k in long.items() if k > MAX_LINES} == {}
+    assert {n: k for n, k in long.items() if k > LONGER.get(n, MAX_LINES)} == {}
 
 
 def test_no_import_circle():
@@ -182,6 +188,7 @@ assert calls and process_commit() == rse.store.git_commit(), calls
 """
 
 
+@pytest.mark.integration
 def test_importing_the_package_starts_no_process():
     """``import rse`` (and its CLI, pipeline, report, pages and Ray backend) runs no git
     or any other subprocess, and imports no Ray: the commit a step records is read on

@@ -349,7 +349,7 @@ def test_a_mario_run_killed_mid_way_resumes_to_the_same_result(tmp_path, monkeyp
     from rse import pipeline
     from rse.configs import make_config
     from rse.evaluation import EpisodeCurveCallback
-    from rse.store import EXPERT
+    from rse.store_layout import EXPERT
 
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     config = make_config("mario", "smoke", checkpoint_every_steps=160)

@@ -119,7 +119,7 @@ def test_a_constant_control_pays_the_estimated_rewards_expert_mean(tmp_path):
     from rse.configs import make_config
     from rse.errors import RseInputError
     from rse.pipeline.context import make_env, store_for
-    from rse.store import REWARD_CHECK
+    from rse.store_layout import REWARD_CHECK
 
     config = make_config("mover", "smoke")
     by = {v.name: v for v in config.variants}

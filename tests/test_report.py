@@ -823,7 +823,7 @@ def test_a_pages_cost_and_the_books_are_the_cost_tables():
     from rse import pipeline
     from rse.book import preparation_core_hours
     from rse.configs import make_config
-    from rse.store import EXPERT
+    from rse.store_layout import EXPERT
 
     assert preparation_core_hours(Path("/nonexistent")) == 0.0
     committed = preparation_core_hours(pipeline.DEFAULT_RESULTS)

@@ -22,7 +22,8 @@ from rse.demos import Demos
 from rse.errors import RseInputError
 from rse.models import fit_state_model
 from rse.rewards import EstimatedReward, EstimatedRewardWrapper
-from rse.store import LOCK_FILE, ResultsStore
+from rse.store import ResultsStore
+from rse.store_layout import LOCK_FILE
 from rse.watchdog import start_time
 from tests.test_cli import _one_error_line, run_cli
 
@@ -145,6 +146,7 @@ for i in range({n}):
 """
 
 
+@pytest.mark.integration
 def test_two_writers_of_one_run_both_succeed_and_a_reader_always_sees_it(tmp_path):
     store = ResultsStore(tmp_path, "exp", "smoke", "abcd1234")
     with store.writing("dense/seed-0") as tmp:
@@ -196,6 +198,7 @@ with store.lock(log=lambda m: print(m, flush=True)):
 """
 
 
+@pytest.mark.integration
 def test_the_store_lock_names_its_holder_and_dies_with_it(tmp_path):
     script = tmp_path / "locker.py"
     script.write_text(LOCKER.format(root=str(tmp_path)))
@@ -604,7 +607,7 @@ def test_a_zombie_is_not_alive():
     """A killed process not yet reaped by its parent (a zombie, as killed Ray processes
     become under a PID 1 that never waits) is dead to the watchdog and to the store's
     stale-writer check."""
-    from rse.store import writer_alive
+    from rse.atomic_write import writer_alive
 
     child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     try:

@@ -45,6 +45,7 @@ def test_body_must_write_a_result(tmp_path):
     assert not store.is_done("x")
 
 
+@pytest.mark.integration
 def test_killed_run_is_redone(tmp_path):
     """kill -9 in the middle of a run: nothing looks finished, status says interrupted,
     and the next invocation redoes the run and removes the leftover."""

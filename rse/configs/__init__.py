@@ -1,10 +1,12 @@
 """One frozen config per experiment, a field per hyperparameter with the paper section it
 comes from, and its profiles (``smoke``, ``default``, ``paper``) as named presets.
 
-Each experiment's module (``reacher``, ``mover``, ``flappy``, ``mario``) holds its config
-class and its profiles and lists them in its ``CONFIGS`` and ``PROFILES``; this package
-collects every such module (:data:`CONFIGS`, :data:`PROFILES`: a new experiment's module
-is found without an edit here) and builds configs (:func:`make_config`).
+Each experiment's module (``reacher_fixed``, ``reacher_random``, ``mover``, ``flappy``,
+``mario``) holds its config class and its profiles and lists them in its ``CONFIGS`` and
+``PROFILES``; the modules of :data:`SHARED_MODULES` hold what several share (``base``:
+every experiment's; ``reacher``: the two reacher experiments' task). This package
+collects every experiment module (:data:`CONFIGS`, :data:`PROFILES`: a new experiment's
+module is found without an edit here) and builds configs (:func:`make_config`).
 """
 
 from __future__ import annotations
@@ -26,15 +28,18 @@ from rse.configs.base import (
 )
 from rse.errors import RseInputError
 
+#: the modules of this package that define no experiment: bases that experiments share
+SHARED_MODULES = ("base", "reacher")
+
 
 def _collect() -> tuple[dict[str, type[ExperimentConfig]], dict[str, dict[str, dict[str, Any]]]]:
-    """Every experiment module of this package (all but ``base``) and what it defines:
-    its ``CONFIGS`` (experiment → config class) and ``PROFILES`` (experiment → profile →
-    field values), ordered by the paper's section."""
+    """Every experiment module of this package (all but :data:`SHARED_MODULES`) and what
+    it defines: its ``CONFIGS`` (experiment → config class) and ``PROFILES`` (experiment
+    → profile → field values), ordered by the paper's section."""
     configs: dict[str, type[ExperimentConfig]] = {}
     profiles: dict[str, dict[str, dict[str, Any]]] = {}
     for info in pkgutil.iter_modules(__path__):
-        if info.name == "base":
+        if info.name in SHARED_MODULES:
             continue
         module = import_module(f"{__name__}.{info.name}")
         for name, cls in module.CONFIGS.items():

@@ -14,8 +14,8 @@ import torch
 from torch import nn
 from tqdm.auto import tqdm
 
+from rse.atomic_write import save_torch
 from rse.errors import RseInputError
-from rse.store import save_torch
 
 #: ``hyper["inference_dtype"]``: what :meth:`StateModel.predict` computes in (``None``:
 #: float32; ``torch.bfloat16``: autocast, so GEMMs and convolutions take bfloat16 inputs
@@ -277,7 +277,7 @@ class StateModel(nn.Module):
 
     def save(self, path: str | os.PathLike) -> None:
         """One file: the kind, the hyperparameters and the tensors (no pickled objects),
-        written atomically (:func:`rse.store.save_torch`: nothing is left when writing
+        written atomically (:func:`rse.atomic_write.save_torch`: nothing is left when writing
         fails, and the ``OSError`` names the file)."""
         path = Path(path)
         if path.is_dir():

@@ -48,8 +48,8 @@ import torch
 from torch import nn
 from tqdm.auto import tqdm
 
+from rse.atomic_write import save_torch
 from rse.errors import RseInputError
-from rse.store import save_torch
 
 #: ``hyper["fitter"]`` of a model fitted here
 FITTER = "stacked"

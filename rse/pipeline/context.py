@@ -15,16 +15,8 @@ from rse.demos import Demos
 from rse.errors import RseInputError
 from rse.evaluation import evaluate
 from rse.rewards import ConstantReward, normalized_score
-from rse.store import (
-    DEMOS,
-    EXPERT,
-    REPO_ROOT,
-    REWARD_CHECK,
-    ResultsStore,
-    ScoreReferences,
-    model_key,
-    run_key,
-)
+from rse.store import REPO_ROOT, ResultsStore
+from rse.store_layout import DEMOS, EXPERT, REWARD_CHECK, ScoreReferences, model_key, run_key
 
 DEFAULT_RESULTS = REPO_ROOT / "data" / "results"
 
@@ -56,7 +48,7 @@ def step_inputs(config: ExperimentConfig) -> dict[str, tuple[str, ...]]:
 
 
 def run_name(variant: RewardVariant, seed: int) -> str:
-    """The store name of one curve (:func:`rse.store.run_key`)."""
+    """The store name of one curve (:func:`rse.store_layout.run_key`)."""
     return run_key(variant.name, seed)
 
 

@@ -8,21 +8,15 @@ import os
 import warnings
 from pathlib import Path
 
+from rse.atomic_write import write_json
 from rse.configs import ExperimentConfig
 from rse.demos import Demos
 from rse.errors import RseInputError
 from rse.pipeline.context import state_shape
 from rse.pipeline.expert_policy import expert_for
-from rse.store import (
-    DEMOS,
-    DEMOS_FILE,
-    RE_RECORDED_FILE,
-    ResultsStore,
-    archive_problem,
-    cpu_description,
-    provenance,
-    write_json,
-)
+from rse.store import ResultsStore, cpu_description, provenance
+from rse.store_checks import archive_problem
+from rse.store_layout import DEMOS, DEMOS_FILE, RE_RECORDED_FILE
 
 
 def ensure_demos(

@@ -17,19 +17,15 @@ import torch
 from stable_baselines3.common.env_util import make_vec_env
 
 from rse.agents import make_ddpg
+from rse.atomic_write import save_torch
 from rse.configs import ExperimentConfig
 from rse.demos import Demos
 from rse.errors import RseInputError
 from rse.evaluation import EvalCurveCallback, sb3_policy
 from rse.pipeline.context import make_env, policy_measure, random_measure, rollout, score_references
 from rse.pipeline.training import learner_name, train_ddpg_agents
-from rse.store import (
-    ACTOR_FILE,
-    EXPERT,
-    ResultsStore,
-    ScoreReferences,
-    save_torch,
-)
+from rse.store import ResultsStore
+from rse.store_layout import ACTOR_FILE, EXPERT, ScoreReferences
 
 
 def _load_actor(config: ExperimentConfig, path: Path) -> Callable[[np.ndarray], np.ndarray]:

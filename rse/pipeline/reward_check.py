@@ -25,12 +25,8 @@ from rse.reward_check_rule import (  # noqa: F401  (the rule's names, also read 
     psi_range,
 )
 from rse.rewards import EstimatedReward
-from rse.store import (
-    REWARD_CHECK,
-    ResultsStore,
-    model_key,
-    run_key,
-)
+from rse.store import ResultsStore
+from rse.store_layout import REWARD_CHECK, model_key, run_key
 
 
 def check_policies(config: ExperimentConfig, expert) -> dict[str, tuple[Any, list[int]]]:

@@ -24,9 +24,7 @@ from rse.pipeline.planning import plan_tasks, task_memory_bytes
 from rse.pipeline.reward_check import ensure_reward_check
 from rse.pipeline.state_models import ensure_state_model
 from rse.pipeline.training import train_task
-from rse.store import (
-    ResultsStore,
-)
+from rse.store import ResultsStore
 
 BACKENDS = ("local", "ray")
 

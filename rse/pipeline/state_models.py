@@ -12,11 +12,8 @@ from rse.configs import ExperimentConfig, RewardVariant, StateModelSpec
 from rse.demos import Demos
 from rse.models import StateModel, fit_state_model, load_state_model, training_loss
 from rse.rewards import EstimatedReward
-from rse.store import (
-    MODEL_FILE,
-    ResultsStore,
-    model_key,
-)
+from rse.store import ResultsStore
+from rse.store_layout import MODEL_FILE, model_key
 
 #: forward passes with dropout on that :func:`final_losses` averages
 DROPOUT_DRAWS = 20

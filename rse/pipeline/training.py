@@ -27,12 +27,8 @@ from rse.pipeline.context import make_env, policy_measure, run_name, score_of, s
 from rse.pipeline.state_models import estimated_reward
 from rse.resume import ActionLog, learn_resumable
 from rse.rewards import VecEstimatedReward
-from rse.store import (
-    EXPERT,
-    MODEL_FILE,
-    ResultsStore,
-    model_key,
-)
+from rse.store import ResultsStore
+from rse.store_layout import EXPERT, MODEL_FILE, model_key
 
 
 def _behaviour_cloning(

@@ -16,7 +16,8 @@ from rse.configs import Claim, ExperimentConfig
 from rse.errors import RseInputError
 from rse.reward_check_rule import CHECK_MARGIN, check_passes, psi_range
 from rse.stats import mean_interval, probability_of_improvement, seed_interval
-from rse.store import EXPERT, ResultsStore, ScoreReferences, run_key
+from rse.store import ResultsStore
+from rse.store_layout import EXPERT, ScoreReferences, run_key
 
 #: Two normalized scores within this of each other count as "near" where no experiment's
 #: margin is given (:func:`verdict`'s default): ``ExperimentConfig.near_margin``'s default,
@@ -273,7 +274,7 @@ def failing_rewards(config: ExperimentConfig, store: ResultsStore) -> dict[str, 
     above random play's and standing still's, and its mean ahead of both by
     :data:`~rse.reward_check_rule.CHECK_MARGIN` of ψ's range), each with the numbers
     that fail it: variant → a few words. A reward the check has not seen is left out."""
-    from rse.store import REWARD_CHECK, model_key
+    from rse.store_layout import REWARD_CHECK, model_key
 
     if not store.is_done(REWARD_CHECK):
         return {}

@@ -16,7 +16,8 @@ from rse.configs import ExperimentConfig
 from rse.plots import plot_curves, provenance_caption
 from rse.report.claims import final_scores, paper_reference
 from rse.stats import seed_interval
-from rse.store import EXPERT, ResultsStore, ScoreReferences, model_key, run_key
+from rse.store import ResultsStore
+from rse.store_layout import EXPERT, ScoreReferences, model_key, run_key
 
 
 def loss_figure(config: ExperimentConfig, store: ResultsStore) -> tuple[Any, list[str]]:

@@ -19,7 +19,8 @@ from rse.report.claims import (
 )
 from rse.report.tables import claim_numbers, typeset
 from rse.stats import mean_interval, seed_interval
-from rse.store import EXPERT, ResultsStore, ScoreReferences
+from rse.store import ResultsStore
+from rse.store_layout import EXPERT, ScoreReferences
 
 
 def budget_text(config: ExperimentConfig) -> str:

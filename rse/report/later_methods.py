@@ -14,7 +14,8 @@ import numpy as np
 from rse.configs import ExperimentConfig
 from rse.report.claims import difference, final_scores, load_curves
 from rse.stats import probability_of_improvement, seed_interval
-from rse.store import ResultsStore, run_key
+from rse.store import ResultsStore
+from rse.store_layout import run_key
 
 HEADER = (
     "| experiment | method | final score (95% interval) | paper's reward − method "

@@ -22,10 +22,12 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from rse.atomic_write import write_json
 from rse.configs import ExperimentConfig, seeds_text
 from rse.errors import RseInputError
 from rse.report.claims import claims_on_store, seeds_to_decide
-from rse.store import ResultsStore, run_key, write_json
+from rse.store import ResultsStore
+from rse.store_layout import run_key
 
 #: the most seeds a plan gives any variant of one experiment
 MAX_SEEDS = 20

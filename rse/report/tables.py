@@ -21,7 +21,8 @@ from rse.report.claims import (
 )
 from rse.report.plan import claims_as_planned
 from rse.stats import mean_interval
-from rse.store import DEMOS, EXPERT, ResultsStore, model_key, run_key
+from rse.store import ResultsStore
+from rse.store_layout import DEMOS, EXPERT, model_key, run_key
 
 SCOREBOARD_HEADER = (
     "| the paper's sentence, and our test of it | verdict | ours: A − B (95% interval) "
