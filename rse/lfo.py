@@ -253,6 +253,10 @@ class GAIfOParts:
         """The discriminator's weights in a run's folder (:data:`DISCRIMINATOR_FILE`)."""
         save_torch(self.discriminator.state_dict(), Path(folder) / DISCRIMINATOR_FILE)
 
+    def extras(self) -> dict[str, Any]:
+        """What a run's result keeps of them: the discriminator's training history."""
+        return {"discriminator": self.callback.history}
+
 
 def gaifo_parts(
     env: Any,
@@ -419,3 +423,26 @@ def run_bco(
         k += 1
     env.close()
     return rows, {"bco_rounds": k, "bco_pre_steps": pre, "idm_rmse_on_new": idm_errors}
+
+
+@dataclass(frozen=True)
+class LaterMethod:
+    """How the experiments' pipeline (:func:`rse.pipeline.training.train_variant`) runs
+    one later method, which a ``RewardVariant.lfo`` names by its key in
+    :data:`LATER_METHODS`: as its own learner (``run``, called as :func:`run_bco` is), or
+    as the experiment's stable-baselines3 agent wired to the demonstrations (``parts``,
+    called as :func:`gaifo_parts` is; what it returns has an ``agent``, a ``callback``
+    trained beside it, ``save(folder)`` and ``extras()``, as :class:`GAIfOParts`)."""
+
+    #: the learner as a run's result records it (``{sb3}``: stable-baselines3's version)
+    learner: str
+    run: Callable[..., tuple[list[tuple[int, int, float]], dict[str, Any]]] | None = None
+    parts: Callable[..., Any] | None = None
+
+
+#: the later methods by the name a ``RewardVariant.lfo`` gives them: a new one is its
+#: function in this module, its entry here and its variant in an experiment's config
+LATER_METHODS = {
+    "gaifo": LaterMethod("stable-baselines3 {sb3} DDPG, GAIfO (rse.lfo)", parts=gaifo_parts),
+    "bco": LaterMethod("BCO(alpha) (rse.lfo)", run=run_bco),
+}

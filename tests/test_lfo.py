@@ -240,3 +240,19 @@ def test_a_bco_run_counts_its_exploration_in_the_budget(smoke_store):
     assert result["timesteps"][0] == budget // 2 and result["timesteps"][-1] == budget
     assert result["bco_pre_steps"] == budget // 2
     assert np.isfinite(result["score"]).all()
+
+
+def test_a_variant_names_a_later_method_of_the_registry():
+    """``RewardVariant.lfo`` is a key of :data:`rse.lfo.LATER_METHODS`, which says how
+    the pipeline runs it (its own learner, or the experiment's agent wired to the
+    demonstrations) and what its runs record as their learner."""
+    from rse.configs import RewardVariant
+    from rse.lfo import LATER_METHODS
+
+    assert LATER_METHODS["bco"].run is not None and LATER_METHODS["bco"].parts is None
+    assert LATER_METHODS["gaifo"].parts is not None and LATER_METHODS["gaifo"].run is None
+    config = make_config("reacher_random", "smoke")
+    for name in LATER_METHODS:
+        assert "rse.lfo" in pipeline.learner_name(config, config.variant(name))
+    with pytest.raises(ValueError, match="lfo 'gail' is none of gaifo, bco"):
+        RewardVariant("gail", "GAIL", lfo="gail")

@@ -10,7 +10,7 @@ from typing import Any, ClassVar, Literal
 
 from rse.agents import A2CSettings, DDPGSettings, DQNSettings
 from rse.errors import RseInputError
-from rse.lfo import DEFAULT_LFO, LfOSettings
+from rse.lfo import DEFAULT_LFO, LATER_METHODS, LfOSettings
 from rse.store import config_hash
 
 #: The version of the recorder of expert rollouts (``rse.scripted_experts.record_episodes``), in
@@ -54,9 +54,9 @@ class RewardVariant:
             a constant reward per step, the one it pays the held-out expert on average
             (the stored reward check; :class:`rse.rewards.ConstantReward`).
         lfo: a learning-from-observation method after the paper on the same
-            demonstrations (:mod:`rse.lfo`): ``"gaifo"`` (DDPG on a discriminator's
-            reward) or ``"bco"`` (behavioural cloning from observation); DDPG
-            experiments only.
+            demonstrations, by its key in :data:`rse.lfo.LATER_METHODS`: ``"gaifo"``
+            (DDPG on a discriminator's reward) or ``"bco"`` (behavioural cloning from
+            observation); DDPG experiments only.
     """
 
     name: str
@@ -72,7 +72,13 @@ class RewardVariant:
     offset: Offset = 0.0
     curiosity: bool = False
     control_of: str | None = None
-    lfo: Literal["gaifo", "bco"] | None = None
+    lfo: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.lfo is not None and self.lfo not in LATER_METHODS:
+            raise ValueError(
+                f"variant {self.name!r}: lfo {self.lfo!r} is none of {', '.join(LATER_METHODS)}"
+            )
 
 
 #: a state model's kind as the book names it (the paper's names; ``kind.upper()``

@@ -21,7 +21,7 @@ from rse.bc import fit_bc, fit_bc_classifier
 from rse.configs import ExperimentConfig, RewardVariant
 from rse.demos import Demos
 from rse.evaluation import EpisodeCurveCallback, EvalCurveCallback
-from rse.lfo import gaifo_parts, run_bco
+from rse.lfo import LATER_METHODS
 from rse.models import StateModel, load_state_model
 from rse.pipeline.context import make_env, policy_measure, run_name, score_of, state_shape
 from rse.pipeline.state_models import estimated_reward
@@ -84,6 +84,7 @@ def train_variant(
     expert_result = store.result(EXPERT)
     eval_env = make_env(config)
     extras: dict[str, Any] = {}
+    method = LATER_METHODS[variant.lfo] if variant.lfo is not None else None
     with store.writing(name) as tmp:
         if variant.behaviour_cloning:
             learner = "behaviour cloning (rse.bc)"
@@ -92,10 +93,10 @@ def train_variant(
             )
             steps = config.agent_steps_of(variant.name)
             rows = [(0, 0, value), (steps // config.episode_steps, steps, value)]
-        elif variant.lfo == "bco":
-            learner = "BCO(alpha) (rse.lfo)"
+        elif method is not None and method.run is not None:  # a learner of its own
+            learner = learner_name(config, variant)
             obs, nxt = _expert_transitions(config, store)
-            rows, extras = run_bco(
+            rows, extras = method.run(
                 lambda: make_env(config, variant, store),
                 obs,
                 nxt,
@@ -133,13 +134,13 @@ def train_variant(
                 from rse.curiosity import VecCuriosityReward
 
                 venv = VecCuriosityReward(venv, seed=seed)
-            gaifo = None
-            if variant.lfo == "gaifo":
+            parts = None
+            if method is not None:  # the experiment's agent, wired to the demonstrations
                 obs, nxt = _expert_transitions(config, store)
-                gaifo = gaifo_parts(
+                parts = method.parts(
                     venv, config.agent_settings, obs, nxt, config.lfo_settings, seed
                 )
-                agent = gaifo.agent
+                agent = parts.agent
             else:
                 agent = make_agent(venv, config.agent_settings, seed)
             learner = learner_name(config, variant)
@@ -154,7 +155,7 @@ def train_variant(
                     progress=progress,
                 )
             steps = config.agent_steps_of(variant.name)
-            callback = cb if gaifo is None else CallbackList([cb, gaifo.callback])
+            callback = cb if parts is None else CallbackList([cb, parts.callback])
             try:
                 if resumable:
                     extras = learn_resumable(
@@ -169,9 +170,9 @@ def train_variant(
             finally:
                 venv.close()
             rows = cb.rows
-            if gaifo is not None:  # its reward at the end: rse.pipeline.discriminator_check
-                gaifo.save(tmp)
-                extras["discriminator"] = gaifo.callback.history
+            if parts is not None:  # GAIfO's reward at the end: rse.pipeline.discriminator_check
+                parts.save(tmp)
+                extras |= parts.extras()
             if isinstance(cb, EpisodeCurveCallback):
                 extras |= {
                     "episode_values": cb.episode_values,
@@ -220,8 +221,8 @@ def learner_name(config: ExperimentConfig, variant: RewardVariant | None = None)
     """The learner a config's agents (or a variant's) train with, as the store records it."""
     import stable_baselines3
 
-    if variant is not None and variant.lfo == "gaifo":
-        return f"stable-baselines3 {stable_baselines3.__version__} DDPG, GAIfO (rse.lfo)"
+    if variant is not None and variant.lfo is not None:
+        return LATER_METHODS[variant.lfo].learner.format(sb3=stable_baselines3.__version__)
     if config.learner == "batched":
         from rse.batched import LEARNER
 
