@@ -15,7 +15,7 @@ from rse.report import claims_on_store
 from rse.report.plan import claims_as_planned, plan_for
 from rse.report.records import CLAIM_KEYS, ClaimResult
 from rse.reward_check_rule import CheckCell, RewardCheck, RewardCheckRow, check_passes
-from rse.store import EXPERT, REWARD_CHECK, model_key
+from rse.store_layout import EXPERT, REWARD_CHECK, model_key
 
 #: the experiments whose committed stores the tests read (a trained expert, a scripted
 #: one, a store with a committed seed plan)

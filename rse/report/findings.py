@@ -20,7 +20,8 @@ from rse.report.records import ClaimResult
 from rse.report.tables import claim_numbers, typeset
 from rse.reward_check_rule import RewardCheck
 from rse.stats import mean_interval, seed_interval
-from rse.store import EXPERT, ResultsStore, ScoreReferences
+from rse.store import ResultsStore
+from rse.store_layout import EXPERT, ScoreReferences
 
 
 def budget_text(config: ExperimentConfig) -> str:

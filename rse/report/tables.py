@@ -23,7 +23,8 @@ from rse.report.plan import claims_as_planned
 from rse.report.records import ClaimResult
 from rse.reward_check_rule import CheckCell, RewardCheck
 from rse.stats import mean_interval
-from rse.store import DEMOS, EXPERT, ResultsStore, model_key, run_key
+from rse.store import ResultsStore
+from rse.store_layout import DEMOS, EXPERT, model_key, run_key
 
 SCOREBOARD_HEADER = (
     "| the paper's sentence, and our test of it | verdict | ours: A − B (95% interval) "
