@@ -282,6 +282,21 @@ display(Markdown(page.ablation_claims()))
 headline = page.report()
 
 # %% [markdown]
+# ## Against later methods
+#
+# Not in the paper: the state-only methods that came after it, on the same
+# demonstrations (states only), seeds and budget (`rse.lfo`; how each runs, with its
+# settings, opens the section), set against GM with $r^{env}$ (9), the estimated reward
+# §4.1.1 singles out ("The proposed method, especially 'GM with $r_t^{env}$', manages to
+# achieve a score nearing that of the dense reward"). Final normalized scores with their
+# 95% t-intervals over seeds; each method's paired difference from GM (9), P(GM (9) >
+# method) over seed pairs, and which is above (an interval clear of 0). Then what
+# GAIfO's learned reward pays the reward check's policies at the end of training.
+
+# %% tags=["hide-input"]
+display(Markdown(page.later_methods(expert)))
+
+# %% [markdown]
 # ## What reproduced and what did not
 #
 # Generated from the store each time this page runs (`page.findings()`): the budget, the

@@ -36,6 +36,9 @@ class ReacherFixedConfig(ReacherConfig):
     section = "4.1.1"
     paper_figure = "Fig. 2a"
     title = "reacher to a fixed point"
+    # §4.1.1: "The proposed method, especially 'GM with r_t^{env}', manages to achieve a
+    # score nearing that of the dense reward"
+    later_against = "gm_env"
     variants = (
         RewardVariant("dense", "Dense (6)", env_reward="dense"),
         RewardVariant("sparse", "Sparse (7)", env_reward="sparse"),
@@ -52,6 +55,9 @@ class ReacherFixedConfig(ReacherConfig):
             scale="beta",
         ),
         RewardVariant("bc", "Behaviour cloning", behaviour_cloning=True),
+        # the state-only methods after the paper (rse.lfo), not in Fig. 2a
+        RewardVariant("gaifo", "GAIfO", lfo="gaifo", ablation=True),
+        RewardVariant("bco", "BCO(α)", lfo="bco", ablation=True),
         RewardVariant(
             "dense_paper_cost",
             "Dense (6), $r^{env}$ = −‖a‖ as written",
