@@ -166,26 +166,34 @@ def pick(rows: list[dict], epochs: int = 50) -> tuple[int | None, list[str]]:
 
 
 def summary(rows: list[dict], epochs: int = 50) -> str:
-    """Markdown: one row per reading at its last fitted epoch, then the rule's outcome."""
+    """Markdown: one row per reading at its last fitted epoch, then the rule's outcome
+    (a reading after the pick: screened only, the rule stops at the first that passes)."""
     lines = [
-        "| reading | epochs fitted | eval error | train error | expert | random | still "
-        "| passes there | epochs it passed | eval / train there (its worst epoch) |",
-        "|---|---:|---:|---:|---:|---:|---:|---|---:|---:|",
+        "| reading | epochs fitted | error: eval / train (ratio; its worst epoch's) "
+        "| reward per step: expert / random / still | passes (epochs it passed) |",
+        "|---|---:|---|---|---|",
     ]
     for n, (name, _) in READINGS.items():
         mine = [r for r in rows if r["reading"] == n]
         if not mine:
             continue
         r = mine[-1]
-        cell = {k: f"{r['check'][k]['mean']:.3f}" for k in POLICIES}
+        ratio = r["eval_error"] / r["train_error"]
+        worst = max(x["eval_error"] / x["train_error"] for x in mine)
+        cells = " / ".join(f"{r['check'][k]['mean']:.3f}" for k in POLICIES)
         lines.append(
-            f"| {n}. {name} | {r['epoch']} | {r['eval_error']:.3g} | {r['train_error']:.3g} "
-            f"| {cell['expert']} | {cell['random']} | {cell['still']} | {passes(r)} "
-            f"| {sum(map(passes, mine))} of {len(mine)} "
-            f"| {r['eval_error'] / r['train_error']:.2f} "
-            f"({max(x['eval_error'] / x['train_error'] for x in mine):.2f}) |"
+            f"| {n}. {name} | {r['epoch']} "
+            f"| {r['eval_error']:.3g} / {r['train_error']:.3g} ({ratio:.2f}; {worst:.2f}) "
+            f"| {cells} | {'yes' if passes(r) else 'no'} "
+            f"({sum(map(passes, mine))} of {len(mine)}) |"
         )
     chosen, why = pick(rows, epochs)
+    if chosen:
+        why += [
+            f"{n}. {name}: screened only (the rule stops at the first reading that passes)"
+            for n, (name, _) in READINGS.items()
+            if n > chosen and any(r["reading"] == n for r in rows)
+        ]
     outcome = (
         f"**The pick: reading {chosen}, {READINGS[chosen][0]}.**"
         if chosen
@@ -215,20 +223,19 @@ def record(row: dict) -> None:
 def table() -> str:
     rows = json.loads(OUT.with_suffix(".json").read_text())
     lines = [
-        "| reading | epoch | loss | eval error | train error | expert | random | still "
-        "| check passes | passes |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---|---|",
+        "| reading | epoch | loss | error: eval / train "
+        "| reward per step: expert / random / still (95% intervals) | check passes | passes |",
+        "|---|---:|---:|---|---|---|---|",
     ]
     for r in rows:
-        cell = {
-            k: f"{c['mean']:.4f} [{c['low']:.4f}, {c['high']:.4f}]"
-            for k, c in r["check"].items()
-            if k in POLICIES
-        }
+        cells = " / ".join(
+            f"{c['mean']:.3g} [{c['low']:.3g}, {c['high']:.3g}]"
+            for k, c in ((k, r["check"][k]) for k in POLICIES)
+        )
         lines.append(
             f"| {r['reading']}. {READINGS[r['reading']][0]} | {r['epoch']} | {r['loss']:.3g} "
-            f"| {r['eval_error']:.4f} | {r['train_error']:.4f} | {cell['expert']} "
-            f"| {cell['random']} | {cell['still']} | {r['check_passes']} | {passes(r)} |"
+            f"| {r['eval_error']:.3g} / {r['train_error']:.3g} | {cells} "
+            f"| {'yes' if r['check_passes'] else 'no'} | {'yes' if passes(r) else 'no'} |"
         )
     verdicts = []
     for n, (name, _) in READINGS.items():

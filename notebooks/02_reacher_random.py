@@ -157,7 +157,7 @@ display(Markdown(page.reward_check_table(check)))
 # on, and its reward on the three policies above. A reading passes at an epoch when its
 # eval-mode error is no more than its train-mode error and its check passes; the
 # readings at their last fitted epoch, and what the rule decided
-# (`python benchmarks/lstm_readings.py`; every epoch is on the reproducibility page):
+# (`python benchmarks/lstm_readings.py`; every epoch is in {ref}`the engineering notes <lstm-eval-train>`):
 
 # %% tags=["hide-input"]
 display(Markdown(page.lstm_readings()))
@@ -202,9 +202,8 @@ plt.show()
 # rule, on this variant (not scoreboard rows: footnote 5 gives the dropout).
 #
 # **Why the LSTM as first read fails its check.** Its eval-mode predictions are far
-# worse than those of any dropout mask it trained on (the reproducibility page's section
-# "The random reacher's LSTM (16): eval mode against train mode" measures it and shows
-# why), so its reward pays the held-out expert less than standing still. The figure
+# worse than those of any dropout mask it trained on ({ref}`the engineering notes <lstm-eval-train>` measure it
+# and show why), so its reward pays the held-out expert less than standing still. The figure
 # sets it beside LSTM (16), the reading that replaced it, and beside the first reading
 # without dropout.
 
@@ -255,7 +254,7 @@ display(Markdown(page.later_methods(expert)))
 # Generated from the store each time this page runs (`page.findings()`): the budget, the
 # level the hand-designed baseline reached (this book counts the task learned when the
 # 95% interval of its final score is at or above `config.learned_level`), and each
-# claim's verdict by the rule of the reproducibility page. A claim
+# claim's verdict by {ref}`the verdict rule <verdict-rule>`. A claim
 # whose runs the store lacks (at other seeds or profiles) is not listed.
 
 # %% tags=["hide-input"]
