@@ -135,7 +135,7 @@ def end_effector(d):
 
 
 fig, axes = plt.subplots(1, 2, figsize=(7, 3.6), layout="constrained")
-for ax, (title, d) in zip(axes, [("τ^2k", demos), ("τ^1k", demos_1k)]):
+for ax, (title, d) in zip(axes, [(r"$\tau^{2k}$", demos), (r"$\tau^{1k}$", demos_1k)]):
     p = end_effector(d)
     ax.scatter(p[:, 0], p[:, 1], s=1, alpha=0.01, color="tab:blue", rasterized=True)
     ax.plot(*FIXED_TARGET, "o", color="red", ms=5)
@@ -199,8 +199,8 @@ maps = {
     "(b) sparse (7)": reward_map(
         lambda s: -np.tanh(config.alpha * distance_of(s)), make_states, grid, reach
     ),
-    "(c) GM τ^2k": reward_map(gm_reward(models["gm_2k"]), make_states, grid, reach),
-    "(d) GM τ^1k": reward_map(gm_reward(models["gm_1k"]), make_states, grid, reach),
+    r"(c) GM $\tau^{2k}$": reward_map(gm_reward(models["gm_2k"]), make_states, grid, reach),
+    r"(d) GM $\tau^{1k}$": reward_map(gm_reward(models["gm_1k"]), make_states, grid, reach),
 }
 fig = show_reward_maps(maps, grid, FIXED_TARGET, shared=list(maps)[1:])
 page.caption(fig, [model_key(m.name) for m in config.state_models])
@@ -209,9 +209,15 @@ plt.show()
 peak = {
     k: grid[np.array(np.unravel_index(np.nanargmax(m), m.shape))[::-1]] for k, m in maps.items()
 }
-for k, p in peak.items():
-    off = np.linalg.norm(p - FIXED_TARGET)
-    print(f"{k}: highest reward at {np.round(p, 3)}, {off:.3f} from the target")
+display(
+    Markdown(
+        "\n".join(
+            f"- {k}: highest reward at {np.round(p, 3)}, "
+            f"{np.linalg.norm(p - FIXED_TARGET):.3f} from the target"
+            for k, p in peak.items()
+        )
+    )
+)
 
 # %% [markdown]
 # **The reward check**, computed by the pipeline before any agent trains: each GM
