@@ -203,7 +203,7 @@ class Page:
 
         curves = self.curves(key)
         shown = [k for k in names if k in curves]
-        fig, ax = plt.subplots(figsize=(6, 3.5))
+        fig, ax = plt.subplots(figsize=(6.5, 3.5 + 0.2 * -(-len(shown) // 2)), layout="constrained")
         plot_curves(ax, {self.labels[k]: curves[k] for k in shown})
         xlabel = "training episode" if self.config.curve_x == "episode" else "training step"
         if not ylabel:  # the key's, as the score figure names it
@@ -215,8 +215,8 @@ class Page:
                 else key.replace("_", " ")
             )
         ax.set(xlabel=xlabel, ylabel=ylabel)
-        if shown:
-            ax.legend(fontsize=8)
+        if shown:  # below the axes: the curves stay uncovered
+            fig.legend(loc="outside lower center", ncols=2, fontsize=8, frameon=False)
         self.caption(fig, [run_key(k, s) for k in shown for s in self.seeds], len(self.seeds))
         self.save(fig, filename)
 
