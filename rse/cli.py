@@ -50,6 +50,14 @@ def _parser() -> argparse.ArgumentParser:
         help="Ray backend: the cluster to join, host:port or auto (default: start a local one)",
     )
     run.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override one config field (its own store, by the config's hash); repeatable; "
+        "e.g. --set agent_episodes=100 --set ddpg.learning_rate=1e-4",
+    )
+    run.add_argument(
         "--learner",
         choices=("batched", "sb3"),
         default=None,
@@ -140,6 +148,9 @@ def _parser() -> argparse.ArgumentParser:
     status.add_argument("--profile", default="default")
     status.add_argument("--seeds", default=None, help="as for run")
     status.add_argument("--results", type=Path, default=None)
+    status.add_argument(
+        "--set", action="append", default=[], metavar="FIELD=VALUE", help="as for run"
+    )
 
     plan = sub.add_parser(
         "plan", help="the seed plan of an experiment's inconclusive claims (written once)"
@@ -226,9 +237,11 @@ def _cmd_plan(args: argparse.Namespace) -> None:
 
 def _cmd_run(args: argparse.Namespace) -> None:
     from rse import pipeline
-    from rse.configs import make_config, seed_list
+    from rse.configs import make_config, parse_overrides, seed_list
 
-    overrides = {} if args.learner is None else {"learner": args.learner}
+    overrides = parse_overrides(args.experiment, args.profile, args.set)
+    if args.learner is not None:
+        overrides["learner"] = args.learner
     config = make_config(args.experiment, args.profile, **overrides)
     seeds = seed_list(config.book_seeds if args.seeds is None else args.seeds)
     if args.jobs < 1:
@@ -339,14 +352,16 @@ def _cmd_demos(args: argparse.Namespace) -> None:
 
 def _cmd_status(args: argparse.Namespace) -> None:
     from rse import pipeline
-    from rse.configs import CONFIGS, make_config, seed_list
+    from rse.configs import CONFIGS, make_config, parse_overrides, seed_list
     from rse.store_layout import LOCK_FILE
 
     if args.results is not None and args.results.exists() and not args.results.is_dir():
         raise RseInputError(f"--results {args.results}: is a file, not a results folder")
     names = [args.experiment] if args.experiment else list(CONFIGS)
+    if args.set and not args.experiment:
+        raise RseInputError("--set needs the experiment whose fields it sets")
     for name in names:
-        config = make_config(name, args.profile)
+        config = make_config(name, args.profile, **parse_overrides(name, args.profile, args.set))
         store = pipeline.store_for(config, args.profile, args.results or pipeline.DEFAULT_RESULTS)
         seeds = seed_list(config.book_seeds if args.seeds is None else args.seeds)
         rows = store.status(pipeline.step_names(config, seeds))

@@ -129,6 +129,13 @@ def test_fit_writes_a_loadable_model(tmp_path, expert_demos):
         (["run", "reacher_fixed", "--profile", "smoke", "--rewards", "dense,gmm"], "gmm"),
         (["fit", "vae", "--demos", "x.npz", "--out", "y.pt"], "x.npz"),
         (["status", "reacher_moon"], "reacher_moon"),
+        (
+            ["run", "reacher_fixed", "--profile", "smoke", "--set", "agent_epsiodes=3"],
+            "agent_epsiodes",
+        ),
+        (["run", "reacher_fixed", "--profile", "smoke", "--set", "ddpg.lr=1e-4"], "'lr'"),
+        (["run", "reacher_fixed", "--profile", "smoke", "--set", "agent_episodes=many"], "int"),
+        (["run", "reacher_fixed", "--profile", "smoke", "--set", "agent_episodes"], "FIELD=VALUE"),
     ],
 )
 @pytest.mark.integration
@@ -202,3 +209,33 @@ def test_plan_writes_once_and_refuses_a_bad_budget(tmp_path, capsys):
     assert main(["plan", "flappy", "--budget", "100", "--out", str(tmp_path)]) == 2
     assert "written once" in capsys.readouterr().err
     assert (tmp_path / "flappy.json").read_text() == written
+
+
+def test_set_overrides_a_field_checked_against_its_type():
+    """``--set`` gives :func:`make_config`'s overrides: JSON values in the field's type (an
+    integer for a float), agent settings by ``SETTINGS.FIELD``, and a store of its own
+    hash; a wrong type or an unknown field is refused, naming the item."""
+    from rse import pipeline
+    from rse.configs import make_config, parse_overrides
+    from rse.errors import RseInputError
+
+    sets = ["agent_episodes=7", "ddpg.learning_rate=1", "ddpg.batch_size=64"]
+    overrides = parse_overrides("reacher_fixed", "smoke", sets)
+    assert overrides == {"agent_episodes": 7, "ddpg": {"learning_rate": 1.0, "batch_size": 64}}
+    assert isinstance(overrides["ddpg"]["learning_rate"], float)
+    config = make_config("reacher_fixed", "smoke", **overrides)
+    assert config.agent_episodes == 7 and config.ddpg.learning_rate == 1.0
+    smoke = make_config("reacher_fixed", "smoke")
+    assert config.ddpg.gamma == smoke.ddpg.gamma  # the other settings stay the profile's
+    assert parse_overrides("reacher_fixed", "smoke", []) == {}
+    assert config.hash() != smoke.hash()
+    store = pipeline.store_for(config, "smoke", "/tmp/x")
+    assert store.dir.name == f"smoke-{config.hash()}"
+    for bad, named in [
+        ("agent_episodes=7.5", "int"),
+        ("agent_episodes=true", "int"),
+        ("ddpg=3", "DDPGSettings"),
+        ("experiment=x", "no config field"),
+    ]:
+        with pytest.raises(RseInputError, match=named):
+            parse_overrides("reacher_fixed", "smoke", [bad])

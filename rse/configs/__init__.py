@@ -89,6 +89,73 @@ def make_config(experiment: str, profile: str, **overrides: Any) -> ExperimentCo
     return cls(**values)
 
 
+def parse_overrides(experiment: str, profile: str, items: Sequence[str]) -> dict[str, Any]:
+    """``--set FIELD=VALUE`` items as :func:`make_config`'s overrides, each checked against
+    the field's value at ``profile``: ``VALUE`` is read as JSON (``1e-4``, ``true``,
+    ``[400, 300]``, ``null``), else as a string; ``SETTINGS.FIELD`` (e.g.
+    ``ddpg.learning_rate=1e-4``) sets one field of an agent's settings. An integer is
+    taken for a float field; any other change of type is an error, as is an unknown
+    field. The store's hash is the config's, as for any override.
+
+    :param experiment: the experiment's name.
+    :param profile: the profile whose values the overrides replace.
+    :param items: the ``FIELD=VALUE`` strings, in order (a later one wins).
+    :raises RseInputError: one line naming the bad item.
+    """
+    import json
+
+    base = make_config(experiment, profile)
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise RseInputError(f"--set {item!r}: expected FIELD=VALUE (e.g. agent_episodes=100)")
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        top, _, sub = key.partition(".")
+        if not hasattr(base, top) or top not in {f.name for f in dataclasses.fields(base)}:
+            raise RseInputError(f"--set {item!r}: {experiment} has no config field {top!r}")
+        holder = getattr(base, top)
+        if sub:
+            if top not in SETTINGS_FIELDS or not dataclasses.is_dataclass(holder):
+                raise RseInputError(f"--set {item!r}: {top!r} has no fields to set")
+            if sub not in {f.name for f in dataclasses.fields(holder)}:
+                raise RseInputError(f"--set {item!r}: {top} has no field {sub!r}")
+            current = getattr(holder, sub)
+        else:
+            current = holder
+        value = _same_type(item, current, value)
+        if sub:
+            out.setdefault(top, {})[sub] = value
+        else:
+            out[key] = value
+    return out
+
+
+def _same_type(item: str, current: Any, value: Any) -> Any:
+    """``value`` in ``current``'s type (an int for a float), or an error naming ``item``."""
+    if current is None or value is None:
+        return value
+    if isinstance(current, bool) or isinstance(value, bool):
+        if isinstance(current, bool) and isinstance(value, bool):
+            return value
+    elif isinstance(current, float) and isinstance(value, int | float):
+        return float(value)
+    elif isinstance(current, int) and isinstance(value, int):
+        return value
+    elif isinstance(current, str) and isinstance(value, str):
+        return value
+    elif isinstance(current, tuple | list) and isinstance(value, list):
+        return tuple(value)
+    raise RseInputError(
+        f"--set {item!r}: expects {type(current).__name__} (now {current!r}), "
+        f"got {type(value).__name__}"
+    )
+
+
 _SEEDS = (
     "seeds must be a count ≥ 1 or distinct seeds from 0 to 2**32 - 1 "
     "(--seeds 5; --seeds 3,4,5; one seed: --seeds 3,)"
