@@ -200,11 +200,17 @@ class Page:
         import matplotlib.pyplot as plt
 
         from rse.plots import plot_curves
+        from rse.report.figures import variant_colours
 
         curves = self.curves(key)
         shown = [k for k in names if k in curves]
         fig, ax = plt.subplots(figsize=(6.5, 3.5 + 0.2 * -(-len(shown) // 2)), layout="constrained")
-        plot_curves(ax, {self.labels[k]: curves[k] for k in shown})
+        colours = variant_colours(self.config)  # each reward as on the page's other figures
+        plot_curves(
+            ax,
+            {self.labels[k]: curves[k] for k in shown},
+            colors={self.labels[k]: colours[k] for k in shown},
+        )
         xlabel = "training episode" if self.config.curve_x == "episode" else "training step"
         if not ylabel:  # the key's, as the score figure names it
             ylabel = (

@@ -62,10 +62,15 @@ def reference_levels(
     return [(refs.random, "random policy"), (refs.expert, "expert")]
 
 
-def _colours(config: ExperimentConfig) -> dict[str, str]:
+#: after matplotlib's default cycle: colours unlike any of its ten
+_EXTRA_COLOURS = ("black", "gold", "navy", "lime", "magenta")
+
+
+def variant_colours(config: ExperimentConfig) -> dict[str, str]:
     """One colour per curve of the config, the same on every figure of a page."""
 
-    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    # matplotlib's ten, then distinct ones: a page's curves (up to 15) never share one
+    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"] + list(_EXTRA_COLOURS)
     return {v.name: cycle[i % len(cycle)] for i, v in enumerate(config.variants)}
 
 
@@ -130,7 +135,7 @@ def score_figure(
         sharey=True,
         squeeze=False,
     )
-    colours = {labels[k]: c for k, c in _colours(config).items()}
+    colours = {labels[k]: c for k, c in variant_colours(config).items()}
     _, says = paper_reference(config)
     levels = reference_levels(config, store, key)
     edge = max((curves[k][0][-1] for k in shown), default=0)  # the shared x-axis' end
@@ -230,7 +235,7 @@ def forest_figure(
     names = sorted(curves, key=lambda k: config.variant(k).ablation)
     final = final_scores({k: curves[k] for k in names}, config.final_evaluations)
     figure, says = paper_reference(config)
-    colours = _colours(config)
+    colours = variant_colours(config)
     fig, ax = plt.subplots(figsize=(9, 0.5 * max(len(names), 1) + 1.4))
     fig.subplots_adjust(left=0.25, right=0.66)  # the paper's words sit right of the axes
     for i, name in enumerate(names):
