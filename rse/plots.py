@@ -73,7 +73,7 @@ def provenance_caption(
     made = (
         "from runs made at " + ", ".join(commit_words(c) for c in run_commits)
         if run_commits
-        else "from no stored run"
+        else "made live from the environment (no stored run)"
     )
     text = (
         f"Profile `{profile}`, {n_seeds} seed{'s' if n_seeds != 1 else ''}, {made}; "

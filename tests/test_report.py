@@ -378,7 +378,7 @@ def test_figure_captions_say_profile_seeds_and_commits_in_words():
             f"commit {'b' * 12} with uncommitted changes; drawn at an unrecorded commit."
         )
     )
-    assert "from no stored run" in provenance_caption(fig, "smoke", 1, [], clean)
+    assert "(no stored run)" in provenance_caption(fig, "smoke", 1, [], clean)
     assert fig.texts == []  # nothing drawn over the axes: the caption is text
     plt.close(fig)
 

@@ -36,6 +36,11 @@ def loss_figure(config: ExperimentConfig, store: ResultsStore) -> tuple[Any, lis
         ax.plot(range(1, len(losses) + 1), losses, label=label)
     ax.set(xlabel="epoch", ylabel="training loss (squared error)", yscale="log")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    low, high = ax.get_ylim()
+    if drawn and high < 10 * low:  # within a decade: plain ticks, not 2.8 × 10⁰
+        plain = FuncFormatter(lambda v, _: f"{v:.2g}")
+        ax.yaxis.set_major_formatter(plain)
+        ax.yaxis.set_minor_formatter(plain)
     # beside the axes, not over the curves
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
     return fig, drawn
