@@ -190,11 +190,11 @@ def score_table(
     labels: dict[str, str],
     measure_name: str = "distance",
 ) -> str:
-    """Markdown: variant, final score mean ± 95% interval, the final measure (distance,
-    pipes, …), per-seed scores."""
+    """Markdown: variant, final normalized score mean ± 95% interval, the final measure
+    (``measure_name``: the config's ``measure_label``), per-seed scores."""
 
     rows = [
-        f"| reward | final score | final {measure_name} | per seed |",
+        f"| reward | final normalized score | final {measure_name} | per seed (score) |",
         "|---|---|---|---|",
     ]
     for k, v in final.items():
