@@ -90,14 +90,14 @@ def _draw_levels(ax, levels: list[tuple[float, str]], top: float | None = None) 
             off.append(f"{label} at {value:,.0f} ↑")
             continue
         ax.axhline(value, color="0.5", lw=0.8, ls=":", zorder=0)
-        ax.text(0.01, value, label, transform=across, fontsize=6, color="0.4", va="bottom")
+        ax.text(0.01, value, label, transform=across, fontsize=7, color="0.4", va="bottom")
     if off:
         ax.text(
             0.99,
             0.98,
             ", ".join(off),
             transform=ax.transAxes,
-            fontsize=6,
+            fontsize=7,
             color="0.4",
             ha="right",
             va="top",
@@ -135,7 +135,8 @@ def score_figure(
     fig, axes = plt.subplots(
         rows,
         cols,
-        figsize=(3.5 * cols + 0.4, 2.7 * rows + 0.9),
+        # one panel alone (Flappy Bird's) as wide as the page's text, not a third of it
+        figsize=(3.5 * cols + 0.4 if cols > 1 else 6.0, (2.7 if cols > 1 else 3.4) * rows + 0.9),
         sharex=True,
         sharey=True,
         squeeze=False,
