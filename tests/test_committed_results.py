@@ -36,7 +36,7 @@ PENDING: dict[str, str] = {}
 #: one, into the committed store itself, whose finished runs of them are checked as a
 #: regenerating store's (as the fixed reacher's GM at learning rate 1e-4 and the random
 #: reacher's GAIfO were, until they were complete).
-ADDED_SINCE_DEFAULT: dict[str, set[str]] = {"reacher_fixed": {"gaifo", "bco"}}
+ADDED_SINCE_DEFAULT: dict[str, set[str]] = {}
 #: every committed or pending store: (experiment, profile)
 STORES = [(e, "default") for e in sorted(CONFIGS)] + sorted(PENDING.items())
 
