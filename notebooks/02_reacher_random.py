@@ -157,7 +157,8 @@ display(Markdown(page.reward_check_table(check)))
 # on, and its reward on the three policies above. A reading passes at an epoch when its
 # eval-mode error is no more than its train-mode error and its check passes; the
 # readings at their last fitted epoch, and what the rule decided
-# (`python benchmarks/lstm_readings.py`; every epoch is in {ref}`the engineering notes <lstm-eval-train>`):
+# (`python benchmarks/lstm_readings.py`; every epoch is in
+# {ref}`the engineering notes <lstm-eval-train>`):
 
 # %% tags=["hide-input"]
 display(Markdown(page.lstm_readings()))
@@ -202,10 +203,10 @@ plt.show()
 # rule, on this variant (not scoreboard rows: footnote 5 gives the dropout).
 #
 # **Why the LSTM as first read fails its check.** Its eval-mode predictions are far
-# worse than those of any dropout mask it trained on ({ref}`the engineering notes <lstm-eval-train>` measure it
-# and show why), so its reward pays the held-out expert less than standing still. The figure
-# sets it beside LSTM (16), the reading that replaced it, and beside the first reading
-# without dropout.
+# worse than those of any dropout mask it trained on
+# ({ref}`the engineering notes <lstm-eval-train>` measure it and show why), so its reward
+# pays the held-out expert less than standing still. The figure sets it beside LSTM (16),
+# the reading that replaced it, and beside the first reading without dropout.
 
 # %% tags=["hide-input"]
 page.ablation_figure(

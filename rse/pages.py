@@ -442,7 +442,8 @@ class Page:
                 "of each seed; mean ± 95% Student-t interval over seeds):"
             )
         )
-        display(Markdown(report.score_table(final, measure, self.labels, self.config.measure_label)))
+        table = report.score_table(final, measure, self.labels, self.config.measure_label)
+        display(Markdown(table))
         display(
             Markdown(
                 "**The paper's claims**, tested on the seeds' normalized scores "
