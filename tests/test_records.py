@@ -6,12 +6,14 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 
+import numpy as np
 import pytest
 
 from rse import pipeline
 from rse.configs import make_config
-from rse.report import claims_on_store
+from rse.report import check_claims, claims_on_store
 from rse.report.plan import claims_as_planned, plan_for
 from rse.report.records import CLAIM_KEYS, ClaimResult
 from rse.reward_check_rule import CheckCell, RewardCheck, RewardCheckRow, check_passes
@@ -111,6 +113,24 @@ def _claim(**change) -> dict:
 def test_a_claim_result_no_rule_could_give_raises(change, match):
     with pytest.raises(ValueError, match=match):
         ClaimResult.from_json(_claim(**change))
+
+
+def test_a_claim_it_cannot_test_may_carry_no_number():
+    row = _claim(verdict="not testable", holds=False, difference=float("nan"), reason="why")
+    assert math.isnan(ClaimResult.from_json(row).difference)
+
+
+def test_a_stays_claim_with_an_empty_late_window_is_not_testable():
+    """A seed whose last third of training holds no whole episode has no share
+    (:func:`late_stuck_shares` gives NaN): the claim is "not testable", saying so, and
+    its row is a valid record (the smoke profile's Mario runs are that short)."""
+    config = make_config("mario", "smoke")
+    claim = next(c for c in config.claims if c.test == "stays")
+    stays = {claim.a: np.array([1.0, np.nan])}
+    if claim.floor:
+        stays[claim.floor] = np.array([1.0, 1.0])
+    (row,) = check_claims(config, {}, stays, claims=[claim])
+    assert row.verdict == "not testable" and "no training episode" in row.reason
 
 
 def test_a_claim_results_json_needs_its_keys_and_no_others():

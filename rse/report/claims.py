@@ -321,7 +321,13 @@ def check_claims(
                 continue
             m, h = difference(stays[c.a], np.full_like(stays[c.a], MOST))
             reason, improvement, n = None, None, len(stays[c.a])
-            if c.floor:  # a control that would stay: if even it does not, no floor to read
+            empty = [x for x in (c.a, c.floor) if x and not np.isfinite(stays[x]).all()]
+            if empty:  # a seed whose last third of training holds no whole episode
+                reason = (
+                    f"a seed of {' and '.join(empty)} has no training episode in the last "
+                    "third of its budget: no share to read"
+                )
+            elif c.floor:  # a control that would stay: if even it does not, no floor to read
                 fm, fh = difference(stays[c.floor], np.full_like(stays[c.floor], MOST))
                 if fm - fh <= 0:
                     reason = (

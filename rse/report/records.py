@@ -68,8 +68,8 @@ class ClaimResult:
         the pilot's); ``None`` otherwise.
     :raises ValueError: on a value no claim row can have (an unknown verdict or test,
         negative seeds, ``holds`` disagreeing with ``verdict``, a non-finite difference
-        or interval, a negative interval, P(A > B) outside [0, 1], both ``planned`` and
-        ``planned_pending``).
+        or interval on a row that is not "not testable", a negative interval, P(A > B)
+        outside [0, 1], both ``planned`` and ``planned_pending``).
     """
 
     claim: str
@@ -101,8 +101,8 @@ class ClaimResult:
             )
         if isinstance(self.seeds, bool) or not isinstance(self.seeds, int) or self.seeds < 0:
             raise ValueError(f"{where}: seeds={self.seeds!r}, not a count")
-        for name in ("difference", "interval"):
-            if not math.isfinite(getattr(self, name)):
+        for name in ("difference", "interval"):  # a row it cannot test may have none
+            if self.verdict != "not testable" and not math.isfinite(getattr(self, name)):
                 raise ValueError(f"{where}: {name}={getattr(self, name)!r} is not finite")
         if self.interval < 0:
             raise ValueError(f"{where}: a negative half-width {self.interval!r}")
